@@ -1,0 +1,479 @@
+"""What the paper's theorems predict for a system, before any NLP for a mode is solved.
+
+`analyze(system)` finds the equilibrium (a strict local minimum of V), the linear
+modes K v = w^2 M(qbar) v, the non-resonance margins, the reflection symmetry about
+the equilibrium, and from these the predictions of the theorems "Eigenmanifolds",
+"Number of Eigenmanifolds" and "Rosenberg manifolds".
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import casadi as cs
+import numpy as np
+import scipy.linalg
+
+from .errors import ModelError
+from .system import MechanicalSystem
+
+__all__ = ["Report", "analyze"]
+
+_SYMMETRY_SCALES = (1e-3, 1e-2, 1e-1, 0.5, 1.0)
+_SYMMETRY_TOL = 1e-8
+
+
+@dataclass
+class Report:
+    """Result of `analyze`. Energies in J, omega_squared in rad^2/s^2.
+
+    Modes are numbered from 1 (lowest frequency); list index k holds mode k + 1.
+    `mode_shapes` has shape (n, n), column k the M(qbar)-normalised shape of mode k+1.
+    """
+
+    system: str
+    n: int
+    equilibrium: np.ndarray
+    equilibrium_energy: float
+    minima: list  # every distinct strict local minimum found: (q, V)
+    unique_minimum: bool
+    inertia_eigenvalues: np.ndarray
+    hessian_eigenvalues: np.ndarray
+    inertia_positive_definite: bool
+    hessian_positive_definite: bool
+    diagonalizable: bool
+    omega_squared: np.ndarray
+    mode_shapes: np.ndarray
+    frequency_ratios: np.ndarray  # [j, k] = w_k / w_j
+    resonance_margins: np.ndarray
+    resonance_tol: float
+    non_resonant: np.ndarray
+    guaranteed_eigenmanifolds: int
+    eigenmanifold_predicted: np.ndarray
+    inertia_symmetric: bool
+    potential_symmetric: bool
+    inertia_symmetry_violation: float
+    potential_symmetry_violation: float
+    symmetry_proved_symbolically: bool
+    rosenberg_predicted: bool
+    rosenberg_energy_limit: float  # J above qbar; inf on R^n
+    rosenberg_reason: str
+    euclidean: bool
+    notes: list = field(default_factory=list)
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Linear angular frequencies w_k (rad/s)."""
+        return np.sqrt(self.omega_squared)
+
+    @property
+    def linear_periods(self) -> np.ndarray:
+        """Linear periods 2 pi / w_k (s)."""
+        return 2 * np.pi / self.omega
+
+    def to_dict(self) -> dict:
+        """JSON-ready data."""
+        return {
+            "system": self.system,
+            "n": self.n,
+            "equilibrium": self.equilibrium.tolist(),
+            "equilibrium_energy": self.equilibrium_energy,
+            "minima": [{"q": q.tolist(), "V": v} for q, v in self.minima],
+            "unique_minimum": self.unique_minimum,
+            "inertia_eigenvalues": self.inertia_eigenvalues.tolist(),
+            "hessian_eigenvalues": self.hessian_eigenvalues.tolist(),
+            "inertia_positive_definite": self.inertia_positive_definite,
+            "hessian_positive_definite": self.hessian_positive_definite,
+            "diagonalizable": self.diagonalizable,
+            "omega_squared": self.omega_squared.tolist(),
+            "mode_shapes": self.mode_shapes.tolist(),
+            "frequency_ratios": self.frequency_ratios.tolist(),
+            "resonance_margins": self.resonance_margins.tolist(),
+            "resonance_tol": self.resonance_tol,
+            "non_resonant": self.non_resonant.tolist(),
+            "guaranteed_eigenmanifolds": self.guaranteed_eigenmanifolds,
+            "eigenmanifold_predicted": self.eigenmanifold_predicted.tolist(),
+            "euclidean": self.euclidean,
+            "inertia_symmetric": self.inertia_symmetric,
+            "potential_symmetric": self.potential_symmetric,
+            "inertia_symmetry_violation": self.inertia_symmetry_violation,
+            "potential_symmetry_violation": self.potential_symmetry_violation,
+            "symmetry_proved_symbolically": self.symmetry_proved_symbolically,
+            "rosenberg_predicted": self.rosenberg_predicted,
+            "rosenberg_energy_limit": _finite_or_none(self.rosenberg_energy_limit),
+            "rosenberg_reason": self.rosenberg_reason,
+            "notes": list(self.notes),
+        }
+
+    def __str__(self) -> str:
+        yes = {True: "yes", False: "no"}
+        lines = [
+            f"System {self.system} (n = {self.n})",
+            f"  equilibrium q = {_fmt(self.equilibrium)}, V = {self.equilibrium_energy:.6g} J"
+            f"  ({len(self.minima)} minimum/minima found, unique: {yes[self.unique_minimum]})",
+            f"  M(q) positive definite: {yes[self.inertia_positive_definite]}"
+            f" (eigenvalues {_fmt(self.inertia_eigenvalues)})",
+            f"  Hessian positive definite: {yes[self.hessian_positive_definite]}"
+            f" (eigenvalues {_fmt(self.hessian_eigenvalues)}), diagonalisable:"
+            f" {yes[self.diagonalizable]}",
+            "",
+            "  mode   w^2 (1/s^2)   w (rad/s)   T_lin (s)   resonance margin   Eigenmanifold",
+        ]
+        for k in range(self.n):
+            lines.append(
+                f"  {k + 1:>4}   {self.omega_squared[k]:>11.6g}   {self.omega[k]:>9.5g}"
+                f"   {self.linear_periods[k]:>9.5g}   {self.resonance_margins[k]:>16.4g}"
+                f"   {yes[bool(self.eigenmanifold_predicted[k])]:>13}"
+            )
+        lines += [
+            "",
+            f"  guaranteed Eigenmanifolds (corollary): {self.guaranteed_eigenmanifolds}",
+            f"  configuration space Euclidean (constant M): {yes[self.euclidean]}",
+            f"  M(qbar + d) = M(qbar - d): {yes[self.inertia_symmetric]}"
+            f" (largest violation {self.inertia_symmetry_violation:.2e})",
+            f"  V(qbar + d) = V(qbar - d): {yes[self.potential_symmetric]}"
+            f" (largest violation {self.potential_symmetry_violation:.2e})",
+            f"  Rosenberg manifolds predicted: {yes[self.rosenberg_predicted]} -"
+            f" {self.rosenberg_reason}",
+        ]
+        lines += [f"  note: {note}" for note in self.notes]
+        return "\n".join(lines)
+
+
+def analyze(
+    system: MechanicalSystem,
+    equilibrium=None,
+    resonance_tol: float = 1e-3,
+    starts: int = 8,
+    seed: int = 0,
+) -> Report:
+    """Check the theorem conditions for `system` at its equilibrium.
+
+    Parameters
+    ----------
+    system : MechanicalSystem
+    equilibrium : array (n,), optional
+        Configuration near which the equilibrium is sought; by default the lowest
+        strict minimum found from q = 0 and the other starts is used.
+    resonance_tol : float
+        A mode j is non-resonant when every ratio w_k / w_j (k != j) lies farther
+        than this from the nearest positive integer.
+    starts : int
+        Number of random starts of the minimisation, besides q = 0 and axis starts.
+    seed : int
+        Seed of the random starts (the analysis is deterministic).
+
+    Raises
+    ------
+    ModelError
+        No strict minimum of V is found, M(qbar) is not positive definite, or M or V
+        give NaN/inf at the equilibrium.
+    """
+    default_call = equilibrium is None and resonance_tol == 1e-3 and starts == 8 and seed == 0
+    cached = system.__dict__.get("_analysis") if default_call else None
+    if cached is not None:
+        return cached
+    report = _analyze(system, equilibrium, resonance_tol, starts, seed)
+    if default_call:
+        system.__dict__["_analysis"] = report
+    return report
+
+
+def _analyze(system, equilibrium, resonance_tol, starts, seed):
+    params = system.param_vector()
+    n = system.n
+    minima, rejected = _find_minima(system, params, equilibrium, starts, seed)
+    if not minima:
+        raise ModelError(_no_minimum_message(system, rejected))
+    if equilibrium is not None:
+        qbar, Vbar = minima[0]
+    else:
+        qbar, Vbar = min(minima, key=lambda m: (round(m[1], 9), np.linalg.norm(m[0])))
+    M = np.array(system.M(qbar, params))
+    K = np.array(system.V_hessian(qbar, params))
+    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(K))):
+        raise ModelError(
+            f"{system.name}: M or the Hessian of V is NaN or infinite at the equilibrium "
+            f"q = {_fmt(qbar)}. Check the model for divisions by zero or logarithms there."
+        )
+    inertia_eigenvalues = np.linalg.eigvalsh(M)
+    hessian_eigenvalues = np.linalg.eigvalsh(K)
+    if inertia_eigenvalues[0] <= 1e-12 * max(1.0, abs(inertia_eigenvalues[-1])):
+        raise ModelError(
+            f"{system.name}: the inertia matrix M is not positive definite at the equilibrium "
+            f"q = {_fmt(qbar)} (eigenvalues {_fmt(inertia_eigenvalues)}). Every configuration "
+            "must have positive kinetic energy for nonzero velocity: check the masses, "
+            "inertias and the formula of M (e.g. a sign or a factor in an entry)."
+        )
+    omega_squared, shapes = scipy.linalg.eigh(K, M)
+    shapes = shapes * np.sign(shapes[np.argmax(np.abs(shapes), axis=0), range(n)])
+    omega = np.sqrt(omega_squared)
+    ratios = omega[None, :] / omega[:, None]
+    margins = np.array(
+        [
+            min((_integer_distance(ratios[j, k]) for k in range(n) if k != j), default=np.inf)
+            for j in range(n)
+        ]
+    )
+    non_resonant = margins > resonance_tol
+    inertia_violation, potential_violation, symbolic = _symmetry_violations(
+        system, qbar, Vbar, params, seed
+    )
+    inertia_symmetric = inertia_violation <= _SYMMETRY_TOL
+    potential_symmetric = potential_violation <= _SYMMETRY_TOL
+    energy_limit = _rosenberg_energy_limit(system, qbar, Vbar, params)
+    predicted, reason = _rosenberg_prediction(inertia_symmetric, potential_symmetric, energy_limit)
+    notes = []
+    if len(minima) > 1:
+        notes.append(
+            f"{len(minima)} distinct minima found; using q = {_fmt(qbar)}. Families may leave "
+            "its basin at high energy."
+        )
+    return Report(
+        system=system.name,
+        n=n,
+        equilibrium=qbar,
+        equilibrium_energy=Vbar,
+        minima=minima,
+        unique_minimum=len(minima) == 1,
+        inertia_eigenvalues=inertia_eigenvalues,
+        hessian_eigenvalues=hessian_eigenvalues,
+        inertia_positive_definite=True,
+        hessian_positive_definite=bool(hessian_eigenvalues[0] > 0),
+        diagonalizable=bool(np.linalg.cond(shapes) < 1e12),
+        omega_squared=omega_squared,
+        mode_shapes=shapes,
+        frequency_ratios=ratios,
+        resonance_margins=margins,
+        resonance_tol=resonance_tol,
+        non_resonant=non_resonant,
+        guaranteed_eigenmanifolds=int(np.sum(non_resonant)),
+        eigenmanifold_predicted=non_resonant.copy(),
+        inertia_symmetric=bool(inertia_symmetric),
+        potential_symmetric=bool(potential_symmetric),
+        inertia_symmetry_violation=inertia_violation,
+        potential_symmetry_violation=potential_violation,
+        symmetry_proved_symbolically=symbolic,
+        rosenberg_predicted=predicted,
+        rosenberg_energy_limit=energy_limit,
+        rosenberg_reason=reason,
+        euclidean=_constant_inertia(system, qbar, params, seed),
+        notes=notes,
+    )
+
+
+# -- equilibrium ---------------------------------------------------------------------------
+
+
+def _minimizer(system):
+    """IPOPT minimising V(q; params), built once per model."""
+    key = "analysis.minimizer"
+    if key not in system.cache:
+        q, theta = system.symbols
+        solver = cs.nlpsol(
+            "equilibrium",
+            "ipopt",
+            {"x": q, "p": theta, "f": system.V(q, theta)},
+            {
+                "ipopt.print_level": 0,
+                "print_time": False,
+                "ipopt.sb": "yes",
+                "ipopt.max_iter": 200,
+                "ipopt.tol": 1e-12,
+                "ipopt.diverging_iterates_tol": 1e8,
+            },
+        )
+        system.cache[key] = solver
+    return system.cache[key]
+
+
+def _starts(n, equilibrium, count, seed):
+    if equilibrium is not None:
+        return [np.asarray(equilibrium, dtype=float).reshape(n)]
+    rng = np.random.default_rng(seed)
+    axis = [s * a * np.eye(n)[i] for i in range(n) for s in (0.5, 1.5) for a in (1, -1)]
+    return [np.zeros(n), *axis, *rng.uniform(-np.pi, np.pi, (count, n))]
+
+
+def _find_minima(system, params, equilibrium, count, seed):
+    """Distinct strict local minima of V from several starts: ([(q, V)], reasons rejected)."""
+    solver = _minimizer(system)
+    minima, rejected = [], []
+    for start in _starts(system.n, equilibrium, count, seed):
+        try:
+            result = solver(x0=start, p=params)
+        except RuntimeError as exc:
+            rejected.append(f"from q = {_fmt(start)}: evaluation failed ({exc})")
+            continue
+        q = _polish(system, np.array(result["x"]).ravel(), params)
+        verdict = _classify(system, q, params)
+        if verdict != "minimum":
+            rejected.append(f"from q = {_fmt(start)}: {verdict}")
+            continue
+        q = _wrap(q, system.periodic)
+        if not any(_same_point(q, other, system.periodic) for other, _ in minima):
+            minima.append((q, float(system.V(q, params))))
+    return minima, rejected
+
+
+def _polish(system, q, params, iterations=5):
+    """Newton steps on dV(q) = 0 to bring IPOPT's answer to machine precision."""
+    for _ in range(iterations):
+        gradient = np.array(system.V_gradient(q, params)).ravel()
+        hessian = np.array(system.V_hessian(q, params))
+        if not (np.all(np.isfinite(gradient)) and np.all(np.isfinite(hessian))):
+            return q
+        try:
+            step = np.linalg.solve(hessian, gradient)
+        except np.linalg.LinAlgError:
+            return q
+        if not np.all(np.isfinite(step)) or np.linalg.norm(step) > 1e-3:
+            return q
+        q = q - step
+    return q
+
+
+def _classify(system, q, params):
+    if not np.all(np.isfinite(q)) or np.max(np.abs(q)) > 1e6:
+        return "diverged (V seems unbounded below)"
+    V = float(system.V(q, params))
+    gradient = np.array(system.V_gradient(q, params)).ravel()
+    hessian = np.array(system.V_hessian(q, params))
+    if not (np.isfinite(V) and np.all(np.isfinite(gradient)) and np.all(np.isfinite(hessian))):
+        return "V or its derivatives are NaN or infinite there"
+    eigenvalues = np.linalg.eigvalsh(hessian)
+    scale = max(1.0, np.max(np.abs(eigenvalues)))
+    if np.linalg.norm(gradient) > 1e-6 * scale:
+        return f"no stationary point reached (|dV| = {np.linalg.norm(gradient):.2e})"
+    if eigenvalues[0] < -1e-9 * scale:
+        return f"stationary point at q = {_fmt(q)} is not a minimum (Hessian {_fmt(eigenvalues)})"
+    if eigenvalues[0] <= 1e-9 * scale:
+        return (
+            f"minimum at q = {_fmt(q)} is not strict: the Hessian is singular "
+            f"(eigenvalues {_fmt(eigenvalues)}), a flat direction"
+        )
+    return "minimum"
+
+
+def _no_minimum_message(system, rejected):
+    details = "; ".join(rejected[:4])
+    return (
+        f"{system.name}: V has no strict local minimum that the search could find ({details}). "
+        "Nonlinear normal modes spring from a stable equilibrium: V must have a positive "
+        "definite Hessian there. A flat direction (e.g. a free rotation without a spring) needs "
+        "a spring or a constraint; an inverted or unbounded potential has no such modes. "
+        "If the minimum is far from q = 0, pass equilibrium=... near it."
+    )
+
+
+def _wrap(q, periodic):
+    q = q.copy()
+    for i, is_angle in enumerate(periodic):
+        if is_angle:
+            q[i] = (q[i] + np.pi) % (2 * np.pi) - np.pi
+    return q
+
+
+def _same_point(a, b, periodic, tol=1e-6):
+    difference = a - b
+    for i, is_angle in enumerate(periodic):
+        if is_angle:
+            difference[i] = (difference[i] + np.pi) % (2 * np.pi) - np.pi
+    return np.max(np.abs(difference)) < tol
+
+
+# -- resonance and symmetry -----------------------------------------------------------------
+
+
+def _integer_distance(ratio):
+    """Distance of a frequency ratio from the nearest positive integer."""
+    return abs(ratio - max(1.0, round(ratio)))
+
+
+def _symmetry_directions(n, seed):
+    rng = np.random.default_rng(seed + 1)
+    directions = rng.normal(size=(8, n))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    return np.vstack([scale * directions for scale in _SYMMETRY_SCALES]).T  # (n, count)
+
+
+def _symmetry_violations(system, qbar, Vbar, params, seed):
+    """Largest |M(qbar+d) - M(qbar-d)| (relative to |M|) and |V(qbar+d) - V(qbar-d)|
+    (relative to V(qbar+d) - V(qbar)) over random d; and whether CasADi proved both."""
+    d = _symmetry_directions(system.n, seed)
+    count = d.shape[1]
+    plus, minus = qbar[:, None] + d, qbar[:, None] - d
+    M_map, V_map = system.M.map(count), system.V.map(count)
+    M_plus = np.array(M_map(plus, np.tile(params[:, None], count)))
+    M_minus = np.array(M_map(minus, np.tile(params[:, None], count)))
+    V_plus = np.array(V_map(plus, np.tile(params[:, None], count))).ravel()
+    V_minus = np.array(V_map(minus, np.tile(params[:, None], count))).ravel()
+    inertia = float(np.max(np.abs(M_plus - M_minus)) / max(1e-300, np.max(np.abs(M_plus))))
+    rise = np.maximum(np.abs(V_plus - Vbar), np.abs(V_minus - Vbar))
+    floor = 1e-13 * (1.0 + abs(Vbar))
+    potential = float(np.max(np.abs(V_plus - V_minus) / np.maximum(rise, floor)))
+    return inertia, potential, _symbolic_symmetry(system, qbar, params)
+
+
+def _symbolic_symmetry(system, qbar, params):
+    q, theta = system.symbols
+    d = cs.SX.sym("d", system.n)
+    values = cs.vertcat(cs.vec(system.M(q, theta)), system.V(q, theta))
+    plus = cs.substitute(values, cs.vertcat(q, theta), cs.vertcat(cs.DM(qbar) + d, cs.DM(params)))
+    minus = cs.substitute(values, cs.vertcat(q, theta), cs.vertcat(cs.DM(qbar) - d, cs.DM(params)))
+    return bool(cs.is_equal(cs.simplify(plus), cs.simplify(minus), 50))
+
+
+def _constant_inertia(system, qbar, params, seed):
+    d = _symmetry_directions(system.n, seed)
+    M0 = np.array(system.M(qbar, params))
+    return all(
+        np.allclose(np.array(system.M(qbar + d[:, i], params)), M0, rtol=1e-12, atol=1e-14)
+        for i in range(d.shape[1])
+    )
+
+
+def _rosenberg_energy_limit(system, qbar, Vbar, params):
+    """Lowest V - V(qbar) at another fixed point of q -> 2 qbar - q (angles mod 2 pi).
+
+    On R^n qbar is the only fixed point (inf). On a torus, qbar + pi s for s in {0, 1}^P
+    over the P angle coordinates are fixed points too; condition (ii) of the theorem
+    "Rosenberg manifolds" holds for family members below the lowest of them.
+    """
+    angles = [i for i, is_angle in enumerate(system.periodic) if is_angle]
+    if not angles or len(angles) > 16:
+        return np.inf
+    points = []
+    for choice in itertools.product((0.0, np.pi), repeat=len(angles)):
+        if any(choice):
+            shift = np.zeros(system.n)
+            shift[angles] = choice
+            points.append(qbar + shift)
+    points = np.array(points).T
+    V = np.array(system.V.map(points.shape[1])(points, np.tile(params[:, None], points.shape[1])))
+    return float(np.min(V) - Vbar)
+
+
+def _rosenberg_prediction(inertia_symmetric, potential_symmetric, energy_limit):
+    if inertia_symmetric and potential_symmetric:
+        if np.isfinite(energy_limit):
+            return True, (
+                "M and V are symmetric about qbar; on the torus the other fixed points of the "
+                f"reflection lie {energy_limit:.4g} J above qbar, so the theorem holds for "
+                "family members below that energy"
+            )
+        return True, "M and V are both symmetric about qbar, and qbar is the only fixed point"
+    if potential_symmetric:
+        return False, "V is symmetric about qbar but M is not"
+    if inertia_symmetric:
+        return False, "M is symmetric about qbar but V is not"
+    return False, "neither M nor V is symmetric about qbar"
+
+
+def _finite_or_none(value):
+    return float(value) if np.isfinite(value) else None
+
+
+def _fmt(values):
+    return "(" + ", ".join(f"{v:.6g}" for v in np.ravel(values)) + ")"

@@ -1,0 +1,339 @@
+"""Conservative mechanical systems H(q, p) = 1/2 p^T M(q)^-1 p + V(q).
+
+A `MechanicalSystem` holds the CasADi symbols of one model and the numeric
+`Function`s derived from them, built once. Every function takes the stacked
+parameter vector `params` (shape (n_params,)) as its last argument, so that
+later layers can vary parameters without rebuilding anything.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import casadi as cs
+import numpy as np
+
+__all__ = ["MechanicalSystem"]
+
+
+@dataclass(frozen=True, eq=False)
+class _Core:
+    """The symbolic model and its derived Functions, shared by parameter variants."""
+
+    q: cs.SX
+    M_expr: cs.SX
+    V_expr: cs.SX
+    param_symbol: cs.SX  # all parameters stacked, shape (n_params, 1)
+    param_names: tuple[str, ...]
+    param_sizes: tuple[int, ...]
+    functions: dict
+    cache: dict  # solvers built on top of this model, keyed by their builders
+
+
+class MechanicalSystem:
+    """A conservative mechanical system given by its inertia matrix and potential.
+
+    Parameters
+    ----------
+    q : casadi.SX, shape (n, 1)
+        Column of n pure symbols, the generalised coordinates (rad or m).
+    M : casadi.SX, shape (n, n)
+        Symmetric inertia matrix M(q) (kg m^2 or kg).
+    V : casadi.SX, scalar
+        Potential energy V(q) in J.
+    params : mapping name -> (casadi.SX symbol, default value), optional
+        Quantities later issues vary or optimise (stiffnesses, rest angles, masses).
+        A symbol may be a vector; its default is then an array of the same size.
+    name : str, optional
+        Identifier used in reports and files.
+    description : str, optional
+        One-line description.
+    periodic : sequence of bool, optional
+        Which coordinates are angles on a circle (identified modulo 2 pi); used to
+        merge equivalent equilibria and to find the other fixed points of the
+        reflection symmetry on a torus.
+
+    Attributes (CasADi Functions, built once)
+    ----------
+    M(q, params) -> (n, n); V(q, params) -> scalar; H(q, p, params) -> scalar;
+    f(x, params) -> xdot with x = (q, p) stacked, shape (2n,);
+    V_gradient(q, params) -> (n,); V_hessian(q, params) -> (n, n);
+    f_jacobian(x, params) -> (2n, 2n); M_jacobian(q, params) -> d vec(M) / dq, (n*n, n);
+    kinetic_energy(q, p, params) -> scalar.
+
+    Raises
+    ------
+    ValueError
+        If shapes do not match, M is not symmetric, an expression contains symbols
+        that are neither coordinates nor parameters, or a default is not finite.
+    """
+
+    def __init__(
+        self,
+        q,
+        M,
+        V,
+        params: Mapping | None = None,
+        name: str | None = None,
+        description: str | None = None,
+        periodic=None,
+    ):
+        q, M, V = _as_sx(q, "q"), _as_sx(M, "M"), _as_sx(V, "V")
+        names, symbols, defaults = _split_params(params or {})
+        n = _check_model(q, M, V, symbols)
+        param_symbol = cs.vertcat(*[cs.vec(s) for s in symbols]) if symbols else cs.SX(0, 1)
+        self._core = _Core(
+            q=q,
+            M_expr=M,
+            V_expr=V,
+            param_symbol=param_symbol,
+            param_names=tuple(names),
+            param_sizes=tuple(s.numel() for s in symbols),
+            functions=_build_functions(q, M, V, param_symbol),
+            cache={},
+        )
+        self.name = name or "system"
+        self.description = description or ""
+        self.periodic = _check_periodic(periodic, n)
+        self._defaults = dict(zip(names, defaults, strict=True))
+        _check_numeric_symmetry(self)
+
+    # -- construction of variants ----------------------------------------------------
+
+    def with_params(self, **values) -> MechanicalSystem:
+        """A copy with other parameter defaults; shares every built Function and solver."""
+        unknown = set(values) - set(self._defaults)
+        if unknown:
+            raise ValueError(
+                f"{self.name} has no parameter(s) {sorted(unknown)}; "
+                f"its parameters are {list(self._defaults)}."
+            )
+        new = object.__new__(MechanicalSystem)
+        new.__dict__.update(self.__dict__)
+        new._defaults = dict(self._defaults)
+        for key, value in values.items():
+            old = self._defaults[key]
+            new._defaults[key] = _check_default(key, value, np.size(old), np.ndim(old) > 0)
+        new.__dict__.pop("_analysis", None)
+        return new
+
+    # -- sizes and parameters ----------------------------------------------------------
+
+    @property
+    def n(self) -> int:
+        """Number of degrees of freedom."""
+        return self._core.q.numel()
+
+    @property
+    def q(self) -> cs.SX:
+        """The coordinate symbols, shape (n, 1)."""
+        return self._core.q
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return self._core.param_names
+
+    @property
+    def param_sizes(self) -> tuple[int, ...]:
+        return self._core.param_sizes
+
+    @property
+    def n_params(self) -> int:
+        return int(sum(self._core.param_sizes))
+
+    @property
+    def params(self) -> dict:
+        """Current parameter values: name -> float or array."""
+        return {k: (np.array(v) if np.ndim(v) else float(v)) for k, v in self._defaults.items()}
+
+    def param_vector(self, **overrides) -> np.ndarray:
+        """Stacked parameter vector, shape (n_params,), defaults unless overridden."""
+        values = {**self._defaults, **overrides}
+        parts = [np.ravel(np.asarray(values[k], dtype=float)) for k in self.param_names]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def param_slices(self) -> dict[str, slice]:
+        """Where each named parameter sits in the stacked vector."""
+        out, start = {}, 0
+        for name, size in zip(self.param_names, self.param_sizes, strict=True):
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    def params_from_vector(self, vector) -> dict:
+        """Inverse of `param_vector`: name -> float or array."""
+        vector = np.asarray(vector, dtype=float)
+        return {
+            name: (float(vector[s][0]) if np.ndim(self._defaults[name]) == 0 else vector[s].copy())
+            for name, s in self.param_slices().items()
+        }
+
+    # -- the built Functions -----------------------------------------------------------
+
+    def __getattr__(self, item):
+        functions = self.__dict__.get("_core")
+        if functions is not None and item in functions.functions:
+            return functions.functions[item]
+        raise AttributeError(item)
+
+    @property
+    def functions(self) -> dict:
+        """All built CasADi Functions by name."""
+        return dict(self._core.functions)
+
+    @property
+    def symbols(self) -> tuple[cs.SX, cs.SX]:
+        """(q, params) symbols of the model, for building expressions on top of it."""
+        return self._core.q, self._core.param_symbol
+
+    @property
+    def cache(self) -> dict:
+        """Storage for solvers built on this model (shared by `with_params` copies)."""
+        return self._core.cache
+
+    def describe(self) -> dict:
+        """JSON-ready identification: name, description and parameter values."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "n": self.n,
+            "params": {
+                k: np.ravel(v).tolist() if np.ndim(v) else v for k, v in self.params.items()
+            },
+        }
+
+    def __repr__(self) -> str:
+        return f"MechanicalSystem(name={self.name!r}, n={self.n}, params={list(self.param_names)})"
+
+
+# -- helpers ------------------------------------------------------------------------------
+
+
+def _as_sx(value, label):
+    if isinstance(value, cs.MX):
+        raise ValueError(f"{label} is a CasADi MX expression; build the model with casadi.SX.")
+    try:
+        return cs.SX(value)
+    except Exception as exc:  # casadi raises NotImplementedError or RuntimeError
+        raise ValueError(f"{label} cannot be read as a CasADi SX expression: {exc}") from None
+
+
+def _split_params(params):
+    names, symbols, defaults = [], [], []
+    for key, entry in params.items():
+        if not isinstance(entry, (tuple, list)) or len(entry) != 2:
+            raise ValueError(
+                f"parameter {key!r} must be given as (casadi symbol, default value), got {entry!r}."
+            )
+        symbol, default = entry
+        symbol = _as_sx(symbol, f"parameter {key!r}")
+        if not symbol.is_valid_input():
+            raise ValueError(f"parameter {key!r} must be a pure CasADi symbol, not an expression.")
+        names.append(str(key))
+        symbols.append(symbol)
+        defaults.append(
+            _check_default(key, default, symbol.numel(), symbol.numel() > 1 or np.ndim(default) > 0)
+        )
+    return names, symbols, defaults
+
+
+def _check_default(key, value, size, as_array):
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0 and as_array:
+        array = np.full(size, float(array))
+    if array.size != size:
+        raise ValueError(f"parameter {key!r} has {size} entries but its value has {array.size}.")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"parameter {key!r} has a value that is NaN or infinite: {value!r}.")
+    return array.ravel().copy() if as_array else float(array.ravel()[0])
+
+
+def _check_model(q, M, V, symbols):
+    if q.size2() != 1 or q.numel() == 0 or not q.is_valid_input():
+        raise ValueError(
+            f"q must be a column of pure CasADi SX symbols (got shape {q.shape}); "
+            "create it with casadi.SX.sym('q', n)."
+        )
+    n = q.numel()
+    if M.shape != (n, n):
+        raise ValueError(f"M must be {n} x {n} for {n} coordinates, got shape {M.shape}.")
+    if V.shape != (1, 1):
+        raise ValueError(f"V must be a scalar expression, got shape {V.shape}.")
+    for i in range(n):
+        for j in range(i + 1, n):
+            if not cs.is_equal(M[i, j], M[j, i], 20) and _differs(M[i, j], M[j, i]):
+                raise ValueError(
+                    f"M is not symmetric: M[{i},{j}] = {M[i, j]} but M[{j},{i}] = {M[j, i]}."
+                )
+    allowed = {s.name() for s in cs.symvar(q)}
+    for symbol in symbols:
+        allowed |= {s.name() for s in cs.symvar(symbol)}
+    used = {s.name() for s in cs.symvar(cs.vertcat(cs.vec(M), V))}
+    stray = sorted(used - allowed)
+    if stray:
+        raise ValueError(
+            f"M or V contains symbol(s) {stray} that are neither coordinates q nor declared "
+            "params; declare them in params={name: (symbol, default)}."
+        )
+    return n
+
+
+def _differs(a, b):
+    """True unless a - b simplifies to zero (structural check failed, try harder)."""
+    difference = cs.simplify(a - b)
+    return not (difference.is_constant() and float(cs.DM(difference)) == 0.0)
+
+
+def _check_periodic(periodic, n):
+    if periodic is None:
+        return (False,) * n
+    periodic = tuple(bool(v) for v in np.broadcast_to(np.asarray(periodic, dtype=bool), (n,)))
+    return periodic
+
+
+def _check_numeric_symmetry(system):
+    """M symmetric at random configurations (catches what the symbolic test missed)."""
+    rng = np.random.default_rng(0)
+    params = system.param_vector()
+    for _ in range(4):
+        q = rng.uniform(-2.0, 2.0, system.n)
+        M = np.array(system.M(q, params))
+        if np.all(np.isfinite(M)):
+            scale = max(1.0, np.max(np.abs(M)))
+            if np.max(np.abs(M - M.T)) > 1e-10 * scale:
+                raise ValueError(f"M is not symmetric, e.g. at q = {q.round(3)}:\n{M}")
+
+
+def _build_functions(q, M, V, theta):
+    n = q.numel()
+    p = cs.SX.sym("p", n)
+    v = cs.SX.sym("v", n)
+    velocity = cs.solve(M, p)  # qdot = M(q)^-1 p
+    # dH/dq = -1/2 v^T dM/dq v + dV/dq with v = M^-1 p (from d(M^-1) = -M^-1 dM M^-1)
+    kinetic_in_velocity = 0.5 * cs.dot(v, cs.mtimes(M, v))
+    grad_kinetic = cs.substitute(cs.gradient(kinetic_in_velocity, q), v, velocity)
+    grad_V = cs.gradient(V, q)
+    x = cs.vertcat(q, p)
+    xdot = cs.vertcat(velocity, grad_kinetic - grad_V)
+    kinetic = 0.5 * cs.dot(p, velocity)
+    H = kinetic + V
+    return {
+        "M": cs.Function("M", [q, theta], [M], ["q", "params"], ["M"]),
+        "V": cs.Function("V", [q, theta], [V], ["q", "params"], ["V"]),
+        "H": cs.Function("H", [q, p, theta], [H], ["q", "p", "params"], ["H"]),
+        "kinetic_energy": cs.Function(
+            "kinetic_energy", [q, p, theta], [kinetic], ["q", "p", "params"], ["T"]
+        ),
+        "f": cs.Function("f", [x, theta], [xdot], ["x", "params"], ["xdot"]),
+        "V_gradient": cs.Function("V_gradient", [q, theta], [grad_V], ["q", "params"], ["dV"]),
+        "V_hessian": cs.Function(
+            "V_hessian", [q, theta], [cs.hessian(V, q)[0]], ["q", "params"], ["ddV"]
+        ),
+        "f_jacobian": cs.Function(
+            "f_jacobian", [x, theta], [cs.jacobian(xdot, x)], ["x", "params"], ["df_dx"]
+        ),
+        "M_jacobian": cs.Function(
+            "M_jacobian", [q, theta], [cs.jacobian(cs.vec(M), q)], ["q", "params"], ["dM_dq"]
+        ),
+    }
