@@ -2,17 +2,25 @@
 
 from . import library
 from .analysis import Report, analyze
+from .collocation import Mesh
 from .errors import LsmOcpError, ModelError, SolveError
+from .mode import Mode, solve_mode
 from .system import MechanicalSystem
+from .verify import Verification, verify_orbit
 
 __version__ = "0.1.0"
 
 __all__ = [
     "LsmOcpError",
     "MechanicalSystem",
+    "Mesh",
+    "Mode",
     "ModelError",
     "Report",
     "SolveError",
+    "Verification",
     "analyze",
     "library",
+    "solve_mode",
+    "verify_orbit",
 ]

@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 
 from . import library
 from .analysis import analyze
+from .collocation import Mesh
 from .errors import LsmOcpError
+from .mode import DEFAULT_MESH, solve_mode
 
 SYSTEM_HELP = "a built-in name (see `lsm-ocp systems`) or path/to/file.py:function"
 
@@ -28,6 +31,37 @@ def _cmd_check(args):
     return 0
 
 
+def _mesh(args):
+    return Mesh(
+        intervals=args.intervals or DEFAULT_MESH.intervals,
+        degree=args.degree or DEFAULT_MESH.degree,
+        scheme=args.scheme or DEFAULT_MESH.scheme,
+    )
+
+
+def _cmd_mode(args):
+    system = library.load(args.system)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        mode = solve_mode(system, args.mode, args.energy, args.rosenberg, _mesh(args))
+    if args.json:
+        data = mode.to_dict()
+        data.pop("segments"), data.pop("unknowns")
+        data["warnings"] = [str(w.message) for w in caught]
+        print(json.dumps(data, indent=2))
+    else:
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr)
+        print(mode.summary())
+    return 0 if mode.verified and not mode.problems else 1
+
+
+def _add_mesh_options(parser):
+    parser.add_argument("--intervals", type=int, help="collocation intervals per half period")
+    parser.add_argument("--degree", type=int, help="collocation polynomial degree")
+    parser.add_argument("--scheme", choices=["legendre", "radau"], help="collocation points")
+
+
 def _parser():
     parser = argparse.ArgumentParser(
         prog="lsm-ocp",
@@ -42,6 +76,15 @@ def _parser():
     check.add_argument("system", help=SYSTEM_HELP)
     check.add_argument("--json", action="store_true", help="print JSON instead of a table")
     check.set_defaults(run=_cmd_check)
+
+    mode = commands.add_parser("mode", help="one brake trajectory, verified independently")
+    mode.add_argument("system", help=SYSTEM_HELP)
+    mode.add_argument("--mode", type=int, default=1, help="linear mode number (1 = lowest)")
+    mode.add_argument("--energy", type=float, default=1.0, help="J above the equilibrium")
+    mode.add_argument("--rosenberg", action="store_true", help="quarter-period symmetric problem")
+    _add_mesh_options(mode)
+    mode.add_argument("--json", action="store_true", help="print JSON instead of a summary")
+    mode.set_defaults(run=_cmd_mode)
     return parser
 
 

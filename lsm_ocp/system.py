@@ -60,7 +60,9 @@ class MechanicalSystem:
     f(x, params) -> xdot with x = (q, p) stacked, shape (2n,);
     V_gradient(q, params) -> (n,); V_hessian(q, params) -> (n, n);
     f_jacobian(x, params) -> (2n, 2n); M_jacobian(q, params) -> d vec(M) / dq, (n*n, n);
-    kinetic_energy(q, p, params) -> scalar.
+    kinetic_energy(q, p, params) -> scalar;
+    implicit_dynamics(x, xdot, params) -> (2n,), zero exactly on solutions: the equations
+    of motion multiplied through by M(q), free of M^-1 (what the collocation uses).
 
     Raises
     ------
@@ -318,6 +320,13 @@ def _build_functions(q, M, V, theta):
     xdot = cs.vertcat(velocity, grad_kinetic - grad_V)
     kinetic = 0.5 * cs.dot(p, velocity)
     H = kinetic + V
+    # implicit form, free of M^-1: 0 = (M(q) qdot - p, pdot - d/dq (1/2 qdot^T M(q) qdot) + dV/dq)
+    xdot_symbol = cs.SX.sym("xdot", 2 * n)
+    qdot, pdot = xdot_symbol[:n], xdot_symbol[n:]
+    implicit = cs.vertcat(
+        cs.mtimes(M, qdot) - p,
+        pdot - cs.substitute(cs.gradient(kinetic_in_velocity, q), v, qdot) + grad_V,
+    )
     return {
         "M": cs.Function("M", [q, theta], [M], ["q", "params"], ["M"]),
         "V": cs.Function("V", [q, theta], [V], ["q", "params"], ["V"]),
@@ -326,6 +335,13 @@ def _build_functions(q, M, V, theta):
             "kinetic_energy", [q, p, theta], [kinetic], ["q", "p", "params"], ["T"]
         ),
         "f": cs.Function("f", [x, theta], [xdot], ["x", "params"], ["xdot"]),
+        "implicit_dynamics": cs.Function(
+            "implicit_dynamics",
+            [x, xdot_symbol, theta],
+            [implicit],
+            ["x", "xdot", "params"],
+            ["residual"],
+        ),
         "V_gradient": cs.Function("V_gradient", [q, theta], [grad_V], ["q", "params"], ["dV"]),
         "V_hessian": cs.Function(
             "V_hessian", [q, theta], [cs.hessian(V, q)[0]], ["q", "params"], ["ddV"]

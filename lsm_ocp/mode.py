@@ -1,0 +1,812 @@
+"""One brake trajectory (a nonlinear normal mode) as a collocation NLP solved by IPOPT.
+
+A brake trajectory starts at rest at a brake point q0 and is at rest again at q1 half a
+period later. Three transcriptions, each built once per (system, mesh) and reused for
+every energy and parameter value (both are NLP parameters):
+
+* ``half``: (q0, 0) -> (q1, 0) in the free time T/2, with V(q0) - V(qbar) = E;
+* ``quarter`` (Rosenberg modes): (q0, 0) -> q(T/4) = qbar in the free time T/4, with the
+  same energy condition; q1 = 2 qbar - q0 follows by symmetry. The quarter period uses
+  half as many intervals as the mesh gives for a half period;
+* ``through_equilibrium``: brake point -> qbar in t1, qbar -> brake point in t2, the
+  energy free in a box around the requested one, minimising |q(t1) - qbar|^2 (zero for
+  an isolated mode through the equilibrium on a non-symmetric system).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import casadi as cs
+import numpy as np
+import scipy.optimize
+import scipy.sparse
+import scipy.sparse.linalg
+
+from .analysis import analyze
+from .collocation import Collocation, Mesh, grid_tau, interpolate
+from .errors import SolveError
+from .io import read_document, write_document
+from .verify import CLOSURE_TOL, Verification, verify_orbit
+
+__all__ = [
+    "KINDS",
+    "Mode",
+    "ModeProblem",
+    "SolverStats",
+    "mode_problem",
+    "refine_mesh",
+    "solve_mode",
+]
+
+KINDS = ("half", "quarter", "through_equilibrium")
+FEASIBILITY_TOL = 1e-9  # largest constraint violation of an accepted solve
+DEFAULT_MESH = Mesh()
+_IPOPT_OPTIONS = {
+    "ipopt.print_level": 0,
+    "print_time": False,
+    "ipopt.sb": "yes",
+    "ipopt.tol": 1e-12,
+    "ipopt.constr_viol_tol": 1e-11,
+    "ipopt.acceptable_tol": 1e-9,
+    "ipopt.acceptable_constr_viol_tol": 1e-10,
+    "ipopt.acceptable_iter": 5,
+    "ipopt.max_iter": 100,
+}
+
+
+@dataclass
+class SolverStats:
+    """How a solve went: `status` as IPOPT returned it, `iterations`, `wall_time` (s),
+    `constraint_violation` (largest |g|), `method`."""
+
+    status: str
+    iterations: int
+    wall_time: float
+    constraint_violation: float
+    method: str = "ipopt"
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.constraint_violation <= FEASIBILITY_TOL)
+
+    def to_dict(self) -> dict:
+        return {**self.__dict__, "feasible": self.feasible}
+
+    @classmethod
+    def from_dict(cls, data) -> SolverStats:
+        return cls(**{k: v for k, v in data.items() if k != "feasible"})
+
+
+# -- the NLP -----------------------------------------------------------------------------
+
+
+class ModeProblem:
+    """The brake-trajectory NLP of one system, mesh and kind (see module docstring).
+
+    NLP parameters P = (E, V(qbar), qbar (n), system params). The unknowns w hold the
+    collocation grid(s) X of shape (2n, size) column by column, then the duration(s),
+    and for ``through_equilibrium`` the energy.
+    """
+
+    def __init__(self, system, mesh: Mesh, kind: str, solver_options=None):
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}.")
+        started = time.perf_counter()
+        self.kind, self.mesh, self.n = kind, mesh, system.n
+        phase_mesh = mesh if kind == "half" else mesh.with_intervals(math.ceil(mesh.intervals / 2))
+        self.phase_mesh = phase_mesh
+        self.collocation = Collocation(system.implicit_dynamics, phase_mesh)
+        self.phases = 2 if kind == "through_equilibrium" else 1
+        n, nx, size = system.n, 2 * system.n, self.collocation.size
+        self.grid_size = nx * size
+        P = cs.MX.sym("P", 2 + n + system.n_params)
+        energy, Vbar, qbar, theta = P[0], P[1], P[2 : 2 + n], P[2 + n :]
+        grids = [cs.MX.sym(f"X{i}", nx, size) for i in range(self.phases)]
+        durations = [cs.MX.sym(f"duration{i}") for i in range(self.phases)]
+        unknowns = [cs.vec(X) for X in grids] + durations
+        constraints = []
+        for X, duration in zip(grids, durations, strict=True):
+            constraints += list(self.collocation.constraints(X, duration, theta))
+        start, end = grids[0][:, 0], grids[-1][:, -1]
+        objective = 0
+        if kind == "through_equilibrium":
+            energy = cs.MX.sym("E")
+            unknowns.append(energy)
+            constraints.append(grids[1][:, 0] - grids[0][:, -1])
+            miss = grids[0][:n, -1] - qbar
+            objective = cs.sumsqr(miss) / cs.fmax(cs.sumsqr(start[:n] - qbar), 1e-12)
+        constraints.append(start[n:])  # p(0) = 0
+        constraints.append(end[:n] - qbar if kind == "quarter" else end[n:])
+        constraints.append(system.V(start[:n], theta) - Vbar - energy)
+        w, g = cs.vertcat(*unknowns), cs.vertcat(*constraints)
+        self.n_unknowns, self.n_constraints = w.numel(), g.numel()
+        options = {**_IPOPT_OPTIONS, **(solver_options or {})}
+        self.solver = cs.nlpsol(
+            f"brake_{kind}", "ipopt", {"x": w, "p": P, "g": g, "f": objective}, options
+        )
+        self.residual = cs.Function("residual", [w, P], [g])
+        self._V, self._V_gradient = system.V, system.V_gradient
+        if kind != "through_equilibrium":
+            self._pattern = self._square_pattern()
+        self.build_time = time.perf_counter() - started
+
+    # -- packing ----------------------------------------------------------------------
+
+    def pack(self, grids, durations, energy=None) -> np.ndarray:
+        """Unknown vector from grids (each (2n, size)), durations and (two-phase) energy."""
+        parts = [np.asarray(X, dtype=float).ravel(order="F") for X in grids]
+        parts.append(np.asarray(durations, dtype=float).ravel())
+        if self.kind == "through_equilibrium":
+            parts.append([float(energy)])
+        return np.concatenate(parts)
+
+    def unpack(self, w):
+        """(grids, durations, energy or None) from an unknown vector."""
+        w = np.asarray(w, dtype=float).ravel()
+        shape = (2 * self.n, self.collocation.size)
+        grids = [
+            w[i * self.grid_size : (i + 1) * self.grid_size].reshape(shape, order="F")
+            for i in range(self.phases)
+        ]
+        offset = self.phases * self.grid_size
+        durations = w[offset : offset + self.phases].copy()
+        energy = float(w[-1]) if self.kind == "through_equilibrium" else None
+        return grids, durations, energy
+
+    def duration_index(self) -> slice:
+        start = self.phases * self.grid_size
+        return slice(start, start + self.phases)
+
+    # -- solving ----------------------------------------------------------------------
+
+    def solve(self, w0, P, duration_bounds, energy_bounds=None):
+        """Solve from w0 with the durations boxed; returns (w, SolverStats)."""
+        lbx = np.full(self.n_unknowns, -np.inf)
+        ubx = np.full(self.n_unknowns, np.inf)
+        box = self.duration_index()
+        lbx[box], ubx[box] = duration_bounds[0], duration_bounds[1]
+        if self.kind == "through_equilibrium":
+            lbx[-1], ubx[-1] = energy_bounds
+        started = time.perf_counter()
+        try:
+            result = self.solver(x0=w0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+            stats = self.solver.stats()
+            w = np.array(result["x"]).ravel()
+            status, iterations = stats.get("return_status", "unknown"), stats.get("iter_count", 0)
+        except RuntimeError as exc:  # evaluation errors inside IPOPT
+            w, status, iterations = np.asarray(w0, dtype=float), f"error: {exc}", 0
+        violation = self.violation(w, P)
+        return w, SolverStats(status, int(iterations), time.perf_counter() - started, violation)
+
+    # -- the square system at fixed energy: residual, sparse Jacobian, Newton -----------
+
+    def _square_pattern(self):
+        """CSC layout of the Jacobian of (collocation, p(0), end, energy) w.r.t. w."""
+        n, nx, size = self.n, 2 * self.n, self.collocation.size
+        rows, cols = self.collocation.pattern
+        first = nx * (size - 1)  # rows before the boundary conditions
+        end_offset = nx * (size - 1) + (n if self.kind == "half" else 0)
+        rows = np.concatenate(
+            [rows, first + np.arange(n), first + n + np.arange(n), np.full(n, first + 2 * n)]
+        )
+        cols = np.concatenate([cols, n + np.arange(n), end_offset + np.arange(n), np.arange(n)])
+        order = np.lexsort((rows, cols))
+        indptr = np.searchsorted(cols[order], np.arange(self.n_unknowns + 1))
+        return order, rows[order], indptr
+
+    def evaluate(self, w, P):
+        """(g, dg/dw as scipy CSC) of the fixed-energy problem at w (kinds half, quarter)."""
+        n = self.n
+        (X,), durations, _ = self.unpack(w)
+        theta, qbar = P[2 + n :], P[2 : 2 + n]
+        residual, values = self.collocation.evaluate(X, durations[0], theta)
+        q0, end = X[:n, 0], X[:, -1]
+        end_residual = end[:n] - qbar if self.kind == "quarter" else end[n:]
+        energy_residual = float(self._V(q0, theta)) - P[1] - P[0]
+        gradient = np.array(self._V_gradient(q0, theta)).ravel()
+        g = np.r_[residual, X[n:, 0], end_residual, energy_residual]
+        values = np.concatenate([values, np.ones(2 * n), gradient])
+        order, indices, indptr = self._pattern
+        J = scipy.sparse.csc_matrix(
+            (values[order], indices, indptr), shape=(self.n_unknowns, self.n_unknowns)
+        )
+        return g, J
+
+    def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10):
+        """Newton's method on the square fixed-energy system; returns (w, SolverStats).
+
+        Stops when max |g| <= tol; fails (status says why) on a singular Jacobian, a
+        duration leaving its box, or a residual that stops decreasing.
+        """
+        started = time.perf_counter()
+        w = np.asarray(w0, dtype=float).copy()
+        box = self.duration_index()
+        status, previous = "max_iter", np.inf
+        for iteration in range(max_iter + 1):
+            g, J = self.evaluate(w, P)
+            error = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else np.inf
+            if error <= tol:
+                status = "converged"
+                break
+            if iteration == max_iter or not np.isfinite(error) or error > 0.5 * previous:
+                status = "diverged" if error > 0.5 * previous else status
+                break
+            try:
+                step = scipy.sparse.linalg.splu(J).solve(-g)
+            except RuntimeError:
+                status = "singular Jacobian"
+                break
+            previous = error
+            w += step
+            duration = w[box][0]
+            if not duration_bounds[0] < duration < duration_bounds[1]:
+                status = "duration left its box"
+                break
+        return w, SolverStats(
+            status, iteration, time.perf_counter() - started, self.violation(w, P), "newton"
+        )
+
+    def correct(self, w0, P, duration_bounds, method="newton"):
+        """Newton on the square system, IPOPT where Newton fails or `method="ipopt"`."""
+        if method == "newton" and self.kind != "through_equilibrium":
+            w, stats = self.newton(w0, P, duration_bounds)
+            if stats.feasible:
+                return w, stats
+        return self.solve(w0, P, duration_bounds)
+
+    def jacobian_sign(self, w, P) -> tuple[int, float]:
+        """(sign, log |det|) of the fixed-energy Jacobian: a sign change along a family marks
+        a branch point (a Floquet multiplier through +1) or a fold."""
+        _, J = self.evaluate(w, P)
+        lu = scipy.sparse.linalg.splu(J)
+        diagonal = lu.U.diagonal()
+        sign = np.prod(np.sign(diagonal)) * _parity(lu.perm_r) * _parity(lu.perm_c)
+        return int(sign), float(np.sum(np.log(np.abs(diagonal))))
+
+    def violation(self, w, P) -> float:
+        g = np.array(self.residual(w, P)).ravel()
+        return float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("inf")
+
+    # -- guesses ----------------------------------------------------------------------
+
+    def seed(self, state, period, qbar, energy):
+        """Unknowns sampled from a periodic brake motion `state(t) -> (q, p)` of `period`."""
+        tau = self.collocation.tau
+        if self.kind == "through_equilibrium":
+            t_star = _closest_approach(state, period, qbar)
+            pieces = [(0.0, t_star), (t_star, period / 2)]
+        else:
+            span = period / 2 if self.kind == "half" else period / 4
+            pieces = [(0.0, span)]
+        grids, durations = [], []
+        for begin, end in pieces:
+            q, p = state(begin + (end - begin) * tau)
+            grids.append(np.vstack([q.T, p.T]))
+            durations.append(end - begin)
+        return self.pack(grids, durations, energy)
+
+    def nlp_params(self, energy, Vbar, qbar, params) -> np.ndarray:
+        return np.r_[float(energy), float(Vbar), np.asarray(qbar, dtype=float), params]
+
+
+def _parity(permutation) -> int:
+    """+1 for an even permutation, -1 for an odd one."""
+    permutation = np.asarray(permutation)
+    seen = np.zeros(permutation.size, dtype=bool)
+    sign = 1
+    for start in range(permutation.size):
+        if not seen[start]:
+            length, index = 0, start
+            while not seen[index]:
+                seen[index] = True
+                index = permutation[index]
+                length += 1
+            if length % 2 == 0:
+                sign = -sign
+    return sign
+
+
+def mode_problem(system, mesh: Mesh | None = None, kind: str = "half", solver_options=None):
+    """The `ModeProblem` of this system, mesh and kind, built on first use and cached."""
+    mesh = mesh or DEFAULT_MESH
+    key = ("mode_problem", kind, mesh, json.dumps(solver_options or {}, sort_keys=True))
+    if key not in system.cache:
+        system.cache[key] = ModeProblem(system, mesh, kind, solver_options)
+    return system.cache[key]
+
+
+def _closest_approach(state, period, qbar, samples=400):
+    t = np.linspace(0.0, period / 2, samples)
+    q, _ = state(t)
+    distance = np.linalg.norm(q - qbar, axis=1)
+    index = int(np.clip(np.argmin(distance), 1, samples - 2))
+    return float(t[index])
+
+
+# -- the result --------------------------------------------------------------------------
+
+
+@dataclass
+class Mode:
+    """A brake trajectory of `mode` at `energy` (J above the equilibrium).
+
+    q0, q1 : (n,) brake points at t = 0 and t = T/2; period T (s);
+    t (K,), q (K, n), p (K, n): the half period [0, T/2] on the collocation grid;
+    `sample(times)` evaluates the collocation polynomial anywhere (periodic extension);
+    `solver`: SolverStats; `verification`: the independent check (`verify.Verification`);
+    `problems`: guards that tripped (another mode, a spurious period, ...), empty if none.
+    """
+
+    system: str
+    mode: int
+    energy: float
+    q0: np.ndarray
+    q1: np.ndarray
+    period: float
+    equilibrium: np.ndarray
+    params: np.ndarray
+    kind: str
+    mesh: Mesh
+    segments: list  # [(duration, grid (2n, size))] covering [0, T/2] or [0, T/4] (quarter)
+    solver: SolverStats
+    verification: Verification
+    problems: list = field(default_factory=list)
+    rosenberg_found: bool | None = None
+    unknowns: np.ndarray | None = None  # the NLP solution, for warm starts
+
+    @property
+    def n(self) -> int:
+        return self.q0.size
+
+    @property
+    def verified(self) -> bool:
+        """Independent closure <= 1e-8 and two rest points per period."""
+        return self.verification.passed
+
+    @property
+    def half_period(self) -> float:
+        return self.period / 2
+
+    @property
+    def frequency(self) -> float:
+        """Angular frequency 2 pi / T (rad/s)."""
+        return 2 * np.pi / self.period
+
+    @property
+    def t(self) -> np.ndarray:
+        return self._grid()[0]
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._grid()[1]
+
+    @property
+    def p(self) -> np.ndarray:
+        return self._grid()[2]
+
+    def _phase_mesh(self):
+        if self.kind == "half":
+            return self.mesh
+        return self.mesh.with_intervals(math.ceil(self.mesh.intervals / 2))
+
+    def _grid(self):
+        n, tau = self.n, grid_tau(self._phase_mesh())
+        times, states, offset = [], [], 0.0
+        for duration, X in self.segments:
+            times.append(offset + duration * tau)
+            states.append(X)
+            offset += duration
+        t, X = np.concatenate(times), np.hstack(states)
+        if self.kind == "quarter":
+            t = np.r_[t, self.period / 2 - t[-2::-1]]
+            mirrored = np.vstack([2 * self.equilibrium[:, None] - X[:n, -2::-1], X[n:, -2::-1]])
+            X = np.hstack([X, mirrored])
+        return t, X[:n].T.copy(), X[n:].T.copy()
+
+    def sample(self, times):
+        """(q, p) at any `times` (s), each of shape (len(times), n); periodic in T."""
+        times = np.atleast_1d(np.asarray(times, dtype=float)) % self.period
+        half = self.period / 2
+        forward = times <= half
+        s = np.where(forward, times, self.period - times)  # x(T - s) = (q(s), -p(s))
+        q, p = self._half_period_state(s)
+        p[~forward] *= -1
+        return q, p
+
+    def _half_period_state(self, s):
+        n = self.n
+        if self.kind == "quarter":
+            quarter = self.period / 4
+            mirrored = s > quarter
+            r = np.where(mirrored, self.period / 2 - s, s)
+            duration, X = self.segments[0]
+            x = interpolate(self._phase_mesh(), X, r / duration)
+            q, p = x[:, :n], x[:, n:]
+            q[mirrored] = 2 * self.equilibrium - q[mirrored]
+            return q, p
+        out = np.zeros((s.size, 2 * n))
+        offset = 0.0
+        for index, (duration, X) in enumerate(self.segments):
+            last = index == len(self.segments) - 1
+            inside = (s >= offset) & ((s <= offset + duration) | last)
+            out[inside] = interpolate(self._phase_mesh(), X, (s[inside] - offset) / duration)
+            offset += duration
+        return out[:, :n], out[:, n:]
+
+    def to_dict(self) -> dict:
+        """JSON-ready data, enough to rebuild the Mode with `Mode.from_dict`."""
+        return {
+            "system": self.system,
+            "mode": self.mode,
+            "energy": self.energy,
+            "q0": self.q0.tolist(),
+            "q1": self.q1.tolist(),
+            "period": self.period,
+            "equilibrium": self.equilibrium.tolist(),
+            "params": np.asarray(self.params).tolist(),
+            "kind": self.kind,
+            "mesh": self.mesh.to_dict(),
+            "segments": [{"duration": d, "grid": X.tolist()} for d, X in self.segments],
+            "solver": self.solver.to_dict(),
+            "verification": self.verification.to_dict(),
+            "verified": self.verified,
+            "problems": list(self.problems),
+            "rosenberg_found": self.rosenberg_found,
+            "unknowns": None if self.unknowns is None else self.unknowns.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data) -> Mode:
+        return cls(
+            system=data["system"],
+            mode=int(data["mode"]),
+            energy=float(data["energy"]),
+            q0=np.array(data["q0"]),
+            q1=np.array(data["q1"]),
+            period=float(data["period"]),
+            equilibrium=np.array(data["equilibrium"]),
+            params=np.array(data["params"]),
+            kind=data["kind"],
+            mesh=Mesh(**data["mesh"]),
+            segments=[(float(s["duration"]), np.array(s["grid"])) for s in data["segments"]],
+            solver=SolverStats.from_dict(data["solver"]),
+            verification=Verification.from_dict(data["verification"]),
+            problems=list(data.get("problems", [])),
+            rosenberg_found=data.get("rosenberg_found"),
+            unknowns=None if data.get("unknowns") is None else np.array(data["unknowns"]),
+        )
+
+    def save(self, path) -> None:
+        """Write the mode as one JSON file (atomically)."""
+        write_document(path, "mode", self.to_dict())
+
+    @classmethod
+    def load(cls, path) -> Mode:
+        return cls.from_dict(read_document(path, "mode"))
+
+    def summary(self) -> str:
+        v = self.verification
+        lines = [
+            f"{self.system} mode {self.mode} at E = {self.energy:.8g} J ({self.kind} problem)",
+            f"  q0 = {_fmt(self.q0)}",
+            f"  q1 = {_fmt(self.q1)}",
+            f"  period T = {self.period:.12g} s",
+            f"  solver: {self.solver.status}, {self.solver.iterations} iterations, "
+            f"{self.solver.wall_time * 1e3:.1f} ms, constraint violation "
+            f"{self.solver.constraint_violation:.1e}",
+            f"  verification (DOP853, rtol = atol = {v.rtol:g}): closure {v.closure_error:.2e}, "
+            f"energy drift {v.energy_drift:.1e}, rest points {v.rest_points}, "
+            f"potential gap {v.potential_gap:.3e} J",
+            f"  symmetry |q1 - (2 qbar - q0)| = {v.symmetry_error:.2e}, "
+            f"|q(T/4) - qbar| = {v.equilibrium_error:.2e}",
+            f"  verified: {'yes' if self.verified else 'NO'}",
+        ]
+        if self.rosenberg_found is not None:
+            lines.append(f"  mode through the equilibrium found: {self.rosenberg_found}")
+        lines += [f"  problem: {text}" for text in self.problems]
+        return "\n".join(lines)
+
+
+# -- solve_mode --------------------------------------------------------------------------
+
+
+def solve_mode(
+    system,
+    mode: int = 1,
+    energy: float | None = None,
+    rosenberg: bool = False,
+    mesh: Mesh | None = None,
+    guess: Mode | None = None,
+    solver_options: dict | None = None,
+) -> Mode:
+    """The brake trajectory of linear mode `mode` (1 = lowest) at `energy` J above qbar.
+
+    Parameters
+    ----------
+    system : MechanicalSystem (its current parameter values are used)
+    mode : int, 1..n
+    energy : float > 0, J above the equilibrium energy
+    rosenberg : solve the quarter-period problem q(T/4) = qbar (Rosenberg modes). On a
+        system where Rosenberg manifolds are not predicted this warns and looks for an
+        isolated mode through qbar with the energy free near `energy`; the result's
+        `rosenberg_found` says whether one was found.
+    mesh : Mesh; by default `Mesh()` (16 Legendre intervals of degree 6 per half period),
+        doubled up to 256 intervals while the independent closure exceeds 1e-8 (a mesh
+        given here is used as it is)
+    guess : a Mode to start from (e.g. at a neighbouring energy); default the linear mode
+        with amplitude from the energy and T/2 = pi / w
+    solver_options : IPOPT/CasADi options merged over the defaults
+
+    Guards against known traps (each reported in `Mode.problems`, or raised):
+    * *zero or negative duration*: T/2 = 0 with any q0 on the energy level satisfies all
+      constraints, T/2 < 0 gives the mirrored orbit; the duration is boxed in
+      [0.5, 1.9] x the predicted one and a solution on the box edge is rejected;
+    * *orbit traversed several times*: the box stays below 2x the prediction, and an
+      interior near-zero of |p| on the collocation grid is reported;
+    * *another mode or branch*: the brake point's modal content is compared with the
+      guess (dominant linear mode, cosine similarity);
+    * *sliding to the equilibrium*: the energy equation keeps q0 off qbar; the two-phase
+      problem boxes the energy in [0.5, 1.5] E;
+    * *failed solve*: a constraint violation above 1e-9 raises `SolveError`; IPOPT's
+      status is reported, not trusted.
+
+    Returns a `Mode` whose `verification` is an independent DOP853 integration.
+    """
+    energy = _check_request(system, mode, energy)
+    report = analyze(system)
+    _warn_if_resonant(report, mode)
+    adaptive, mesh = mesh is None, mesh or DEFAULT_MESH
+    if rosenberg and not report.rosenberg_predicted:
+        warnings.warn(
+            f"{system.name}: Rosenberg manifolds are not predicted ({report.rosenberg_reason}); "
+            f"looking for an isolated mode through the equilibrium near E = {energy:g} J.",
+            stacklevel=2,
+        )
+        base = solve_mode(
+            system, mode, energy, False, None if adaptive else mesh, guess, solver_options
+        )
+        return _solve_through_equilibrium(system, report, base, base.mesh, solver_options)
+    kind = "quarter" if rosenberg else "half"
+    problem = mode_problem(system, mesh, kind, solver_options)
+    state, period = _seed_motion(system, report, mode, energy, guess)
+    w0 = problem.seed(state, period, report.equilibrium, energy)
+    bounds = _duration_box(w0[problem.duration_index()][0])
+    result = _finish(system, report, problem, mode, energy, w0, bounds, guess)
+    return refine_mesh(system, report, result, solver_options) if adaptive else result
+
+
+MAX_INTERVALS = 256
+
+
+def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals=MAX_INTERVALS):
+    """Re-solve `result` on meshes with twice the intervals while its independent closure
+    exceeds CLOSURE_TOL, stopping at `max_intervals` or when refining no longer helps."""
+    while (
+        result.verification.closure_error > CLOSURE_TOL
+        and 2 * result.mesh.intervals <= max_intervals
+        and result.kind != "through_equilibrium"
+    ):
+        problem = mode_problem(
+            system,
+            result.mesh.with_intervals(2 * result.mesh.intervals),
+            result.kind,
+            solver_options,
+        )
+        w0 = problem.seed(result.sample, result.period, report.equilibrium, result.energy)
+        P = problem.nlp_params(
+            result.energy, report.equilibrium_energy, report.equilibrium, system.param_vector()
+        )
+        w, stats = problem.correct(w0, P, _duration_box(w0[problem.duration_index()][0], 0.9, 1.1))
+        if not stats.feasible:
+            break
+        finer = build_mode(system, report, problem, result.mode, w, P, stats)
+        finer.problems = list(result.problems)
+        improved = finer.verification.closure_error < 0.5 * result.verification.closure_error
+        result = finer
+        if not improved:
+            break
+    return result
+
+
+def _finish(system, report, problem, mode, energy, w0, bounds, guess=None, energy_bounds=None):
+    """Solve, build the Mode, run the guards and the verification."""
+    params = system.param_vector()
+    P = problem.nlp_params(energy, report.equilibrium_energy, report.equilibrium, params)
+    w, stats = problem.solve(w0, P, bounds, energy_bounds)
+    if not stats.feasible:
+        raise SolveError(
+            f"{system.name} mode {mode}: no brake trajectory found at E = {energy:g} J "
+            f"(IPOPT: {stats.status}, {stats.iterations} iterations, constraint violation "
+            f"{stats.constraint_violation:.1e}). The energy may be beyond what this family "
+            "reaches (a separatrix or a fold), or the guess too far: try a smaller energy, a "
+            "guess from a neighbouring energy, or trace_family to see how far the family goes."
+        )
+    result = build_mode(system, report, problem, mode, w, P, stats)
+    result.problems += _guard_problems(report, problem, result, w, bounds, guess)
+    return result
+
+
+def build_mode(system, report, problem, mode, w, P, stats, verify=True) -> Mode:
+    """The `Mode` value of an NLP solution `w` (with its independent verification)."""
+    grids, durations, free_energy = problem.unpack(w)
+    n = system.n
+    energy = float(P[0]) if free_energy is None else free_energy
+    qbar = report.equilibrium
+    q0 = grids[0][:n, 0]
+    if problem.kind == "quarter":
+        period, q1 = 4 * durations[0], 2 * qbar - q0
+    else:
+        period, q1 = 2 * float(np.sum(durations)), grids[-1][:n, -1]
+    params = np.asarray(P[2 + n :])
+    verification = verify_orbit(system, q0, period, qbar, params) if verify else None
+    return Mode(
+        system=system.name,
+        mode=mode,
+        energy=energy,
+        q0=q0.copy(),
+        q1=np.asarray(q1).copy(),
+        period=period,
+        equilibrium=qbar.copy(),
+        params=params.copy(),
+        kind=problem.kind,
+        mesh=problem.mesh,
+        segments=[(float(d), X) for d, X in zip(durations, grids, strict=True)],
+        solver=stats,
+        verification=verification,
+        unknowns=np.asarray(w).copy(),
+    )
+
+
+def _check_request(system, mode, energy):
+    if int(mode) != mode or not 1 <= mode <= system.n:
+        raise ValueError(
+            f"mode must be an integer from 1 to {system.n} for {system.name}, got {mode!r}."
+        )
+    if energy is None or not np.isfinite(energy) or energy <= 0:
+        raise ValueError(
+            f"energy must be a positive number of joules above the equilibrium, got {energy!r}."
+        )
+    return float(energy)
+
+
+def _warn_if_resonant(report, mode):
+    if not report.non_resonant[mode - 1]:
+        ratios = report.frequency_ratios[mode - 1]
+        warnings.warn(
+            f"{report.system}: mode {mode} is resonant (frequency ratios {np.round(ratios, 4)}, "
+            f"margin {report.resonance_margins[mode - 1]:.2e}); the Lyapunov subcenter theorem "
+            "does not guarantee a unique family, and the solve may land on another family.",
+            stacklevel=3,
+        )
+
+
+def linear_motion(system, report, mode, energy):
+    """(state(t) -> (q, p), period) of the linear mode, its amplitude set by the energy.
+
+    The amplitude a solves V(qbar + a v) - V(qbar) = E along the mode shape v where that
+    has a root below 3 times the linear estimate sqrt(2 E) / w, else the linear estimate.
+    """
+    qbar, params = report.equilibrium, system.param_vector()
+    shape, omega = report.mode_shapes[:, mode - 1], report.omega[mode - 1]
+    Vbar = report.equilibrium_energy
+    linear = math.sqrt(2 * energy) / omega
+
+    def rise(a):
+        return float(system.V(qbar + a * shape, params)) - Vbar - energy
+
+    amplitude = linear
+    if rise(3 * linear) > 0:
+        amplitude = scipy.optimize.brentq(rise, 0.0, 3 * linear, xtol=1e-14)
+    M = np.array(system.M(qbar, params))
+
+    def state(t):
+        t = np.asarray(t, dtype=float)[:, None]
+        q = qbar + amplitude * np.cos(omega * t) * shape
+        p = -amplitude * omega * np.sin(omega * t) * (M @ shape)
+        return q, p
+
+    return state, 2 * np.pi / omega
+
+
+def _seed_motion(system, report, mode, energy, guess):
+    if guess is None:
+        return linear_motion(system, report, mode, energy)
+    if not isinstance(guess, Mode):
+        raise ValueError(f"guess must be a Mode, got {type(guess).__name__}.")
+    return guess.sample, guess.period
+
+
+def _duration_box(predicted, low=0.5, high=1.9):
+    return (low * predicted, high * predicted)
+
+
+def modal_coordinates(report, q):
+    """Coefficients of q - qbar in the M(qbar)-normalised mode shapes, (n,)."""
+    return np.linalg.solve(report.mode_shapes, np.asarray(q) - report.equilibrium)
+
+
+def interior_rests(mode: Mode, tol=1e-6) -> int:
+    """Near-zeros of the kinetic energy strictly inside (0, T/2) on the collocation grid."""
+    t, _q, p = mode.t, mode.q, mode.p
+    speed = np.sum(p**2, axis=1)
+    scale = np.max(speed)
+    inner = speed[1:-1]
+    minima = (inner <= speed[:-2]) & (inner <= speed[2:]) & (inner < tol * scale)
+    edge = max(2, len(t) // 50)
+    minima[: edge - 1] = False
+    minima[-(edge - 1) :] = False
+    return int(np.sum(minima))
+
+
+def _guard_problems(report, problem, result, w, bounds, guess):
+    problems = []
+    durations = w[problem.duration_index()]
+    if np.any(np.isclose(durations, bounds[0], rtol=1e-6)) or np.any(
+        np.isclose(durations, bounds[1], rtol=1e-6)
+    ):
+        problems.append(
+            f"the duration reached its box [{bounds[0]:.4g}, {bounds[1]:.4g}] s: a spurious "
+            "solution (zero or multiple traversal); try a guess closer to the expected period"
+        )
+    extra = interior_rests(result)
+    if extra:
+        problems.append(
+            f"|p| nearly vanishes {extra} time(s) inside the half period: the orbit found "
+            f"is traversed {extra + 1} times or is not a brake trajectory of this family"
+        )
+    found = modal_coordinates(report, result.q0)
+    if guess is None:
+        dominant = int(np.argmax(np.abs(found))) + 1
+        if dominant != result.mode:
+            problems.append(
+                f"the brake point is dominated by linear mode {dominant}, not {result.mode}: "
+                "the solve may have landed on another family; trace the family from low energy"
+            )
+    else:
+        expected = modal_coordinates(report, guess.q0)
+        similarity = abs(found @ expected) / (np.linalg.norm(found) * np.linalg.norm(expected))
+        if similarity < 0.9:
+            problems.append(
+                f"the brake point's modal content differs from the guess (cosine {similarity:.3f})"
+                ": possibly another branch"
+            )
+    return problems
+
+
+def _solve_through_equilibrium(system, report, base, mesh, solver_options):
+    """Isolated mode through qbar near `base.energy` (two-phase problem, energy free)."""
+    problem = mode_problem(system, mesh, "through_equilibrium", solver_options)
+    w0 = problem.seed(base.sample, base.period, report.equilibrium, base.energy)
+    _grids, durations, _ = problem.unpack(w0)
+    total = float(np.sum(durations))
+    bounds = (0.02 * total, 0.98 * total)
+    energy_bounds = (0.5 * base.energy, 1.5 * base.energy)
+    try:
+        result = _finish(
+            system, report, problem, base.mode, base.energy, w0, bounds, base, energy_bounds
+        )
+    except SolveError:
+        base.rosenberg_found = False
+        base.problems.append("no mode through the equilibrium found near this energy")
+        return base
+    miss = float(np.linalg.norm(result.segments[0][1][: system.n, -1] - report.equilibrium))
+    on_edge = np.isclose(result.energy, energy_bounds, rtol=1e-6).any()
+    result.rosenberg_found = bool(miss <= 1e-8 and not on_edge and result.verified)
+    if not result.rosenberg_found:
+        base.rosenberg_found = False
+        base.problems.append(
+            f"no mode through the equilibrium found near this energy (closest approach "
+            f"{miss:.2e}{', energy at the edge of its box' if on_edge else ''}); for n > 2 such "
+            "modes are generically absent"
+        )
+        return base
+    return result
+
+
+def _fmt(values):
+    return "(" + ", ".join(f"{v:.10g}" for v in np.ravel(values)) + ")"
