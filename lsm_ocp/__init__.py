@@ -3,6 +3,7 @@
 from . import library
 from .analysis import Report, analyze
 from .collocation import Mesh
+from .continuation import Family, load_family, trace_family
 from .errors import LsmOcpError, ModelError, SolveError
 from .mode import Mode, solve_mode
 from .system import MechanicalSystem
@@ -11,6 +12,7 @@ from .verify import Verification, verify_orbit
 __version__ = "0.1.0"
 
 __all__ = [
+    "Family",
     "LsmOcpError",
     "MechanicalSystem",
     "Mesh",
@@ -21,6 +23,8 @@ __all__ = [
     "Verification",
     "analyze",
     "library",
+    "load_family",
     "solve_mode",
+    "trace_family",
     "verify_orbit",
 ]

@@ -6,12 +6,15 @@ import argparse
 import json
 import sys
 import warnings
+from pathlib import Path
 
 from . import library
 from .analysis import analyze
 from .collocation import Mesh
+from .continuation import load_family, trace_family
 from .errors import LsmOcpError
 from .mode import DEFAULT_MESH, solve_mode
+from .verify import verify_orbit
 
 SYSTEM_HELP = "a built-in name (see `lsm-ocp systems`) or path/to/file.py:function"
 
@@ -46,7 +49,7 @@ def _cmd_mode(args):
         mode = solve_mode(system, args.mode, args.energy, args.rosenberg, _mesh(args))
     if args.json:
         data = mode.to_dict()
-        data.pop("segments"), data.pop("unknowns")
+        data.pop("unknowns")
         data["warnings"] = [str(w.message) for w in caught]
         print(json.dumps(data, indent=2))
     else:
@@ -54,6 +57,97 @@ def _cmd_mode(args):
             print(f"warning: {w.message}", file=sys.stderr)
         print(mode.summary())
     return 0 if mode.verified and not mode.problems else 1
+
+
+def _family_json(family) -> dict:
+    return {
+        "system": family.system,
+        "mode": family.mode,
+        "rosenberg": family.rosenberg,
+        "modes": len(family),
+        "energies": family.energies.tolist(),
+        "periods": family.periods.tolist(),
+        "brake_points": family.brake_points.tolist(),
+        "closures": family.closures.tolist(),
+        "potential_gaps": family.potential_gaps.tolist(),
+        "all_verified": family.all_verified,
+        "folds": family.folds,
+        "branch_points": family.branch_points,
+        "equilibrium_crossings": family.equilibrium_crossings,
+        "stop_reason": family.stop_reason,
+        "timings": family.timings,
+    }
+
+
+def _cmd_family(args):
+    from .plot import family_figure
+
+    system = library.load(args.system)
+    out = Path(args.out)
+    resume = out if args.resume and out.exists() else None
+    mesh = _mesh(args) if (args.intervals or args.degree or args.scheme) else None
+    family = trace_family(
+        system,
+        args.mode,
+        args.energy_max,
+        rosenberg=args.rosenberg,
+        mesh=mesh,
+        max_step=args.max_step,
+        checkpoint=out,
+        resume=resume,
+        progress=not args.json,
+    )
+    family.save(out)
+    if args.plot:
+        family_figure(family, args.plot)
+    if args.json:
+        print(json.dumps(_family_json(family), indent=2))
+    else:
+        print(family.summary())
+        print(f"  saved {out}" + (f", figure {args.plot}" if args.plot else ""))
+    interrupted = family.stop_reason.startswith("interrupted")
+    return 130 if interrupted else (0 if family.all_verified and len(family) else 1)
+
+
+def _cmd_verify(args):
+    family = load_family(args.file)
+    system = family.system_object(library.load(args.system) if args.system else None)
+    print(
+        f"{family.system['name']} family {family.mode}: re-verifying {len(family)} modes "
+        f"with {args.method} (rtol = atol = {args.tol:g})"
+    )
+    print(
+        f"{'E (J)':>12} {'T (s)':>12} {'closure':>9} {'drift':>9} {'rests':>5} {'gap (J)':>10}  ok"
+    )
+    failures = 0
+    for mode in family.modes:
+        check = verify_orbit(
+            system,
+            mode.q0,
+            mode.period,
+            mode.equilibrium,
+            mode.params,
+            args.tol,
+            args.tol,
+            args.method,
+        )
+        failures += not check.passed
+        print(
+            f"{mode.energy:>12.6g} {mode.period:>12.8g} {check.closure_error:>9.1e} "
+            f"{check.energy_drift:>9.1e} {check.rest_points:>5d} {check.potential_gap:>10.2e}"
+            f"  {'yes' if check.passed else 'NO'}"
+        )
+    print(f"{len(family) - failures} of {len(family)} modes verified")
+    return 0 if failures == 0 else 1
+
+
+def _cmd_plot(args):
+    from .plot import family_figure
+
+    families = [load_family(path) for path in args.files]
+    family_figure(families, args.out, coordinates=(args.i - 1, args.j - 1))
+    print(f"wrote {args.out}")
+    return 0
 
 
 def _add_mesh_options(parser):
@@ -85,6 +179,33 @@ def _parser():
     _add_mesh_options(mode)
     mode.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     mode.set_defaults(run=_cmd_mode)
+
+    family = commands.add_parser("family", help="trace a family (Eigenmanifold) in energy")
+    family.add_argument("system", help=SYSTEM_HELP)
+    family.add_argument("--mode", type=int, default=1, help="linear mode number (1 = lowest)")
+    family.add_argument("--energy-max", type=float, default=10.0, help="J above the equilibrium")
+    family.add_argument("--rosenberg", action="store_true", help="quarter-period symmetric problem")
+    family.add_argument("--max-step", type=float, help="largest energy step in J")
+    family.add_argument("--out", required=True, help="family file (JSON), also the checkpoint")
+    family.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    family.add_argument("--plot", help="also write a figure (PNG or PDF)")
+    _add_mesh_options(family)
+    family.add_argument("--json", action="store_true", help="print JSON instead of a summary")
+    family.set_defaults(run=_cmd_family)
+
+    verify = commands.add_parser("verify", help="re-verify every mode of a family file")
+    verify.add_argument("file")
+    verify.add_argument("--system", help="the model, for a family of a system of your own")
+    verify.add_argument("--method", choices=["dop853", "cvodes"], default="dop853")
+    verify.add_argument("--tol", type=float, default=1e-12, help="integrator rtol = atol")
+    verify.set_defaults(run=_cmd_verify)
+
+    plot = commands.add_parser("plot", help="generator and backbone figure of family files")
+    plot.add_argument("files", nargs="+")
+    plot.add_argument("--out", required=True, help="PNG or PDF")
+    plot.add_argument("--i", type=int, default=1, help="coordinate on the horizontal axis")
+    plot.add_argument("--j", type=int, default=2, help="coordinate on the vertical axis")
+    plot.set_defaults(run=_cmd_plot)
     return parser
 
 

@@ -59,6 +59,23 @@ _IPOPT_OPTIONS = {
 }
 
 
+def phase_mesh(mesh: Mesh, kind: str) -> Mesh:
+    """The mesh of each phase: the half period uses `mesh`, quarter and two-phase half of it."""
+    return mesh if kind == "half" else mesh.with_intervals(math.ceil(mesh.intervals / 2))
+
+
+def unpack_unknowns(w, n: int, mesh: Mesh, kind: str):
+    """(grids, durations, energy or None) from an NLP unknown vector of this layout."""
+    w = np.asarray(w, dtype=float).ravel()
+    phases = 2 if kind == "through_equilibrium" else 1
+    size = grid_tau(phase_mesh(mesh, kind)).size
+    shape, length = (2 * n, size), 2 * n * size
+    grids = [w[i * length : (i + 1) * length].reshape(shape, order="F") for i in range(phases)]
+    durations = w[phases * length : phases * length + phases].copy()
+    energy = float(w[-1]) if kind == "through_equilibrium" else None
+    return grids, durations, energy
+
+
 @dataclass
 class SolverStats:
     """How a solve went: `status` as IPOPT returned it, `iterations`, `wall_time` (s),
@@ -98,9 +115,7 @@ class ModeProblem:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}.")
         started = time.perf_counter()
         self.kind, self.mesh, self.n = kind, mesh, system.n
-        phase_mesh = mesh if kind == "half" else mesh.with_intervals(math.ceil(mesh.intervals / 2))
-        self.phase_mesh = phase_mesh
-        self.collocation = Collocation(system.implicit_dynamics, phase_mesh)
+        self.collocation = Collocation(system.implicit_dynamics, phase_mesh(mesh, kind))
         self.phases = 2 if kind == "through_equilibrium" else 1
         n, nx, size = system.n, 2 * system.n, self.collocation.size
         self.grid_size = nx * size
@@ -147,16 +162,7 @@ class ModeProblem:
 
     def unpack(self, w):
         """(grids, durations, energy or None) from an unknown vector."""
-        w = np.asarray(w, dtype=float).ravel()
-        shape = (2 * self.n, self.collocation.size)
-        grids = [
-            w[i * self.grid_size : (i + 1) * self.grid_size].reshape(shape, order="F")
-            for i in range(self.phases)
-        ]
-        offset = self.phases * self.grid_size
-        durations = w[offset : offset + self.phases].copy()
-        energy = float(w[-1]) if self.kind == "through_equilibrium" else None
-        return grids, durations, energy
+        return unpack_unknowns(w, self.n, self.mesh, self.kind)
 
     def duration_index(self) -> slice:
         start = self.phases * self.grid_size
@@ -217,18 +223,35 @@ class ModeProblem:
         )
         return g, J
 
-    def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10):
+    def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None):
         """Newton's method on the square fixed-energy system; returns (w, SolverStats).
 
+        With `arclength` = (tangent, anchor), both of size n_unknowns + 1 over (w, E), the
+        energy P[0] becomes an unknown too and the row tangent . ((w, E) - anchor) = 0
+        closes the system (pseudo-arclength, for passing folds in E), and the result is
+        (w, E, stats).
         Stops when max |g| <= tol; fails (status says why) on a singular Jacobian, a
         duration leaving its box, or a residual that stops decreasing.
         """
         started = time.perf_counter()
-        w = np.asarray(w0, dtype=float).copy()
+        z = np.asarray(w0, dtype=float).copy()
+        P = np.asarray(P, dtype=float).copy()
+        if arclength is not None:
+            tangent, anchor = arclength
+            z = np.r_[z, P[0]]
         box = self.duration_index()
-        status, previous = "max_iter", np.inf
+        status, previous, error = "max_iter", np.inf, np.inf
         for iteration in range(max_iter + 1):
-            g, J = self.evaluate(w, P)
+            if arclength is not None:
+                P[0] = z[-1]
+            g, J = self.evaluate(z[: self.n_unknowns], P)
+            if arclength is not None:
+                g = np.r_[g, tangent @ (z - anchor)]
+                energy_column = scipy.sparse.csc_matrix(
+                    ([-1.0], ([self.n_unknowns - 1], [0])), shape=(self.n_unknowns, 1)
+                )
+                J = scipy.sparse.bmat([[J, energy_column], [tangent[None, :-1], tangent[-1]]])
+                J = J.tocsc()
             error = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else np.inf
             if error <= tol:
                 status = "converged"
@@ -242,14 +265,15 @@ class ModeProblem:
                 status = "singular Jacobian"
                 break
             previous = error
-            w += step
-            duration = w[box][0]
-            if not duration_bounds[0] < duration < duration_bounds[1]:
+            z += step
+            if not duration_bounds[0] < z[box][0] < duration_bounds[1]:
                 status = "duration left its box"
+                error = np.inf
                 break
-        return w, SolverStats(
-            status, iteration, time.perf_counter() - started, self.violation(w, P), "newton"
-        )
+        stats = SolverStats(status, iteration, time.perf_counter() - started, error, "newton")
+        if arclength is not None:
+            return z[:-1], float(z[-1]), stats
+        return z, stats
 
     def correct(self, w0, P, duration_bounds, method="newton"):
         """Newton on the square system, IPOPT where Newton fails or `method="ipopt"`."""
@@ -352,12 +376,11 @@ class Mode:
     params: np.ndarray
     kind: str
     mesh: Mesh
-    segments: list  # [(duration, grid (2n, size))] covering [0, T/2] or [0, T/4] (quarter)
+    unknowns: np.ndarray  # the NLP solution: collocation grid(s) and duration(s)
     solver: SolverStats
     verification: Verification
     problems: list = field(default_factory=list)
     rosenberg_found: bool | None = None
-    unknowns: np.ndarray | None = None  # the NLP solution, for warm starts
 
     @property
     def n(self) -> int:
@@ -390,9 +413,13 @@ class Mode:
         return self._grid()[2]
 
     def _phase_mesh(self):
-        if self.kind == "half":
-            return self.mesh
-        return self.mesh.with_intervals(math.ceil(self.mesh.intervals / 2))
+        return phase_mesh(self.mesh, self.kind)
+
+    @property
+    def segments(self) -> list:
+        """[(duration, grid (2n, size))] covering [0, T/2], or [0, T/4] for quarter."""
+        grids, durations, _ = unpack_unknowns(self.unknowns, self.n, self.mesh, self.kind)
+        return [(float(d), X) for d, X in zip(durations, grids, strict=True)]
 
     def _grid(self):
         n, tau = self.n, grid_tau(self._phase_mesh())
@@ -451,13 +478,12 @@ class Mode:
             "params": np.asarray(self.params).tolist(),
             "kind": self.kind,
             "mesh": self.mesh.to_dict(),
-            "segments": [{"duration": d, "grid": X.tolist()} for d, X in self.segments],
             "solver": self.solver.to_dict(),
             "verification": self.verification.to_dict(),
             "verified": self.verified,
             "problems": list(self.problems),
             "rosenberg_found": self.rosenberg_found,
-            "unknowns": None if self.unknowns is None else self.unknowns.tolist(),
+            "unknowns": self.unknowns.tolist(),
         }
 
     @classmethod
@@ -473,12 +499,11 @@ class Mode:
             params=np.array(data["params"]),
             kind=data["kind"],
             mesh=Mesh(**data["mesh"]),
-            segments=[(float(s["duration"]), np.array(s["grid"])) for s in data["segments"]],
+            unknowns=np.array(data["unknowns"]),
             solver=SolverStats.from_dict(data["solver"]),
             verification=Verification.from_dict(data["verification"]),
             problems=list(data.get("problems", [])),
             rosenberg_found=data.get("rosenberg_found"),
-            unknowns=None if data.get("unknowns") is None else np.array(data["unknowns"]),
         )
 
     def save(self, path) -> None:
@@ -499,7 +524,7 @@ class Mode:
             f"  solver: {self.solver.status}, {self.solver.iterations} iterations, "
             f"{self.solver.wall_time * 1e3:.1f} ms, constraint violation "
             f"{self.solver.constraint_violation:.1e}",
-            f"  verification (DOP853, rtol = atol = {v.rtol:g}): closure {v.closure_error:.2e}, "
+            f"  verification ({v.method}, rtol = {v.rtol:g}): closure {v.closure_error:.2e}, "
             f"energy drift {v.energy_drift:.1e}, rest points {v.rest_points}, "
             f"potential gap {v.potential_gap:.3e} J",
             f"  symmetry |q1 - (2 qbar - q0)| = {v.symmetry_error:.2e}, "
@@ -555,7 +580,7 @@ def solve_mode(
     * *failed solve*: a constraint violation above 1e-9 raises `SolveError`; IPOPT's
       status is reported, not trusted.
 
-    Returns a `Mode` whose `verification` is an independent DOP853 integration.
+    Returns a `Mode` whose `verification` is an independent integration (`verify_orbit`).
     """
     energy = _check_request(system, mode, energy)
     report = analyze(system)
@@ -643,7 +668,7 @@ def build_mode(system, report, problem, mode, w, P, stats, verify=True) -> Mode:
     else:
         period, q1 = 2 * float(np.sum(durations)), grids[-1][:n, -1]
     params = np.asarray(P[2 + n :])
-    verification = verify_orbit(system, q0, period, qbar, params) if verify else None
+    verification = verify_orbit(system, q0, period, qbar, params, method="auto") if verify else None
     return Mode(
         system=system.name,
         mode=mode,
@@ -655,10 +680,9 @@ def build_mode(system, report, problem, mode, w, P, stats, verify=True) -> Mode:
         params=params.copy(),
         kind=problem.kind,
         mesh=problem.mesh,
-        segments=[(float(d), X) for d, X in zip(durations, grids, strict=True)],
+        unknowns=np.asarray(w, dtype=float).copy(),
         solver=stats,
         verification=verification,
-        unknowns=np.asarray(w).copy(),
     )
 
 

@@ -1,24 +1,39 @@
 """Checks of a brake trajectory that are independent of the collocation.
 
-The found initial condition (q0, p = 0) is integrated over one period with scipy's
-DOP853 (an explicit Runge-Kutta method of order 8 with its own step control,
-rtol = atol = 1e-12 by default), using only the system's vector field. Nothing of the
-collocation solution but q0 and the period enters.
+The found initial condition (q0, p = 0) is integrated over one period with a method
+unrelated to the collocation, using only the explicit vector field xdot = f(x):
+CasADi's CVODES (variable-order Adams, compiled right-hand side; the default, a few ms
+per mode) or scipy's DOP853 (explicit Runge-Kutta of order 8). Both at
+rtol = atol = 1e-12 by default. Nothing of the collocation solution but q0 and the
+period enters. Rest points and the potential gap are found on 1024 samples per period
+and refined by cubic Hermite interpolation between samples (states and slopes known).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import casadi as cs
 import numpy as np
 import scipy.integrate
-import scipy.optimize
 
-__all__ = ["CLOSURE_TOL", "Verification", "verify_orbit"]
+__all__ = [
+    "CLOSURE_TOL",
+    "ESCALATION",
+    "METHODS",
+    "Verification",
+    "floquet_multipliers",
+    "verify_orbit",
+]
 
 CLOSURE_TOL = 1e-8  # a mode counts as verified with closure_error at most this
 REST_TOL = 1e-8  # kinetic energy / energy below which the system is at rest
-_SAMPLES = 2048
+METHODS = ("cvodes", "dop853", "auto")
+# "auto": the fast integrator first, then tighter ones while the closure exceeds CLOSURE_TOL
+# (on unstable orbits the integration error grows by the largest Floquet multiplier).
+ESCALATION = (("cvodes", 1e-12), ("dop853", 1e-12), ("dop853", 1e-13), ("dop853", 3e-14))
+_SAMPLES = 1024  # per period, a multiple of 4 so that T/4 and T/2 are samples
+_ZOOM_POINTS, _ZOOMS = 33, 4
 
 
 @dataclass
@@ -31,7 +46,7 @@ class Verification:
     potential_gap : min_t V(q(t)) - V(qbar) in J (0 for an orbit through qbar)
     symmetry_error : |q(T/2) - (2 qbar - q0)| (0 for a Rosenberg mode)
     equilibrium_error : |q(T/4) - qbar| (0 for a Rosenberg mode)
-    steps : integrator steps; rtol, atol : its tolerances
+    method, rtol, atol : the integrator and its tolerances
     """
 
     closure_error: float
@@ -40,7 +55,7 @@ class Verification:
     potential_gap: float
     symmetry_error: float
     equilibrium_error: float
-    steps: int
+    method: str
     rtol: float
     atol: float
 
@@ -55,6 +70,141 @@ class Verification:
     @classmethod
     def from_dict(cls, data) -> Verification:
         return cls(**{k: v for k, v in data.items() if k != "passed"})
+
+
+def verify_orbit(
+    system,
+    q0,
+    period: float,
+    qbar,
+    params=None,
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+    method: str = "cvodes",
+) -> Verification:
+    """Integrate (q0, 0) over `period` (s) and measure closure, energy and rest points.
+
+    q0, qbar : (n,) brake point and equilibrium; params : stacked parameters (the
+    system's defaults if omitted); method : "cvodes", "dop853", or "auto" (the ladder
+    `ESCALATION` of methods and tolerances, `rtol`/`atol` ignored, stopping at the first
+    that closes within CLOSURE_TOL).
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}.")
+    if method == "auto":
+        for rung, tol in ESCALATION:
+            result = verify_orbit(system, q0, period, qbar, params, tol, tol, rung)
+            if result.closure_error <= CLOSURE_TOL:
+                break
+        return result
+    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
+    n = system.n
+    q0, qbar = np.asarray(q0, dtype=float), np.asarray(qbar, dtype=float)
+    x0 = np.r_[q0, np.zeros(n)]
+    states = _integrate(system, x0, period, params, rtol, atol, method)  # (2n, S + 1)
+    if states is None or not np.all(np.isfinite(states)):
+        nan = float("nan")
+        return Verification(nan, nan, 0, nan, nan, nan, method, rtol, atol)
+    functions = _sample_functions(system)
+    samples = states[:, :_SAMPLES]
+    kinetic, V = _energies(functions, samples, params, n)
+    H = kinetic + V
+    Vbar = float(system.V(qbar, params))
+    energy = max(abs(H[0] - Vbar), 1e-300)
+    orbit = _Orbit(states, period, functions, params, n)
+    candidates = [i for i in _local_minima(kinetic) if kinetic[i] <= 1e-2 * np.max(kinetic)]
+    kinetic_minima, _ = orbit.refined_minima(candidates, 0)
+    _, (potential_minimum,) = orbit.refined_minima([int(np.argmin(V))], 1)
+    rests = int(np.sum(np.asarray(kinetic_minima) <= REST_TOL * energy))
+    gap = potential_minimum - Vbar
+    return Verification(
+        closure_error=float(np.linalg.norm(states[:, -1] - x0)),
+        energy_drift=float(np.max(np.abs(H - H[0])) / energy),
+        rest_points=int(rests),
+        potential_gap=float(gap),
+        symmetry_error=float(np.linalg.norm(states[:n, _SAMPLES // 2] - (2 * qbar - q0))),
+        equilibrium_error=float(np.linalg.norm(states[:n, _SAMPLES // 4] - qbar)),
+        method=method,
+        rtol=rtol,
+        atol=atol,
+    )
+
+
+def floquet_multipliers(system, q0, period: float, params=None, tol: float = 1e-11) -> np.ndarray:
+    """Eigenvalues of the monodromy matrix d x(T) / d x(0) at (q0, 0), sorted by modulus.
+
+    Two are 1 (time shift and energy); the others come in pairs (lambda, 1 / lambda) and
+    measure stability: a modulus above 1 amplifies any error by that factor per period.
+    """
+    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
+    key = ("verify.monodromy", tol)
+    if key not in system.cache:
+        _, theta = system.symbols
+        x = cs.SX.sym("x", 2 * system.n)
+        T = cs.SX.sym("T")
+        flow = cs.integrator(
+            "monodromy",
+            "cvodes",
+            {"x": x, "p": cs.vertcat(T, theta), "ode": T * system.f(x, theta)},
+            0.0,
+            1.0,
+            {"abstol": tol, "reltol": tol, "max_num_steps": 200000},
+        )
+        x0, p = cs.MX.sym("x0", 2 * system.n), cs.MX.sym("p", 1 + system.n_params)
+        xf = flow(x0=x0, p=p)["xf"]
+        system.cache[key] = cs.Function("monodromy", [x0, p], [cs.jacobian(xf, x0)])
+    x0 = np.r_[np.asarray(q0, dtype=float), np.zeros(system.n)]
+    monodromy = np.array(system.cache[key](x0, np.r_[period, params]))
+    multipliers = np.linalg.eigvals(monodromy)
+    return multipliers[np.argsort(np.abs(multipliers))]
+
+
+# -- integration ---------------------------------------------------------------------------
+
+
+def _integrate(system, x0, period, params, rtol, atol, method):
+    """States at the S + 1 sample times k T / S, shape (2n, S + 1), or None on failure."""
+    if method == "cvodes":
+        integrator = _cvodes(system, rtol, atol)
+        try:
+            result = integrator(x0=x0, p=np.r_[period, params])
+        except RuntimeError:
+            return None
+        return np.hstack([x0[:, None], np.array(result["xf"])])
+    field = _BufferedField(system.f, params)
+    solution = scipy.integrate.solve_ivp(
+        field, (0.0, period), x0, method="DOP853", rtol=rtol, atol=atol, dense_output=True
+    )
+    if solution.status != 0:
+        return None
+    states = solution.sol(np.linspace(0.0, period, _SAMPLES + 1))
+    states[:, -1] = solution.y[:, -1]
+    return states
+
+
+def _cvodes(system, rtol, atol):
+    """CVODES (Adams) over one period in scaled time s = t / T, output at every sample."""
+    key = ("verify.cvodes", rtol, atol)
+    if key not in system.cache:
+        _, theta = system.symbols
+        x = cs.SX.sym("x", 2 * system.n)
+        period = cs.SX.sym("T")
+        ode = period * system.f(x, theta)
+        system.cache[key] = cs.integrator(
+            "verify",
+            "cvodes",
+            {"x": x, "p": cs.vertcat(period, theta), "ode": ode},
+            0.0,
+            np.linspace(0.0, 1.0, _SAMPLES + 1)[1:],
+            {
+                "abstol": atol,
+                "reltol": rtol,
+                "linear_multistep_method": "adams",
+                "nonlinear_solver_iteration": "functional",
+                "max_num_steps": 200000,
+            },
+        )
+    return system.cache[key]
 
 
 class _BufferedField:
@@ -75,118 +225,90 @@ class _BufferedField:
         return self._out.copy()
 
 
-def _field(system, params):
-    """One buffered vector field per system and thread of use; params are rewritten."""
-    key = "verify.field"
-    field = system.cache.get(key)
-    if field is None:
-        field = system.cache[key] = _BufferedField(system.f, params)
-    field._params[:] = params
-    return field
+# -- sampling and refinement ---------------------------------------------------------------
 
 
-def verify_orbit(
-    system,
-    q0,
-    period: float,
-    qbar,
-    params=None,
-    rtol: float = 1e-12,
-    atol: float = 1e-12,
-) -> Verification:
-    """Integrate (q0, 0) over `period` (s) and measure closure, energy and rest points.
+def _sample_functions(system):
+    """CasADi functions for many points: (vec M, V) and the vector field f."""
+    key = "verify.samples"
+    if key not in system.cache:
+        q, theta = system.symbols
+        point = cs.Function(
+            "inertia_potential", [q, theta], [cs.vec(system.M(q, theta)), system.V(q, theta)]
+        )
+        system.cache[key] = {"inertia_potential": point, "f": system.f, "maps": {}}
+    return system.cache[key]
 
-    q0, qbar : (n,) brake point and equilibrium; params : stacked parameters
-    (the system's defaults if omitted).
-    """
-    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
-    n = system.n
-    q0, qbar = np.asarray(q0, dtype=float), np.asarray(qbar, dtype=float)
-    x0 = np.r_[q0, np.zeros(n)]
-    solution = scipy.integrate.solve_ivp(
-        _field(system, params),
-        (0.0, period),
-        x0,
-        method="DOP853",
-        rtol=rtol,
-        atol=atol,
-        dense_output=True,
+
+def _mapped(functions, name, count):
+    maps = functions["maps"]
+    if (name, count) not in maps:
+        maps[name, count] = functions[name].map(count)
+    return maps[name, count]
+
+
+def _energies(functions, states, params, n):
+    """Kinetic and potential energy at the columns of `states` (2n, K): two (K,) arrays."""
+    count = states.shape[1]
+    M, V = _mapped(functions, "inertia_potential", count)(
+        states[:n], np.tile(params[:, None], count)
     )
-    if solution.status != 0:
-        return _failed(rtol, atol, solution.t.size)
-    closure = float(np.linalg.norm(solution.y[:, -1] - x0))
-    times = np.linspace(0.0, period, _SAMPLES, endpoint=False)
-    states = solution.sol(times)  # (2n, samples)
-    Vbar = float(system.V(qbar, params))
-    H0 = float(system.H(q0, np.zeros(n), params))
-    energy = H0 - Vbar
-    H_map = system.H.map(_SAMPLES)
-    V_map = system.V.map(_SAMPLES)
-    tiled = np.tile(params[:, None], _SAMPLES)
-    H = np.array(H_map(states[:n], states[n:], tiled)).ravel()
-    V = np.array(V_map(states[:n], tiled)).ravel()
-    kinetic = H - V
-
-    def kinetic_at(t):
-        x = solution.sol(t)
-        return float(system.kinetic_energy(x[:n], x[n:], params))
-
-    def gap_at(t):
-        return float(system.V(solution.sol(t)[:n], params)) - Vbar
-
-    rests = _count_rests(times, kinetic, kinetic_at, REST_TOL * max(abs(energy), 1e-300))
-    gap = _refined_minimum(times, V - Vbar, gap_at)
-    return Verification(
-        closure_error=closure,
-        energy_drift=float(np.max(np.abs(H - H0)) / max(abs(energy), 1e-300)),
-        rest_points=rests,
-        potential_gap=gap,
-        symmetry_error=float(np.linalg.norm(solution.sol(period / 2)[:n] - (2 * qbar - q0))),
-        equilibrium_error=float(np.linalg.norm(solution.sol(period / 4)[:n] - qbar)),
-        steps=int(solution.t.size - 1),
-        rtol=rtol,
-        atol=atol,
-    )
+    M = np.asarray(M).T.reshape(count, n, n)
+    p = states[n:].T
+    velocity = np.linalg.solve(M, p[:, :, None])[:, :, 0]
+    return 0.5 * np.sum(p * velocity, axis=1), np.asarray(V).ravel()
 
 
-def _failed(rtol, atol, steps):
-    nan = float("nan")
-    return Verification(nan, nan, 0, nan, nan, nan, int(steps), rtol, atol)
+class _Orbit:
+    """Samples of one period, refined by cubic Hermite interpolation between samples."""
+
+    def __init__(self, states, period, functions, params, n):
+        self.states = states  # (2n, S + 1)
+        self.step = period / _SAMPLES
+        self.functions, self.params, self.n = functions, params, n
+
+    def refined_minima(self, indices, row):
+        """Minima of the kinetic energy (row 0) or V (row 1) within one sample of each
+        index, all candidates refined together; returns (kinetic, V) lists there."""
+        if not indices:
+            return [], []
+        indices = np.asarray(indices)
+        columns = np.unique(np.mod(indices[:, None] + np.arange(-1, 3)[None, :], _SAMPLES + 1))
+        f = _mapped(self.functions, "f", columns.size)
+        slopes = np.zeros_like(self.states)
+        slopes[:, columns] = np.asarray(
+            f(self.states[:, columns], np.tile(self.params[:, None], columns.size))
+        )
+        centres = indices.astype(float)
+        width, offsets = 1.0, np.linspace(-1.0, 1.0, _ZOOM_POINTS)
+        best = np.full((2, centres.size), np.inf)
+        for _ in range(_ZOOMS):
+            times = (centres[:, None] + width * offsets[None, :]).ravel()
+            values = np.array(
+                _energies(self.functions, self._at(times, slopes), self.params, self.n)
+            )
+            values = values.reshape(2, centres.size, -1)
+            k = np.argmin(values[row], axis=1)
+            chosen = values[:, np.arange(centres.size), k]
+            better = chosen[row] < best[row]
+            best[:, better] = chosen[:, better]
+            centres = times.reshape(centres.size, -1)[np.arange(centres.size), k]
+            width *= 4.0 / (_ZOOM_POINTS - 1)
+        return best[0].tolist(), best[1].tolist()
+
+    def _at(self, times, slopes):
+        """States at times in units of samples (periodic), (2n, len(times))."""
+        times = np.mod(times, _SAMPLES)
+        left = np.minimum(times.astype(int), _SAMPLES - 1)
+        s = times - left
+        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+        a, b = self.states[:, left], self.states[:, left + 1]
+        da, db = slopes[:, left] * self.step, slopes[:, left + 1] * self.step
+        return h00 * a + h10 * da + h01 * b + h11 * db
 
 
 def _local_minima(values):
     """Indices of local minima of a periodic sequence."""
     before, after = np.roll(values, 1), np.roll(values, -1)
     return np.flatnonzero((values <= before) & (values <= after))
-
-
-def _refine(times, index, function):
-    """Minimise `function` between the samples around `index` (periodic in the samples)."""
-    step = times[1] - times[0]
-    t = times[index]
-    result = scipy.optimize.minimize_scalar(
-        function, bounds=(t - step, t + step), method="bounded", options={"xatol": 1e-12 * step}
-    )
-    return min(float(result.fun), float(function(t)))
-
-
-def _count_rests(times, kinetic, kinetic_at, tol):
-    """Zeros of the kinetic energy per period, each found as a refined local minimum."""
-    period = times[-1] + (times[1] - times[0])
-    count = 0
-    for index in _local_minima(kinetic):
-        if kinetic[index] > 1e3 * tol + 1e-2 * np.max(kinetic):
-            continue
-
-        def wrapped(t):
-            return kinetic_at(t % period)
-
-        if _refine(times, index, wrapped) <= tol:
-            count += 1
-    return count
-
-
-def _refined_minimum(times, values, function):
-    period = times[-1] + (times[1] - times[0])
-    index = int(np.argmin(values))
-    return _refine(times, index, lambda t: function(t % period))

@@ -1,0 +1,675 @@
+"""Tracing a family of brake trajectories (an Eigenmanifold) in energy.
+
+From the linear limit, each step predicts the next solution by a secant in (unknowns,
+E), corrects it with Newton on the square collocation system (IPOPT where Newton
+fails), checks that the step stayed on the branch, and verifies the mode
+independently. Steps grow on easy corrections and halve on failure. A fold in energy
+is passed by pseudo-arclength. Sign changes of the collocation Jacobian's determinant
+mark branch points; on systems without the Rosenberg symmetry, sign changes of the side
+on which qbar lies mark isolated modes through the equilibrium. With a checkpoint file
+the family is saved after every accepted step and a killed run resumes exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import library
+from .analysis import analyze
+from .collocation import Mesh
+from .errors import ModelError, SolveError
+from .io import append_records, package_version, read_records, write_records
+from .mode import (
+    DEFAULT_MESH,
+    MAX_INTERVALS,
+    Mode,
+    build_mode,
+    modal_coordinates,
+    mode_problem,
+    refine_mesh,
+    solve_mode,
+)
+from .verify import CLOSURE_TOL, floquet_multipliers
+
+__all__ = ["Family", "load_family", "trace_family"]
+
+_PERIOD_TOL = 0.05  # branch guard: |T/2 / predicted - 1|
+_SIMILARITY_TOL = 0.99  # branch guard: modal-content cosine with the predictor
+_SEPARATRIX_RATIO = 10.0  # period / linear period beyond which the family is near a separatrix
+_LOCATE_TOL = 1e-7  # J, bracket width when locating branch points and crossings
+
+
+@dataclass
+class Family:
+    """A traced family of brake trajectories of one linear mode (a value).
+
+    modes : ordered Modes (increasing arclength from the linear limit)
+    folds, branch_points, equilibrium_crossings : energies (J) where E turns, where a
+        nontrivial Floquet multiplier passes +1, where a mode passes through qbar
+    stop_reason : why the trace ended; timings : seconds spent per activity
+    """
+
+    system: dict
+    mode: int
+    rosenberg: bool
+    energy_max: float
+    max_step: float
+    equilibrium: np.ndarray
+    linear_period: float
+    modes: list = field(default_factory=list)
+    folds: list = field(default_factory=list)
+    branch_points: list = field(default_factory=list)
+    equilibrium_crossings: list = field(default_factory=list)
+    stop_reason: str = "not started"
+    timings: dict = field(default_factory=dict)
+    state: dict = field(default_factory=dict)  # continuation state for resume
+    package_version: str = field(default_factory=package_version)
+    _system_object: object = field(default=None, repr=False, compare=False)
+
+    # -- arrays -------------------------------------------------------------------------
+
+    @property
+    def energies(self) -> np.ndarray:
+        """(N,) energies above the equilibrium, J."""
+        return np.array([m.energy for m in self.modes])
+
+    @property
+    def periods(self) -> np.ndarray:
+        """(N,) periods T, s."""
+        return np.array([m.period for m in self.modes])
+
+    @property
+    def frequencies(self) -> np.ndarray:
+        """(N,) angular frequencies 2 pi / T, rad/s."""
+        return 2 * np.pi / self.periods
+
+    @property
+    def brake_points(self) -> np.ndarray:
+        """(N, 2, n): the generator's two branches, [:, 0] the q0 side and [:, 1] the q1 side."""
+        if not self.modes:
+            return np.zeros((0, 2, self.equilibrium.size))
+        return np.array([[m.q0, m.q1] for m in self.modes])
+
+    @property
+    def potential_gaps(self) -> np.ndarray:
+        """(N,) min over each orbit of V - V(qbar), J (independent integration)."""
+        return np.array([m.verification.potential_gap for m in self.modes])
+
+    @property
+    def closures(self) -> np.ndarray:
+        return np.array([m.verification.closure_error for m in self.modes])
+
+    @property
+    def all_verified(self) -> bool:
+        return all(m.verified for m in self.modes)
+
+    def __len__(self) -> int:
+        return len(self.modes)
+
+    # -- re-solving ---------------------------------------------------------------------
+
+    def system_object(self, system=None):
+        """The MechanicalSystem of this family (rebuilt from the library after `load`)."""
+        if system is not None:
+            return system
+        if self._system_object is None:
+            try:
+                built = library.get(self.system["name"])
+            except ValueError:
+                raise ValueError(
+                    f"{self.system['name']!r} is not a built-in system: pass system=..."
+                ) from None
+            params = {
+                k: np.asarray(v) if isinstance(v, list) else v
+                for k, v in self.system["params"].items()
+            }
+            self._system_object = built.with_params(**params)
+        return self._system_object
+
+    def mode_at(self, energy: float, system=None) -> Mode:
+        """Re-solve exactly at `energy` (J) between stored modes, seeded by interpolation."""
+        energies = self.energies
+        if not len(energies) or not energies.min() <= energy <= energies.max():
+            raise ValueError(
+                f"energy {energy} J is outside the traced range "
+                f"[{energies.min() if len(energies) else 'none'}, "
+                f"{energies.max() if len(energies) else 'none'}] J."
+            )
+        system = self.system_object(system)
+        report = analyze(system)
+        index = int(np.argmin(np.abs(energies - energy)))
+        nearest = self.modes[index]
+        problem = mode_problem(system, nearest.mesh, nearest.kind)
+        neighbour = self.modes[index + 1 if index + 1 < len(self) else index - 1]
+        w0 = _interpolated(problem, report, nearest, neighbour, energy)
+        P = problem.nlp_params(
+            energy, report.equilibrium_energy, report.equilibrium, system.param_vector()
+        )
+        predicted = w0[problem.duration_index()][0]
+        w, stats = problem.correct(w0, P, (0.8 * predicted, 1.25 * predicted))
+        if not stats.feasible:
+            raise SolveError(
+                f"re-solving mode {self.mode} at E = {energy} J failed ({stats.status})."
+            )
+        return build_mode(system, report, problem, self.mode, w, P, stats)
+
+    # -- files --------------------------------------------------------------------------
+
+    _HEADER = ("system", "mode", "rosenberg", "energy_max", "max_step", "linear_period")
+    _UPDATE = ("folds", "branch_points", "equilibrium_crossings", "stop_reason", "timings", "state")
+
+    def header(self) -> dict:
+        """The fields fixed when a trace starts (first line of the file)."""
+        return {
+            **{name: getattr(self, name) for name in self._HEADER},
+            "equilibrium": self.equilibrium.tolist(),
+            "package_version": self.package_version,
+        }
+
+    def update(self) -> dict:
+        """The fields that change as the trace goes on."""
+        return {name: getattr(self, name) for name in self._UPDATE}
+
+    def to_dict(self) -> dict:
+        """JSON-ready data: header, update fields and every mode."""
+        return {**self.header(), **self.update(), "modes": [m.to_dict() for m in self.modes]}
+
+    @classmethod
+    def from_records(cls, header, records) -> Family:
+        family = cls(
+            **{name: header[name] for name in cls._HEADER},
+            equilibrium=np.array(header["equilibrium"]),
+            package_version=header.get("package_version", "unknown"),
+        )
+        for record in records:
+            if "mode" in record:
+                family.modes.append(Mode.from_dict(record["mode"]))
+            else:
+                for name in cls._UPDATE:
+                    setattr(family, name, record["update"][name])
+        return family
+
+    def records(self, start=0) -> list:
+        """File records: the modes from index `start`, then the current update."""
+        return [{"mode": m.to_dict()} for m in self.modes[start:]] + [{"update": self.update()}]
+
+    def save(self, path) -> None:
+        """Write the family (system, mesh, version, every mode with its verification)
+        as one file, atomically."""
+        write_records(path, "family", self.header(), self.records())
+
+    @classmethod
+    def load(cls, path) -> Family:
+        return cls.from_records(*read_records(path, "family"))
+
+    def summary(self) -> str:
+        energies = self.energies
+        span = f"{energies.min():.4g} .. {energies.max():.4g} J" if len(self) else "none"
+        lines = [
+            f"{self.system['name']} family {self.mode}"
+            f"{' (Rosenberg, quarter period)' if self.rosenberg else ''}: {len(self)} modes, "
+            f"E = {span}",
+            f"  stop: {self.stop_reason}",
+            f"  worst closure {np.max(self.closures) if len(self) else float('nan'):.2e}, "
+            f"all verified: {self.all_verified}",
+            f"  period {self.linear_period:.6g} s (linear) -> "
+            f"{self.periods[-1] if len(self) else float('nan'):.6g} s",
+            f"  folds: {_list(self.folds)}; branch points: {_list(self.branch_points)}; "
+            f"modes through qbar: {_list(self.equilibrium_crossings)}",
+            "  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
+        ]
+        return "\n".join(lines)
+
+
+def load_family(path) -> Family:
+    """Read a family written by `Family.save` (or a checkpoint)."""
+    return Family.load(path)
+
+
+def _list(values):
+    return ", ".join(f"{v:.6g} J" for v in values) if values else "none"
+
+
+# -- tracing ---------------------------------------------------------------------------------
+
+
+def trace_family(
+    system,
+    mode: int = 1,
+    energy_max: float | None = None,
+    rosenberg: bool = False,
+    mesh: Mesh | None = None,
+    max_step: float | None = None,
+    checkpoint=None,
+    resume=None,
+    progress=True,
+) -> Family:
+    """Trace the family of `mode` from the linear limit up to `energy_max` J above qbar.
+
+    Parameters
+    ----------
+    system : MechanicalSystem
+    mode : linear mode number, 1 = lowest
+    energy_max : J above the equilibrium
+    rosenberg : trace with the quarter-period problem (Rosenberg systems only)
+    mesh : fixed collocation mesh; by default `Mesh()`, doubled where verification needs
+    max_step : largest energy step, J (default energy_max / 25)
+    checkpoint : path rewritten (atomically) after every accepted step
+    resume : path of a checkpoint to continue; the result equals an uninterrupted run
+    progress : True prints a progress line to stderr; a callable receives the Family
+
+    Returns a `Family`; its `stop_reason` says why the trace ended (reached energy_max,
+    repeated solver failure, separatrix, rest points no longer 2, verification failed,
+    interrupted). Ctrl-C returns what was computed (and saved).
+    """
+    tracer = _Tracer(system, mode, energy_max, rosenberg, mesh, max_step, checkpoint, progress)
+    if resume is not None:
+        tracer.resume(load_family(resume))
+    return tracer.run()
+
+
+class _Tracer:
+    """Mutable state of one trace; everything needed to resume lives in `family.state`."""
+
+    def __init__(self, system, mode, energy_max, rosenberg, mesh, max_step, checkpoint, progress):
+        if energy_max is None or not np.isfinite(energy_max) or energy_max <= 0:
+            raise ValueError(f"energy_max must be a positive number of J, got {energy_max!r}.")
+        if int(mode) != mode or not 1 <= mode <= system.n:
+            raise ValueError(f"mode must be an integer from 1 to {system.n}, got {mode!r}.")
+        self.system, self.report = system, analyze(system)
+        if rosenberg and not self.report.rosenberg_predicted:
+            raise ModelError(
+                f"{system.name}: Rosenberg manifolds are not predicted "
+                f"({self.report.rosenberg_reason}); trace with rosenberg=False. Isolated "
+                "modes through the equilibrium are located along the way "
+                "(Family.equilibrium_crossings)."
+            )
+        self.kind = "quarter" if rosenberg else "half"
+        self.adaptive = mesh is None
+        self.max_step = float(max_step or energy_max / 25)
+        if self.max_step <= 0:
+            raise ValueError(f"max_step must be positive, got {max_step!r}.")
+        self.min_step = 1e-6 * self.max_step
+        self.checkpoint, self.progress = checkpoint, progress
+        self.saved_modes = None  # modes already in the checkpoint file during this run
+        self.params = system.param_vector()
+        self.family = Family(
+            system=system.describe(),
+            mode=int(mode),
+            rosenberg=bool(rosenberg),
+            energy_max=float(energy_max),
+            max_step=self.max_step,
+            equilibrium=self.report.equilibrium.copy(),
+            linear_period=float(self.report.linear_periods[mode - 1]),
+            _system_object=system,
+        )
+        self.family.state = {
+            "mesh": (mesh or DEFAULT_MESH).to_dict(),
+            "step": min(self.max_step, 1e-2 * energy_max),
+            "arclength": False,
+            "signs": [],
+            "sides": [],
+        }
+        self.timings = {"build": 0.0, "solve": 0.0, "verify": 0.0, "locate": 0.0}
+
+    # -- bookkeeping ----------------------------------------------------------------------
+
+    def resume(self, saved: Family):
+        if saved.system["name"] != self.system.name or saved.mode != self.family.mode:
+            raise ValueError(
+                f"cannot resume: the checkpoint holds {saved.system['name']} mode {saved.mode}, "
+                f"not {self.system.name} mode {self.family.mode}."
+            )
+        keep = ("modes", "folds", "branch_points", "equilibrium_crossings", "state")
+        for name in keep:
+            setattr(self.family, name, getattr(saved, name))
+        self.timings.update({k: v for k, v in saved.timings.items() if k in self.timings})
+
+    @property
+    def mesh(self) -> Mesh:
+        return Mesh(**self.family.state["mesh"])
+
+    def problem(self, mesh=None, kind=None):
+        started = time.perf_counter()
+        problem = mode_problem(self.system, mesh or self.mesh, kind or self.kind)
+        self.timings["build"] += time.perf_counter() - started
+        return problem
+
+    def P(self, problem, energy):
+        report = self.report
+        return problem.nlp_params(
+            energy, report.equilibrium_energy, report.equilibrium, self.params
+        )
+
+    def save(self):
+        """Checkpoint: the whole file on the first save of a run, then appended records."""
+        if self.checkpoint is None:
+            return
+        self.family.timings = dict(self.timings)
+        if self.saved_modes is None:
+            self.family.save(self.checkpoint)
+        else:
+            append_records(self.checkpoint, self.family.records(self.saved_modes))
+        self.saved_modes = len(self.family.modes)
+
+    def report_progress(self):
+        if callable(self.progress):
+            self.progress(self.family)
+        elif self.progress:
+            _print_progress(self.family)
+
+    # -- the loop -------------------------------------------------------------------------
+
+    def run(self) -> Family:
+        started = time.perf_counter() - sum(self.timings.values())
+        try:
+            if not self.family.modes:
+                self.start()
+            reason = None
+            while reason is None:
+                reason = self.step()
+        except KeyboardInterrupt:
+            reason = "interrupted (Ctrl-C); every accepted mode is kept"
+        except SolveError as error:
+            reason = f"could not start: {error}"
+        self.family.stop_reason = reason
+        self.timings["total"] = time.perf_counter() - started
+        self.family.timings = dict(self.timings)
+        self.save()
+        if self.progress is True:
+            sys.stderr.write("\n")
+        return self.family
+
+    def start(self):
+        """The first mode, near the linear limit, by IPOPT from the linear mode."""
+        energy = min(1e-3 * self.family.energy_max, 0.1 * self.max_step)
+        started = time.perf_counter()
+        first = solve_mode(
+            self.system,
+            self.family.mode,
+            energy,
+            self.kind == "quarter",
+            None if self.adaptive else self.mesh,
+        )
+        self.timings["solve"] += first.solver.wall_time
+        self.timings["verify"] += time.perf_counter() - started - first.solver.wall_time
+        if not first.verified or first.problems:
+            raise SolveError(
+                f"the first mode at E = {energy:g} J did not verify "
+                f"(closure {first.verification.closure_error:.1e}; {first.problems})."
+            )
+        self.accept(first, self.problem())
+
+    def step(self):
+        """One continuation step; returns a stop reason or None to go on."""
+        state, family = self.family.state, self.family
+        last = family.modes[-1]
+        if last.energy >= family.energy_max * (1 - 1e-12):
+            return f"reached energy_max = {family.energy_max:g} J"
+        if state["arclength"] and last.energy < family.modes[0].energy:
+            return "the family folded back below its first energy"
+        if last.period > _SEPARATRIX_RATIO * family.linear_period:
+            return _separatrix_reason(family, last)
+        while True:
+            result = self.attempt(state["step"])
+            if isinstance(result, Mode):
+                return self.after_accept(result)
+            state["step"] *= 0.5
+            if state["step"] < self.min_step:
+                if not state["arclength"] and len(family.modes) >= 2:
+                    state["arclength"] = True  # maybe a fold: try pseudo-arclength
+                    state["step"] = self.max_step * 0.1
+                    continue
+                if last.period > 2 * family.linear_period:
+                    return _separatrix_reason(family, last)
+                return f"repeated solver failure near E = {last.energy:.6g} J ({result})"
+
+    def attempt(self, step):
+        """Predict, correct and check one step of size `step`; a Mode or a failure text."""
+        family, state = self.family, self.family.state
+        problem = self.problem()
+        last = family.modes[-1]
+        w_last = _unknowns_on(problem, self.report, last)
+        if len(family.modes) >= 2:
+            previous = family.modes[-2]
+            w_prev = _unknowns_on(problem, self.report, previous)
+            secant_w, secant_E = w_last - w_prev, last.energy - previous.energy
+        else:
+            secant_w, secant_E = _scaling_secant(problem, self.report, w_last, last.energy)
+        started = time.perf_counter()
+        if state["arclength"]:
+            length = math.hypot(np.linalg.norm(secant_w), secant_E)
+            tangent = np.r_[secant_w, secant_E] / length
+            scale = step / max(abs(secant_E), 1e-3 * step) if secant_E else 1.0
+            anchor = np.r_[w_last, last.energy] + min(scale, 10.0) * length * tangent
+            predicted_w, predicted_E = anchor[:-1], float(anchor[-1])
+            box = _box(problem, predicted_w)
+            w, energy, stats = problem.newton(
+                predicted_w, self.P(problem, predicted_E), box, arclength=(tangent, anchor)
+            )
+        else:
+            energy = min(last.energy + step, family.energy_max)
+            if family.energy_max - energy < 0.05 * step:
+                energy = family.energy_max
+            predicted_w = w_last + secant_w * ((energy - last.energy) / secant_E)
+            box = _box(problem, predicted_w)
+            w, stats = problem.correct(predicted_w, self.P(problem, energy), box)
+        self.timings["solve"] += time.perf_counter() - started
+        if not stats.feasible:
+            return f"corrector: {stats.status}"
+        failure = self.branch_guard(problem, w, predicted_w, w_last)
+        if failure:
+            return failure
+        started = time.perf_counter()
+        candidate = build_mode(
+            self.system, self.report, problem, family.mode, w, self.P(problem, energy), stats
+        )
+        if candidate.verification.closure_error > CLOSURE_TOL and self.adaptive:
+            candidate = refine_mesh(self.system, self.report, candidate)
+        self.timings["verify"] += time.perf_counter() - started
+        return candidate
+
+    def branch_guard(self, problem, w, predicted, w_last):
+        """A failure text if the corrected step jumped off the branch, else None."""
+        n = self.system.n
+        span = problem.duration_index()
+        ratio = w[span][0] / predicted[span][0]
+        if abs(ratio - 1) > _PERIOD_TOL:
+            return f"branch guard: T/2 moved {100 * (ratio - 1):+.1f}% from the prediction"
+        found = modal_coordinates(self.report, w[:n])
+        expected = modal_coordinates(self.report, predicted[:n])
+        cosine = found @ expected / (np.linalg.norm(found) * np.linalg.norm(expected))
+        if cosine < _SIMILARITY_TOL:
+            return f"branch guard: modal content cosine {cosine:.4f} with the prediction"
+        correction = np.linalg.norm(w[:n] - predicted[:n])
+        stride = np.linalg.norm(predicted[:n] - w_last[:n])
+        if correction > max(stride, 1e-9):
+            return "branch guard: the correction exceeded the step"
+        return None
+
+    def after_accept(self, candidate: Mode):
+        """Accept (or stop on) a corrected, verified candidate; a stop reason or None."""
+        family, state = self.family, self.family.state
+        if candidate.verification.rest_points != 2:
+            return (
+                f"brake points no longer 2: {candidate.verification.rest_points} rest points per "
+                f"period at E = {candidate.energy:.6g} J"
+            )
+        if not candidate.verified and candidate.period > 3 * family.linear_period:
+            return _separatrix_reason(family, candidate)
+        if not candidate.verified:
+            largest = np.max(
+                np.abs(
+                    floquet_multipliers(self.system, candidate.q0, candidate.period, self.params)
+                )
+            )
+            return (
+                f"verification failed at E = {candidate.energy:.6g} J: closure "
+                f"{candidate.verification.closure_error:.1e} even on "
+                f"{candidate.mesh.intervals} intervals (max {MAX_INTERVALS}) and with "
+                f"{candidate.verification.method} at rtol {candidate.verification.rtol:g}; the "
+                f"orbit's largest Floquet multiplier is {largest:.3g}, which amplifies "
+                "integration errors by that factor over one period"
+            )
+        if candidate.mesh != self.mesh:
+            state["mesh"] = candidate.mesh.to_dict()
+            state["signs"] = []  # determinant signs are comparable on one mesh only
+        iterations = candidate.solver.iterations
+        if iterations <= 3:
+            state["step"] = min(2 * state["step"], self.max_step)
+        elif iterations >= 6:
+            state["step"] *= 0.7
+        if state["arclength"]:
+            self.record_fold(candidate)
+        self.accept(candidate, self.problem())
+        return None
+
+    def accept(self, mode: Mode, problem):
+        family, state = self.family, self.family.state
+        family.modes.append(mode)
+        started = time.perf_counter()
+        sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
+        if state["signs"] and sign != state["signs"][-1] and len(family.modes) >= 2:
+            self.locate_branch_point(problem, family.modes[-2], mode, state["signs"][-1])
+        state["signs"].append(sign)
+        if not self.report.rosenberg_predicted and self.system.n == 2:
+            side = _equilibrium_side(mode, self.report.equilibrium)
+            if state["sides"] and side * state["sides"][-1] < 0:
+                self.locate_crossing(family.modes[-2], mode)
+            state["sides"].append(side)
+        self.timings["locate"] += time.perf_counter() - started
+        self.save()
+        self.report_progress()
+
+    # -- events ---------------------------------------------------------------------------
+
+    def record_fold(self, candidate):
+        modes = self.family.modes
+        if len(modes) >= 2:
+            before = modes[-1].energy - modes[-2].energy
+            after = candidate.energy - modes[-1].energy
+            if before * after < 0:
+                self.family.folds.append(_fold_energy(modes[-2], modes[-1], candidate))
+
+    def locate_branch_point(self, problem, left: Mode, right: Mode, left_sign):
+        """Bisect the determinant's sign change between two modes on the same branch."""
+        if left.mesh != right.mesh or left.kind != right.kind:
+            return
+        E_left, E_right = left.energy, right.energy
+        while abs(E_right - E_left) > _LOCATE_TOL:
+            E_mid = 0.5 * (E_left + E_right)
+            fraction = (E_mid - left.energy) / (right.energy - left.energy)
+            w0 = (1 - fraction) * left.unknowns + fraction * right.unknowns
+            P = self.P(problem, E_mid)
+            w, stats = problem.newton(w0, P, _box(problem, w0))
+            if not stats.feasible:
+                break
+            if problem.jacobian_sign(w, P)[0] == left_sign:
+                E_left = E_mid
+            else:
+                E_right = E_mid
+        self.family.branch_points.append(0.5 * (E_left + E_right))
+
+    def locate_crossing(self, left: Mode, right: Mode):
+        """Refine a mode through qbar between two modes (two-phase problem, energy free)."""
+        problem = self.problem(left.mesh, "through_equilibrium")
+        closer = left.verification.potential_gap < right.verification.potential_gap
+        seed_from = left if closer else right
+        w0 = problem.seed(
+            seed_from.sample, seed_from.period, self.report.equilibrium, seed_from.energy
+        )
+        _, durations, _ = problem.unpack(w0)
+        total = float(np.sum(durations))
+        low, high = sorted((left.energy, right.energy))
+        margin = high - low
+        P = self.P(problem, seed_from.energy)
+        w, stats = problem.solve(w0, P, (0.02 * total, 0.98 * total), (low - margin, high + margin))
+        if not stats.feasible:
+            return
+        grids, _, energy = problem.unpack(w)
+        miss = np.linalg.norm(grids[0][: self.system.n, -1] - self.report.equilibrium)
+        if miss <= 1e-8 and low - margin < energy < high + margin:
+            self.family.equilibrium_crossings.append(float(energy))
+
+
+# -- helpers ---------------------------------------------------------------------------------
+
+
+def _box(problem, w, low=0.8, high=1.25):
+    predicted = w[problem.duration_index()][0]
+    return (low * predicted, high * predicted)
+
+
+def _unknowns_on(problem, report, mode: Mode):
+    """A mode's NLP unknowns on `problem`'s mesh (resampled when the mesh differs)."""
+    if mode.mesh == problem.mesh and mode.kind == problem.kind:
+        return mode.unknowns
+    return problem.seed(mode.sample, mode.period, report.equilibrium, mode.energy)
+
+
+def _scaling_secant(problem, report, w, energy):
+    """d(unknowns)/dE near the linear limit: amplitudes scale as sqrt(E), T/2 stays."""
+    (X,), _durations, _ = problem.unpack(w)
+    n = report.n
+    offset = np.r_[report.equilibrium, np.zeros(n)][:, None]
+    derivative = (X - offset) / (2 * energy)
+    return problem.pack([derivative], [0.0]), 1.0
+
+
+def _interpolated(problem, report, a: Mode, b: Mode, energy):
+    w_a, w_b = _unknowns_on(problem, report, a), _unknowns_on(problem, report, b)
+    if b.energy == a.energy:
+        return w_a
+    fraction = (energy - a.energy) / (b.energy - a.energy)
+    return (1 - fraction) * w_a + fraction * w_b
+
+
+def _equilibrium_side(mode: Mode, qbar) -> float:
+    """Signed distance of qbar from the configuration path (n = 2): which side it lies on."""
+    times = np.linspace(0.0, mode.period / 2, 801)
+    q, _ = mode.sample(times)
+    index = int(np.argmin(np.linalg.norm(q - qbar, axis=1)))
+    index = min(max(index, 1), len(times) - 2)
+    tangent = q[index + 1] - q[index - 1]
+    offset = qbar - q[index]
+    return float(tangent[0] * offset[1] - tangent[1] * offset[0])
+
+
+def _fold_energy(a: Mode, b: Mode, c: Mode) -> float:
+    """Extremal energy of the parabola through three modes (parametrised by their order)."""
+    E = np.array([a.energy, b.energy, c.energy])
+    coefficients = np.polyfit([0.0, 1.0, 2.0], E, 2)
+    if coefficients[0] == 0:
+        return float(E[1])
+    vertex = -coefficients[1] / (2 * coefficients[0])
+    return float(np.polyval(coefficients, np.clip(vertex, 0.0, 2.0)))
+
+
+def _separatrix_reason(family: Family, mode: Mode) -> str:
+    return (
+        f"period growing without bound: T = {mode.period:.4g} s is "
+        f"{mode.period / family.linear_period:.1f} x the linear period at E = {mode.energy:.6g} J "
+        "(a separatrix: the family ends at an orbit of infinite period)"
+    )
+
+
+def _print_progress(family: Family):
+    last = family.modes[-1]
+    fraction = min(1.0, max(0.0, last.energy / family.energy_max))
+    bar = "#" * int(30 * fraction) + "-" * (30 - int(30 * fraction))
+    text = (
+        f"\r{family.system['name']} mode {family.mode} [{bar}] E = {last.energy:.4g}/"
+        f"{family.energy_max:g} J, {len(family)} modes, step {family.state['step']:.3g} J, "
+        f"closure {last.verification.closure_error:.1e}"
+    )
+    stream = sys.stderr
+    if stream.isatty():
+        stream.write(text)
+    elif len(family) % 25 == 1:
+        stream.write(text.lstrip("\r") + "\n")
+    stream.flush()

@@ -1,0 +1,181 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import scipy.integrate
+
+import lsm_ocp
+from lsm_ocp import load_family, trace_family
+
+
+@pytest.fixture(scope="module")
+def dp_s1_family():
+    system = lsm_ocp.library.get("double-pendulum-s1")
+    return system, trace_family(system, 1, 10.0, max_step=0.1, progress=False)
+
+
+def test_first_family_of_double_pendulum_s1(dp_s1_family):
+    _, family = dp_s1_family
+    assert family.stop_reason.startswith("reached energy_max")
+    assert family.energies[-1] == 10.0
+    assert np.all(np.diff(family.energies) > 0)
+    assert np.max(np.diff(family.energies)) <= 0.1 + 1e-12
+    assert all(m.verification.closure_error <= 1e-8 for m in family.modes)
+    assert all(m.verification.rest_points == 2 for m in family.modes)
+    assert family.brake_points.shape == (len(family), 2, 2)
+    # Rosenberg system: every mode passes through qbar (independent integration)
+    assert np.max(family.potential_gaps) <= 1e-8
+
+
+def shooting_determinant(system, q0, half_period):
+    """det d(p(T/2), V(q0)) / d(q0, T/2) from the variational equations (scipy DOP853)."""
+    params = system.param_vector()
+    n = system.n
+
+    def rhs(t, y):
+        x, Phi = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
+        return np.r_[
+            np.array(system.f(x, params)).ravel(),
+            (np.array(system.f_jacobian(x, params)) @ Phi).ravel(),
+        ]
+
+    y0 = np.r_[q0, np.zeros(n), np.eye(2 * n).ravel()]
+    y = scipy.integrate.solve_ivp(
+        rhs, (0, half_period), y0, method="DOP853", rtol=1e-12, atol=1e-12
+    ).y[:, -1]
+    x, Phi = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
+    J = np.zeros((n + 1, n + 1))
+    J[:n, :n] = Phi[n:, :n]
+    J[:n, n] = np.array(system.f(x, params)).ravel()[n:]
+    J[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
+    return np.linalg.det(J)
+
+
+def test_branch_point_near_7_76_matches_shooting(dp_s1_family):
+    system, family = dp_s1_family
+    assert len(family.branch_points) == 1
+    energy = family.branch_points[0]
+    assert energy == pytest.approx(7.76, abs=0.01)
+    below, above = family.mode_at(energy - 0.005), family.mode_at(energy + 0.005)
+    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)]
+    assert signs[0] == -signs[1]
+
+
+def test_mode_at_re_solves_between_stored_modes(dp_s1_family):
+    _, family = dp_s1_family
+    mode = family.mode_at(3.333)
+    assert mode.energy == 3.333 and mode.verified
+    assert family.energies.min() < 3.333 < family.energies.max()
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"), [("double-pendulum-a", 8.43), ("coupled-masses-a", 8.55)]
+)
+def test_isolated_modes_through_the_equilibrium(name, expected):
+    system = lsm_ocp.library.get(name)
+    family = trace_family(system, 1, 9.0, max_step=0.25, progress=False)
+    assert len(family.equilibrium_crossings) == 1
+    energy = family.equilibrium_crossings[0]
+    assert energy == pytest.approx(expected, abs=0.01)
+    # the independent integration of the mode at that energy touches qbar
+    assert family.mode_at(energy).verification.potential_gap <= 1e-8
+    # elsewhere the potential gap is positive (no Rosenberg manifold)
+    assert np.all(family.potential_gaps[family.energies < energy - 0.5] > 0)
+
+
+def test_rosenberg_family_with_the_quarter_period_problem():
+    system = lsm_ocp.library.get("coupled-masses-s1")
+    family = trace_family(system, 2, 5.0, rosenberg=True, max_step=0.25, progress=False)
+    assert family.stop_reason.startswith("reached")
+    assert all(m.kind == "quarter" and m.verified for m in family.modes)
+    assert max(m.verification.equilibrium_error for m in family.modes) <= 1e-8
+
+
+def test_rosenberg_family_refused_on_an_asymmetric_system():
+    with pytest.raises(lsm_ocp.ModelError, match="not predicted"):
+        trace_family(lsm_ocp.library.get("double-pendulum-a"), 1, 5.0, rosenberg=True)
+
+
+def test_separatrix_of_the_simple_pendulum_is_the_stop_reason():
+    """One link, no spring: the brake orbits end at 2 m g l = 7.848 J (the upright position)."""
+    pendulum = lsm_ocp.library.n_link_pendulum(1, stiffness=0.0)
+    family = trace_family(pendulum, 1, 10.0, max_step=0.5, progress=False)
+    assert "separatrix" in family.stop_reason
+    assert 7.5 < family.energies[-1] <= 7.848
+    assert family.all_verified
+
+
+def test_interrupted_trace_resumes_to_the_same_family(tmp_path):
+    system = lsm_ocp.library.get("double-pendulum-a")
+    complete = trace_family(system, 2, 4.0, max_step=0.2, progress=False)
+
+    def interrupt_after_eight(family):
+        if len(family.modes) == 8:
+            raise KeyboardInterrupt
+
+    checkpoint = tmp_path / "family.jsonl"
+    partial = trace_family(
+        system, 2, 4.0, max_step=0.2, checkpoint=checkpoint, progress=interrupt_after_eight
+    )
+    assert partial.stop_reason.startswith("interrupted") and len(partial) == 8
+    resumed = trace_family(
+        system, 2, 4.0, max_step=0.2, checkpoint=checkpoint, resume=checkpoint, progress=False
+    )
+    np.testing.assert_allclose(resumed.energies, complete.energies, atol=1e-10)
+    np.testing.assert_allclose(resumed.brake_points, complete.brake_points, atol=1e-10)
+    assert load_family(checkpoint).energies.size == complete.energies.size
+
+
+def test_save_load_and_a_torn_last_line(tmp_path, dp_s1_family):
+    _, family = dp_s1_family
+    path = tmp_path / "f.jsonl"
+    family.save(path)
+    loaded = load_family(path)
+    np.testing.assert_array_equal(loaded.brake_points, family.brake_points)
+    assert loaded.branch_points == family.branch_points
+    assert loaded.system["name"] == "double-pendulum-s1"
+    header = json.loads(path.read_text().splitlines()[0])
+    assert header["kind"] == "family" and "package_version" in header
+    with open(path, "a") as stream:
+        stream.write('{"mode": {"energy": 1')  # a write cut short by a kill
+    assert len(load_family(path)) == len(family)
+
+
+def test_cli_run_killed_midway_resumes_to_the_same_family(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "lsm_ocp",
+        "family",
+        "double-pendulum-s1",
+        "--mode",
+        "1",
+        "--energy-max",
+        "6",
+        "--max-step",
+        "0.1",
+    ]
+    reference = tmp_path / "reference.jsonl"
+    subprocess.run([*command, "--out", str(reference)], check=True, capture_output=True)
+    killed = tmp_path / "killed.jsonl"
+    process = subprocess.Popen(
+        [*command, "--out", str(killed)], stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if killed.exists() and len(killed.read_text().splitlines()) > 40:
+            break
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    partial = load_family(killed)
+    assert 0 < len(partial) < len(load_family(reference))
+    subprocess.run([*command, "--out", str(killed), "--resume"], check=True, capture_output=True)
+    expected, resumed = load_family(reference), load_family(killed)
+    np.testing.assert_allclose(resumed.energies, expected.energies, atol=1e-10)
+    np.testing.assert_allclose(resumed.brake_points, expected.brake_points, atol=1e-10)
