@@ -19,7 +19,7 @@ import json
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as cs
 import numpy as np
@@ -31,6 +31,7 @@ from .analysis import analyze
 from .collocation import Collocation, Mesh, grid_tau, interpolate
 from .errors import SolveError
 from .io import read_document, write_document
+from .shooting import polish_brake_point
 from .verify import CLOSURE_TOL, Verification, verify_orbit
 
 __all__ = [
@@ -381,6 +382,7 @@ class Mode:
     verification: Verification
     problems: list = field(default_factory=list)
     rosenberg_found: bool | None = None
+    polish: float | None = None  # |change of (q0, T/2)| when polished by shooting
 
     @property
     def n(self) -> int:
@@ -483,6 +485,7 @@ class Mode:
             "verified": self.verified,
             "problems": list(self.problems),
             "rosenberg_found": self.rosenberg_found,
+            "polish": self.polish,
             "unknowns": self.unknowns.tolist(),
         }
 
@@ -504,6 +507,7 @@ class Mode:
             verification=Verification.from_dict(data["verification"]),
             problems=list(data.get("problems", [])),
             rosenberg_found=data.get("rosenberg_found"),
+            polish=data.get("polish"),
         )
 
     def save(self, path) -> None:
@@ -533,6 +537,8 @@ class Mode:
         ]
         if self.rosenberg_found is not None:
             lines.append(f"  mode through the equilibrium found: {self.rosenberg_found}")
+        if self.polish is not None:
+            lines.append(f"  brake point polished by shooting (change {self.polish:.1e})")
         lines += [f"  problem: {text}" for text in self.problems]
         return "\n".join(lines)
 
@@ -610,7 +616,8 @@ MAX_INTERVALS = 256
 
 def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals=MAX_INTERVALS):
     """Re-solve `result` on meshes with twice the intervals while its independent closure
-    exceeds CLOSURE_TOL, stopping at `max_intervals` or when refining no longer helps."""
+    exceeds CLOSURE_TOL, stopping at `max_intervals` or when refining no longer helps; then,
+    if the closure still fails, polish the brake point by shooting (`shooting` module)."""
     while (
         result.verification.closure_error > CLOSURE_TOL
         and 2 * result.mesh.intervals <= max_intervals
@@ -632,10 +639,39 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
         finer = build_mode(system, report, problem, result.mode, w, P, stats)
         finer.problems = list(result.problems)
         improved = finer.verification.closure_error < 0.5 * result.verification.closure_error
-        result = finer
+        if finer.verification.closure_error < result.verification.closure_error:
+            result = finer
         if not improved:
             break
+    if result.verification.closure_error > CLOSURE_TOL and result.kind != "through_equilibrium":
+        result = polished(system, report, result)
     return result
+
+
+def polished(system, report, result: Mode) -> Mode:
+    """`result` with q0, q1 and T from Newton by shooting, re-verified; `result` itself if
+    the polish fails or verifies worse. The collocation trajectory is kept as it is."""
+    outcome = polish_brake_point(
+        system,
+        result.q0,
+        result.period / 2,
+        result.energy,
+        report.equilibrium,
+        report.equilibrium_energy,
+        result.params,
+        quarter=result.kind == "quarter",
+    )
+    if outcome is None:
+        return result
+    q0, q1, half_period, correction = outcome
+    verification = verify_orbit(
+        system, q0, 2 * half_period, report.equilibrium, result.params, method="auto"
+    )
+    if verification.closure_error >= result.verification.closure_error:
+        return result
+    return replace(
+        result, q0=q0, q1=q1, period=2 * half_period, verification=verification, polish=correction
+    )
 
 
 def _finish(system, report, problem, mode, energy, w0, bounds, guess=None, energy_bounds=None):

@@ -2,7 +2,11 @@
 
 Colours follow the paper: the generator of the first family is drawn as a blue (q0
 side) and orange (q1 side) pair, the second as purple and red; further families get
-further pairs. Modal oscillations are dashed.
+further pairs. Modal oscillations are dashed. The paper names the two branches of
+family k "generator R_1k" (q0 side) and "R_2k" (q1 side).
+
+Chains of links (the double and n-link pendulums) are drawn in Cartesian space from
+relative joint angles: link i has the absolute angle q_1 + ... + q_i, 0 hanging down.
 """
 
 from __future__ import annotations
@@ -12,13 +16,21 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.lines import Line2D
 
 __all__ = [
     "BRANCH_COLOURS",
+    "branch_colours",
+    "chain_positions",
     "family_figure",
+    "generator_legend_handles",
     "plot_backbone",
+    "plot_chain",
+    "plot_chain_generator",
+    "plot_chain_oscillation",
     "plot_generator",
     "plot_oscillation",
+    "plot_potential_gaps",
 ]
 
 BRANCH_COLOURS = [
@@ -110,3 +122,85 @@ def family_figure(families, path=None, coordinates=(0, 1), title=None):
         figure.savefig(path, dpi=150)
         plt.close(figure)
     return figure
+
+
+def generator_legend_handles(modes=(1, 2), oscillation=True):
+    """Legend entries in the paper's style: "generator R_1k", "R_2k" per family k, and
+    a dashed "modal oscillation"."""
+    handles = []
+    for mode in modes:
+        for side, colour in enumerate(branch_colours(mode), start=1):
+            label = f"generator $R_{{{side}{mode}}}$"
+            handles.append(Line2D([], [], color=colour, lw=1.6, label=label))
+    if oscillation:
+        handles.append(Line2D([], [], color="0.3", ls="--", lw=1.2, label="modal oscillation"))
+    return handles
+
+
+def plot_potential_gaps(family, ax=None, label=None, colour=None, linestyle="-"):
+    """min over each mode of V - V(qbar) (J) against its energy E (J); the located modes
+    through qbar (family.equilibrium_crossings) are marked by circles on the axis."""
+    ax = ax or plt.gca()
+    colour = colour or branch_colours(family.mode)[0]
+    ax.plot(family.energies, family.potential_gaps, linestyle, color=colour, lw=1.4, label=label)
+    crossings = np.asarray(family.equilibrium_crossings)
+    if crossings.size:
+        ax.plot(crossings, np.zeros_like(crossings), "o", mfc="none", mec=colour, ms=5)
+    ax.set_xlabel("energy above equilibrium $E$ (J)")
+    ax.set_ylabel(r"$\min_t V(q(t)) - V(\bar q)$ (J)")
+    return ax
+
+
+def chain_positions(q, length=1.0):
+    """Joint positions of a chain of links from relative joint angles q (K, n) or (n,):
+    x (K, n + 1), y (K, n + 1), the base at the origin, 0 hanging straight down."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    phi = np.cumsum(q, axis=1)
+    zeros = np.zeros((q.shape[0], 1))
+    x = np.hstack([zeros, np.cumsum(length * np.sin(phi), axis=1)])
+    y = np.hstack([zeros, -np.cumsum(length * np.cos(phi), axis=1)])
+    return x, y
+
+
+def plot_chain(q, ax=None, colour="k", alpha=1.0, lw=1.6, joints=True, label=None):
+    """One configuration q (n,) of a chain of unit links, drawn as links and joints."""
+    ax = ax or plt.gca()
+    x, y = chain_positions(q)
+    marker = "o" if joints else None
+    ax.plot(x[0], y[0], "-", marker=marker, ms=2.5, color=colour, alpha=alpha, lw=lw, label=label)
+    return ax
+
+
+def _cartesian_axes(ax):
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("$x$ (m)")
+    ax.set_ylabel("$y$ (m)")
+    ax.plot(0.0, 0.0, "ks", ms=3)
+
+
+def plot_chain_generator(family, ax=None):
+    """The generator in Cartesian space: the path of every joint as the brake point moves
+    along each branch (the family's colour pair), and the chain at the last brake points."""
+    ax = ax or plt.gca()
+    for side, colour in enumerate(branch_colours(family.mode)):
+        x, y = chain_positions(np.vstack([family.equilibrium, family.brake_points[:, side]]))
+        ax.plot(x[:, 1:], y[:, 1:], "-", color=colour, lw=1.0)
+        plot_chain(family.brake_points[-1, side], ax, colour=colour, lw=1.2)
+    plot_chain(family.equilibrium, ax, colour="0.6", lw=0.8, joints=False)
+    _cartesian_axes(ax)
+    return ax
+
+
+def plot_chain_oscillation(mode, ax=None, colour=None, snapshots=9, samples=400):
+    """One modal oscillation in Cartesian space: the chain at `snapshots` instants of a
+    half period (light) and the path of the tip (dashed)."""
+    ax = ax or plt.gca()
+    colour = colour or branch_colours(mode.mode)[0]
+    q, _ = mode.sample(np.linspace(0.0, mode.period / 2, samples))
+    x, y = chain_positions(q)
+    ax.plot(x[:, -1], y[:, -1], "--", color=colour, lw=1.2)
+    for index in np.linspace(0, samples - 1, snapshots).astype(int):
+        plot_chain(q[index], ax, colour=colour, alpha=0.35, lw=0.9, joints=False)
+    plot_chain(mode.q0, ax, colour=colour, lw=1.4)
+    _cartesian_axes(ax)
+    return ax
