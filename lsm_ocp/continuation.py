@@ -415,11 +415,15 @@ class _Tracer:
             return "the family folded back below its first energy"
         if last.period > _SEPARATRIX_RATIO * family.linear_period:
             return _separatrix_reason(family, last)
+        halvings = 0
         while True:
             result = self.attempt(state["step"])
             if isinstance(result, Mode):
                 return self.after_accept(result)
             state["step"] *= 0.5
+            halvings += 1
+            if halvings >= 8 and last.period > 3 * family.linear_period:
+                return _separatrix_reason(family, last)
             if state["step"] < self.min_step:
                 if not state["arclength"] and len(family.modes) >= 2:
                     state["arclength"] = True  # maybe a fold: try pseudo-arclength
@@ -458,7 +462,8 @@ class _Tracer:
                 energy = family.energy_max
             predicted_w = w_last + secant_w * ((energy - last.energy) / secant_E)
             box = _box(problem, predicted_w)
-            w, stats = problem.correct(predicted_w, self.P(problem, energy), box)
+            method = "auto" if step <= self.max_step / 16 else "newton"  # IPOPT for small steps
+            w, stats = problem.correct(predicted_w, self.P(problem, energy), box, method)
         self.timings["solve"] += time.perf_counter() - started
         if not stats.feasible:
             return f"corrector: {stats.status}"
@@ -534,7 +539,8 @@ class _Tracer:
         family.modes.append(mode)
         started = time.perf_counter()
         sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
-        if state["signs"] and sign != state["signs"][-1] and len(family.modes) >= 2:
+        changed = state["signs"] and sign != state["signs"][-1] and len(family.modes) >= 2
+        if changed and not state["arclength"]:  # under arclength a sign change is a fold
             self.locate_branch_point(problem, family.modes[-2], mode, state["signs"][-1])
         state["signs"].append(sign)
         if not self.report.rosenberg_predicted and self.system.n == 2:
@@ -560,7 +566,7 @@ class _Tracer:
         """Bisect the determinant's sign change between two modes on the same branch."""
         if left.mesh != right.mesh or left.kind != right.kind:
             return
-        E_left, E_right = left.energy, right.energy
+        E_left, E_right, w = left.energy, right.energy, left.unknowns
         while abs(E_right - E_left) > _LOCATE_TOL:
             E_mid = 0.5 * (E_left + E_right)
             fraction = (E_mid - left.energy) / (right.energy - left.energy)
@@ -568,12 +574,13 @@ class _Tracer:
             P = self.P(problem, E_mid)
             w, stats = problem.newton(w0, P, _box(problem, w0))
             if not stats.feasible:
-                break
+                return
             if problem.jacobian_sign(w, P)[0] == left_sign:
                 E_left = E_mid
             else:
                 E_right = E_mid
-        self.family.branch_points.append(0.5 * (E_left + E_right))
+        if _multipliers_at_one(self.system, problem, w, self.params) >= 4:
+            self.family.branch_points.append(0.5 * (E_left + E_right))
 
     def locate_crossing(self, left: Mode, right: Mode):
         """Refine a mode through qbar between two modes (two-phase problem, energy free)."""
@@ -598,6 +605,15 @@ class _Tracer:
 
 
 # -- helpers ---------------------------------------------------------------------------------
+
+
+def _multipliers_at_one(system, problem, w, params, tol=0.05) -> int:
+    """How many Floquet multipliers of the orbit with unknowns w lie near +1 (independent
+    integration). Two always do; a branch point brings a third and a fourth."""
+    grids, durations, _ = problem.unpack(w)
+    period = (4 if problem.kind == "quarter" else 2) * float(durations[0])
+    multipliers = floquet_multipliers(system, grids[0][: system.n, 0], period, params)
+    return int(np.sum(np.abs(multipliers - 1.0) < tol))
 
 
 def _box(problem, w, low=0.8, high=1.25):

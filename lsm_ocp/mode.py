@@ -251,8 +251,8 @@ class ModeProblem:
                 energy_column = scipy.sparse.csc_matrix(
                     ([-1.0], ([self.n_unknowns - 1], [0])), shape=(self.n_unknowns, 1)
                 )
-                J = scipy.sparse.bmat([[J, energy_column], [tangent[None, :-1], tangent[-1]]])
-                J = J.tocsc()
+                border = scipy.sparse.csc_matrix(tangent[None, :])
+                J = scipy.sparse.vstack([scipy.sparse.hstack([J, energy_column]), border]).tocsc()
             error = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else np.inf
             if error <= tol:
                 status = "converged"
@@ -276,11 +276,12 @@ class ModeProblem:
             return z[:-1], float(z[-1]), stats
         return z, stats
 
-    def correct(self, w0, P, duration_bounds, method="newton"):
-        """Newton on the square system, IPOPT where Newton fails or `method="ipopt"`."""
-        if method == "newton" and self.kind != "through_equilibrium":
+    def correct(self, w0, P, duration_bounds, method="auto"):
+        """Solve from w0 by `method`: "newton" (the square system only), "ipopt", or "auto"
+        (Newton, then IPOPT where Newton fails); returns (w, SolverStats)."""
+        if method in ("newton", "auto") and self.kind != "through_equilibrium":
             w, stats = self.newton(w0, P, duration_bounds)
-            if stats.feasible:
+            if stats.feasible or method == "newton":
                 return w, stats
         return self.solve(w0, P, duration_bounds)
 
