@@ -563,24 +563,42 @@ class _Tracer:
                 self.family.folds.append(_fold_energy(modes[-2], modes[-1], candidate))
 
     def locate_branch_point(self, problem, left: Mode, right: Mode, left_sign):
-        """Bisect the determinant's sign change between two modes on the same branch."""
+        """Locate the determinant's zero between two modes of the branch (Illinois regula
+        falsi on sign * |det| scaled by the left mode's), confirmed by the multipliers."""
         if left.mesh != right.mesh or left.kind != right.kind:
             return
-        E_left, E_right, w = left.energy, right.energy, left.unknowns
-        while abs(E_right - E_left) > _LOCATE_TOL:
-            E_mid = 0.5 * (E_left + E_right)
-            fraction = (E_mid - left.energy) / (right.energy - left.energy)
-            w0 = (1 - fraction) * left.unknowns + fraction * right.unknowns
-            P = self.P(problem, E_mid)
+        reference = problem.jacobian_sign(left.unknowns, self.P(problem, left.energy))[1]
+
+        def determinant(energy, w0):
+            P = self.P(problem, energy)
             w, stats = problem.newton(w0, P, _box(problem, w0))
             if not stats.feasible:
-                return
-            if problem.jacobian_sign(w, P)[0] == left_sign:
-                E_left = E_mid
+                return None, None
+            sign, logdet = problem.jacobian_sign(w, P)
+            return sign * math.exp(min(logdet - reference, 700.0)), w
+
+        a, w_a, f_a = left.energy, left.unknowns, float(left_sign)
+        b, w_b = right.energy, right.unknowns
+        f_b = determinant(b, w_b)[0]
+        side = 0
+        for _ in range(60):
+            if abs(b - a) <= _LOCATE_TOL or f_b is None or f_a == f_b:
+                break
+            c = b - f_b * (b - a) / (f_b - f_a)
+            fraction = (c - a) / (b - a)
+            f_c, w_c = determinant(c, (1 - fraction) * w_a + fraction * w_b)
+            if f_c is None:
+                break
+            if np.sign(f_c) == np.sign(f_b):
+                f_a = f_a / 2 if side == 1 else f_a  # Illinois: halve the kept end
+                side = 1
             else:
-                E_right = E_mid
-        if _multipliers_at_one(self.system, problem, w, self.params) >= 4:
-            self.family.branch_points.append(0.5 * (E_left + E_right))
+                a, w_a, f_a = b, w_b, f_b
+                side = -1
+            b, w_b, f_b = c, w_c, f_c
+        estimate = b if f_b is not None else 0.5 * (a + b)
+        if _multipliers_at_one(self.system, problem, w_b, self.params) >= 4:
+            self.family.branch_points.append(float(estimate))
 
     def locate_crossing(self, left: Mode, right: Mode):
         """Refine a mode through qbar between two modes (two-phase problem, energy free)."""
