@@ -150,6 +150,34 @@ def _cmd_plot(args):
     return 0
 
 
+def _cmd_design(args):
+    from .design import design, design_figure, read_design_spec
+
+    arguments, outputs = read_design_spec(args.spec)
+    figure = Path(args.plot) if args.plot else outputs["figure"]
+    out = Path(args.out) if args.out else outputs["file"]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = design(**arguments)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    if args.json:
+        data = result.to_dict()
+        for mode in data["modes"] + data["design_modes"]:
+            if mode is not None:
+                mode.pop("unknowns")
+        print(json.dumps(data, indent=2))
+    else:
+        print(result.summary())
+    if out:
+        result.save(out)
+    if figure:
+        design_figure(result, figure)
+    if not args.json:
+        print(f"  wrote {', '.join(str(path) for path in (out, figure) if path)}")
+    return 0 if result.verified else 1
+
+
 def _add_mesh_options(parser):
     parser.add_argument("--intervals", type=int, help="collocation intervals per half period")
     parser.add_argument("--degree", type=int, help="collocation polynomial degree")
@@ -206,6 +234,13 @@ def _parser():
     plot.add_argument("--i", type=int, default=1, help="coordinate on the horizontal axis")
     plot.add_argument("--j", type=int, default=2, help="coordinate on the vertical axis")
     plot.set_defaults(run=_cmd_plot)
+
+    design = commands.add_parser("design", help="choose parameters of V so that modes meet targets")
+    design.add_argument("spec", help="TOML: system, parameters, bounds, [[targets]], [output]")
+    design.add_argument("--out", help="design file (JSON); default [output] file of the spec")
+    design.add_argument("--plot", help="figure of the designed families; default [output] figure")
+    design.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    design.set_defaults(run=_cmd_design)
     return parser
 
 

@@ -119,16 +119,11 @@ class Family:
             return system
         if self._system_object is None:
             try:
-                built = library.get(self.system["name"])
+                self._system_object = library.rebuild(self.system)
             except ValueError:
                 raise ValueError(
                     f"{self.system['name']!r} is not a built-in system: pass system=..."
                 ) from None
-            params = {
-                k: np.asarray(v) if isinstance(v, list) else v
-                for k, v in self.system["params"].items()
-            }
-            self._system_object = built.with_params(**params)
         return self._system_object
 
     def mode_at(self, energy: float, system=None) -> Mode:

@@ -25,6 +25,7 @@ __all__ = [
     "load",
     "n_link_pendulum",
     "names",
+    "rebuild",
 ]
 
 POTENTIALS = ("s1", "s2", "a")
@@ -203,6 +204,15 @@ def get(name: str) -> MechanicalSystem:
             "A system of your own is given as path/to/file.py:function."
         ) from None
     return factory()
+
+
+def rebuild(description: dict) -> MechanicalSystem:
+    """The built-in system of a `MechanicalSystem.describe()` record, with its parameters."""
+    system = get(description["name"])
+    params = {
+        k: np.asarray(v) if isinstance(v, list) else v for k, v in description["params"].items()
+    }
+    return system.with_params(**params)
 
 
 def load(spec: str) -> MechanicalSystem:

@@ -47,7 +47,7 @@ __all__ = [
 KINDS = ("half", "quarter", "through_equilibrium")
 FEASIBILITY_TOL = 1e-9  # largest constraint violation of an accepted solve
 DEFAULT_MESH = Mesh()
-_IPOPT_OPTIONS = {
+IPOPT_OPTIONS = {
     "ipopt.print_level": 0,
     "print_time": False,
     "ipopt.sb": "yes",
@@ -141,7 +141,7 @@ class ModeProblem:
         constraints.append(system.V(start[:n], theta) - Vbar - energy)
         w, g = cs.vertcat(*unknowns), cs.vertcat(*constraints)
         self.n_unknowns, self.n_constraints = w.numel(), g.numel()
-        options = {**_IPOPT_OPTIONS, **(solver_options or {})}
+        options = {**IPOPT_OPTIONS, **(solver_options or {})}
         self.solver = cs.nlpsol(
             f"brake_{kind}", "ipopt", {"x": w, "p": P, "g": g, "f": objective}, options
         )
@@ -304,7 +304,7 @@ class ModeProblem:
         """Unknowns sampled from a periodic brake motion `state(t) -> (q, p)` of `period`."""
         tau = self.collocation.tau
         if self.kind == "through_equilibrium":
-            t_star = _closest_approach(state, period, qbar)
+            t_star = closest_approach(state, period, qbar)[0]
             pieces = [(0.0, t_star), (t_star, period / 2)]
         else:
             span = period / 2 if self.kind == "half" else period / 4
@@ -346,12 +346,19 @@ def mode_problem(system, mesh: Mesh | None = None, kind: str = "half", solver_op
     return system.cache[key]
 
 
-def _closest_approach(state, period, qbar, samples=400):
-    t = np.linspace(0.0, period / 2, samples)
-    q, _ = state(t)
-    distance = np.linalg.norm(q - qbar, axis=1)
-    index = int(np.clip(np.argmin(distance), 1, samples - 2))
-    return float(t[index])
+def closest_approach(state, period, qbar, samples=801) -> tuple[float, float]:
+    """(t, |q(t) - qbar|) where the motion `state(t) -> (q, p)` of `period` comes closest to
+    qbar within the half period [0, T/2], refined between samples."""
+    times = np.linspace(0.0, period / 2, samples)
+    q, _ = state(times)
+    index = int(np.clip(np.argmin(np.linalg.norm(q - qbar, axis=1)), 1, samples - 2))
+    best = scipy.optimize.minimize_scalar(
+        lambda t: float(np.sum((state(np.array([t]))[0][0] - qbar) ** 2)),
+        bounds=(times[index - 1], times[index + 1]),
+        method="bounded",
+        options={"xatol": 1e-13},
+    )
+    return float(best.x), math.sqrt(max(float(best.fun), 0.0))
 
 
 # -- the result --------------------------------------------------------------------------

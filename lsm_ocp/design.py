@@ -1,0 +1,1169 @@
+"""Potential design: parameters of V as decision variables of one collocation NLP.
+
+`design(system, parameters, targets)` makes the named parameters unknowns of a single
+NLP (the simultaneous approach). Its unknowns are
+
+    w = (free parameter entries (m), equilibrium qbar (n), one block per target)
+
+where a block is the brake trajectory of one `ModeTarget`, transcribed as in `mode.py`:
+a collocation grid X of shape (2n, size) and the duration T/2 (kind ``half``), or, for a
+target `through_equilibrium`, two grids and durations: brake point -> qbar in t1 and
+qbar -> brake point in t2 (the layout of `mode.py`'s ``through_equilibrium`` kind, whose
+phases use half the mesh's intervals each). Constraints: dV/dq(qbar; theta) = 0, and
+per block the collocation, p(0) = 0, p(T/2) = 0, V(q0) - V(qbar) = E, the exact target
+equations and, for two phases, continuity and q(t1) = qbar. Soft targets and the
+regularisation toward the nominal parameters form the objective.
+
+The NLP is built once per (system, mesh, free parameters, target structure); energies,
+target values, weights and the fixed parameter values are NLP parameters. Each block is
+warm-started from the family traced on the nominal system; target values are stepped
+from what the nominal modes do to what is asked when the direct solve fails. Every
+targeted mode is then re-solved with `solve_mode` on the designed system (an NLP
+independent of this one, with its own independent integration) and compared with its
+target, and the family traced from the linear limit on the designed system must reach
+that same orbit at the target energy: near internal resonances a family has several
+branches at one energy, and the design may land on another one ("left the family").
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import casadi as cs
+import numpy as np
+
+from . import library
+from .analysis import analyze
+from .collocation import Collocation, Mesh, grid_tau
+from .continuation import trace_family
+from .errors import LsmOcpError, ModelError, SolveError
+from .io import read_document, write_document
+from .mode import (
+    DEFAULT_MESH,
+    IPOPT_OPTIONS,
+    Mode,
+    SolverStats,
+    closest_approach,
+    phase_mesh,
+    solve_mode,
+    unpack_unknowns,
+)
+from .verify import CLOSURE_TOL, verify_orbit
+
+__all__ = ["Design", "ModeTarget", "default_bounds", "design", "read_design_spec"]
+
+RESIDUAL_TOL = 1e-8  # a target counts as met when the re-solved mode misses it by at most this
+BOUND_TOL = 1e-7  # relative distance at which a parameter counts as on its bound
+FAMILY_TOL = 1e-6  # rad: largest |q0 - q0 of the designed family| of a mode on that family
+# Regularisation weight with exact targets only: light enough that IPOPT's steps stay close
+# to Newton on the constraints (1 sends square problems to distant roots), heavy enough to
+# resolve the nearest design when targets are fewer than parameters (1e-4 stalls there).
+_TIE_BREAK = 1e-2
+_MIN_HOMOTOPY_STEP = 1 / 16  # smallest step of the target values between start and goal
+_MAX_HOMOTOPY_SOLVES = 8  # solves spent stepping the target values before giving up
+_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_DESIGN_IPOPT = {**IPOPT_OPTIONS, "ipopt.max_iter": 200}
+
+
+# -- targets -----------------------------------------------------------------------------
+
+
+def _as_tuple(values, cast):
+    return None if values is None else tuple(cast(v) for v in np.ravel(values))
+
+
+@dataclass(frozen=True)
+class ModeTarget:
+    """What one brake trajectory of the designed system must do (a value).
+
+    mode : linear mode number (1 = lowest) whose family (Eigenmanifold) is targeted
+    energy : J above the equilibrium at which the mode is targeted
+    brake_point : (n,) wanted brake point q0 (rad or m), where the mode rests at t = 0.
+        q0 is the brake point on the side the linear mode shape points to (the shape's
+        largest entry positive), as `solve_mode` and `trace_family` orient it
+    brake_point_mask : (n,) bool, the coordinates of `brake_point` that are targeted
+        (default all; the other entries are ignored and may be NaN)
+    other_brake_point, other_brake_point_mask : the same for q1, the brake point half a
+        period later (for a pick-and-place motion between two configurations)
+    period : wanted period T (s)
+    through_equilibrium : the configuration path passes through the equilibrium of the
+        designed system (n - 1 equations: q(t1) = qbar with t1 free)
+    soft : the target enters the objective as weight * |residual|^2 instead of being
+        imposed exactly
+    weight : weight of a soft target (1/rad^2, 1/s^2)
+    """
+
+    mode: int = 1
+    energy: float = 2.0
+    brake_point: tuple | None = None
+    brake_point_mask: tuple | None = None
+    period: float | None = None
+    through_equilibrium: bool = False
+    soft: bool = False
+    weight: float = 1.0
+    other_brake_point: tuple | None = None
+    other_brake_point_mask: tuple | None = None
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        if int(self.mode) != self.mode or self.mode < 1:
+            raise ValueError(f"ModeTarget.mode must be a positive integer, got {self.mode!r}.")
+        if not (np.isfinite(self.energy) and self.energy > 0):
+            raise ValueError(f"ModeTarget.energy must be positive (J), got {self.energy!r}.")
+        if self.period is not None and not (np.isfinite(self.period) and self.period > 0):
+            raise ValueError(f"ModeTarget.period must be positive (s), got {self.period!r}.")
+        if not (np.isfinite(self.weight) and self.weight > 0):
+            raise ValueError(f"ModeTarget.weight must be positive, got {self.weight!r}.")
+        set_(self, "mode", int(self.mode))
+        set_(self, "energy", float(self.energy))
+        for point, mask in (
+            ("brake_point", "brake_point_mask"),
+            ("other_brake_point", "other_brake_point_mask"),
+        ):
+            values = _as_tuple(getattr(self, point), float)
+            chosen = _as_tuple(getattr(self, mask), bool)
+            if values is None and chosen is not None:
+                raise ValueError(f"ModeTarget.{mask} is given without {point}.")
+            if values is not None:
+                chosen = chosen if chosen is not None else (True,) * len(values)
+                if len(chosen) != len(values) or not any(chosen):
+                    raise ValueError(
+                        f"ModeTarget.{mask} must have one entry per coordinate of {point} "
+                        f"({len(values)}) and select at least one, got {chosen}."
+                    )
+                if not all(np.isfinite(values[i]) for i in range(len(values)) if chosen[i]):
+                    raise ValueError(f"ModeTarget.{point} has a targeted entry that is not finite.")
+            set_(self, point, values)
+            set_(self, mask, chosen)
+        if self.equations(1) == 0 and not self.through_equilibrium:
+            raise ValueError(
+                "a ModeTarget must target something: brake_point, other_brake_point, period "
+                "or through_equilibrium."
+            )
+
+    @property
+    def kind(self) -> str:
+        """The block's transcription: "half", or "through_equilibrium" (two phases)."""
+        return "through_equilibrium" if self.through_equilibrium else "half"
+
+    def _coordinates(self, point):
+        mask = getattr(self, f"{point}_mask")
+        return [] if mask is None else [i for i, chosen in enumerate(mask) if chosen]
+
+    def values(self) -> np.ndarray:
+        """The targeted numbers in the order of `labels`, without the equilibrium miss."""
+        q0, q1 = self._coordinates("brake_point"), self._coordinates("other_brake_point")
+        parts = [self.brake_point[i] for i in q0] + [self.other_brake_point[i] for i in q1]
+        return np.array(parts + ([self.period] if self.period is not None else []), dtype=float)
+
+    def equations(self, n: int) -> int:
+        """Number of scalar target equations for n coordinates."""
+        return self.values().size + (n - 1 if self.through_equilibrium else 0)
+
+    def labels(self) -> list[str]:
+        """Names of the residuals: q0[i], q1[i] (1-based), T, |q - qbar|."""
+        labels = [f"q0[{i + 1}]" for i in self._coordinates("brake_point")]
+        labels += [f"q1[{i + 1}]" for i in self._coordinates("other_brake_point")]
+        labels += ["T"] if self.period is not None else []
+        return labels + (["|q - qbar|"] if self.through_equilibrium else [])
+
+    def measured(self, q0, q1, period) -> np.ndarray:
+        """The targeted quantities of a brake trajectory, in the order of `values`."""
+        q0, q1 = np.ravel(q0), np.ravel(q1)
+        parts = [q0[i] for i in self._coordinates("brake_point")]
+        parts += [q1[i] for i in self._coordinates("other_brake_point")]
+        return np.array(parts + ([period] if self.period is not None else []), dtype=float)
+
+    def residuals(self, q0, q1, period, miss=None) -> dict:
+        """label -> signed residual (achieved - wanted); `miss` the distance to qbar."""
+        out = dict(zip(self.labels(), self.measured(q0, q1, period) - self.values(), strict=False))
+        if self.through_equilibrium:
+            out["|q - qbar|"] = float(miss)
+        return {k: float(v) for k, v in out.items()}
+
+    def describe(self) -> str:
+        parts = [
+            f"{label} = {value:.8g}"
+            for label, value in zip(self.labels(), self.values(), strict=False)
+        ]
+        parts += ["through qbar"] if self.through_equilibrium else []
+        soft = f", soft (weight {self.weight:g})" if self.soft else ""
+        return f"mode {self.mode} at {self.energy:g} J: " + ", ".join(parts) + soft
+
+    def structure(self):
+        """What fixes the NLP's shape (the cache key part of this target)."""
+        masks = (self.brake_point_mask, self.other_brake_point_mask)
+        return (self.kind, masks, self.period is not None, self.soft)
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
+
+    @classmethod
+    def from_dict(cls, data) -> ModeTarget:
+        return cls(**data)
+
+
+# -- parameters and bounds -----------------------------------------------------------------
+
+
+def default_bounds(name: str, nominal) -> tuple[np.ndarray, np.ndarray]:
+    """Default box of a parameter from its nominal value(s): names containing "angle"
+    get nominal +- pi (rad); others keep their sign and stay within 10 x the nominal
+    ([0, 10 v] for v > 0, [10 v, 0] for v < 0, [0, 10] for v = 0)."""
+    nominal = np.atleast_1d(np.asarray(nominal, dtype=float))
+    if "angle" in name:
+        return nominal - math.pi, nominal + math.pi
+    low = np.where(nominal < 0, 10 * nominal, 0.0)
+    high = np.where(nominal > 0, 10 * nominal, np.where(nominal < 0, 0.0, 10.0))
+    return low, high
+
+
+@dataclass(frozen=True)
+class _Free:
+    """The free entries of the stacked parameter vector."""
+
+    names: tuple[str, ...]
+    index: np.ndarray  # (m,) positions in system.param_vector()
+    labels: tuple[str, ...]
+    nominal: np.ndarray  # (m,)
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return self.index.size
+
+    def on_bounds(self, values) -> list[str]:
+        """Text per entry of `values` (m,) lying on its lower or upper bound."""
+        out = []
+        for label, value, low, high in zip(
+            self.labels, values, self.lower, self.upper, strict=True
+        ):
+            for side, bound in (("lower", low), ("upper", high)):
+                if abs(value - bound) <= BOUND_TOL * max(1.0, abs(bound)):
+                    out.append(f"{label} = {value:.6g} on its {side} bound")
+        return out
+
+
+def _free_parameters(system, parameters, bounds) -> _Free:
+    if isinstance(parameters, str):
+        parameters = [parameters]
+    names = tuple(dict.fromkeys(parameters))
+    unknown = [p for p in names if p not in system.param_names]
+    if not names or unknown:
+        raise ValueError(
+            f"parameters must name some of {system.name}'s parameters {list(system.param_names)}"
+            f", got {list(parameters)}."
+        )
+    extra = set(bounds or {}) - set(names)
+    if extra:
+        raise ValueError(f"bounds given for parameters that are not free: {sorted(extra)}.")
+    slices, values = system.param_slices(), system.param_vector()
+    index, labels, lower, upper = [], [], [], []
+    for name in names:
+        entries = np.arange(values.size)[slices[name]]
+        low, high = default_bounds(name, values[entries])
+        if bounds and name in bounds:
+            low, high = (
+                np.broadcast_to(np.asarray(b, dtype=float), entries.shape) for b in bounds[name]
+            )
+        index += list(entries)
+        lower += list(low)
+        upper += list(high)
+        labels += [name] if entries.size == 1 else [f"{name}[{i + 1}]" for i in range(entries.size)]
+    index, lower, upper = np.array(index), np.array(lower, float), np.array(upper, float)
+    nominal = values[index]
+    outside = [
+        f"{label} = {v:g} not in [{lo:g}, {hi:g}]"
+        for label, v, lo, hi in zip(labels, nominal, lower, upper, strict=True)
+        if not lo <= v <= hi
+    ]
+    if outside:
+        raise ValueError(f"nominal parameters outside their bounds: {'; '.join(outside)}.")
+    return _Free(names, index, tuple(labels), nominal, lower, upper)
+
+
+# -- the NLP -------------------------------------------------------------------------------
+
+
+class _Block:
+    """Where one target's brake trajectory sits in the design unknowns."""
+
+    def __init__(self, kind: str, mesh: Mesh, n: int, start: int):
+        self.kind, self.mesh, self.n, self.start = kind, mesh, n, start
+        self.phases = 2 if kind == "through_equilibrium" else 1
+        self.tau = grid_tau(phase_mesh(mesh, kind))
+        self.grid_length = 2 * n * self.tau.size
+        self.stop = start + self.phases * (self.grid_length + 1)
+
+    @property
+    def durations(self) -> slice:
+        return slice(self.stop - self.phases, self.stop)
+
+    def mode_unknowns(self, w, energy) -> np.ndarray:
+        """The block in the unknown layout of `mode.py` (a `Mode`'s `unknowns`)."""
+        block = np.asarray(w[self.start : self.stop], dtype=float)
+        return np.r_[block, energy] if self.phases == 2 else block.copy()
+
+    def seed(self, mode: Mode, qbar) -> np.ndarray:
+        """Block unknowns sampled from a brake trajectory `mode`."""
+        if self.phases == 2:
+            t1 = closest_approach(mode.sample, mode.period, qbar)[0]
+            pieces = [(0.0, t1), (t1, mode.period / 2)]
+        else:
+            pieces = [(0.0, mode.period / 2)]
+        grids = []
+        for begin, end in pieces:
+            q, p = mode.sample(begin + (end - begin) * self.tau)
+            grids.append(np.hstack([q, p]).ravel())  # grid columns (q, p) one after another
+        return np.concatenate([*grids, [end - begin for begin, end in pieces]])
+
+
+class DesignProblem:
+    """The design NLP of one system, mesh, free parameter set and target structure.
+
+    NLP parameters P = (all system params (n_params), regularisation, then per target:
+    energy, weight, target values). theta = the params with the free entries replaced
+    by unknowns; the regularisation is sum(((free - nominal) / max(|nominal|, 1))^2).
+    """
+
+    def __init__(self, system, mesh: Mesh, free: _Free, structures):
+        n, n_params, m = system.n, system.n_params, free.size
+        self.n = n
+        selection = np.zeros((n_params, m))
+        selection[free.index, np.arange(m)] = 1.0
+        value_counts = [
+            sum(sum(mask or ()) for mask in masks) + has_period
+            for _, masks, has_period, _ in structures
+        ]
+        P = cs.MX.sym("P", n_params + 1 + sum(2 + k for k in value_counts))
+        nominal_theta, regularization = P[:n_params], P[n_params]
+        free_symbol, qbar = cs.MX.sym("free", m), cs.MX.sym("qbar", n)
+        theta = cs.mtimes(cs.DM(np.diag(1.0 - selection.sum(axis=1))), nominal_theta)
+        theta += cs.mtimes(cs.DM(selection), free_symbol)
+        nominal_free = cs.mtimes(cs.DM(selection.T), nominal_theta)
+        objective = regularization * cs.sumsqr(
+            (free_symbol - nominal_free) / cs.fmax(cs.fabs(nominal_free), 1.0)
+        )
+        unknowns, constraints = [free_symbol, qbar], [system.V_gradient(qbar, theta)]
+        collocations = {}
+        self.blocks, offset, start = [], n_params + 1, m + n
+        for (kind, masks, has_period, soft), count in zip(structures, value_counts, strict=True):
+            block = _Block(kind, mesh, n, start)
+            start = block.stop
+            self.blocks.append(block)
+            if kind not in collocations:
+                collocations[kind] = Collocation(system.implicit_dynamics, phase_mesh(mesh, kind))
+            collocation = collocations[kind]
+            energy, weight = P[offset], P[offset + 1]
+            values = P[offset + 2 : offset + 2 + count]
+            offset += 2 + count
+            grids = [cs.MX.sym("X", 2 * n, collocation.size) for _ in range(block.phases)]
+            durations = [cs.MX.sym("duration") for _ in range(block.phases)]
+            unknowns += [cs.vec(X) for X in grids] + durations
+            for X, duration in zip(grids, durations, strict=True):
+                constraints += list(collocation.constraints(X, duration, theta))
+            q0, q1 = grids[0][:n, 0], grids[-1][:n, -1]
+            constraints += [grids[0][n:, 0], grids[-1][n:, -1]]  # at rest at both ends
+            constraints.append(system.V(q0, theta) - system.V(qbar, theta) - energy)
+            if block.phases == 2:
+                constraints.append(grids[1][:, 0] - grids[0][:, -1])
+            measured = [q0[i] for i, chosen in enumerate(masks[0] or ()) if chosen]
+            measured += [q1[i] for i, chosen in enumerate(masks[1] or ()) if chosen]
+            measured += [2 * sum(durations)] if has_period else []
+            residual = cs.vertcat(*measured) - values if measured else cs.MX(0, 1)
+            if block.phases == 2:
+                residual = cs.vertcat(residual, grids[0][:n, -1] - qbar)
+            if soft:
+                objective += weight * cs.sumsqr(residual)
+            else:
+                constraints.append(residual)
+        w, g = cs.vertcat(*unknowns), cs.vertcat(*constraints)
+        self.n_unknowns, self.free_size = w.numel(), m
+        self.solver = cs.nlpsol(
+            "design", "ipopt", {"x": w, "p": P, "g": g, "f": objective}, _DESIGN_IPOPT
+        )
+        self.residual = cs.Function("design_residual", [w, P], [g])
+
+    def nlp_params(self, params, regularization, targets, values) -> np.ndarray:
+        """P from the full parameter vector, the regularisation, targets and their values."""
+        parts = [np.asarray(params, dtype=float), [float(regularization)]]
+        for target, wanted in zip(targets, values, strict=True):
+            parts += [[target.energy, target.weight], np.asarray(wanted, dtype=float)]
+        return np.concatenate(parts)
+
+    def unknowns(self, free_values, qbar, blocks) -> np.ndarray:
+        return np.concatenate([free_values, qbar, *blocks])
+
+    def split(self, w):
+        """(free entries (m,), qbar (n,)) of an unknown vector."""
+        m = self.free_size
+        return np.asarray(w[:m]), np.asarray(w[m : m + self.n])
+
+    def solve(self, w0, P, lbx, ubx) -> tuple[np.ndarray, SolverStats]:
+        started = time.perf_counter()
+        try:
+            result = self.solver(x0=w0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+            stats = self.solver.stats()
+            w = np.array(result["x"]).ravel()
+            status, iterations = stats.get("return_status", "unknown"), stats.get("iter_count", 0)
+        except RuntimeError as exc:  # evaluation errors inside IPOPT
+            w, status, iterations = np.asarray(w0, dtype=float), f"error: {exc}", 0
+        g = np.array(self.residual(w, P)).ravel()
+        violation = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("inf")
+        return w, SolverStats(status, int(iterations), time.perf_counter() - started, violation)
+
+
+def design_problem(system, mesh: Mesh, free: _Free, targets) -> DesignProblem:
+    """The `DesignProblem` for this structure, built on first use and cached on the system."""
+    structures = tuple(t.structure() for t in targets)
+    key = ("design_problem", mesh, tuple(free.index.tolist()), structures)
+    if key not in system.cache:
+        system.cache[key] = DesignProblem(system, mesh, free, structures)
+    return system.cache[key]
+
+
+# -- the design --------------------------------------------------------------------------
+
+
+def design(
+    system,
+    parameters,
+    targets,
+    bounds: dict | None = None,
+    regularization: float = 1e-10,
+    mesh: Mesh | None = None,
+) -> Design:
+    """Choose the `parameters` of `system` so that its modes meet `targets`.
+
+    Parameters
+    ----------
+    system : MechanicalSystem; its current parameter values are the nominal design
+    parameters : names of `system.params` that become decision variables (every entry
+        of a vector parameter is free)
+    targets : ModeTarget or list of them; each adds one brake-trajectory block
+    bounds : name -> (low, high), scalars or arrays of the parameter's size; default
+        `default_bounds` (stiffness-like in [0, 10 x nominal], angles nominal +- pi)
+    regularization : weight of R = sum(((theta - nominal) / max(|nominal|, 1))^2)
+        relative to the soft targets' terms: a tie-breaker that picks the design nearest
+        to the nominal one when the targets leave freedom, small enough by default not
+        to bias a least-squares fit noticeably. With exact targets only, the design
+        minimises R alone subject to them, whatever this weight (used: 1e-2)
+    mesh : collocation mesh of every block (default `Mesh()` per half period)
+
+    Exact targets are constraints. When they give more equations than there are free
+    parameter entries the problem is degenerate: this warns and treats every target as
+    soft (least squares). When the exact targets cannot be met within the bounds, the
+    result reports the best compromise (every target soft) and which target it misses
+    by how much (`Design.unmet`, `Design.problems`) instead of raising.
+
+    Raises
+    ------
+    ValueError for malformed requests; SolveError when the nominal family of a targeted
+    mode does not reach its target energy (nothing to start the design from).
+    """
+    started = time.perf_counter()
+    targets = _check_targets(system, targets)
+    free = _free_parameters(system, parameters, bounds)
+    if not (np.isfinite(regularization) and regularization > 0):
+        raise ValueError(f"regularization must be positive, got {regularization!r}.")
+    mesh = mesh or DEFAULT_MESH
+    report, n = analyze(system), system.n
+    timings = {}
+    starts = _warm_starts(system, targets)
+    timings["warm start"] = time.perf_counter() - started
+    notes = []
+    exact = sum(t.equations(n) for t in targets if not t.soft)
+    posed = targets
+    if exact > free.size:
+        message = (
+            f"degenerate: {exact} exact target equations for {free.size} free parameters; "
+            "solved as least squares"
+        )
+        warnings.warn(f"{system.name}: {message}", stacklevel=2)
+        notes.append(message)
+        posed = [replace(t, soft=True) for t in targets]
+    mark = time.perf_counter()
+    problem = design_problem(system, mesh, free, posed)
+    timings["build"] = time.perf_counter() - mark
+    qbar = report.equilibrium
+    w0 = problem.unknowns(
+        free.nominal, qbar, [b.seed(s, qbar) for b, s in zip(problem.blocks, starts, strict=True)]
+    )
+    lbx, ubx = _unknown_box(problem, free, targets, starts)
+    params = system.param_vector()
+    start_values = [t.measured(s.q0, s.q1, s.period) for t, s in zip(targets, starts, strict=True)]
+
+    def nlp_params(fraction, soft=False):
+        values = [
+            a + fraction * (t.values() - a) for t, a in zip(targets, start_values, strict=True)
+        ]
+        weight = regularization if soft or any(t.soft for t in posed) else _TIE_BREAK
+        return problem.nlp_params(params, weight, posed, values)
+
+    mark = time.perf_counter()
+    w, solves, reached = _step_targets(problem, w0, nlp_params, lbx, ubx)
+    if len(solves) > 1:
+        notes.append(f"target values stepped from the nominal modes' values ({len(solves)} solves)")
+    feasible = reached == 1
+    if not feasible:
+        compromise = design_problem(system, mesh, free, [replace(t, soft=True) for t in posed])
+        w_soft, stats = compromise.solve(w, nlp_params(1.0, soft=True), lbx, ubx)
+        solves.append(("compromise: every target soft", stats))
+        if stats.feasible:
+            w = w_soft
+    timings["solve"] = time.perf_counter() - mark
+    mark = time.perf_counter()
+    shortfall = "the least-squares solution" if posed is not targets else "the best compromise"
+    result = _assess(
+        system, report, free, targets, problem, w, (lbx, ubx), solves, feasible, shortfall
+    )
+    timings["verify"] = time.perf_counter() - mark
+    timings["total"] = time.perf_counter() - started
+    result.notes = notes + result.notes
+    result.timings, result.regularization, result.mesh = timings, float(regularization), mesh
+    return result
+
+
+def _check_targets(system, targets) -> list[ModeTarget]:
+    targets = [targets] if isinstance(targets, ModeTarget) else list(targets)
+    if not targets:
+        raise ValueError("design needs at least one ModeTarget.")
+    for number, target in enumerate(targets, start=1):
+        if not isinstance(target, ModeTarget):
+            raise ValueError(f"target {number} is a {type(target).__name__}, not a ModeTarget.")
+        if target.mode > system.n:
+            raise ValueError(f"target {number}: {system.name} has modes 1..{system.n} only.")
+        for point in (target.brake_point, target.other_brake_point):
+            if point is not None and len(point) != system.n:
+                raise ValueError(
+                    f"target {number}: a brake point of {system.name} has {system.n} "
+                    f"coordinates, got {len(point)}."
+                )
+    return targets
+
+
+def _families(system, targets) -> dict:
+    """mode -> the Family traced on `system` from the linear limit up to the largest
+    target energy of that mode."""
+    families = {}
+    for mode in sorted({t.mode for t in targets}):
+        energy = max(t.energy for t in targets if t.mode == mode)
+        families[mode] = trace_family(system, mode, energy, max_step=energy / 4, progress=False)
+    return families
+
+
+def _short_of_energy(family) -> str | None:
+    """Why `family` does not reach its energy_max, or None when it does."""
+    if len(family) and family.energies.max() >= family.energy_max * (1 - 1e-12):
+        return None
+    return (
+        f"the family of mode {family.mode} stops below the target energy "
+        f"{family.energy_max:g} J ({family.stop_reason})"
+    )
+
+
+def _warm_starts(system, targets) -> list[Mode]:
+    """Each target's mode on the nominal system, from the family traced up to its energy."""
+    families = _families(system, targets)
+    for family in families.values():
+        reason = _short_of_energy(family)
+        if reason:
+            raise SolveError(
+                f"{system.name} (nominal parameters): {reason}; start from parameters whose "
+                "family reaches it, or lower the target energy."
+            )
+    return [families[t.mode].mode_at(t.energy) for t in targets]
+
+
+def _unknown_box(problem, free, targets, starts):
+    """Bounds on the unknowns: the parameter box, and each block's duration(s) within
+    [0.5, 1.9] x the nominal and wanted half periods (two phases: 2 % .. 98 % of that)."""
+    lbx, ubx = np.full(problem.n_unknowns, -np.inf), np.full(problem.n_unknowns, np.inf)
+    lbx[: free.size], ubx[: free.size] = free.lower, free.upper
+    for block, target, start in zip(problem.blocks, targets, starts, strict=True):
+        halves = [start.period / 2] + ([target.period / 2] if target.period else [])
+        low, high = 0.5 * min(halves), 1.9 * max(halves)
+        if block.phases == 2:
+            low, high = 0.02 * low, 0.98 * high
+        lbx[block.durations], ubx[block.durations] = low, high
+    return lbx, ubx
+
+
+def _step_targets(problem, w0, nlp_params, lbx, ubx):
+    """Solve with the target values at fraction 1 of the way from the nominal modes'
+    values; where that fails, step the fraction (halving, down to 1/16, doubling after
+    a success; at most 8 solves). Returns (w at the largest fraction met,
+    [(stage, SolverStats)], fraction)."""
+    w, solves, reached, step = w0, [], 0.0, 1.0
+    while reached < 1.0 and step >= _MIN_HOMOTOPY_STEP and len(solves) < _MAX_HOMOTOPY_SOLVES:
+        trial = min(1.0, reached + step)
+        candidate, stats = problem.solve(w, nlp_params(trial), lbx, ubx)
+        solves.append((f"target values at {trial:.4g}", stats))
+        if stats.status in _SUCCESS and stats.feasible:
+            w, reached, step = candidate, trial, 2 * step
+        else:
+            step /= 2
+    return w, solves, reached
+
+
+def _assess(system, report, free, targets, problem, w, box, solves, feasible, shortfall):
+    """The Design of an NLP solution `w`: checks, independent re-solves and residuals;
+    `shortfall` names the solution in the text of a target it misses."""
+    free_values, qbar = problem.split(w)
+    theta = system.param_vector()
+    theta[free.index] = free_values
+    designed = system.with_params(**system.params_from_vector(theta))
+    problems, notes = [], []
+    hessian = np.linalg.eigvalsh(np.array(designed.V_hessian(qbar, theta)))
+    if hessian[0] <= 0:
+        problems.append(
+            f"the designed equilibrium {_fmt(qbar)} is not a strict minimum (Hessian "
+            f"eigenvalues {_fmt(hessian)})"
+        )
+    problems += _equilibrium_problems(designed, report.equilibrium, qbar)
+    notes += free.on_bounds(free_values)
+    try:
+        families = _families(designed, targets)
+    except LsmOcpError as error:  # no equilibrium to trace from: reported above
+        families = dict.fromkeys({t.mode for t in targets}, f"no family traced: {error}")
+    stats = solves[-1][1]
+    design_modes, modes, residuals, design_residuals = [], [], [], []
+    for number, (target, block) in enumerate(zip(targets, problem.blocks, strict=True), start=1):
+        outcome = _assess_target(
+            designed, target, block, w, qbar, theta, stats, box, families[target.mode]
+        )
+        own, resolved, design_residual, residual, target_notes, target_problems = outcome
+        design_modes.append(own)
+        modes.append(resolved)
+        design_residuals.append(design_residual)
+        residuals.append(residual)
+        notes += [f"target {number}: {text}" for text in target_notes]
+        problems += [f"target {number}: {text}" for text in target_problems]
+    unmet = [
+        number
+        for number, (target, residual) in enumerate(zip(targets, residuals, strict=True), start=1)
+        if not target.soft and not max(map(abs, residual.values())) <= RESIDUAL_TOL
+    ]
+    for number in unmet:
+        target, residual = targets[number - 1], residuals[number - 1]
+        worst = max(residual, key=lambda k: abs(residual[k]))
+        active = "; ".join(free.on_bounds(free_values))
+        problems.append(
+            f"target {number} ({target.describe()}) not met: {shortfall} misses {worst} by "
+            f"{residual[worst]:+.3g}" + (f" ({active})" if active else "")
+        )
+    if not feasible:
+        final = solves[-1]
+        if not final[1].feasible:
+            problems.append(f"the compromise solve failed as well ({final[1].status})")
+        elif not unmet:
+            notes.append(
+                "the exact targets could not be imposed as constraints, but the compromise "
+                f"meets each within {RESIDUAL_TOL:g} (the target map may be singular here)"
+            )
+    ratios_before, ratios_after = report.frequency_ratios, _frequency_ratios(designed)
+    notes += _resonance_crossings(ratios_before, ratios_after, {t.mode for t in targets})
+    return Design(
+        system_info=designed.describe(),
+        free=list(free.names),
+        parameters={name: designed.params[name] for name in free.names},
+        nominal={name: system.params[name] for name in free.names},
+        bounds=_bounds_by_name(system, free),
+        targets=list(targets),
+        modes=modes,
+        design_modes=design_modes,
+        residuals=residuals,
+        design_residuals=design_residuals,
+        equilibrium=qbar.copy(),
+        nominal_equilibrium=report.equilibrium.copy(),
+        hessian_eigenvalues=hessian,
+        frequency_ratios=(ratios_before, ratios_after),
+        feasible=bool(feasible),
+        unmet=unmet,
+        problems=problems,
+        notes=notes,
+        solves=[{"stage": stage, **s.to_dict()} for stage, s in solves],
+        _system_object=designed,
+    )
+
+
+def _equilibrium_problems(designed, nominal_qbar, qbar) -> list[str]:
+    """The designed qbar must be where V descends to from the nominal equilibrium, and the
+    equilibrium `analyze` (hence `solve_mode`) picks on the designed system."""
+    problems = []
+    try:
+        descended = analyze(designed, equilibrium=nominal_qbar).equilibrium
+        chosen = analyze(designed).equilibrium
+    except ModelError as error:
+        return [f"the designed system has no usable equilibrium: {error}"]
+    if not _same_configuration(descended, qbar, designed.periodic):
+        problems.append(
+            f"the equilibrium moved to another minimum: V descends from the nominal "
+            f"{_fmt(nominal_qbar)} to {_fmt(descended)}, not to {_fmt(qbar)}"
+        )
+    if not _same_configuration(chosen, qbar, designed.periodic):
+        problems.append(
+            f"the designed system's lowest minimum is {_fmt(chosen)}, not the designed "
+            f"equilibrium {_fmt(qbar)}; its modes are solved about the former"
+        )
+    return problems
+
+
+def _same_configuration(a, b, periodic, tol=1e-6) -> bool:
+    difference = np.asarray(a) - np.asarray(b)
+    wrapped = np.where(periodic, (difference + math.pi) % (2 * math.pi) - math.pi, difference)
+    return bool(np.linalg.norm(wrapped) <= tol)
+
+
+def _block_mode(system, target, block, w, qbar, params, stats) -> Mode:
+    """One block of the design NLP as a `Mode`, checked by the independent integration."""
+    n = system.n
+    unknowns = block.mode_unknowns(w, target.energy)
+    grids, durations, _ = unpack_unknowns(unknowns, n, block.mesh, block.kind)
+    q0, q1, period = grids[0][:n, 0].copy(), grids[-1][:n, -1].copy(), 2 * float(np.sum(durations))
+    return Mode(
+        system=system.name,
+        mode=target.mode,
+        energy=target.energy,
+        q0=q0,
+        q1=q1,
+        period=period,
+        equilibrium=qbar.copy(),
+        params=params.copy(),
+        kind=block.kind,
+        mesh=block.mesh,
+        unknowns=unknowns,
+        solver=stats,
+        verification=verify_orbit(system, q0, period, qbar, params, method="auto"),
+    )
+
+
+def _assess_target(designed, target, block, w, qbar, theta, stats, box, family):
+    """(the design NLP's Mode, the re-solved Mode or None, their residuals, notes, problems)
+    of one target's block in the solution `w`."""
+    problems = []
+    durations, (lbx, ubx) = w[block.durations], box
+    edge = np.isclose(durations, lbx[block.durations], rtol=1e-6)
+    if np.any(edge | np.isclose(durations, ubx[block.durations], rtol=1e-6)):
+        problems.append("a duration reached its box (a spurious orbit)")
+    own = _block_mode(designed, target, block, w, qbar, theta, stats)
+    miss = np.linalg.norm(own.segments[0][1][: designed.n, -1] - qbar)
+    design_residual = target.residuals(own.q0, own.q1, own.period, miss)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            resolved = solve_mode(designed, target.mode, target.energy, guess=own)
+        except LsmOcpError as error:
+            resolved = None
+            problems.append(f"re-solving with solve_mode failed: {error}")
+    notes = [f"solve_mode: {w.message}" for w in caught]
+    if resolved is None:
+        return own, None, design_residual, dict.fromkeys(target.labels(), math.nan), notes, problems
+    miss = None
+    if target.through_equilibrium:
+        miss = closest_approach(resolved.sample, resolved.period, qbar)[1]
+    residual = target.residuals(resolved.q0, resolved.q1, resolved.period, miss)
+    problems += [f"solve_mode: {text}" for text in resolved.problems]
+    problems += _mode_problems(target, resolved, family)
+    return own, resolved, design_residual, residual, notes, problems
+
+
+def _mode_problems(target, resolved, family) -> list[str]:
+    """Independent closure, and whether the mode is the one the family of the targeted
+    mode, traced on the designed system from the linear limit (or why there is none: a
+    text), has at the target energy."""
+    problems = []
+    if not resolved.verified:
+        problems.append(
+            f"the re-solved mode does not verify (closure "
+            f"{resolved.verification.closure_error:.1e} > {CLOSURE_TOL:g} or "
+            f"{resolved.verification.rest_points} rest points)"
+        )
+    if isinstance(family, str):
+        return [*problems, family]
+    reason = _short_of_energy(family)
+    if reason:
+        return [*problems, f"on the designed system {reason}"]
+    try:
+        on_family = family.mode_at(target.energy)
+    except SolveError as error:
+        return [*problems, f"the designed family could not be re-solved at the target: {error}"]
+    distance = float(np.linalg.norm(on_family.q0 - resolved.q0))
+    if distance > FAMILY_TOL:
+        problems.append(
+            f"left the family: traced from the linear limit on the designed system, family "
+            f"{target.mode} rests at q0 = {_fmt(on_family.q0)} (T = {on_family.period:.6g} s) at "
+            f"{target.energy:g} J, not at the designed q0 = {_fmt(resolved.q0)} (|dq0| = "
+            f"{distance:.2e} rad): the design reached another branch of orbits at this "
+            "energy (near internal resonances there are several); try other targets, bounds "
+            "or nominal parameters"
+        )
+    return problems
+
+
+def _frequency_ratios(system) -> np.ndarray:
+    try:
+        return analyze(system).frequency_ratios
+    except ModelError:
+        return np.full((system.n, system.n), np.nan)
+
+
+def _resonance_crossings(before, after, modes) -> list[str]:
+    """Texts for every integer a ratio w_k / w_j (k > j, j a targeted mode) passed or reached
+    between the nominal (`before`) and the designed (`after`) system."""
+    texts = []
+    for j, k in zip(*np.triu_indices(before.shape[0], 1), strict=True):
+        if j + 1 not in modes:
+            continue
+        a, b = sorted((before[j, k], after[j, k]))
+        if not np.isfinite(a + b):
+            continue
+        crossed = [c for c in range(math.ceil(a), math.floor(b) + 1) if a <= c <= b]
+        if crossed:
+            texts.append(
+                f"crossed the internal resonance w{k + 1}/w{j + 1} = "
+                f"{', '.join(map(str, crossed))}: the linear ratio went from {before[j, k]:.4g} "
+                f"to {after[j, k]:.4g}; check that the designed mode is the one wanted"
+            )
+    return texts
+
+
+def _bounds_by_name(system, free) -> dict:
+    out, start = {}, 0
+    for name in free.names:
+        size = system.param_sizes[system.param_names.index(name)]
+        out[name] = [
+            free.lower[start : start + size].tolist(),
+            free.upper[start : start + size].tolist(),
+        ]
+        start += size
+    return out
+
+
+def _fmt(values) -> str:
+    return "(" + ", ".join(f"{v:.6g}" for v in np.ravel(values)) + ")"
+
+
+# -- the result ----------------------------------------------------------------------------
+
+
+@dataclass
+class Design:
+    """The outcome of `design` (a value).
+
+    parameters : name -> optimal value (float or array) of each free parameter
+    nominal, bounds : their nominal values and boxes, name -> [low, high]
+    system : the designed MechanicalSystem (param defaults at the optimum)
+    targets : the ModeTargets as requested
+    modes : per target, the mode re-solved by `solve_mode` on the designed system (an
+        NLP independent of the design NLP, verified by its own integration), or None
+    design_modes : per target, the design NLP's own block as a Mode (also integrated)
+    residuals, design_residuals : per target, label -> achieved - wanted of `modes` and
+        of `design_modes` (q0[i], q1[i] in rad, T in s, |q - qbar| in rad)
+    equilibrium, nominal_equilibrium : (n,) designed and nominal qbar; hessian_eigenvalues
+    frequency_ratios : ([j, k] = w_k / w_j of the nominal, of the designed system)
+    feasible : the design NLP with the exact targets as constraints converged (False: only
+        the all-soft compromise was solved)
+    unmet : numbers (1-based) of exact targets the re-solved modes miss by > 1e-8
+    problems : what makes the design fail (unmet targets, a mode left its family, no
+        minimum, closure); notes : what to know (degenerate, bounds active, resonance
+        crossed, steps taken)
+    solves : each IPOPT solve ({"stage", "status", "iterations", "wall_time", ...});
+    timings : seconds per activity
+    """
+
+    system_info: dict
+    free: list
+    parameters: dict
+    nominal: dict
+    bounds: dict
+    targets: list
+    modes: list
+    design_modes: list
+    residuals: list
+    design_residuals: list
+    equilibrium: np.ndarray
+    nominal_equilibrium: np.ndarray
+    hessian_eigenvalues: np.ndarray
+    frequency_ratios: tuple
+    feasible: bool
+    unmet: list = field(default_factory=list)
+    problems: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    solves: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+    regularization: float = 1e-4
+    mesh: Mesh = DEFAULT_MESH
+    _system_object: object = field(default=None, repr=False, compare=False)
+
+    @property
+    def system(self):
+        """The designed MechanicalSystem (rebuilt from the library after `load`)."""
+        if self._system_object is None:
+            self._system_object = _rebuild(self.system_info)
+        return self._system_object
+
+    @property
+    def verified(self) -> bool:
+        """No problems: every exact target met by a re-solved, verified mode on the
+        targeted family."""
+        return not self.problems and all(m is not None for m in self.modes)
+
+    @property
+    def iterations(self) -> int:
+        """IPOPT iterations of every solve of the design NLP."""
+        return int(sum(s["iterations"] for s in self.solves))
+
+    def max_residual(self, exact_only: bool = True) -> float:
+        """Largest |residual| of the re-solved modes (over the exact targets by default)."""
+        values = [
+            abs(v)
+            for target, residual in zip(self.targets, self.residuals, strict=True)
+            if not (exact_only and target.soft)
+            for v in residual.values()
+        ]
+        return float(max(values, default=0.0))
+
+    # -- files --------------------------------------------------------------------------
+
+    def to_dict(self) -> dict:
+        """JSON-ready data, enough to rebuild the Design with `from_dict`."""
+        return {
+            "system": self.system_info,
+            "free": list(self.free),
+            "parameters": _jsonable(self.parameters),
+            "nominal": _jsonable(self.nominal),
+            "bounds": self.bounds,
+            "targets": [t.to_dict() for t in self.targets],
+            "modes": [None if m is None else m.to_dict() for m in self.modes],
+            "design_modes": [m.to_dict() for m in self.design_modes],
+            "residuals": self.residuals,
+            "design_residuals": self.design_residuals,
+            "equilibrium": self.equilibrium.tolist(),
+            "nominal_equilibrium": self.nominal_equilibrium.tolist(),
+            "hessian_eigenvalues": self.hessian_eigenvalues.tolist(),
+            "frequency_ratios": [np.asarray(r).tolist() for r in self.frequency_ratios],
+            "feasible": self.feasible,
+            "verified": self.verified,
+            "unmet": list(self.unmet),
+            "problems": list(self.problems),
+            "notes": list(self.notes),
+            "solves": self.solves,
+            "timings": self.timings,
+            "regularization": self.regularization,
+            "mesh": self.mesh.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, data, system=None) -> Design:
+        designed = None
+        if system is not None:
+            designed = system.with_params(**_arrays(data["system"]["params"]))
+        return cls(
+            system_info=data["system"],
+            free=list(data["free"]),
+            parameters=_arrays(data["parameters"]),
+            nominal=_arrays(data["nominal"]),
+            bounds=data["bounds"],
+            targets=[ModeTarget.from_dict(t) for t in data["targets"]],
+            modes=[None if m is None else Mode.from_dict(m) for m in data["modes"]],
+            design_modes=[Mode.from_dict(m) for m in data["design_modes"]],
+            residuals=data["residuals"],
+            design_residuals=data["design_residuals"],
+            equilibrium=np.array(data["equilibrium"]),
+            nominal_equilibrium=np.array(data["nominal_equilibrium"]),
+            hessian_eigenvalues=np.array(data["hessian_eigenvalues"]),
+            frequency_ratios=tuple(np.array(r) for r in data["frequency_ratios"]),
+            feasible=bool(data["feasible"]),
+            unmet=list(data["unmet"]),
+            problems=list(data["problems"]),
+            notes=list(data["notes"]),
+            solves=list(data["solves"]),
+            timings=dict(data["timings"]),
+            regularization=float(data["regularization"]),
+            mesh=Mesh(**data["mesh"]),
+            _system_object=designed,
+        )
+
+    def save(self, path) -> None:
+        """Write the design as one JSON document (atomically)."""
+        write_document(path, "design", self.to_dict())
+
+    @classmethod
+    def load(cls, path, system=None) -> Design:
+        """Read a saved design; `system` (any parameter values) rebuilds the designed
+        system of a model that is not built in."""
+        return cls.from_dict(read_document(path, "design"), system)
+
+    # -- report -------------------------------------------------------------------------
+
+    def summary(self) -> str:
+        exact = sum(t.equations(self.equilibrium.size) for t in self.targets if not t.soft)
+        lines = [
+            f"design of {self.system_info['name']}: free {', '.join(self.free)}; "
+            f"{len(self.targets)} target(s), {exact} exact equation(s)",
+            f"  {'parameter':<16} {'nominal':>14} {'designed':>18}   bounds",
+        ]
+        for name in self.free:
+            low, high = self.bounds[name]
+            for index, (before, after) in enumerate(
+                zip(np.ravel(self.nominal[name]), np.ravel(self.parameters[name]), strict=True)
+            ):
+                label = name if np.ndim(self.nominal[name]) == 0 else f"{name}[{index + 1}]"
+                lines.append(
+                    f"  {label:<16} {before:>14.8g} {after:>18.12g}   "
+                    f"[{low[index]:.4g}, {high[index]:.4g}]"
+                )
+        lines.append(
+            f"  {'target':<28} {'wanted':>14} {'achieved':>18} {'residual':>10} {'design NLP':>10}"
+        )
+        for number, target in enumerate(self.targets, start=1):
+            mode = self.modes[number - 1]
+            lines.append(f"  {number}: {target.describe()}")
+            wanted = dict(zip(target.labels(), target.values(), strict=False))
+            for label, residual in self.residuals[number - 1].items():
+                goal = wanted.get(label, 0.0)
+                lines.append(
+                    f"     {label:<25} {goal:>14.10g} {goal + residual:>18.12g} "
+                    f"{residual:>10.1e} {self.design_residuals[number - 1][label]:>10.1e}"
+                )
+            if mode is not None:
+                v = mode.verification
+                lines.append(
+                    f"     re-solved: T = {mode.period:.10g} s, q0 = {_fmt(mode.q0)}, "
+                    f"q1 = {_fmt(mode.q1)}, closure {v.closure_error:.1e}, "
+                    f"verified {'yes' if mode.verified else 'NO'}"
+                )
+        lines += [
+            f"  equilibrium {_fmt(self.equilibrium)} (nominal {_fmt(self.nominal_equilibrium)}), "
+            f"Hessian eigenvalues {_fmt(self.hessian_eigenvalues)}",
+            "  solves: "
+            + "; ".join(
+                f"{s['stage']}: {s['status']}, {s['iterations']} it, {s['wall_time']:.2f} s"
+                for s in self.solves
+            ),
+            "  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
+            f"  verified: {'yes' if self.verified else 'NO'}",
+        ]
+        lines += [f"  note: {text}" for text in self.notes]
+        lines += [f"  problem: {text}" for text in self.problems]
+        return "\n".join(lines)
+
+
+def _jsonable(values: dict) -> dict:
+    return {k: np.ravel(v).tolist() if np.ndim(v) else float(v) for k, v in values.items()}
+
+
+def _arrays(values: dict) -> dict:
+    return {k: np.array(v) if isinstance(v, list) else v for k, v in values.items()}
+
+
+def _rebuild(info: dict):
+    try:
+        return library.rebuild(info)
+    except ValueError:
+        raise ValueError(
+            f"{info['name']!r} is not a built-in system: load the design with "
+            "Design.load(path, system=...)."
+        ) from None
+
+
+# -- spec files and figures ------------------------------------------------------------------
+
+
+def read_design_spec(path) -> tuple[dict, dict]:
+    """(keyword arguments of `design`, outputs) from a TOML spec.
+
+    Keys: ``system`` (built-in name or path/to/file.py:function), ``parameters`` (list of
+    names), optional ``regularization``, tables ``[nominal]`` (parameter values set before
+    designing), ``[bounds]`` (name = [low, high]), ``[mesh]`` (Mesh fields), an array of
+    tables ``[[targets]]`` (ModeTarget fields), and ``[output]`` with ``figure`` and
+    ``file`` (paths relative to the spec's folder). Outputs: {"figure": Path (default the
+    spec's name with .png), "file": Path or None}.
+    """
+    path = Path(path)
+    try:
+        spec = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise ValueError(f"{path} is not valid TOML: {error}") from None
+    known = {
+        "system",
+        "parameters",
+        "regularization",
+        "nominal",
+        "bounds",
+        "mesh",
+        "targets",
+        "output",
+    }
+    unknown = set(spec) - known
+    if unknown or "system" not in spec or "parameters" not in spec or not spec.get("targets"):
+        raise ValueError(
+            f"{path}: a design spec needs system, parameters and [[targets]] (and may have "
+            f"regularization, [nominal], [bounds], [mesh], [output]); unknown keys: "
+            f"{sorted(unknown) or 'none'}."
+        )
+    system = library.load(spec["system"])
+    if spec.get("nominal"):
+        system = system.with_params(**spec["nominal"])
+    try:
+        targets = [ModeTarget(**t) for t in spec["targets"]]
+    except TypeError as error:
+        raise ValueError(f"{path}: a [[targets]] entry has an unknown field ({error}).") from None
+    arguments = {
+        "system": system,
+        "parameters": list(spec["parameters"]),
+        "targets": targets,
+        "bounds": spec.get("bounds"),
+        "mesh": Mesh(**spec["mesh"]) if "mesh" in spec else None,
+    }
+    if "regularization" in spec:
+        arguments["regularization"] = float(spec["regularization"])
+    output = spec.get("output", {})
+    outputs = {
+        "figure": path.parent / output.get("figure", f"{path.stem}.png"),
+        "file": path.parent / output["file"] if "file" in output else None,
+    }
+    return arguments, outputs
+
+
+def design_figure(result: Design, path, max_step: float | None = None):
+    """Trace the designed system's targeted families up to their largest target energy and
+    draw them (`plot.family_figure`) with the targeted brake-point coordinates marked
+    (dotted lines, crosses where both plotted coordinates are targeted). Returns the
+    families."""
+    from .plot import family_figure
+
+    system = result.system
+    families = []
+    for mode in sorted({t.mode for t in result.targets}):
+        energy = max(t.energy for t in result.targets if t.mode == mode)
+        families.append(
+            trace_family(system, mode, energy, max_step=max_step or energy / 8, progress=False)
+        )
+    figure = family_figure(families, title=f"{system.name}, designed")
+    axes = figure.axes[0]
+    for target in result.targets:
+        for point, mask in (
+            (target.brake_point, target.brake_point_mask),
+            (target.other_brake_point, target.other_brake_point_mask),
+        ):
+            if point is None:
+                continue
+            if mask[0] and mask[1]:
+                axes.plot(point[0], point[1], "kx", ms=9, mew=2)
+            elif mask[0]:
+                axes.axvline(point[0], color="k", ls=":", lw=1)
+            elif mask[1]:
+                axes.axhline(point[1], color="k", ls=":", lw=1)
+    figure.savefig(path, dpi=150)
+    import matplotlib.pyplot as plt
+
+    plt.close(figure)
+    return families

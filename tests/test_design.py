@@ -1,0 +1,215 @@
+"""Potential design: every expected number comes from solve_mode, not from the design code."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+import lsm_ocp
+from lsm_ocp import Design, ModeTarget, design, solve_mode
+from lsm_ocp.cli import main
+from lsm_ocp.design import default_bounds, read_design_spec
+
+ENERGY = 2.0  # J
+
+
+def _check_verified(result):
+    assert result.verified, result.summary()
+    for mode in result.modes:
+        assert mode.verification.closure_error <= 1e-8
+    assert result.max_residual() <= 1e-8
+
+
+@pytest.fixture(scope="module")
+def recovered(systems):
+    """double-pendulum-s1 at k = 7 designed back from the first coordinate of the
+    brake point that mode 1 has at 2 J with the nominal k = 10."""
+    nominal = systems("double-pendulum-s1")
+    reference = solve_mode(nominal, 1, ENERGY)
+    target = ModeTarget(
+        mode=1, energy=ENERGY, brake_point=reference.q0, brake_point_mask=[True, False]
+    )
+    return reference, design(nominal.with_params(stiffness=7.0), ["stiffness"], [target])
+
+
+def test_one_brake_point_coordinate_recovers_the_stiffness(recovered):
+    reference, result = recovered
+    assert abs(result.parameters["stiffness"] - 10.0) <= 1e-6
+    assert result.system.params["stiffness"] == result.parameters["stiffness"]
+    np.testing.assert_allclose(result.modes[0].q0, reference.q0, atol=1e-8)
+    np.testing.assert_allclose(result.modes[0].q1, reference.q1, atol=1e-8)
+    _check_verified(result)
+    assert result.design_modes[0].verification.closure_error <= 1e-8
+    assert not result.unmet and result.feasible
+
+
+def test_both_coordinates_recover_stiffness_and_rest_angle(systems):
+    nominal = systems("double-pendulum-a")
+    reference = solve_mode(nominal, 1, ENERGY)
+    start = nominal.with_params(stiffness=7.0, rest_angle=1.2)
+    result = design(
+        start,
+        ["stiffness", "rest_angle"],
+        [ModeTarget(mode=1, energy=ENERGY, brake_point=reference.q0)],
+    )
+    assert abs(result.parameters["stiffness"] - 10.0) <= 1e-6
+    assert abs(result.parameters["rest_angle"] - math.pi / 2) <= 1e-6
+    np.testing.assert_allclose(result.modes[0].q0, reference.q0, atol=1e-8)
+    np.testing.assert_allclose(result.equilibrium, lsm_ocp.analyze(nominal).equilibrium, atol=1e-8)
+    _check_verified(result)
+
+
+def test_period_target_recovers_the_stiffness_that_produced_it(systems):
+    nominal = systems("double-pendulum-s1")
+    expected = solve_mode(nominal.with_params(stiffness=12.0), 1, ENERGY).period
+    result = design(nominal, ["stiffness"], [ModeTarget(mode=1, energy=ENERGY, period=expected)])
+    assert abs(result.parameters["stiffness"] - 12.0) <= 1e-6
+    assert abs(result.modes[0].period - expected) <= 1e-8
+    _check_verified(result)
+
+
+def test_through_equilibrium_target_is_confirmed_by_the_integration(systems):
+    """On the asymmetric double pendulum the mode at 2 J misses qbar (potential gap
+    0.16 J); with the stiffness free it is designed to pass through it."""
+    nominal = systems("double-pendulum-a")
+    assert solve_mode(nominal, 1, ENERGY).verification.potential_gap > 0.1
+    target = ModeTarget(mode=1, energy=ENERGY, through_equilibrium=True)
+    result = design(nominal, ["stiffness"], [target])
+    _check_verified(result)
+    assert abs(result.modes[0].verification.potential_gap) <= 1e-8
+
+
+def test_unreachable_target_gives_a_report_with_the_best_compromise(systems):
+    nominal = systems("double-pendulum-s1")
+    target = ModeTarget(mode=1, energy=ENERGY, brake_point=[1.5, 0.0], brake_point_mask=[1, 0])
+    result = design(nominal, ["stiffness"], [target], bounds={"stiffness": (5.0, 20.0)})
+    assert not result.feasible and not result.verified
+    assert result.unmet == [1]
+    assert any("target 1" in text and "not met" in text for text in result.problems)
+    assert 5.0 <= result.parameters["stiffness"] <= 20.0
+    assert result.residuals[0]["q0[1]"] < -0.5  # the compromise stays far below 1.5 rad
+    assert any("upper bound" in text for text in result.notes)
+    assert any("w2/w1 = 4" in text for text in result.notes)  # k = 20 pushes w2/w1 past 4
+    assert result.modes[0].verified  # the compromise itself is a verified mode
+
+
+def test_a_design_on_another_branch_is_reported(systems):
+    """Near the 1:3 resonance of the asymmetric pendulum these pick and place shoulder angles
+    are met within the bounds only by an orbit off the family traced from the linear limit."""
+    nominal = systems("double-pendulum-a")
+    target = ModeTarget(
+        mode=1,
+        energy=ENERGY,
+        brake_point=[0.35, np.nan],
+        brake_point_mask=[True, False],
+        other_brake_point=[-1.2, np.nan],
+        other_brake_point_mask=[True, False],
+    )
+    bounds = {"stiffness": (1.0, 60.0), "rest_angle": (0.5, 2.8)}
+    result = design(nominal, ["stiffness", "rest_angle"], [target], bounds=bounds)
+    assert result.max_residual() <= 1e-8 and result.modes[0].verified
+    family = lsm_ocp.trace_family(result.system, 1, ENERGY, progress=False)
+    assert np.linalg.norm(family.modes[-1].q0 - result.modes[0].q0) > 0.1
+    assert not result.verified
+    assert any("left the family" in text for text in result.problems)
+
+
+def test_more_exact_equations_than_parameters_warn_and_solve_least_squares(systems):
+    nominal = systems("double-pendulum-s1")
+    reference = solve_mode(nominal, 1, ENERGY)
+    with pytest.warns(UserWarning, match="degenerate: 2 exact target equations for 1 free"):
+        result = design(
+            nominal.with_params(stiffness=7.0),
+            ["stiffness"],
+            [ModeTarget(mode=1, energy=ENERGY, brake_point=reference.q0)],
+        )
+    assert any(text.startswith("degenerate") for text in result.notes)
+    assert abs(result.parameters["stiffness"] - 10.0) <= 1e-5  # consistent targets
+    assert result.max_residual() <= 1e-8
+
+
+def test_design_saves_and_loads(recovered, tmp_path):
+    _, result = recovered
+    path = tmp_path / "design.json"
+    result.save(path)
+    loaded = Design.load(path)
+    assert loaded.parameters == result.parameters
+    assert loaded.targets == result.targets
+    assert loaded.residuals == result.residuals
+    assert loaded.verified == result.verified
+    np.testing.assert_array_equal(loaded.modes[0].q0, result.modes[0].q0)
+    assert loaded.system.params == result.system.params
+    assert loaded.summary() == result.summary()
+
+
+def test_cli_design_prints_the_table_and_writes_files(tmp_path, capsys):
+    spec = tmp_path / "recover.toml"
+    spec.write_text(
+        'system = "double-pendulum-s1"\n'
+        'parameters = ["stiffness"]\n'
+        "[nominal]\nstiffness = 12.0\n"
+        "[bounds]\nstiffness = [1.0, 30.0]\n"
+        "[[targets]]\nmode = 1\nenergy = 2.0\nperiod = 2.7054811606655655\n"
+        '[output]\nfile = "recover.json"\n'
+    )
+    assert main(["design", str(spec)]) == 0
+    out = capsys.readouterr().out
+    assert "stiffness" in out and "verified: yes" in out
+    assert (tmp_path / "recover.json").exists() and (tmp_path / "recover.png").exists()
+    assert abs(Design.load(tmp_path / "recover.json").parameters["stiffness"] - 10.0) < 1e-6
+
+
+def test_spec_errors_are_clear(tmp_path):
+    spec = tmp_path / "bad.toml"
+    spec.write_text('system = "double-pendulum-s1"\nparameters = ["stiffness"]\n')
+    with pytest.raises(ValueError, match="needs system, parameters and"):
+        read_design_spec(spec)
+    spec.write_text(
+        'system = "double-pendulum-s1"\nparameters = ["stiffness"]\n'
+        "[[targets]]\nmode = 1\nenergy = 2.0\nperiode = 2.7\n"
+    )
+    with pytest.raises(ValueError, match="unknown field"):
+        read_design_spec(spec)
+
+
+def test_malformed_requests_raise(systems):
+    system = systems("double-pendulum-s1")
+    period = ModeTarget(period=2.7)
+    with pytest.raises(ValueError, match="must target something"):
+        ModeTarget(mode=1, energy=1.0)
+    with pytest.raises(ValueError, match="without brake_point"):
+        ModeTarget(brake_point_mask=[True, False], period=2.0)
+    with pytest.raises(ValueError, match="parameters must name"):
+        design(system, ["spring"], [period])
+    with pytest.raises(ValueError, match="outside their bounds"):
+        design(system, ["stiffness"], [period], bounds={"stiffness": (11.0, 20.0)})
+    with pytest.raises(ValueError, match="2 coordinates"):
+        design(system, ["stiffness"], [ModeTarget(brake_point=[0.1, 0.2, 0.3])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert ModeTarget(brake_point=[0.5, 0.0], soft=True).equations(2) == 2
+
+
+def test_default_bounds_keep_sign_and_bound_angles():
+    low, high = default_bounds("stiffness", [10.0, 0.0, -2.0])
+    np.testing.assert_array_equal(low, [0.0, 0.0, -20.0])
+    np.testing.assert_array_equal(high, [100.0, 10.0, 0.0])
+    low, high = default_bounds("rest_angle", 0.5)
+    np.testing.assert_allclose([low[0], high[0]], [0.5 - math.pi, 0.5 + math.pi])
+
+
+@pytest.mark.slow
+def test_five_link_periods_match_independent_solves(systems):
+    """Two period targets whose values solve_mode measures on another stiffness profile;
+    five free stiffnesses, so the design is the nearest profile with those periods."""
+    nominal = systems("pendulum-5")
+    other = nominal.with_params(stiffness=np.array([30.0, 25.0, 20.0, 15.0, 10.0]))
+    periods = [solve_mode(other, mode, 5.0).period for mode in (1, 2)]
+    targets = [
+        ModeTarget(mode=m, energy=5.0, period=T) for m, T in zip((1, 2), periods, strict=True)
+    ]
+    result = design(nominal, ["stiffness"], targets)
+    _check_verified(result)
+    for mode, period in zip(result.modes, periods, strict=True):
+        assert abs(mode.period - period) <= 1e-8
