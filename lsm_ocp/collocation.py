@@ -10,10 +10,13 @@ points, knot 1, ..., knot N (the end). A duration D scales time: t = D tau.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 
 import casadi as cs
 import numpy as np
+
+from .calls import BufferedFunction
 
 __all__ = ["Collocation", "Mesh", "grid_tau", "interpolate"]
 
@@ -25,7 +28,7 @@ class Mesh:
     """Collocation mesh: `intervals` N over the solved time span, polynomial `degree` d,
     `scheme` "legendre" (order 2d at the knots) or "radau" (order 2d - 1)."""
 
-    intervals: int = 16
+    intervals: int = 10
     degree: int = 6
     scheme: str = "legendre"
 
@@ -49,9 +52,14 @@ class Mesh:
         return asdict(self)
 
 
+@functools.lru_cache(maxsize=64)
+def _nodes(degree: int, scheme: str) -> tuple:
+    return (0.0, *cs.collocation_points(degree, scheme))
+
+
 def interval_nodes(mesh: Mesh) -> np.ndarray:
     """Local nodes of one interval: 0 and the d collocation points, (d + 1,)."""
-    return np.r_[0.0, np.array(cs.collocation_points(mesh.degree, mesh.scheme))]
+    return np.array(_nodes(mesh.degree, mesh.scheme))
 
 
 def grid_tau(mesh: Mesh) -> np.ndarray:
@@ -75,6 +83,49 @@ def interpolate(mesh: Mesh, X, tau) -> np.ndarray:
                 basis[:, r] *= (local - nodes[s]) / (nodes[r] - nodes[s])
     columns = interval[:, None] * width + np.arange(width)[None, :]
     return np.einsum("tr,itr->ti", basis, X[:, columns])
+
+
+@dataclass
+class Linearization:
+    """The collocation equations of one grid linearised, by interval k = 0..N-1.
+
+    defects (N, d nx) and continuity (N, nx) residuals; derivatives of the defects with
+    respect to the interval's knot x_k (N, d nx, nx), its collocation points Z_k
+    (N, d nx, d nx, point-major) and the duration (N, d nx); `point_blocks` the same
+    derivatives per collocation point and grid column (for the sparse Jacobian).
+    """
+
+    defects: np.ndarray
+    continuity: np.ndarray
+    knot: np.ndarray
+    interior: np.ndarray
+    duration: np.ndarray
+    point_blocks: np.ndarray
+
+
+@dataclass
+class Transfer:
+    """The knot recursion dx_{k+1} = phi_k dx_k + psi_k dT + offset_k of a condensed
+    Newton system; `solved` holds B^-1 [A, c, D] per interval; the sign and log of
+    prod det(B_k), the factor the elimination takes out of the full determinant."""
+
+    phi: np.ndarray  # (N, nx, nx)
+    psi: np.ndarray  # (N, nx)
+    offset: np.ndarray  # (N, nx)
+    solved: np.ndarray
+    sign: int
+    log_determinant: float
+
+    def accumulate(self):
+        """(Phi, Psi, R) with dx_k = Phi_k dx_0 + Psi_k dT + R_k for k = 0..N."""
+        N, nx = self.psi.shape
+        Phi, Psi, R = np.zeros((N + 1, nx, nx)), np.zeros((N + 1, nx)), np.zeros((N + 1, nx))
+        Phi[0] = np.eye(nx)
+        for k in range(N):
+            Phi[k + 1] = self.phi[k] @ Phi[k]
+            Psi[k + 1] = self.phi[k] @ Psi[k] + self.psi[k]
+            R[k + 1] = self.phi[k] @ R[k] + self.offset[k]
+        return Phi, Psi, R
 
 
 def _lagrange_derivatives(nodes):
@@ -154,7 +205,8 @@ class Collocation:
             [x, xdot, params],
             [F, cs.jacobian(F, x), cs.jacobian(F, xdot)],
         )
-        return point.map(self.mesh.intervals * self.mesh.degree, "serial")
+        count = self.mesh.intervals * self.mesh.degree
+        return BufferedFunction(point.map("collocation_points", "serial", count, [2], []))
 
     def _jacobian_pattern(self):
         """(rows, columns) of the nonzeros that `evaluate` returns, in its order.
@@ -186,11 +238,10 @@ class Collocation:
             ),
         )
 
-    def evaluate(self, X, duration, params):
-        """Numeric defects, continuity and Jacobian values at grid X (numpy, fast path).
+    def linearize(self, X, duration, params) -> Linearization:
+        """The collocation equations and their derivatives at grid X, by interval.
 
         X : (nx, size); duration : float; params : (n_params,).
-        Returns (residual of size nx (d + 1) N, values matching `pattern`).
         """
         nx, d, N, w = self.nx, self.mesh.degree, self.mesh.intervals, self.width
         blocks = X[:, : N * w].reshape(nx, N, w)
@@ -198,22 +249,71 @@ class Collocation:
         h = duration / N
         points = blocks[:, :, 1:].reshape(nx, N * d)
         xdot = slopes.reshape(nx, N * d) / h
-        F, Fx, Fxd = (np.asarray(a) for a in self._points(points, xdot, params))
+        F, Fx, Fxd = self._points(points, xdot, params)
         Fx = Fx.reshape(nx, N * d, nx).transpose(1, 0, 2)  # (points, nx, nx)
         Fxd = Fxd.reshape(nx, N * d, nx).transpose(1, 0, 2)
         j = np.arange(N * d) % d
-        blocks_jacobian = Fxd[:, None, :, :] * self.derivative_weights.T[j][:, :, None, None]
-        blocks_jacobian[np.arange(N * d), j + 1] += h * Fx
-        duration_column = (F - np.einsum("pic,cp->ip", Fxd, xdot)).T.ravel() / N
-        continuity = X[:, w::w] - np.einsum("ikr,r->ik", blocks, self.end_weights)
+        point_blocks = Fxd[:, None, :, :] * self.derivative_weights.T[j][:, :, None, None]
+        point_blocks[np.arange(N * d), j + 1] += h * Fx  # [point, grid column r, i, c]
+        by_interval = point_blocks.reshape(N, d, w, nx, nx)
+        return Linearization(
+            defects=(h * F).T.reshape(N, d * nx),
+            continuity=(X[:, w::w] - np.einsum("ikr,r->ik", blocks, self.end_weights)).T,
+            knot=by_interval[:, :, 0].reshape(N, d * nx, nx),
+            interior=by_interval[:, :, 1:].transpose(0, 1, 3, 2, 4).reshape(N, d * nx, d * nx),
+            duration=((F - np.einsum("pic,cp->ip", Fxd, xdot)).T / N).reshape(N, d * nx),
+            point_blocks=point_blocks,
+        )
+
+    def evaluate(self, X, duration, params):
+        """Defects, continuity and the Jacobian values matching `pattern` (numpy).
+
+        Returns (residual of size nx (d + 1) N, values).
+        """
+        lin = self.linearize(X, duration, params)
+        N, w, nx = self.mesh.intervals, self.width, self.nx
         continuity_values = np.broadcast_to(
             np.r_[-self.end_weights, 1.0][None, :, None], (N, w + 1, nx)
         )
-        residual = np.r_[(h * F).T.ravel(), continuity.T.ravel()]
         values = np.concatenate(
-            [blocks_jacobian.ravel(), duration_column, continuity_values.ravel()]
+            [lin.point_blocks.ravel(), lin.duration.ravel(), continuity_values.ravel()]
         )
-        return residual, values
+        return np.r_[lin.defects.ravel(), lin.continuity.ravel()], values
+
+    def condense(self, lin: Linearization) -> Transfer:
+        """Eliminate the collocation points of every interval from the linearised equations.
+
+        Newton's equations lin(dX, dT) = -residual then reduce to the knot recursion
+        dx_{k+1} = Phi_k dx_k + psi_k dT + r_k; `Transfer.interior` recovers the points.
+        """
+        nx, d, N = self.nx, self.mesh.degree, self.mesh.intervals
+        right = np.concatenate([lin.knot, lin.duration[:, :, None], lin.defects[:, :, None]], 2)
+        solved = np.linalg.solve(lin.interior, right)  # B^-1 [A, c, D], (N, d nx, nx + 2)
+        ends = np.einsum("j,kjim->kim", self.end_weights[1:], solved.reshape(N, d, nx, nx + 2))
+        signs, logs = np.linalg.slogdet(lin.interior)
+        return Transfer(
+            phi=self.end_weights[0] * np.eye(nx)[None] - ends[:, :, :nx],
+            psi=-ends[:, :, nx],
+            offset=-(ends[:, :, nx + 1] + lin.continuity),
+            solved=solved,
+            sign=int(np.prod(np.sign(signs))),
+            log_determinant=float(np.sum(logs)),
+        )
+
+    def grid_step(self, transfer: Transfer, knot_steps, duration_step) -> np.ndarray:
+        """The grid step (nx, size) from the knot steps (N + 1, nx) and the duration step."""
+        nx, d, N, w = self.nx, self.mesh.degree, self.mesh.intervals, self.width
+        solved = transfer.solved
+        interior = -(
+            np.einsum("kac,kc->ka", solved[:, :, :nx], knot_steps[:-1])
+            + solved[:, :, nx] * duration_step
+            + solved[:, :, nx + 1]
+        )  # (N, d nx), point-major
+        step = np.zeros((nx, self.size))
+        step[:, ::w] = knot_steps.T
+        columns = (np.arange(N)[:, None] * w + 1 + np.arange(d)[None, :]).ravel()
+        step[:, columns] = interior.reshape(N * d, nx).T
+        return step
 
     def constraints(self, X, duration, params):
         """Collocation defects and continuity, each stacked as a column.

@@ -533,7 +533,9 @@ class _Tracer:
         family, state = self.family, self.family.state
         family.modes.append(mode)
         started = time.perf_counter()
-        sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
+        sign = mode.solver.jacobian_sign
+        if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here
+            sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
         changed = state["signs"] and sign != state["signs"][-1] and len(family.modes) >= 2
         if changed and not state["arclength"]:  # under arclength a sign change is a fold
             self.locate_branch_point(problem, family.modes[-2], mode, state["signs"][-1])

@@ -53,7 +53,7 @@ from .mode import (
     solve_mode,
     unpack_unknowns,
 )
-from .verify import CLOSURE_TOL, verify_orbit
+from .verify import CLOSURE_TOL, integrated_motion, verify_orbit
 
 __all__ = ["Design", "ModeTarget", "default_bounds", "design", "read_design_spec"]
 
@@ -767,7 +767,8 @@ def _assess_target(designed, target, block, w, qbar, theta, stats, box, family):
         return own, None, design_residual, dict.fromkeys(target.labels(), math.nan), notes, problems
     miss = None
     if target.through_equilibrium:
-        miss = closest_approach(resolved.sample, resolved.period, qbar)[1]
+        motion = integrated_motion(designed, resolved.q0, resolved.period, theta)
+        miss = closest_approach(motion, resolved.period, qbar)[1]
     residual = target.residuals(resolved.q0, resolved.q1, resolved.period, miss)
     problems += [f"solve_mode: {text}" for text in resolved.problems]
     problems += _mode_problems(target, resolved, family)

@@ -28,6 +28,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .analysis import analyze
+from .calls import BufferedFunction
 from .collocation import Collocation, Mesh, grid_tau, interpolate
 from .errors import SolveError
 from .io import read_document, write_document
@@ -80,13 +81,15 @@ def unpack_unknowns(w, n: int, mesh: Mesh, kind: str):
 @dataclass
 class SolverStats:
     """How a solve went: `status` as IPOPT returned it, `iterations`, `wall_time` (s),
-    `constraint_violation` (largest |g|), `method`."""
+    `constraint_violation` (largest |g|), `method`; for Newton also the sign of the
+    fixed-energy Jacobian's determinant at the last factorisation (`jacobian_sign`)."""
 
     status: str
     iterations: int
     wall_time: float
     constraint_violation: float
     method: str = "ipopt"
+    jacobian_sign: int | None = None
 
     @property
     def feasible(self) -> bool:
@@ -146,7 +149,10 @@ class ModeProblem:
             f"brake_{kind}", "ipopt", {"x": w, "p": P, "g": g, "f": objective}, options
         )
         self.residual = cs.Function("residual", [w, P], [g])
-        self._V, self._V_gradient = system.V, system.V_gradient
+        q, theta = system.symbols
+        self._potential = BufferedFunction(
+            cs.Function("potential", [q, theta], [system.V(q, theta), system.V_gradient(q, theta)])
+        )
         if kind != "through_equilibrium":
             self._pattern = self._square_pattern()
         self.build_time = time.perf_counter() - started
@@ -214,9 +220,8 @@ class ModeProblem:
         residual, values = self.collocation.evaluate(X, durations[0], theta)
         q0, end = X[:n, 0], X[:, -1]
         end_residual = end[:n] - qbar if self.kind == "quarter" else end[n:]
-        energy_residual = float(self._V(q0, theta)) - P[1] - P[0]
-        gradient = np.array(self._V_gradient(q0, theta)).ravel()
-        g = np.r_[residual, X[n:, 0], end_residual, energy_residual]
+        potential, gradient = self._potential(q0, theta)
+        g = np.r_[residual, X[n:, 0], end_residual, potential[0] - P[1] - P[0]]
         values = np.concatenate([values, np.ones(2 * n), gradient])
         order, indices, indptr = self._pattern
         J = scipy.sparse.csc_matrix(
@@ -224,13 +229,48 @@ class ModeProblem:
         )
         return g, J
 
+    def condensed_step(self, w, P):
+        """(g, Newton step, determinant sign, log |det|) of the fixed-energy system at w.
+
+        The collocation points are eliminated interval by interval
+        (`Collocation.condense`), leaving a (2n + 1) system in (dx_0, dT) with the
+        boundary conditions; the determinant is that of the full Jacobian up to a sign
+        fixed by the problem's size, so its sign changes mark the same events.
+        """
+        n, nx = self.n, 2 * self.n
+        (X,), durations, _ = self.unpack(w)
+        theta, qbar = P[2 + n :], P[2 : 2 + n]
+        lin = self.collocation.linearize(X, durations[0], theta)
+        end_rows = slice(0, n) if self.kind == "quarter" else slice(n, nx)
+        end_residual = X[end_rows, -1] - (qbar if self.kind == "quarter" else 0.0)
+        potential, gradient = self._potential(X[:n, 0], theta)
+        energy_residual = potential[0] - P[1] - P[0]
+        g = np.r_[
+            lin.defects.ravel(), lin.continuity.ravel(), X[n:, 0], end_residual, energy_residual
+        ]
+        transfer = self.collocation.condense(lin)
+        Phi, Psi, R = transfer.accumulate()
+        reduced, right = np.zeros((nx + 1, nx + 1)), np.zeros(nx + 1)
+        reduced[:n, n:nx], right[:n] = np.eye(n), -X[n:, 0]
+        reduced[n:nx, :nx], reduced[n:nx, nx] = Phi[-1][end_rows], Psi[-1][end_rows]
+        right[n:nx] = -end_residual - R[-1][end_rows]
+        reduced[nx, :n], right[nx] = gradient, -energy_residual
+        sign, log_determinant = np.linalg.slogdet(reduced)
+        if sign == 0:
+            return g, None, 0, -np.inf
+        y = np.linalg.solve(reduced, right)
+        knots = np.einsum("kac,c->ka", Phi, y[:nx]) + Psi * y[nx] + R
+        step = self.pack([self.collocation.grid_step(transfer, knots, y[nx])], [y[nx]])
+        return g, step, int(sign) * transfer.sign, float(log_determinant) + transfer.log_determinant
+
     def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None):
         """Newton's method on the square fixed-energy system; returns (w, SolverStats).
 
-        With `arclength` = (tangent, anchor), both of size n_unknowns + 1 over (w, E), the
-        energy P[0] becomes an unknown too and the row tangent . ((w, E) - anchor) = 0
-        closes the system (pseudo-arclength, for passing folds in E), and the result is
-        (w, E, stats).
+        Each step is solved by condensation (`condensed_step`), and the stats carry the
+        Jacobian's determinant sign at the solution. With `arclength` = (tangent, anchor),
+        both of size n_unknowns + 1 over (w, E), the energy P[0] becomes an unknown too
+        and the row tangent . ((w, E) - anchor) = 0 closes the system (pseudo-arclength,
+        for passing folds in E; sparse LU), and the result is (w, E, stats).
         Stops when max |g| <= tol; fails (status says why) on a singular Jacobian, a
         duration leaving its box, or a residual that stops decreasing.
         """
@@ -238,21 +278,15 @@ class ModeProblem:
         z = np.asarray(w0, dtype=float).copy()
         P = np.asarray(P, dtype=float).copy()
         if arclength is not None:
-            tangent, anchor = arclength
             z = np.r_[z, P[0]]
         box = self.duration_index()
-        status, previous, error = "max_iter", np.inf, np.inf
+        status, previous, error, sign = "max_iter", np.inf, np.inf, None
         for iteration in range(max_iter + 1):
-            if arclength is not None:
+            if arclength is None:
+                g, step, sign, _ = self.condensed_step(z, P)
+            else:
                 P[0] = z[-1]
-            g, J = self.evaluate(z[: self.n_unknowns], P)
-            if arclength is not None:
-                g = np.r_[g, tangent @ (z - anchor)]
-                energy_column = scipy.sparse.csc_matrix(
-                    ([-1.0], ([self.n_unknowns - 1], [0])), shape=(self.n_unknowns, 1)
-                )
-                border = scipy.sparse.csc_matrix(tangent[None, :])
-                J = scipy.sparse.vstack([scipy.sparse.hstack([J, energy_column]), border]).tocsc()
+                g, step = self._arclength_step(z, P, *arclength)
             error = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else np.inf
             if error <= tol:
                 status = "converged"
@@ -260,9 +294,7 @@ class ModeProblem:
             if iteration == max_iter or not np.isfinite(error) or error > 0.5 * previous:
                 status = "diverged" if error > 0.5 * previous else status
                 break
-            try:
-                step = scipy.sparse.linalg.splu(J).solve(-g)
-            except RuntimeError:
+            if step is None:
                 status = "singular Jacobian"
                 break
             previous = error
@@ -271,10 +303,31 @@ class ModeProblem:
                 status = "duration left its box"
                 error = np.inf
                 break
-        stats = SolverStats(status, iteration, time.perf_counter() - started, error, "newton")
+        stats = SolverStats(
+            status,
+            iteration,
+            time.perf_counter() - started,
+            error,
+            "newton",
+            sign if status == "converged" and arclength is None else None,
+        )
         if arclength is not None:
             return z[:-1], float(z[-1]), stats
         return z, stats
+
+    def _arclength_step(self, z, P, tangent, anchor):
+        """(g, step) of the fixed-energy system bordered by the arclength row (sparse LU)."""
+        g, J = self.evaluate(z[: self.n_unknowns], P)
+        g = np.r_[g, tangent @ (z - anchor)]
+        energy_column = scipy.sparse.csc_matrix(
+            ([-1.0], ([self.n_unknowns - 1], [0])), shape=(self.n_unknowns, 1)
+        )
+        border = scipy.sparse.csc_matrix(tangent[None, :])
+        J = scipy.sparse.vstack([scipy.sparse.hstack([J, energy_column]), border]).tocsc()
+        try:
+            return g, scipy.sparse.linalg.splu(J).solve(-g)
+        except RuntimeError:
+            return g, None
 
     def correct(self, w0, P, duration_bounds, method="auto"):
         """Solve from w0 by `method`: "newton" (the square system only), "ipopt", or "auto"
@@ -286,13 +339,11 @@ class ModeProblem:
         return self.solve(w0, P, duration_bounds)
 
     def jacobian_sign(self, w, P) -> tuple[int, float]:
-        """(sign, log |det|) of the fixed-energy Jacobian: a sign change along a family marks
-        a branch point (a Floquet multiplier through +1) or a fold."""
-        _, J = self.evaluate(w, P)
-        lu = scipy.sparse.linalg.splu(J)
-        diagonal = lu.U.diagonal()
-        sign = np.prod(np.sign(diagonal)) * _parity(lu.perm_r) * _parity(lu.perm_c)
-        return int(sign), float(np.sum(np.log(np.abs(diagonal))))
+        """(sign, log |det|) of the fixed-energy Jacobian (as `condensed_step` defines it):
+        a sign change along a family marks a branch point (a Floquet multiplier through
+        +1) or a fold."""
+        _, _, sign, log_determinant = self.condensed_step(w, P)
+        return sign, log_determinant
 
     def violation(self, w, P) -> float:
         g = np.array(self.residual(w, P)).ravel()
@@ -318,23 +369,6 @@ class ModeProblem:
 
     def nlp_params(self, energy, Vbar, qbar, params) -> np.ndarray:
         return np.r_[float(energy), float(Vbar), np.asarray(qbar, dtype=float), params]
-
-
-def _parity(permutation) -> int:
-    """+1 for an even permutation, -1 for an odd one."""
-    permutation = np.asarray(permutation)
-    seen = np.zeros(permutation.size, dtype=bool)
-    sign = 1
-    for start in range(permutation.size):
-        if not seen[start]:
-            length, index = 0, start
-            while not seen[index]:
-                seen[index] = True
-                index = permutation[index]
-                length += 1
-            if length % 2 == 0:
-                sign = -sign
-    return sign
 
 
 def mode_problem(system, mesh: Mesh | None = None, kind: str = "half", solver_options=None):
@@ -574,7 +608,7 @@ def solve_mode(
         system where Rosenberg manifolds are not predicted this warns and looks for an
         isolated mode through qbar with the energy free near `energy`; the result's
         `rosenberg_found` says whether one was found.
-    mesh : Mesh; by default `Mesh()` (16 Legendre intervals of degree 6 per half period),
+    mesh : Mesh; by default `Mesh()` (10 Legendre intervals of degree 6 per half period),
         doubled up to 256 intervals while the independent closure exceeds 1e-8 (a mesh
         given here is used as it is)
     guess : a Mode to start from (e.g. at a neighbouring energy); default the linear mode

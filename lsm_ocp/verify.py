@@ -17,12 +17,15 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
+from .calls import BufferedFunction
+
 __all__ = [
     "CLOSURE_TOL",
     "ESCALATION",
     "METHODS",
     "Verification",
     "floquet_multipliers",
+    "integrated_motion",
     "verify_orbit",
 ]
 
@@ -33,7 +36,7 @@ METHODS = ("cvodes", "dop853", "auto")
 # (on unstable orbits the integration error grows by the largest Floquet multiplier).
 ESCALATION = (("cvodes", 1e-12), ("dop853", 1e-12), ("dop853", 1e-13), ("dop853", 3e-14))
 _SAMPLES = 1024  # per period, a multiple of 4 so that T/4 and T/2 are samples
-_ZOOM_POINTS, _ZOOMS = 33, 4
+_ZOOM_POINTS, _ZOOMS = 33, 3
 
 
 @dataclass
@@ -107,16 +110,15 @@ def verify_orbit(
         return Verification(nan, nan, 0, nan, nan, nan, method, rtol, atol)
     functions = _sample_functions(system)
     samples = states[:, :_SAMPLES]
-    kinetic, V = _energies(functions, samples, params, n)
+    kinetic, V = _energies(functions["samples"], samples, params, n)
     H = kinetic + V
-    Vbar = float(system.V(qbar, params))
+    Vbar = float(_buffered(system, "V", system.V)(qbar, params)[0])
     energy = max(abs(H[0] - Vbar), 1e-300)
     orbit = _Orbit(states, period, functions, params, n)
     candidates = [i for i in _local_minima(kinetic) if kinetic[i] <= 1e-2 * np.max(kinetic)]
-    kinetic_minima, _ = orbit.refined_minima(candidates, 0)
-    _, (potential_minimum,) = orbit.refined_minima([int(np.argmin(V))], 1)
-    rests = int(np.sum(np.asarray(kinetic_minima) <= REST_TOL * energy))
-    gap = potential_minimum - Vbar
+    minima = orbit.refined_minima([*candidates, int(np.argmin(V))], [0] * len(candidates) + [1])
+    rests = int(np.sum(minima[:-1] <= REST_TOL * energy))
+    gap = minima[-1] - Vbar
     return Verification(
         closure_error=float(np.linalg.norm(states[:, -1] - x0)),
         energy_drift=float(np.max(np.abs(H - H[0])) / energy),
@@ -159,6 +161,29 @@ def floquet_multipliers(system, q0, period: float, params=None, tol: float = 1e-
     return multipliers[np.argsort(np.abs(multipliers))]
 
 
+def integrated_motion(system, q0, period: float, params=None, tol: float = 1e-12):
+    """state(t) -> (q, p), each (len(t), n), for t in [0, period]: the DOP853 dense output
+    of (q0, 0), independent of any collocation (for distances along an orbit)."""
+    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
+    field = _buffered(system, "f", system.f)
+    n = system.n
+    solution = scipy.integrate.solve_ivp(
+        lambda t, x: field(x, params),
+        (0.0, period),
+        np.r_[np.asarray(q0, dtype=float), np.zeros(n)],
+        method="DOP853",
+        rtol=tol,
+        atol=tol,
+        dense_output=True,
+    )
+
+    def state(times):
+        x = solution.sol(np.asarray(times, dtype=float))
+        return x[:n].T, x[n:].T
+
+    return state
+
+
 # -- integration ---------------------------------------------------------------------------
 
 
@@ -167,19 +192,33 @@ def _integrate(system, x0, period, params, rtol, atol, method):
     if method == "cvodes":
         integrator = _cvodes(system, rtol, atol)
         try:
-            result = integrator(x0=x0, p=np.r_[period, params])
+            states = integrator(x0=x0, p=np.r_[period, params])[0]
         except RuntimeError:
             return None
-        return np.hstack([x0[:, None], np.array(result["xf"])])
-    field = _BufferedField(system.f, params)
+        return np.hstack([x0[:, None], states])
+    field = _buffered(system, "f", system.f)
     solution = scipy.integrate.solve_ivp(
-        field, (0.0, period), x0, method="DOP853", rtol=rtol, atol=atol, dense_output=True
+        lambda t, x: field(x, params),
+        (0.0, period),
+        x0,
+        method="DOP853",
+        rtol=rtol,
+        atol=atol,
+        dense_output=True,
     )
     if solution.status != 0:
         return None
     states = solution.sol(np.linspace(0.0, period, _SAMPLES + 1))
     states[:, -1] = solution.y[:, -1]
     return states
+
+
+def _buffered(system, name, function):
+    """A `BufferedFunction` of `function`, built once per system under `name`."""
+    key = ("verify.buffered", name)
+    if key not in system.cache:
+        system.cache[key] = BufferedFunction(function)
+    return system.cache[key]
 
 
 def _cvodes(system, rtol, atol):
@@ -204,59 +243,56 @@ def _cvodes(system, rtol, atol):
                 "max_num_steps": 200000,
             },
         )
+        system.cache[key] = BufferedFunction(system.cache[key])
     return system.cache[key]
-
-
-class _BufferedField:
-    """x -> f(x, params) through CasADi's buffer interface (microseconds per call)."""
-
-    def __init__(self, f, params):
-        self._buffer, self._trigger = f.buffer()
-        self._x = np.zeros(f.size1_in(0))
-        self._params = np.asarray(params, dtype=float).copy()
-        self._out = np.zeros(f.size1_out(0))
-        self._buffer.set_arg(0, memoryview(self._x))
-        self._buffer.set_arg(1, memoryview(self._params))
-        self._buffer.set_res(0, memoryview(self._out))
-
-    def __call__(self, t, x):
-        self._x[:] = x
-        self._trigger()
-        return self._out.copy()
 
 
 # -- sampling and refinement ---------------------------------------------------------------
 
 
+_ZOOM_BATCH = 4  # candidates refined per call
+_SLOPE_BATCH = 16  # sample columns per call of the vector field
+
+
 def _sample_functions(system):
-    """CasADi functions for many points: (vec M, V) and the vector field f."""
+    """Buffered CasADi maps of fixed sizes: (vec M, V) on all samples and on a batch of
+    zoom points, and f on a batch of sample columns."""
     key = "verify.samples"
     if key not in system.cache:
         q, theta = system.symbols
         point = cs.Function(
             "inertia_potential", [q, theta], [cs.vec(system.M(q, theta)), system.V(q, theta)]
         )
-        system.cache[key] = {"inertia_potential": point, "f": system.f, "maps": {}}
+
+        def mapped(function, count):  # the parameters (input 1) are shared, not mapped
+            return BufferedFunction(function.map(function.name(), "serial", count, [1], []))
+
+        system.cache[key] = {
+            "samples": mapped(point, _SAMPLES),
+            "zoom": mapped(point, _ZOOM_BATCH * _ZOOM_POINTS),
+            "f": mapped(system.f, _SLOPE_BATCH),
+        }
     return system.cache[key]
 
 
-def _mapped(functions, name, count):
-    maps = functions["maps"]
-    if (name, count) not in maps:
-        maps[name, count] = functions[name].map(count)
-    return maps[name, count]
-
-
-def _energies(functions, states, params, n):
-    """Kinetic and potential energy at the columns of `states` (2n, K): two (K,) arrays."""
+def _energies(function, states, params, n):
+    """Kinetic and potential energy at the columns of `states` (2n, K), K the size of the
+    mapped `function`: two (K,) arrays."""
     count = states.shape[1]
-    M, V = _mapped(functions, "inertia_potential", count)(
-        states[:n], np.tile(params[:, None], count)
-    )
-    M = np.asarray(M).T.reshape(count, n, n)
+    M, V = function(states[:n], params)
+    M = M.T.reshape(count, n, n)
     p = states[n:].T
     velocity = np.linalg.solve(M, p[:, :, None])[:, :, 0]
-    return 0.5 * np.sum(p * velocity, axis=1), np.asarray(V).ravel()
+    return 0.5 * np.sum(p * velocity, axis=1), np.ravel(V)
+
+
+def _in_batches(function, columns, batch, params):
+    """`function` (mapped over `batch` columns) applied to the columns of an array, padding
+    the last batch; returns the outputs stacked as columns."""
+    count = columns.shape[1]
+    padded = np.hstack([columns, np.repeat(columns[:, -1:], -count % batch, axis=1)])
+    pieces = [function(padded[:, i : i + batch], params) for i in range(0, padded.shape[1], batch)]
+    return np.hstack(pieces)[:, :count]
 
 
 class _Orbit:
@@ -267,34 +303,33 @@ class _Orbit:
         self.step = period / _SAMPLES
         self.functions, self.params, self.n = functions, params, n
 
-    def refined_minima(self, indices, row):
-        """Minima of the kinetic energy (row 0) or V (row 1) within one sample of each
-        index, all candidates refined together; returns (kinetic, V) lists there."""
-        if not indices:
-            return [], []
-        indices = np.asarray(indices)
+    def refined_minima(self, indices, rows) -> np.ndarray:
+        """Minimum within one sample of each index of the kinetic energy (row 0) or of V
+        (row 1), as each index's row says; all candidates refined together."""
+        indices, rows = np.asarray(indices), np.asarray(rows)
         columns = np.unique(np.mod(indices[:, None] + np.arange(-1, 3)[None, :], _SAMPLES + 1))
-        f = _mapped(self.functions, "f", columns.size)
         slopes = np.zeros_like(self.states)
-        slopes[:, columns] = np.asarray(
-            f(self.states[:, columns], np.tile(self.params[:, None], columns.size))
+        slopes[:, columns] = _in_batches(
+            self.functions["f"], self.states[:, columns], _SLOPE_BATCH, self.params
         )
         centres = indices.astype(float)
         width, offsets = 1.0, np.linspace(-1.0, 1.0, _ZOOM_POINTS)
-        best = np.full((2, centres.size), np.inf)
+        best = np.full(centres.size, np.inf)
+        zoom, every = self.functions["zoom"], np.arange(centres.size)
         for _ in range(_ZOOMS):
             times = (centres[:, None] + width * offsets[None, :]).ravel()
-            values = np.array(
-                _energies(self.functions, self._at(times, slopes), self.params, self.n)
+            energies = _in_batches(
+                lambda x, params: np.vstack(_energies(zoom, x, params, self.n)),
+                self._at(times, slopes),
+                _ZOOM_BATCH * _ZOOM_POINTS,
+                self.params,
             )
-            values = values.reshape(2, centres.size, -1)
-            k = np.argmin(values[row], axis=1)
-            chosen = values[:, np.arange(centres.size), k]
-            better = chosen[row] < best[row]
-            best[:, better] = chosen[:, better]
-            centres = times.reshape(centres.size, -1)[np.arange(centres.size), k]
+            values = energies.reshape(2, centres.size, -1)[rows, every]  # (candidates, points)
+            k = np.argmin(values, axis=1)
+            best = np.minimum(best, values[every, k])
+            centres = times.reshape(centres.size, -1)[every, k]
             width *= 4.0 / (_ZOOM_POINTS - 1)
-        return best[0].tolist(), best[1].tolist()
+        return best
 
     def _at(self, times, slopes):
         """States at times in units of samples (periodic), (2n, len(times))."""

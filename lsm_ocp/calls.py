@@ -1,0 +1,61 @@
+"""Fast repeated calls of CasADi Functions from numpy.
+
+A normal call converts every argument to a DM and every result back (about 50-300 us);
+through `Function.buffer()` the Function reads and writes numpy memory directly (a few
+us). `BufferedFunction` wraps that for Functions called many times with fixed shapes:
+in the verification's sampling, the collocation's Newton iterations and shooting.
+"""
+
+from __future__ import annotations
+
+import casadi as cs
+import numpy as np
+
+__all__ = ["BufferedFunction"]
+
+
+def _densified(function: cs.Function) -> cs.Function:
+    """The same Function with dense outputs (buffers hold dense column-major arrays)."""
+    inputs = [
+        cs.MX.sym(function.name_in(i), function.sparsity_in(i)) for i in range(function.n_in())
+    ]
+    outputs = [cs.densify(out) for out in function.call(inputs)]
+    return cs.Function(function.name(), inputs, outputs, function.name_in(), function.name_out())
+
+
+class BufferedFunction:
+    """Call `function` on numpy arrays through CasADi's buffer interface.
+
+    Inputs are copied into preallocated column-major buffers; outputs are returned as
+    fresh numpy arrays of the Function's output shapes (a vector for a column output).
+    """
+
+    def __init__(self, function: cs.Function):
+        if not all(function.sparsity_out(i).is_dense() for i in range(function.n_out())):
+            function = _densified(function)
+        self.function = function
+        self._buffer, self._trigger = function.buffer()
+        self._inputs = [np.zeros(function.numel_in(i)) for i in range(function.n_in())]
+        self._outputs = [np.zeros(function.numel_out(i)) for i in range(function.n_out())]
+        self._shapes = [function.size_out(i) for i in range(function.n_out())]
+        for i, array in enumerate(self._inputs):
+            self._buffer.set_arg(i, memoryview(array))
+        for i, array in enumerate(self._outputs):
+            self._buffer.set_res(i, memoryview(array))
+
+    def __call__(self, *arguments, **named):
+        """Positional inputs in order, or inputs by name (the others are zero)."""
+        if named:
+            for buffer in self._inputs:
+                buffer[:] = 0.0
+            pairs = [(self._inputs[self.function.index_in(k)], v) for k, v in named.items()]
+        else:
+            pairs = zip(self._inputs, arguments, strict=True)
+        for buffer, argument in pairs:
+            buffer[:] = np.ravel(argument, order="F")
+        self._trigger()
+        results = [
+            out.reshape(shape, order="F").copy() if shape[1] > 1 else out.copy()
+            for out, shape in zip(self._outputs, self._shapes, strict=True)
+        ]
+        return results[0] if len(results) == 1 else results
