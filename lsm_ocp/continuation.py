@@ -455,7 +455,7 @@ class _Tracer:
             energy = min(last.energy + step, family.energy_max)
             if family.energy_max - energy < 0.05 * step:
                 energy = family.energy_max
-            predicted_w = w_last + secant_w * ((energy - last.energy) / secant_E)
+            predicted_w = self.extrapolate(problem, energy, w_last, secant_w, secant_E)
             box = _box(problem, predicted_w)
             method = "auto" if step <= self.max_step / 16 else "newton"  # IPOPT for small steps
             w, stats = problem.correct(predicted_w, self.P(problem, energy), box, method)
@@ -473,6 +473,28 @@ class _Tracer:
             candidate = refine_mesh(self.system, self.report, candidate)
         self.timings["verify"] += time.perf_counter() - started
         return candidate
+
+    def extrapolate(self, problem, energy, w_last, secant_w, secant_E):
+        """Predicted unknowns at `energy`: the parabola through the last three modes when
+        they share the mesh and lie on one side of E (natural steps), else the secant."""
+        modes = self.family.modes
+        last = modes[-1]
+        if len(modes) >= 3 and all(m.mesh == problem.mesh for m in modes[-3:]):
+            energies = np.array([m.energy for m in modes[-3:]])
+            if np.all(np.diff(energies) > 0):
+                others = [i for i in range(3)]
+                weights = [
+                    np.prod(
+                        [
+                            (energy - energies[j]) / (energies[i] - energies[j])
+                            for j in others
+                            if j != i
+                        ]
+                    )
+                    for i in others
+                ]
+                return sum(c * m.unknowns for c, m in zip(weights, modes[-3:], strict=True))
+        return w_last + secant_w * ((energy - last.energy) / secant_E)
 
     def branch_guard(self, problem, w, predicted, w_last):
         """A failure text if the corrected step jumped off the branch, else None."""
