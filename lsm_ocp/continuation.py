@@ -469,8 +469,9 @@ class _Tracer:
         candidate = build_mode(
             self.system, self.report, problem, family.mode, w, self.P(problem, energy), stats
         )
-        if candidate.verification.closure_error > CLOSURE_TOL and self.adaptive:
-            candidate = refine_mesh(self.system, self.report, candidate)
+        if candidate.verification.closure_error > CLOSURE_TOL:
+            finest = MAX_INTERVALS if self.adaptive else candidate.mesh.intervals
+            candidate = refine_mesh(self.system, self.report, candidate, max_intervals=finest)
         self.timings["verify"] += time.perf_counter() - started
         return candidate
 

@@ -657,13 +657,19 @@ MAX_INTERVALS = 256
 
 
 def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals=MAX_INTERVALS):
-    """Re-solve `result` on meshes with twice the intervals while its independent closure
-    exceeds CLOSURE_TOL, stopping at `max_intervals` or when refining no longer helps; then,
-    if the closure still fails, polish the brake point by shooting (`shooting` module)."""
+    """Make `result` verify when its independent closure exceeds CLOSURE_TOL.
+
+    First re-solve on meshes with twice the intervals while that divides the closure by
+    at least 4 (the error was the discretisation's); a finer mesh that does not help is
+    dropped. Then, on unstable orbits where the closure is the collocation's rounding
+    amplified by the Floquet multipliers, polish the brake point by shooting; last, try
+    tighter integrators (`verify.ESCALATION`) in case the verification itself was short.
+    """
+    if result.kind == "through_equilibrium":
+        return result
     while (
         result.verification.closure_error > CLOSURE_TOL
         and 2 * result.mesh.intervals <= max_intervals
-        and result.kind != "through_equilibrium"
     ):
         problem = mode_problem(
             system,
@@ -679,14 +685,19 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
         if not stats.feasible:
             break
         finer = build_mode(system, report, problem, result.mode, w, P, stats)
-        finer.problems = list(result.problems)
-        improved = finer.verification.closure_error < 0.5 * result.verification.closure_error
-        if finer.verification.closure_error < result.verification.closure_error:
-            result = finer
-        if not improved:
+        if finer.verification.closure_error > 0.25 * result.verification.closure_error:
             break
-    if result.verification.closure_error > CLOSURE_TOL and result.kind != "through_equilibrium":
+        finer.problems = list(result.problems)
+        result = finer
+    if result.verification.closure_error > CLOSURE_TOL:
         result = polished(system, report, result)
+    if result.verification.closure_error > CLOSURE_TOL:
+        result = replace(
+            result,
+            verification=verify_orbit(
+                system, result.q0, result.period, report.equilibrium, result.params, method="auto"
+            ),
+        )
     return result
 
 
@@ -746,7 +757,7 @@ def build_mode(system, report, problem, mode, w, P, stats, verify=True) -> Mode:
     else:
         period, q1 = 2 * float(np.sum(durations)), grids[-1][:n, -1]
     params = np.asarray(P[2 + n :])
-    verification = verify_orbit(system, q0, period, qbar, params, method="auto") if verify else None
+    verification = verify_orbit(system, q0, period, qbar, params) if verify else None
     return Mode(
         system=system.name,
         mode=mode,
