@@ -137,13 +137,26 @@ def generator_legend_handles(modes=(1, 2), oscillation=True):
     return handles
 
 
+def _with_crossings(energies, gaps, crossings):
+    """The (E, gap) curve with a zero gap inserted at each located mode through qbar,
+    between the two modes that bracket it (the curve may fold back in E)."""
+    for crossing in crossings:
+        around = (energies[:-1] - crossing) * (energies[1:] - crossing) <= 0
+        if np.any(around):
+            index = int(np.argmax(around)) + 1
+            energies = np.insert(energies, index, crossing)
+            gaps = np.insert(gaps, index, 0.0)
+    return energies, gaps
+
+
 def plot_potential_gaps(family, ax=None, label=None, colour=None, linestyle="-"):
     """min over each mode of V - V(qbar) (J) against its energy E (J); the located modes
-    through qbar (family.equilibrium_crossings) are marked by circles on the axis."""
+    through qbar (family.equilibrium_crossings) are zeros of the curve, circled."""
     ax = ax or plt.gca()
     colour = colour or branch_colours(family.mode)[0]
-    ax.plot(family.energies, family.potential_gaps, linestyle, color=colour, lw=1.4, label=label)
-    crossings = np.asarray(family.equilibrium_crossings)
+    crossings = np.asarray(family.equilibrium_crossings, dtype=float)
+    energies, gaps = _with_crossings(family.energies, family.potential_gaps, crossings)
+    ax.plot(energies, gaps, linestyle, color=colour, lw=1.4, label=label)
     if crossings.size:
         ax.plot(crossings, np.zeros_like(crossings), "o", mfc="none", mec=colour, ms=5)
     ax.set_xlabel("energy above equilibrium $E$ (J)")
@@ -172,7 +185,7 @@ def plot_chain(q, ax=None, colour="k", alpha=1.0, lw=1.6, joints=True, label=Non
 
 
 def _cartesian_axes(ax):
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("$x$ (m)")
     ax.set_ylabel("$y$ (m)")
     ax.plot(0.0, 0.0, "ks", ms=3)

@@ -1,0 +1,47 @@
+"""Every study script runs with --quick, passes its self-checks and writes its outputs."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+STUDIES = Path(__file__).resolve().parents[1] / "studies"
+
+CASES = [  # (script and arguments, outputs); the 2-DoF families traced first are reused
+    (["paper_table.py"], ["paper_table.md", "paper_table.csv"]),
+    (["paper_generators.py"], ["paper_generators.png", "paper_generators.pdf"]),
+    (["paper_min_potential.py"], ["paper_min_potential.png", "paper_min_potential.pdf"]),
+    (
+        ["paper_pendulum5.py"],
+        [
+            f"pendulum5_{name}.{suffix}"
+            for name in ("matrix", "cartesian", "fourth")
+            for suffix in ("png", "pdf")
+        ],
+    ),
+    (
+        ["animate_mode.py", "double-pendulum-s1", "--mode", "2", "--energy", "1"],
+        ["double-pendulum-s1-mode2-E1.gif"],
+    ),
+]
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory):
+    """One output folder for the module, so that the scripts share the family cache."""
+    return tmp_path_factory.mktemp("studies-out")
+
+
+@pytest.mark.parametrize(("command", "outputs"), CASES, ids=[case[0][0] for case in CASES])
+def test_study_runs_quick(command, outputs, out):
+    result = subprocess.run(
+        [sys.executable, str(STUDIES / command[0]), *command[1:], "--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "runtime (quick)" in result.stdout
+    for name in outputs:
+        assert (out / name).stat().st_size > 0, name
