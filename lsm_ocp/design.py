@@ -50,6 +50,7 @@ from .mode import (
     SolverStats,
     closest_approach,
     phase_mesh,
+    run_ipopt,
     solve_mode,
     unpack_unknowns,
 )
@@ -406,17 +407,7 @@ class DesignProblem:
         return np.asarray(w[:m]), np.asarray(w[m : m + self.n])
 
     def solve(self, w0, P, lbx, ubx) -> tuple[np.ndarray, SolverStats]:
-        started = time.perf_counter()
-        try:
-            result = self.solver(x0=w0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-            stats = self.solver.stats()
-            w = np.array(result["x"]).ravel()
-            status, iterations = stats.get("return_status", "unknown"), stats.get("iter_count", 0)
-        except RuntimeError as exc:  # evaluation errors inside IPOPT
-            w, status, iterations = np.asarray(w0, dtype=float), f"error: {exc}", 0
-        g = np.array(self.residual(w, P)).ravel()
-        violation = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("inf")
-        return w, SolverStats(status, int(iterations), time.perf_counter() - started, violation)
+        return run_ipopt(self.solver, self.residual, w0, P, lbx, ubx)
 
 
 def design_problem(system, mesh: Mesh, free: _Free, targets) -> DesignProblem:

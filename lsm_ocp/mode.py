@@ -61,6 +61,22 @@ IPOPT_OPTIONS = {
 }
 
 
+def run_ipopt(solver, residual, w0, P, lbx, ubx):
+    """Solve an NLP with equality constraints g = 0 by IPOPT; (w, SolverStats) with the
+    constraint violation measured by `residual(w, P)`, not taken from IPOPT's status."""
+    started = time.perf_counter()
+    try:
+        result = solver(x0=w0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        stats = solver.stats()
+        w = np.array(result["x"]).ravel()
+        status, iterations = stats.get("return_status", "unknown"), stats.get("iter_count", 0)
+    except RuntimeError as exc:  # evaluation errors inside IPOPT
+        w, status, iterations = np.asarray(w0, dtype=float), f"error: {exc}", 0
+    g = np.array(residual(w, P)).ravel()
+    violation = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("inf")
+    return w, SolverStats(status, int(iterations), time.perf_counter() - started, violation)
+
+
 def phase_mesh(mesh: Mesh, kind: str) -> Mesh:
     """The mesh of each phase: the half period uses `mesh`, quarter and two-phase half of it."""
     return mesh if kind == "half" else mesh.with_intervals(math.ceil(mesh.intervals / 2))
@@ -185,16 +201,7 @@ class ModeProblem:
         lbx[box], ubx[box] = duration_bounds[0], duration_bounds[1]
         if self.kind == "through_equilibrium":
             lbx[-1], ubx[-1] = energy_bounds
-        started = time.perf_counter()
-        try:
-            result = self.solver(x0=w0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-            stats = self.solver.stats()
-            w = np.array(result["x"]).ravel()
-            status, iterations = stats.get("return_status", "unknown"), stats.get("iter_count", 0)
-        except RuntimeError as exc:  # evaluation errors inside IPOPT
-            w, status, iterations = np.asarray(w0, dtype=float), f"error: {exc}", 0
-        violation = self.violation(w, P)
-        return w, SolverStats(status, int(iterations), time.perf_counter() - started, violation)
+        return run_ipopt(self.solver, self.residual, w0, P, lbx, ubx)
 
     # -- the square system at fixed energy: residual, sparse Jacobian, Newton -----------
 
@@ -344,10 +351,6 @@ class ModeProblem:
         +1) or a fold."""
         _, _, sign, log_determinant = self.condensed_step(w, P)
         return sign, log_determinant
-
-    def violation(self, w, P) -> float:
-        g = np.array(self.residual(w, P)).ravel()
-        return float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("inf")
 
     # -- guesses ----------------------------------------------------------------------
 
