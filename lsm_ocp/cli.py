@@ -151,7 +151,8 @@ def _cmd_plot(args):
 
 
 def _cmd_design(args):
-    from .design import design, design_figure, read_design_spec
+    from .design import design, designed_families, read_design_spec
+    from .plot import design_figure
 
     arguments, outputs = read_design_spec(args.spec)
     figure = Path(args.plot) if args.plot else outputs["figure"]
@@ -172,7 +173,7 @@ def _cmd_design(args):
     if out:
         result.save(out)
     if figure:
-        design_figure(result, figure)
+        design_figure(result, designed_families(result), figure)
     if not args.json:
         print(f"  wrote {', '.join(str(path) for path in (out, figure) if path)}")
     return 0 if result.verified else 1

@@ -56,7 +56,14 @@ from .mode import (
 )
 from .verify import CLOSURE_TOL, integrated_motion, verify_orbit
 
-__all__ = ["Design", "ModeTarget", "default_bounds", "design", "read_design_spec"]
+__all__ = [
+    "Design",
+    "ModeTarget",
+    "default_bounds",
+    "design",
+    "designed_families",
+    "read_design_spec",
+]
 
 RESIDUAL_TOL = 1e-8  # a target counts as met when the re-solved mode misses it by at most this
 BOUND_TOL = 1e-7  # relative distance at which a parameter counts as on its bound
@@ -1125,37 +1132,14 @@ def read_design_spec(path) -> tuple[dict, dict]:
     return arguments, outputs
 
 
-def design_figure(result: Design, path, max_step: float | None = None):
-    """Trace the designed system's targeted families up to their largest target energy and
-    draw them (`plot.family_figure`) with the targeted brake-point coordinates marked
-    (dotted lines, crosses where both plotted coordinates are targeted). Returns the
-    families."""
-    from .plot import family_figure
-
-    system = result.system
+def designed_families(result: Design, max_step: float | None = None) -> list:
+    """The designed system's targeted families, traced up to their largest target energy."""
     families = []
     for mode in sorted({t.mode for t in result.targets}):
         energy = max(t.energy for t in result.targets if t.mode == mode)
         families.append(
-            trace_family(system, mode, energy, max_step=max_step or energy / 8, progress=False)
+            trace_family(
+                result.system, mode, energy, max_step=max_step or energy / 8, progress=False
+            )
         )
-    figure = family_figure(families, title=f"{system.name}, designed")
-    axes = figure.axes[0]
-    for target in result.targets:
-        for point, mask in (
-            (target.brake_point, target.brake_point_mask),
-            (target.other_brake_point, target.other_brake_point_mask),
-        ):
-            if point is None:
-                continue
-            if mask[0] and mask[1]:
-                axes.plot(point[0], point[1], "kx", ms=9, mew=2)
-            elif mask[0]:
-                axes.axvline(point[0], color="k", ls=":", lw=1)
-            elif mask[1]:
-                axes.axhline(point[1], color="k", ls=":", lw=1)
-    figure.savefig(path, dpi=150)
-    import matplotlib.pyplot as plt
-
-    plt.close(figure)
     return families

@@ -22,6 +22,7 @@ __all__ = [
     "BRANCH_COLOURS",
     "branch_colours",
     "chain_positions",
+    "design_figure",
     "family_figure",
     "generator_legend_handles",
     "plot_backbone",
@@ -217,3 +218,27 @@ def plot_chain_oscillation(mode, ax=None, colour=None, snapshots=9, samples=400)
     plot_chain(mode.q0, ax, colour=colour, lw=1.4)
     _cartesian_axes(ax)
     return ax
+
+
+def design_figure(result, families, path):
+    """`family_figure` of a Design's re-traced families with its targeted brake-point
+    coordinates marked: crosses where both plotted coordinates are targeted, dotted lines
+    where one is."""
+    figure = family_figure(families, title=f"{result.system.name}, designed")
+    axes = figure.axes[0]
+    for target in result.targets:
+        for point, mask in (
+            (target.brake_point, target.brake_point_mask),
+            (target.other_brake_point, target.other_brake_point_mask),
+        ):
+            if point is None:
+                continue
+            if mask[0] and mask[1]:
+                axes.plot(point[0], point[1], "kx", ms=9, mew=2)
+            elif mask[0]:
+                axes.axvline(point[0], color="k", ls=":", lw=1)
+            elif mask[1]:
+                axes.axhline(point[1], color="k", ls=":", lw=1)
+    figure.savefig(path, dpi=150)
+    plt.close(figure)
+    return figure
