@@ -12,5 +12,8 @@ def test_the_python_example_in_the_readme_runs(tmp_path, monkeypatch):
     exec(compile("\n".join(blocks), "README.md", "exec"), namespace)
     assert namespace["mode"].verified
     assert abs(namespace["family"].branch_points[0] - 7.758) < 1e-3
-    assert namespace["result"].verified
-    assert abs(namespace["result"].parameters["stiffness"] - 7.6058) < 1e-3
+    result = namespace["result"]
+    assert result.verified
+    # an NLP independent of the design: the designed system's own mode 1 at 2 J
+    resolved = namespace["lsm_ocp"].solve_mode(result.system, 1, 2.0)
+    assert abs(resolved.q0[1] - 0.04) < 1e-8
