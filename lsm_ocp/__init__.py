@@ -7,6 +7,7 @@ from .continuation import Family, load_family, trace_family
 from .design import Design, ModeTarget, design
 from .errors import LsmOcpError, ModelError, SolveError
 from .mode import Mode, solve_mode
+from .parallel import trace_families
 from .system import MechanicalSystem
 from .verify import Verification, verify_orbit
 
@@ -29,6 +30,7 @@ __all__ = [
     "library",
     "load_family",
     "solve_mode",
+    "trace_families",
     "trace_family",
     "verify_orbit",
 ]
