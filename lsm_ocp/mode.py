@@ -160,10 +160,9 @@ class ModeProblem:
         constraints.append(system.V(start[:n], theta) - Vbar - energy)
         w, g = cs.vertcat(*unknowns), cs.vertcat(*constraints)
         self.n_unknowns, self.n_constraints = w.numel(), g.numel()
-        options = {**IPOPT_OPTIONS, **(solver_options or {})}
-        self.solver = cs.nlpsol(
-            f"brake_{kind}", "ipopt", {"x": w, "p": P, "g": g, "f": objective}, options
-        )
+        self._nlp = {"x": w, "p": P, "g": g, "f": objective}
+        self._options = {**IPOPT_OPTIONS, **(solver_options or {})}
+        self._solver = None
         self.residual = cs.Function("residual", [w, P], [g])
         q, theta = system.symbols
         self._potential = BufferedFunction(
@@ -172,6 +171,16 @@ class ModeProblem:
         if kind != "through_equilibrium":
             self._pattern = self._square_pattern()
         self.build_time = time.perf_counter() - started
+
+    @property
+    def solver(self):
+        """The IPOPT solver, built on first use (Newton needs none; building takes 0.05 s
+        on the double pendulum and 1.5 s on the 5-link pendulum at 20 intervals)."""
+        if self._solver is None:
+            started = time.perf_counter()
+            self._solver = cs.nlpsol(f"brake_{self.kind}", "ipopt", self._nlp, self._options)
+            self.build_time += time.perf_counter() - started
+        return self._solver
 
     # -- packing ----------------------------------------------------------------------
 

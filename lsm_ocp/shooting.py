@@ -5,7 +5,8 @@ above about 20 J) the collocation pins q0 only to ~1e-10: its residual cannot go
 rounding and the BVP amplifies that. One period of integration amplifies the same
 error by the multiplier, so the closure check fails although the mesh has converged.
 Newton's method on the shooting residual, started from the collocation answer and
-integrated with DOP853 at its tightest tolerance, brings q0 and T to ~1e-13.
+integrated with CVODES (Adams) at 1e-13 together with the sensitivities to q0, brings
+q0 and T to ~1e-13 (DOP853 at 3e-14 does as well, 3-4x slower on the 5-link pendulum).
 
 Half period: unknowns (q0, T/2), residual (p(T/2), V(q0) - V(qbar) - E).
 Quarter period (Rosenberg): unknowns (q0, T/4), residual (q(T/4) - qbar, same energy).
@@ -17,69 +18,96 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
+from .calls import BufferedFunction
+
 __all__ = ["POLISH_TOL", "polish_brake_point"]
 
-POLISH_TOL = 3e-14  # DOP853 rtol = atol while polishing (scipy's floor is 100 eps)
+POLISH_TOL = {"cvodes": 1e-13, "dop853": 3e-14}  # rtol = atol (scipy's floor is 100 eps)
 
 
-def _flow_with_sensitivity(system):
-    """Buffered y' = (f(x), df/dx S) with S = dx/dq0 of shape (2n, n), stacked in y."""
-    key = "shooting.flow"
+def _flow_with_sensitivity(system, method):
+    """y' = (f(x), df/dx S) with S = dx/dq0 of shape (2n, n): a buffered CVODES integrator
+    over the scaled time [0, 1] (duration as a parameter), or the buffered right-hand
+    side for scipy's DOP853."""
+    key = ("shooting.flow", method)
     if key not in system.cache:
         _, theta = system.symbols
         n = system.n
-        x = cs.SX.sym("x", 2 * n)
-        S = cs.SX.sym("S", 2 * n, n)
+        x, S, duration = cs.SX.sym("x", 2 * n), cs.SX.sym("S", 2 * n, n), cs.SX.sym("T")
+        y = cs.vertcat(x, cs.vec(S))
         rhs = cs.vertcat(system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), S)))
-        function = cs.Function("flow", [cs.vertcat(x, cs.vec(S)), theta], [rhs])
-        system.cache[key] = _Buffered(function)
+        if method == "cvodes":
+            flow = cs.integrator(
+                "shooting",
+                "cvodes",
+                {"x": y, "p": cs.vertcat(duration, theta), "ode": duration * rhs},
+                0.0,
+                1.0,
+                {
+                    "abstol": POLISH_TOL["cvodes"],
+                    "reltol": POLISH_TOL["cvodes"],
+                    "linear_multistep_method": "adams",
+                    "nonlinear_solver_iteration": "functional",
+                    "max_num_steps": 500000,
+                },
+            )
+        else:
+            flow = cs.Function("flow", [y, theta], [rhs])
+        system.cache[key] = BufferedFunction(flow)
     return system.cache[key]
 
 
-class _Buffered:
-    def __init__(self, function):
-        self._buffer, self._trigger = function.buffer()
-        self._y = np.zeros(function.size1_in(0))
-        self._params = np.zeros(function.numel_in(1))
-        self._out = np.zeros(function.size1_out(0))
-        self._buffer.set_arg(0, memoryview(self._y))
-        self._buffer.set_arg(1, memoryview(self._params))
-        self._buffer.set_res(0, memoryview(self._out))
-
-    def __call__(self, t, y):
-        self._y[:] = y
-        self._trigger()
-        return self._out.copy()
-
-
-def _shoot(system, flow, q0, duration, params):
+def _shoot(system, q0, duration, params, method):
+    """(x(duration), S(duration), ok) from (q0, 0) with S(0) = d x0 / d q0."""
     n = system.n
+    flow = _flow_with_sensitivity(system, method)
     y0 = np.r_[q0, np.zeros(n), np.vstack([np.eye(n), np.zeros((n, n))]).ravel(order="F")]
-    solution = scipy.integrate.solve_ivp(
-        flow, (0.0, duration), y0, method="DOP853", rtol=POLISH_TOL, atol=POLISH_TOL
-    )
-    y = solution.y[:, -1]
-    return y[: 2 * n], y[2 * n :].reshape(2 * n, n, order="F"), solution.status == 0
+    if method == "cvodes":
+        try:
+            y = flow(x0=y0, p=np.r_[duration, params])[0]
+        except RuntimeError:
+            return None, None, False
+    else:
+        solution = scipy.integrate.solve_ivp(
+            lambda t, state: flow(state, params),
+            (0.0, duration),
+            y0,
+            method="DOP853",
+            rtol=POLISH_TOL["dop853"],
+            atol=POLISH_TOL["dop853"],
+        )
+        y = solution.y[:, -1]
+        if solution.status != 0:
+            return None, None, False
+    return y[: 2 * n], y[2 * n :].reshape(2 * n, n, order="F"), True
 
 
 def polish_brake_point(
-    system, q0, half_period, energy, qbar, Vbar, params, quarter=False, iterations=5
+    system,
+    q0,
+    half_period,
+    energy,
+    qbar,
+    Vbar,
+    params,
+    quarter=False,
+    iterations=5,
+    method="cvodes",
 ):
     """Newton by shooting from (q0, T/2); returns (q0, q1, T/2, correction) or None.
 
     `half_period` is T/2; with `quarter` the residual is q(T/4) = qbar instead of
     p(T/2) = 0 (and q1 = 2 qbar - q0). `correction` is the largest change in (q0, T/2).
-    The best iterate (smallest residual) is returned.
+    The best iterate (smallest residual) is returned. `method`: "cvodes" (Adams, compiled
+    right-hand side) or "dop853" (scipy, tighter but slower).
     """
     n = system.n
-    flow = _flow_with_sensitivity(system)
-    flow._params[:] = params
     rows = slice(0, n) if quarter else slice(n, 2 * n)
     q0 = np.asarray(q0, dtype=float).copy()
     duration = half_period / 2 if quarter else half_period
     start, best = np.r_[q0, duration], None
     for _ in range(iterations):
-        x, S, ok = _shoot(system, flow, q0, duration, params)
+        x, S, ok = _shoot(system, q0, duration, params, method)
         if not ok:
             break
         residual = np.r_[

@@ -139,25 +139,33 @@ def floquet_multipliers(system, q0, period: float, params=None, tol: float = 1e-
     measure stability: a modulus above 1 amplifies any error by that factor per period.
     """
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
+    nx = 2 * system.n
     key = ("verify.monodromy", tol)
-    if key not in system.cache:
+    if key not in system.cache:  # the state and its variational equations, Phi' = df/dx Phi
         _, theta = system.symbols
-        x = cs.SX.sym("x", 2 * system.n)
-        T = cs.SX.sym("T")
-        flow = cs.integrator(
-            "monodromy",
-            "cvodes",
-            {"x": x, "p": cs.vertcat(T, theta), "ode": T * system.f(x, theta)},
-            0.0,
-            1.0,
-            {"abstol": tol, "reltol": tol, "max_num_steps": 200000},
+        x, Phi, T = cs.SX.sym("x", nx), cs.SX.sym("Phi", nx, nx), cs.SX.sym("T")
+        ode = T * cs.vertcat(
+            system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), Phi))
         )
-        x0, p = cs.MX.sym("x0", 2 * system.n), cs.MX.sym("p", 1 + system.n_params)
-        xf = flow(x0=x0, p=p)["xf"]
-        system.cache[key] = cs.Function("monodromy", [x0, p], [cs.jacobian(xf, x0)])
-    x0 = np.r_[np.asarray(q0, dtype=float), np.zeros(system.n)]
-    monodromy = np.array(system.cache[key](x0, np.r_[period, params]))
-    multipliers = np.linalg.eigvals(monodromy)
+        system.cache[key] = BufferedFunction(
+            cs.integrator(
+                "monodromy",
+                "cvodes",
+                {"x": cs.vertcat(x, cs.vec(Phi)), "p": cs.vertcat(T, theta), "ode": ode},
+                0.0,
+                1.0,
+                {
+                    "abstol": tol,
+                    "reltol": tol,
+                    "linear_multistep_method": "adams",
+                    "nonlinear_solver_iteration": "functional",
+                    "max_num_steps": 200000,
+                },
+            )
+        )
+    start = np.r_[np.asarray(q0, dtype=float), np.zeros(system.n), np.eye(nx).ravel(order="F")]
+    final = system.cache[key](x0=start, p=np.r_[period, params])[0]
+    multipliers = np.linalg.eigvals(final[nx:].reshape(nx, nx, order="F"))
     return multipliers[np.argsort(np.abs(multipliers))]
 
 
