@@ -131,14 +131,24 @@ def n_link_pendulum(
     k_values = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
     q = cs.SX.sym("q", n)
     k, rest = cs.SX.sym("stiffness", n), cs.SX.sym("rest_angle", n)
-    to_absolute = np.tril(np.ones((n, n)))
-    phi = cs.mtimes(cs.DM(to_absolute), q)
-    A = cs.SX(n, n)
-    for a in range(n):
-        for b in range(n):
-            A[a, b] = mass * length**2 * (n - max(a, b)) * cs.cos(phi[a] - phi[b])
-    M = cs.mtimes(cs.mtimes(cs.DM(to_absolute.T), A), cs.DM(to_absolute))
-    M = 0.5 * (M + M.T)
+    phi = cs.cumsum(q)
+    A = [
+        [mass * length**2 * (n - max(a, b)) * cs.cos(phi[a] - phi[b]) for b in range(n)]
+        for a in range(n)
+    ]
+    # M = T^T A T with T lower-triangular ones: M_ij = sum_{a >= i, b >= j} A_ab, by
+    # two-dimensional suffix sums (O(n^2) expression nodes instead of O(n^3))
+    S = [[None] * (n + 1) for _ in range(n + 1)]
+    for i in range(n, -1, -1):
+        for j in range(n, -1, -1):
+            if i == n or j == n:
+                S[i][j] = cs.SX(0)
+            else:
+                S[i][j] = A[i][j] + S[i + 1][j] + S[i][j + 1] - S[i + 1][j + 1]
+    M = cs.SX(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            M[i, j] = M[j, i] = S[i][j]
     heights = sum((n - a) * cs.cos(phi[a]) for a in range(n))
     V = 0.5 * cs.dot(k, (q - rest) ** 2) - mass * gravity * length * heights
     return MechanicalSystem(
