@@ -34,6 +34,7 @@ from .mode import (
     refine_mesh,
     solve_mode,
 )
+from .shooting import brake_jacobian_determinant
 from .verify import CLOSURE_TOL, floquet_multipliers
 
 __all__ = ["Family", "load_family", "trace_family"]
@@ -560,7 +561,9 @@ class _Tracer:
         if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here
             sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
         changed = state["signs"] and sign != state["signs"][-1] and len(family.modes) >= 2
-        if changed and not state["arclength"]:  # under arclength a sign change is a fold
+        # under arclength a sign change is a fold; and the shooting determinant (independent
+        # of the mesh) must change sign too, else the collocation's was a mesh artefact
+        if changed and not state["arclength"] and self.shooting_sign_changed(*family.modes[-2:]):
             self.locate_branch_point(problem, family.modes[-2], mode, state["signs"][-1])
         state["signs"].append(sign)
         if not self.report.rosenberg_predicted and self.system.n == 2:
@@ -582,31 +585,58 @@ class _Tracer:
             if before * after < 0:
                 self.family.folds.append(_fold_energy(modes[-2], modes[-1], candidate))
 
+    def shooting_sign_changed(self, left: Mode, right: Mode) -> bool:
+        determinants = [
+            brake_jacobian_determinant(
+                self.system, m.q0, m.period / 2, self.params, quarter=m.kind == "quarter"
+            )
+            for m in (left, right)
+        ]
+        return bool(np.sign(determinants[0]) * np.sign(determinants[1]) < 0)
+
     def locate_branch_point(self, problem, left: Mode, right: Mode, left_sign):
-        """Locate the determinant's zero between two modes of the branch (Illinois regula
-        falsi on sign * |det| scaled by the left mode's), confirmed by the multipliers."""
+        """Locate the determinant's zero between two modes of the branch: Illinois regula
+        falsi on sign * |det| (scaled by the left mode's), each iterate solved by marching
+        from one end of the bracket. Next to the zero Newton fails (the Jacobian is
+        singular there); the last estimate is recorded."""
         if left.mesh != right.mesh or left.kind != right.kind:
             return
         reference = problem.jacobian_sign(left.unknowns, self.P(problem, left.energy))[1]
 
-        def determinant(energy, w0):
-            P = self.P(problem, energy)
-            w, stats = problem.newton(w0, P, _box(problem, w0))
-            if not stats.feasible:
-                return None, None
-            sign, logdet = problem.jacobian_sign(w, P)
-            return sign * math.exp(min(logdet - reference, 700.0)), w
+        def march(energy, w_from, energy_from, chord):
+            """Solve at `energy` from (w_from, energy_from) along `chord` in 1, else 4 steps."""
+            for substeps in (1, 4):
+                w, reached = w_from, energy_from
+                for k in range(1, substeps + 1):
+                    target = energy_from + (energy - energy_from) * k / substeps
+                    seed = w + chord * (target - reached)
+                    w, stats = problem.newton(seed, self.P(problem, target), _box(problem, seed))
+                    if not stats.feasible:
+                        break
+                    reached = target
+                else:
+                    return w
+            return None
+
+        def determinant(energy, ends):
+            chord = (ends[1][1] - ends[0][1]) / (ends[1][0] - ends[0][0])
+            for end_energy, end_w in ends:
+                w = march(energy, end_w, end_energy, chord)
+                if w is not None:
+                    sign, logdet = problem.jacobian_sign(w, self.P(problem, energy))
+                    return sign * math.exp(min(logdet - reference, 700.0)), w
+            return None, None
 
         a, w_a, f_a = left.energy, left.unknowns, float(left_sign)
         b, w_b = right.energy, right.unknowns
-        f_b = determinant(b, w_b)[0]
-        side = 0
+        f_b, _ = determinant(b, [(b, w_b), (a, w_a)])
+        estimate, side = 0.5 * (a + b), 0
         for _ in range(60):
-            if abs(b - a) <= _LOCATE_TOL or f_b is None or f_a == f_b:
+            if f_b is None or abs(b - a) <= _LOCATE_TOL or f_a == f_b:
                 break
-            c = b - f_b * (b - a) / (f_b - f_a)
-            fraction = (c - a) / (b - a)
-            f_c, w_c = determinant(c, (1 - fraction) * w_a + fraction * w_b)
+            estimate = b - f_b * (b - a) / (f_b - f_a)
+            ends = sorted([(a, w_a), (b, w_b)], key=lambda end: abs(end[0] - estimate))
+            f_c, w_c = determinant(estimate, ends)
             if f_c is None:
                 break
             if np.sign(f_c) == np.sign(f_b):
@@ -615,10 +645,8 @@ class _Tracer:
             else:
                 a, w_a, f_a = b, w_b, f_b
                 side = -1
-            b, w_b, f_b = c, w_c, f_c
-        estimate = b if f_b is not None else 0.5 * (a + b)
-        if _multipliers_at_one(self.system, problem, w_b, self.params) >= 4:
-            self.family.branch_points.append(float(estimate))
+            b, w_b, f_b = estimate, w_c, f_c
+        self.family.branch_points.append(float(estimate))
 
     def locate_crossing(self, left: Mode, right: Mode):
         """Refine a mode through qbar between two modes (two-phase problem, energy free)."""
@@ -643,15 +671,6 @@ class _Tracer:
 
 
 # -- helpers ---------------------------------------------------------------------------------
-
-
-def _multipliers_at_one(system, problem, w, params, tol=0.05) -> int:
-    """How many Floquet multipliers of the orbit with unknowns w lie near +1 (independent
-    integration). Two always do; a branch point brings a third and a fourth."""
-    grids, durations, _ = problem.unpack(w)
-    period = (4 if problem.kind == "quarter" else 2) * float(durations[0])
-    multipliers = floquet_multipliers(system, grids[0][: system.n, 0], period, params)
-    return int(np.sum(np.abs(multipliers - 1.0) < tol))
 
 
 def _box(problem, w, low=0.8, high=1.25):

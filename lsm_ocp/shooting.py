@@ -20,16 +20,17 @@ import scipy.integrate
 
 from .calls import BufferedFunction
 
-__all__ = ["POLISH_TOL", "polish_brake_point"]
+__all__ = ["POLISH_TOL", "brake_jacobian_determinant", "polish_brake_point"]
 
 POLISH_TOL = {"cvodes": 1e-13, "dop853": 3e-14}  # rtol = atol (scipy's floor is 100 eps)
 
 
-def _flow_with_sensitivity(system, method):
+def _flow_with_sensitivity(system, method, tol=None):
     """y' = (f(x), df/dx S) with S = dx/dq0 of shape (2n, n): a buffered CVODES integrator
     over the scaled time [0, 1] (duration as a parameter), or the buffered right-hand
     side for scipy's DOP853."""
-    key = ("shooting.flow", method)
+    tol = POLISH_TOL[method] if tol is None else tol
+    key = ("shooting.flow", method, tol)
     if key not in system.cache:
         _, theta = system.symbols
         n = system.n
@@ -44,8 +45,8 @@ def _flow_with_sensitivity(system, method):
                 0.0,
                 1.0,
                 {
-                    "abstol": POLISH_TOL["cvodes"],
-                    "reltol": POLISH_TOL["cvodes"],
+                    "abstol": tol,
+                    "reltol": tol,
                     "linear_multistep_method": "adams",
                     "nonlinear_solver_iteration": "functional",
                     "max_num_steps": 500000,
@@ -57,10 +58,11 @@ def _flow_with_sensitivity(system, method):
     return system.cache[key]
 
 
-def _shoot(system, q0, duration, params, method):
+def _shoot(system, q0, duration, params, method, tol=None):
     """(x(duration), S(duration), ok) from (q0, 0) with S(0) = d x0 / d q0."""
     n = system.n
-    flow = _flow_with_sensitivity(system, method)
+    tol = POLISH_TOL[method] if tol is None else tol
+    flow = _flow_with_sensitivity(system, method, tol)
     y0 = np.r_[q0, np.zeros(n), np.vstack([np.eye(n), np.zeros((n, n))]).ravel(order="F")]
     if method == "cvodes":
         try:
@@ -73,8 +75,8 @@ def _shoot(system, q0, duration, params, method):
             (0.0, duration),
             y0,
             method="DOP853",
-            rtol=POLISH_TOL["dop853"],
-            atol=POLISH_TOL["dop853"],
+            rtol=tol,
+            atol=tol,
         )
         y = solution.y[:, -1]
         if solution.status != 0:
@@ -130,3 +132,30 @@ def polish_brake_point(
     _, q0, q1, duration = best
     correction = float(np.max(np.abs(np.r_[q0, duration] - start)))
     return q0, q1, (2 * duration if quarter else duration), correction
+
+
+def brake_jacobian_determinant(system, q0, half_period, params, quarter=False) -> float:
+    """det d(residual) / d(q0, T/2) of the shooting residual at a brake point (CVODES).
+
+    Zero where a nontrivial Floquet multiplier passes +1 with a time-reversible
+    eigenvector (a branch point) or where E folds; an independent check of the
+    collocation determinant's sign changes.
+    """
+    n = system.n
+    duration = half_period / 2 if quarter else half_period
+    x, S, ok = _shoot(system, np.asarray(q0, dtype=float), duration, params, "cvodes", 1e-10)
+    if not ok:
+        return float("nan")
+    rows = slice(0, n) if quarter else slice(n, 2 * n)
+    jacobian = np.zeros((n + 1, n + 1))
+    jacobian[:n, :n] = S[rows]
+    jacobian[:n, n] = _field(system)(x, params)[rows]
+    jacobian[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
+    return float(np.linalg.det(jacobian))
+
+
+def _field(system):
+    key = "shooting.field"
+    if key not in system.cache:
+        system.cache[key] = BufferedFunction(system.f)
+    return system.cache[key]
