@@ -672,7 +672,7 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
     """Make `result` verify when its independent closure exceeds CLOSURE_TOL.
 
     First re-solve on meshes with twice the intervals while that divides the closure by
-    at least 4 (the error was the discretisation's); a finer mesh that does not help is
+    at least 2 (the error was the discretisation's); a finer mesh that does not help is
     dropped. Then, on unstable orbits where the closure is the collocation's rounding
     amplified by the Floquet multipliers, polish the brake point by shooting; last, try
     tighter integrators (`verify.ESCALATION`) in case the verification itself was short.
@@ -697,10 +697,13 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
         if not stats.feasible:
             break
         finer = build_mode(system, report, problem, result.mode, w, P, stats)
-        if finer.verification.closure_error > 0.25 * result.verification.closure_error:
-            break
+        ratio = finer.verification.closure_error / result.verification.closure_error
+        if ratio >= 1.0:
+            break  # no better on the finer mesh: keep the coarse one
         finer.problems = list(result.problems)
         result = finer
+        if ratio > 0.5:
+            break  # better, but not by the discretisation's factor: stop refining
     if result.verification.closure_error > CLOSURE_TOL:
         result = polished(system, report, result)
     if result.verification.closure_error > CLOSURE_TOL:
@@ -714,29 +717,43 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
 
 
 def polished(system, report, result: Mode) -> Mode:
-    """`result` with q0, q1 and T from Newton by shooting, re-verified; `result` itself if
-    the polish fails or verifies worse. The collocation trajectory is kept as it is."""
-    outcome = polish_brake_point(
-        system,
-        result.q0,
-        result.period / 2,
-        result.energy,
-        report.equilibrium,
-        report.equilibrium_energy,
-        result.params,
-        quarter=result.kind == "quarter",
-    )
-    if outcome is None:
-        return result
-    q0, q1, half_period, correction = outcome
-    verification = verify_orbit(
-        system, q0, 2 * half_period, report.equilibrium, result.params, method="auto"
-    )
-    if verification.closure_error >= result.verification.closure_error:
-        return result
-    return replace(
-        result, q0=q0, q1=q1, period=2 * half_period, verification=verification, polish=correction
-    )
+    """`result` with q0, q1 and T from Newton by shooting, re-verified: by CVODES first,
+    then, if the closure still fails, by DOP853 at its tightest tolerance (slower, and on
+    orbits with multipliers of 1e3-1e4 the difference between verifying and not).
+    `result` itself if the polish fails or verifies worse; the trajectory is kept."""
+    best = result
+    for method in ("cvodes", "dop853"):
+        outcome = polish_brake_point(
+            system,
+            best.q0,
+            best.period / 2,
+            best.energy,
+            report.equilibrium,
+            report.equilibrium_energy,
+            best.params,
+            quarter=best.kind == "quarter",
+            method=method,
+        )
+        if outcome is not None:
+            q0, q1, half_period, _ = outcome
+            verification = verify_orbit(
+                system, q0, 2 * half_period, report.equilibrium, best.params, method="auto"
+            )
+            if verification.closure_error < best.verification.closure_error:
+                correction = float(
+                    np.max(np.abs(np.r_[q0 - result.q0, half_period - result.period / 2]))
+                )
+                best = replace(
+                    best,
+                    q0=q0,
+                    q1=q1,
+                    period=2 * half_period,
+                    verification=verification,
+                    polish=correction,
+                )
+        if best.verification.closure_error <= CLOSURE_TOL:
+            break
+    return best
 
 
 def _finish(system, report, problem, mode, energy, w0, bounds, guess=None, energy_bounds=None):
