@@ -458,8 +458,9 @@ class _Tracer:
                 energy = family.energy_max
             predicted_w = self.extrapolate(problem, energy, w_last, secant_w, secant_E)
             box = _box(problem, predicted_w)
-            method = "auto" if step <= self.max_step / 16 else "newton"  # IPOPT for small steps
-            w, stats = problem.correct(predicted_w, self.P(problem, energy), box, method)
+            # Newton only: a failed step is halved (IPOPT, slow to build on fine meshes, was
+            # tried here and cost a minute on the 5-link pendulum before a fold it can't pass)
+            w, stats = problem.newton(predicted_w, self.P(problem, energy), box)
         self.timings["solve"] += time.perf_counter() - started
         if not stats.feasible:
             return f"corrector: {stats.status}"
