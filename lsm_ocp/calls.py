@@ -1,4 +1,4 @@
-"""Fast repeated calls of CasADi Functions from numpy.
+"""Fast repeated calls of CasADi Functions from numpy, and the integrator they use.
 
 A normal call converts every argument to a DM and every result back (about 50-300 us);
 through `Function.buffer()` the Function reads and writes numpy memory directly (a few
@@ -11,7 +11,7 @@ from __future__ import annotations
 import casadi as cs
 import numpy as np
 
-__all__ = ["BufferedFunction"]
+__all__ = ["BufferedFunction", "adams_flow"]
 
 
 def _densified(function: cs.Function) -> cs.Function:
@@ -59,3 +59,26 @@ class BufferedFunction:
             for out, shape in zip(self._outputs, self._shapes, strict=True)
         ]
         return results[0] if len(results) == 1 else results
+
+
+def adams_flow(
+    name, state, rhs, duration, parameters, rtol, atol=None, outputs=(1.0,), max_steps=500000
+):
+    """Buffered CVODES (variable-order Adams, functional iteration: no Jacobian) for
+    state' = duration * rhs on the scaled time [0, 1], reporting the state at `outputs`
+    (scaled times); its parameter vector is (duration, parameters); atol defaults to rtol."""
+    integrator = cs.integrator(
+        name,
+        "cvodes",
+        {"x": state, "p": cs.vertcat(duration, parameters), "ode": duration * rhs},
+        0.0,
+        list(outputs),
+        {
+            "abstol": rtol if atol is None else atol,
+            "reltol": rtol,
+            "linear_multistep_method": "adams",
+            "nonlinear_solver_iteration": "functional",
+            "max_num_steps": max_steps,
+        },
+    )
+    return BufferedFunction(integrator)

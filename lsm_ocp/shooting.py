@@ -18,7 +18,7 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
-from .calls import BufferedFunction
+from .calls import BufferedFunction, adams_flow
 
 __all__ = ["POLISH_TOL", "brake_jacobian_determinant", "polish_brake_point"]
 
@@ -38,23 +38,10 @@ def _flow_with_sensitivity(system, method, tol=None):
         y = cs.vertcat(x, cs.vec(S))
         rhs = cs.vertcat(system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), S)))
         if method == "cvodes":
-            flow = cs.integrator(
-                "shooting",
-                "cvodes",
-                {"x": y, "p": cs.vertcat(duration, theta), "ode": duration * rhs},
-                0.0,
-                1.0,
-                {
-                    "abstol": tol,
-                    "reltol": tol,
-                    "linear_multistep_method": "adams",
-                    "nonlinear_solver_iteration": "functional",
-                    "max_num_steps": 500000,
-                },
-            )
+            flow = adams_flow("shooting", y, rhs, duration, theta, tol)
         else:
-            flow = cs.Function("flow", [y, theta], [rhs])
-        system.cache[key] = BufferedFunction(flow)
+            flow = BufferedFunction(cs.Function("flow", [y, theta], [rhs]))
+        system.cache[key] = flow
     return system.cache[key]
 
 

@@ -17,7 +17,7 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
-from .calls import BufferedFunction
+from .calls import BufferedFunction, adams_flow
 
 __all__ = [
     "CLOSURE_TOL",
@@ -144,25 +144,8 @@ def floquet_multipliers(system, q0, period: float, params=None, tol: float = 1e-
     if key not in system.cache:  # the state and its variational equations, Phi' = df/dx Phi
         _, theta = system.symbols
         x, Phi, T = cs.SX.sym("x", nx), cs.SX.sym("Phi", nx, nx), cs.SX.sym("T")
-        ode = T * cs.vertcat(
-            system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), Phi))
-        )
-        system.cache[key] = BufferedFunction(
-            cs.integrator(
-                "monodromy",
-                "cvodes",
-                {"x": cs.vertcat(x, cs.vec(Phi)), "p": cs.vertcat(T, theta), "ode": ode},
-                0.0,
-                1.0,
-                {
-                    "abstol": tol,
-                    "reltol": tol,
-                    "linear_multistep_method": "adams",
-                    "nonlinear_solver_iteration": "functional",
-                    "max_num_steps": 200000,
-                },
-            )
-        )
+        rhs = cs.vertcat(system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), Phi)))
+        system.cache[key] = adams_flow("monodromy", cs.vertcat(x, cs.vec(Phi)), rhs, T, theta, tol)
     start = np.r_[np.asarray(q0, dtype=float), np.zeros(system.n), np.eye(nx).ravel(order="F")]
     final = system.cache[key](x0=start, p=np.r_[period, params])[0]
     multipliers = np.linalg.eigvals(final[nx:].reshape(nx, nx, order="F"))
@@ -234,24 +217,16 @@ def _cvodes(system, rtol, atol):
     key = ("verify.cvodes", rtol, atol)
     if key not in system.cache:
         _, theta = system.symbols
-        x = cs.SX.sym("x", 2 * system.n)
-        period = cs.SX.sym("T")
-        ode = period * system.f(x, theta)
-        system.cache[key] = cs.integrator(
+        x, period = cs.SX.sym("x", 2 * system.n), cs.SX.sym("T")
+        system.cache[key] = adams_flow(
             "verify",
-            "cvodes",
-            {"x": x, "p": cs.vertcat(period, theta), "ode": ode},
-            0.0,
-            np.linspace(0.0, 1.0, _SAMPLES + 1)[1:],
-            {
-                "abstol": atol,
-                "reltol": rtol,
-                "linear_multistep_method": "adams",
-                "nonlinear_solver_iteration": "functional",
-                "max_num_steps": 200000,
-            },
+            x,
+            system.f(x, theta),
+            period,
+            theta,
+            atol,
+            outputs=np.linspace(0.0, 1.0, _SAMPLES + 1)[1:],
         )
-        system.cache[key] = BufferedFunction(system.cache[key])
     return system.cache[key]
 
 
