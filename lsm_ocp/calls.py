@@ -11,7 +11,7 @@ from __future__ import annotations
 import casadi as cs
 import numpy as np
 
-__all__ = ["BufferedFunction", "adams_flow"]
+__all__ = ["BufferedFunction", "adams_flow", "buffered"]
 
 
 def _densified(function: cs.Function) -> cs.Function:
@@ -59,6 +59,14 @@ class BufferedFunction:
             for out, shape in zip(self._outputs, self._shapes, strict=True)
         ]
         return results[0] if len(results) == 1 else results
+
+
+def buffered(system, name: str, function: cs.Function) -> BufferedFunction:
+    """A `BufferedFunction` of `function`, built once per system (in `system.cache`)."""
+    key = ("buffered", name)
+    if key not in system.cache:
+        system.cache[key] = BufferedFunction(function)
+    return system.cache[key]
 
 
 def adams_flow(

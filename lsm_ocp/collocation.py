@@ -153,7 +153,6 @@ class Collocation:
     Attributes
     ----------
     tau : (N (d + 1) + 1,) grid times on [0, 1]
-    knots : indices of the knots in the grid (N + 1 of them)
     """
 
     def __init__(self, dynamics: cs.Function, mesh: Mesh):
@@ -167,7 +166,6 @@ class Collocation:
         self.width = d + 1  # grid columns per interval
         self.size = N * self.width + 1
         self.tau = grid_tau(mesh)
-        self.knots = np.arange(N + 1) * self.width
         self.derivative_weights = C[:, 1:]  # (d + 1, d): d x / d tau at the collocation points
         self.end_weights = end_weights  # (d + 1,): x at tau = 1 of an interval
         self._interval = self._interval_function(dynamics, C[:, 1:], end_weights)
@@ -326,7 +324,3 @@ class Collocation:
         following = X[:, w::w]
         defects, continuity = self._interval(blocks, following, duration / N, params)
         return cs.vec(defects), cs.vec(continuity)
-
-    def interpolate(self, X, tau):
-        """The collocation polynomial at times `tau` in [0, 1]; see `interpolate`."""
-        return interpolate(self.mesh, X, tau)

@@ -159,7 +159,7 @@ class ModeProblem:
         constraints.append(end[:n] - qbar if kind == "quarter" else end[n:])
         constraints.append(system.V(start[:n], theta) - Vbar - energy)
         w, g = cs.vertcat(*unknowns), cs.vertcat(*constraints)
-        self.n_unknowns, self.n_constraints = w.numel(), g.numel()
+        self.n_unknowns = w.numel()
         self._nlp = {"x": w, "p": P, "g": g, "f": objective}
         self._options = {**IPOPT_OPTIONS, **(solver_options or {})}
         self._solver = None
@@ -774,7 +774,7 @@ def _finish(system, report, problem, mode, energy, w0, bounds, guess=None, energ
     return result
 
 
-def build_mode(system, report, problem, mode, w, P, stats, verify=True) -> Mode:
+def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
     """The `Mode` value of an NLP solution `w` (with its independent verification)."""
     grids, durations, free_energy = problem.unpack(w)
     n = system.n
@@ -786,7 +786,7 @@ def build_mode(system, report, problem, mode, w, P, stats, verify=True) -> Mode:
     else:
         period, q1 = 2 * float(np.sum(durations)), grids[-1][:n, -1]
     params = np.asarray(P[2 + n :])
-    verification = verify_orbit(system, q0, period, qbar, params) if verify else None
+    verification = verify_orbit(system, q0, period, qbar, params)
     return Mode(
         system=system.name,
         mode=mode,

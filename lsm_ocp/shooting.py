@@ -18,7 +18,7 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
-from .calls import BufferedFunction, adams_flow
+from .calls import BufferedFunction, adams_flow, buffered
 
 __all__ = ["POLISH_TOL", "brake_jacobian_determinant", "polish_brake_point"]
 
@@ -136,13 +136,6 @@ def brake_jacobian_determinant(system, q0, half_period, params, quarter=False) -
     rows = slice(0, n) if quarter else slice(n, 2 * n)
     jacobian = np.zeros((n + 1, n + 1))
     jacobian[:n, :n] = S[rows]
-    jacobian[:n, n] = _field(system)(x, params)[rows]
+    jacobian[:n, n] = buffered(system, "f", system.f)(x, params)[rows]
     jacobian[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
     return float(np.linalg.det(jacobian))
-
-
-def _field(system):
-    key = "shooting.field"
-    if key not in system.cache:
-        system.cache[key] = BufferedFunction(system.f)
-    return system.cache[key]

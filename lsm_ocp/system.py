@@ -22,8 +22,6 @@ class _Core:
     """The symbolic model and its derived Functions, shared by parameter variants."""
 
     q: cs.SX
-    M_expr: cs.SX
-    V_expr: cs.SX
     param_symbol: cs.SX  # all parameters stacked, shape (n_params, 1)
     param_names: tuple[str, ...]
     param_sizes: tuple[int, ...]
@@ -87,8 +85,6 @@ class MechanicalSystem:
         param_symbol = cs.vertcat(*[cs.vec(s) for s in symbols]) if symbols else cs.SX(0, 1)
         self._core = _Core(
             q=q,
-            M_expr=M,
-            V_expr=V,
             param_symbol=param_symbol,
             param_names=tuple(names),
             param_sizes=tuple(s.numel() for s in symbols),

@@ -17,7 +17,7 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
-from .calls import BufferedFunction, adams_flow
+from .calls import BufferedFunction, adams_flow, buffered
 
 __all__ = [
     "CLOSURE_TOL",
@@ -112,7 +112,7 @@ def verify_orbit(
     samples = states[:, :_SAMPLES]
     kinetic, V = _energies(functions["samples"], samples, params, n)
     H = kinetic + V
-    Vbar = float(_buffered(system, "V", system.V)(qbar, params)[0])
+    Vbar = float(buffered(system, "V", system.V)(qbar, params)[0])
     energy = max(abs(H[0] - Vbar), 1e-300)
     orbit = _Orbit(states, period, functions, params, n)
     candidates = [i for i in _local_minima(kinetic) if kinetic[i] <= 1e-2 * np.max(kinetic)]
@@ -156,16 +156,9 @@ def integrated_motion(system, q0, period: float, params=None, tol: float = 1e-12
     """state(t) -> (q, p), each (len(t), n), for t in [0, period]: the DOP853 dense output
     of (q0, 0), independent of any collocation (for distances along an orbit)."""
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
-    field = _buffered(system, "f", system.f)
     n = system.n
-    solution = scipy.integrate.solve_ivp(
-        lambda t, x: field(x, params),
-        (0.0, period),
-        np.r_[np.asarray(q0, dtype=float), np.zeros(n)],
-        method="DOP853",
-        rtol=tol,
-        atol=tol,
-        dense_output=True,
+    solution = _dop853(
+        system, np.r_[np.asarray(q0, dtype=float), np.zeros(n)], period, params, tol, tol
     )
 
     def state(times):
@@ -187,8 +180,18 @@ def _integrate(system, x0, period, params, rtol, atol, method):
         except RuntimeError:
             return None
         return np.hstack([x0[:, None], states])
-    field = _buffered(system, "f", system.f)
-    solution = scipy.integrate.solve_ivp(
+    solution = _dop853(system, x0, period, params, rtol, atol)
+    if solution.status != 0:
+        return None
+    states = solution.sol(np.linspace(0.0, period, _SAMPLES + 1))
+    states[:, -1] = solution.y[:, -1]
+    return states
+
+
+def _dop853(system, x0, period, params, rtol, atol):
+    """scipy's DOP853 with dense output on the buffered vector field, over [0, period]."""
+    field = buffered(system, "f", system.f)
+    return scipy.integrate.solve_ivp(
         lambda t, x: field(x, params),
         (0.0, period),
         x0,
@@ -197,19 +200,6 @@ def _integrate(system, x0, period, params, rtol, atol, method):
         atol=atol,
         dense_output=True,
     )
-    if solution.status != 0:
-        return None
-    states = solution.sol(np.linspace(0.0, period, _SAMPLES + 1))
-    states[:, -1] = solution.y[:, -1]
-    return states
-
-
-def _buffered(system, name, function):
-    """A `BufferedFunction` of `function`, built once per system under `name`."""
-    key = ("verify.buffered", name)
-    if key not in system.cache:
-        system.cache[key] = BufferedFunction(function)
-    return system.cache[key]
 
 
 def _cvodes(system, rtol, atol):
