@@ -5,8 +5,9 @@ unrelated to the collocation, using only the explicit vector field xdot = f(x):
 CasADi's CVODES (variable-order Adams, compiled right-hand side; the default, a few ms
 per mode) or scipy's DOP853 (explicit Runge-Kutta of order 8). Both at
 rtol = atol = 1e-12 by default. Nothing of the collocation solution but q0 and the
-period enters. Rest points and the potential gap are found on 1024 samples per period
-and refined by cubic Hermite interpolation between samples (states and slopes known).
+period enters. The states are sampled 1024 times per period; energies are evaluated on
+every 4th sample, and rest points and the potential gap refined by cubic Hermite
+interpolation between samples (states and slopes known).
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ METHODS = ("cvodes", "dop853", "auto")
 # (on unstable orbits the integration error grows by the largest Floquet multiplier).
 ESCALATION = (("cvodes", 1e-12), ("dop853", 1e-12), ("dop853", 1e-13), ("dop853", 3e-14))
 _SAMPLES = 1024  # per period, a multiple of 4 so that T/4 and T/2 are samples
-_ZOOM_POINTS, _ZOOMS = 33, 3
+_STRIDE = 4  # energies on every 4th sample; their minima are refined on all samples
+_ZOOM_POINTS, _ZOOMS = 33, 4
 
 
 @dataclass
@@ -109,14 +111,14 @@ def verify_orbit(
         nan = float("nan")
         return Verification(nan, nan, 0, nan, nan, nan, method, rtol, atol)
     functions = _sample_functions(system)
-    samples = states[:, :_SAMPLES]
-    kinetic, V = _energies(functions["samples"], samples, params, n)
+    kinetic, V = _energies(functions["samples"], states[:, :_SAMPLES:_STRIDE], params)
     H = kinetic + V
     Vbar = float(buffered(system, "V", system.V)(qbar, params)[0])
     energy = max(abs(H[0] - Vbar), 1e-300)
     orbit = _Orbit(states, period, functions, params, n)
     candidates = [i for i in _local_minima(kinetic) if kinetic[i] <= 1e-2 * np.max(kinetic)]
-    minima = orbit.refined_minima([*candidates, int(np.argmin(V))], [0] * len(candidates) + [1])
+    coarse = np.array([*candidates, int(np.argmin(V))])
+    minima = orbit.refined_minima(_STRIDE * coarse, [0] * len(candidates) + [1])
     rests = int(np.sum(minima[:-1] <= REST_TOL * energy))
     gap = minima[-1] - Vbar
     return Verification(
@@ -228,35 +230,34 @@ _SLOPE_BATCH = 16  # sample columns per call of the vector field
 
 
 def _sample_functions(system):
-    """Buffered CasADi maps of fixed sizes: (vec M, V) on all samples and on a batch of
-    zoom points, and f on a batch of sample columns."""
+    """Buffered CasADi maps of fixed sizes: (kinetic energy, V) on all samples and on a
+    batch of zoom points, and f on a batch of sample columns."""
     key = "verify.samples"
     if key not in system.cache:
         q, theta = system.symbols
-        point = cs.Function(
-            "inertia_potential", [q, theta], [cs.vec(system.M(q, theta)), system.V(q, theta)]
+        p = cs.SX.sym("p", system.n)
+        energies = cs.Function(
+            "energies",
+            [cs.vertcat(q, p), theta],
+            [system.kinetic_energy(q, p, theta), system.V(q, theta)],
         )
 
         def mapped(function, count):  # the parameters (input 1) are shared, not mapped
             return BufferedFunction(function.map(function.name(), "serial", count, [1], []))
 
         system.cache[key] = {
-            "samples": mapped(point, _SAMPLES),
-            "zoom": mapped(point, _ZOOM_BATCH * _ZOOM_POINTS),
+            "samples": mapped(energies, _SAMPLES // _STRIDE),
+            "zoom": mapped(energies, _ZOOM_BATCH * _ZOOM_POINTS),
             "f": mapped(system.f, _SLOPE_BATCH),
         }
     return system.cache[key]
 
 
-def _energies(function, states, params, n):
-    """Kinetic and potential energy at the columns of `states` (2n, K), K the size of the
-    mapped `function`: two (K,) arrays."""
-    count = states.shape[1]
-    M, V = function(states[:n], params)
-    M = M.T.reshape(count, n, n)
-    p = states[n:].T
-    velocity = np.linalg.solve(M, p[:, :, None])[:, :, 0]
-    return 0.5 * np.sum(p * velocity, axis=1), np.ravel(V)
+def _energies(function, states, params):
+    """Kinetic and potential energy (J) at the columns of `states` (2n, K), K the size of
+    the mapped `function`: two (K,) arrays."""
+    kinetic, V = function(states, params)
+    return np.ravel(kinetic), np.ravel(V)
 
 
 def _in_batches(function, columns, batch, params):
@@ -277,22 +278,23 @@ class _Orbit:
         self.functions, self.params, self.n = functions, params, n
 
     def refined_minima(self, indices, rows) -> np.ndarray:
-        """Minimum within one sample of each index of the kinetic energy (row 0) or of V
-        (row 1), as each index's row says; all candidates refined together."""
+        """Minimum within _STRIDE samples of each index of the kinetic energy (row 0) or of
+        V (row 1), as each index's row says; all candidates refined together."""
         indices, rows = np.asarray(indices), np.asarray(rows)
-        columns = np.unique(np.mod(indices[:, None] + np.arange(-1, 3)[None, :], _SAMPLES + 1))
+        lefts = np.mod(indices[:, None] + np.arange(-_STRIDE, _STRIDE + 1)[None, :], _SAMPLES)
+        columns = np.unique(np.r_[lefts.ravel(), lefts.ravel() + 1])  # Hermite end points
         slopes = np.zeros_like(self.states)
         slopes[:, columns] = _in_batches(
             self.functions["f"], self.states[:, columns], _SLOPE_BATCH, self.params
         )
         centres = indices.astype(float)
-        width, offsets = 1.0, np.linspace(-1.0, 1.0, _ZOOM_POINTS)
+        width, offsets = float(_STRIDE), np.linspace(-1.0, 1.0, _ZOOM_POINTS)
         best = np.full(centres.size, np.inf)
         zoom, every = self.functions["zoom"], np.arange(centres.size)
         for _ in range(_ZOOMS):
             times = (centres[:, None] + width * offsets[None, :]).ravel()
             energies = _in_batches(
-                lambda x, params: np.vstack(_energies(zoom, x, params, self.n)),
+                lambda x, params: np.vstack(_energies(zoom, x, params)),
                 self._at(times, slopes),
                 _ZOOM_BATCH * _ZOOM_POINTS,
                 self.params,
