@@ -18,7 +18,7 @@ import numpy as np
 
 from .calls import BufferedFunction
 
-__all__ = ["Collocation", "Mesh", "grid_tau", "interpolate"]
+__all__ = ["Collocation", "Mesh", "Transfer", "grid_tau", "interpolate"]
 
 SCHEMES = ("legendre", "radau")
 
@@ -91,8 +91,7 @@ class Linearization:
 
     defects (N, d nx) and continuity (N, nx) residuals; derivatives of the defects with
     respect to the interval's knot x_k (N, d nx, nx), its collocation points Z_k
-    (N, d nx, d nx, point-major) and the duration (N, d nx); `point_blocks` the same
-    derivatives per collocation point and grid column (for the sparse Jacobian).
+    (N, d nx, d nx, point-major) and the duration (N, d nx).
     """
 
     defects: np.ndarray
@@ -100,32 +99,46 @@ class Linearization:
     knot: np.ndarray
     interior: np.ndarray
     duration: np.ndarray
-    point_blocks: np.ndarray
 
 
 @dataclass
 class Transfer:
-    """The knot recursion dx_{k+1} = phi_k dx_k + psi_k dT + offset_k of a condensed
-    Newton system; `solved` holds B^-1 [A, c, D] per interval; the sign and log of
-    prod det(B_k), the factor the elimination takes out of the full determinant."""
+    """Newton's equations of one linearisation with the collocation points eliminated.
+
+    With B_k the interval's point block, A_k its knot block, c_k its duration column and
+    D_k its defects, the points are Z_k = -B_k^-1 (A_k dx_k + c_k dT + D_k) and the knots
+    obey dx_{k+1} = phi_k dx_k + psi_k dT + offset_k. `inverse` (N, d nx, d nx) holds
+    B_k^-1 and `solved` (N, d nx, nx + 1) B_k^-1 [A_k, c_k]; they depend on the point of
+    linearisation only, so the same Transfer serves chord steps for other residuals.
+    """
 
     phi: np.ndarray  # (N, nx, nx)
     psi: np.ndarray  # (N, nx)
-    offset: np.ndarray  # (N, nx)
+    inverse: np.ndarray
     solved: np.ndarray
-    sign: int
-    log_determinant: float
+    end_weights: np.ndarray  # (d + 1,)
 
     def accumulate(self):
-        """(Phi, Psi, R) with dx_k = Phi_k dx_0 + Psi_k dT + R_k for k = 0..N."""
+        """(Phi, Psi) with dx_k = Phi_k dx_0 + Psi_k dT + R_k for k = 0..N."""
         N, nx = self.psi.shape
-        Phi, Psi, R = np.zeros((N + 1, nx, nx)), np.zeros((N + 1, nx)), np.zeros((N + 1, nx))
+        Phi, Psi = np.zeros((N + 1, nx, nx)), np.zeros((N + 1, nx))
         Phi[0] = np.eye(nx)
         for k in range(N):
             Phi[k + 1] = self.phi[k] @ Phi[k]
             Psi[k + 1] = self.phi[k] @ Psi[k] + self.psi[k]
-            R[k + 1] = self.phi[k] @ R[k] + self.offset[k]
-        return Phi, Psi, R
+        return Phi, Psi
+
+    def offsets(self, defects, continuity):
+        """(B_k^-1 D_k (N, d nx), R (N + 1, nx)) for defects (N, d nx) and continuity
+        residuals (N, nx): the residual's part of the points and of the knot steps."""
+        N, nx = self.psi.shape
+        interior = (self.inverse @ defects[:, :, None])[:, :, 0]
+        ends = np.einsum("j,kji->ki", self.end_weights[1:], interior.reshape(N, -1, nx))
+        offset = -(ends + continuity)
+        R = np.zeros((N + 1, nx))
+        for k in range(N):
+            R[k + 1] = self.phi[k] @ R[k] + offset[k]
+        return interior, R
 
 
 def _lagrange_derivatives(nodes):
@@ -168,9 +181,12 @@ class Collocation:
         self.tau = grid_tau(mesh)
         self.derivative_weights = C[:, 1:]  # (d + 1, d): d x / d tau at the collocation points
         self.end_weights = end_weights  # (d + 1,): x at tau = 1 of an interval
-        self._interval = self._interval_function(dynamics, C[:, 1:], end_weights)
+        interval = self._interval_function(dynamics, C[:, 1:], end_weights)
+        self._interval = interval.map(N, "serial")
+        # numeric evaluation: h and the parameters shared by the intervals, not repeated
+        self._residuals = BufferedFunction(interval.map("residuals", "serial", N, [2, 3], []))
+        self._point_columns = (np.arange(N)[:, None] * self.width + 1 + np.arange(d)).ravel()
         self._points = self._point_function(dynamics)
-        self.pattern = self._jacobian_pattern()
 
     def _interval_function(self, dynamics, C, end_weights):
         nx, d = self.nx, self.mesh.degree
@@ -190,7 +206,7 @@ class Collocation:
             ["block", "next", "h", "params"],
             ["defects", "continuity"],
         )
-        return interval.map(self.mesh.intervals, "serial")
+        return interval
 
     def _point_function(self, dynamics):
         """F, dF/dx and dF/dxdot at all N d collocation points in one call."""
@@ -205,36 +221,6 @@ class Collocation:
         )
         count = self.mesh.intervals * self.mesh.degree
         return BufferedFunction(point.map("collocation_points", "serial", count, [2], []))
-
-    def _jacobian_pattern(self):
-        """(rows, columns) of the nonzeros that `evaluate` returns, in its order.
-
-        Rows follow `constraints` (defects, then continuity); columns index vec(X)
-        (column-major, nx per grid column), then the duration (column nx * size).
-        """
-        nx, d, N, w = self.nx, self.mesh.degree, self.mesh.intervals, self.width
-        point = np.arange(N * d)
-        k = point // d
-        # defect blocks: [point, r, i, c] -> row nx * point + i, column nx * (k w + r) + c
-        i = np.arange(nx)[None, None, :, None]
-        c = np.arange(nx)[None, None, None, :]
-        r = np.arange(w)[None, :, None, None]
-        rows = np.broadcast_to(nx * point[:, None, None, None] + i, (N * d, w, nx, nx))
-        cols = np.broadcast_to(nx * (k[:, None, None, None] * w + r) + c, (N * d, w, nx, nx))
-        duration_rows = np.arange(nx * d * N)
-        # continuity: -end_weights[r] I on the block, +I on the next knot
-        offset = nx * d * N
-        kk = np.arange(N)[:, None, None]
-        ii = np.arange(nx)[None, None, :]
-        rr = np.arange(w + 1)[None, :, None]
-        continuity_rows = np.broadcast_to(offset + nx * kk + ii, (N, w + 1, nx))
-        continuity_cols = np.broadcast_to(nx * (kk * w + rr) + ii, (N, w + 1, nx))
-        return (
-            np.concatenate([rows.ravel(), duration_rows, continuity_rows.ravel()]),
-            np.concatenate(
-                [cols.ravel(), np.full(duration_rows.size, nx * self.size), continuity_cols.ravel()]
-            ),
-        )
 
     def linearize(self, X, duration, params) -> Linearization:
         """The collocation equations and their derivatives at grid X, by interval.
@@ -260,58 +246,45 @@ class Collocation:
             knot=by_interval[:, :, 0].reshape(N, d * nx, nx),
             interior=by_interval[:, :, 1:].transpose(0, 1, 3, 2, 4).reshape(N, d * nx, d * nx),
             duration=((F - np.einsum("pic,cp->ip", Fxd, xdot)).T / N).reshape(N, d * nx),
-            point_blocks=point_blocks,
         )
-
-    def evaluate(self, X, duration, params):
-        """Defects, continuity and the Jacobian values matching `pattern` (numpy).
-
-        Returns (residual of size nx (d + 1) N, values).
-        """
-        lin = self.linearize(X, duration, params)
-        N, w, nx = self.mesh.intervals, self.width, self.nx
-        continuity_values = np.broadcast_to(
-            np.r_[-self.end_weights, 1.0][None, :, None], (N, w + 1, nx)
-        )
-        values = np.concatenate(
-            [lin.point_blocks.ravel(), lin.duration.ravel(), continuity_values.ravel()]
-        )
-        return np.r_[lin.defects.ravel(), lin.continuity.ravel()], values
 
     def condense(self, lin: Linearization) -> Transfer:
-        """Eliminate the collocation points of every interval from the linearised equations.
-
-        Newton's equations lin(dX, dT) = -residual then reduce to the knot recursion
-        dx_{k+1} = Phi_k dx_k + psi_k dT + r_k; `Transfer.interior` recovers the points.
-        """
+        """Eliminate the collocation points of every interval from the linearised equations
+        (see `Transfer`)."""
         nx, d, N = self.nx, self.mesh.degree, self.mesh.intervals
-        right = np.concatenate([lin.knot, lin.duration[:, :, None], lin.defects[:, :, None]], 2)
-        solved = np.linalg.solve(lin.interior, right)  # B^-1 [A, c, D], (N, d nx, nx + 2)
-        ends = np.einsum("j,kjim->kim", self.end_weights[1:], solved.reshape(N, d, nx, nx + 2))
-        signs, logs = np.linalg.slogdet(lin.interior)
+        inverse = np.linalg.inv(lin.interior)
+        solved = inverse @ np.concatenate([lin.knot, lin.duration[:, :, None]], 2)
+        ends = np.einsum("j,kjim->kim", self.end_weights[1:], solved.reshape(N, d, nx, nx + 1))
         return Transfer(
             phi=self.end_weights[0] * np.eye(nx)[None] - ends[:, :, :nx],
             psi=-ends[:, :, nx],
-            offset=-(ends[:, :, nx + 1] + lin.continuity),
+            inverse=inverse,
             solved=solved,
-            sign=int(np.prod(np.sign(signs))),
-            log_determinant=float(np.sum(logs)),
+            end_weights=self.end_weights,
         )
 
-    def grid_step(self, transfer: Transfer, knot_steps, duration_step) -> np.ndarray:
-        """The grid step (nx, size) from the knot steps (N + 1, nx) and the duration step."""
+    def grid_step(self, transfer: Transfer, knot_steps, duration_step, interior) -> np.ndarray:
+        """The grid step (nx, size) from the knot steps (N + 1, nx), the duration step and
+        the residual's part of the points (`Transfer.offsets`)."""
         nx, d, N, w = self.nx, self.mesh.degree, self.mesh.intervals, self.width
         solved = transfer.solved
-        interior = -(
-            np.einsum("kac,kc->ka", solved[:, :, :nx], knot_steps[:-1])
+        points = -(
+            (solved[:, :, :nx] @ knot_steps[:-1, :, None])[:, :, 0]
             + solved[:, :, nx] * duration_step
-            + solved[:, :, nx + 1]
+            + interior
         )  # (N, d nx), point-major
         step = np.zeros((nx, self.size))
         step[:, ::w] = knot_steps.T
-        columns = (np.arange(N)[:, None] * w + 1 + np.arange(d)[None, :]).ravel()
-        step[:, columns] = interior.reshape(N * d, nx).T
+        step[:, self._point_columns] = points.reshape(N * d, nx).T
         return step
+
+    def residuals(self, X, duration, params):
+        """(defects (N, d nx), continuity (N, nx)) at grid X: the residuals of `linearize`
+        without the derivatives."""
+        N, w, d, nx = self.mesh.intervals, self.width, self.mesh.degree, self.nx
+        defects, continuity = self._residuals(X[:, : N * w], X[:, w::w], duration / N, params)
+        defects = np.reshape(defects, (nx, N * d), order="F").T.reshape(N, d * nx)
+        return defects, np.reshape(continuity, (nx, N), order="F").T
 
     def constraints(self, X, duration, params):
         """Collocation defects and continuity, each stacked as a column.

@@ -460,7 +460,7 @@ class _Tracer:
             box = _box(problem, predicted_w)
             # Newton only: a failed step is halved (IPOPT, slow to build on fine meshes, was
             # tried here and cost a minute on the 5-link pendulum before a fold it can't pass)
-            w, stats = problem.newton(predicted_w, self.P(problem, energy), box)
+            w, stats = problem.newton(predicted_w, self.P(problem, energy), box, reuse=True)
         self.timings["solve"] += time.perf_counter() - started
         if not stats.feasible:
             return f"corrector: {stats.status}"
@@ -544,10 +544,13 @@ class _Tracer:
         if candidate.mesh != self.mesh:
             state["mesh"] = candidate.mesh.to_dict()
             state["signs"] = []  # determinant signs are comparable on one mesh only
+        # Newton steps to converge: full steps under arclength, chord steps (contracting
+        # about 50x each on a good step) otherwise
+        fast, slow = (3, 6) if state["arclength"] else (5, 10)
         iterations = candidate.solver.iterations
-        if iterations <= 3:
+        if iterations <= fast:
             state["step"] = min(2 * state["step"], self.max_step)
-        elif iterations >= 6:
+        elif iterations >= slow:
             state["step"] *= 0.7
         if state["arclength"]:
             self.record_fold(candidate)
@@ -611,7 +614,8 @@ class _Tracer:
                 for k in range(1, substeps + 1):
                     target = energy_from + (energy - energy_from) * k / substeps
                     seed = w + chord * (target - reached)
-                    w, stats = problem.newton(seed, self.P(problem, target), _box(problem, seed))
+                    P = self.P(problem, target)
+                    w, stats = problem.newton(seed, P, _box(problem, seed), reuse=True)
                     if not stats.feasible:
                         break
                     reached = target

@@ -15,6 +15,7 @@ every energy and parameter value (both are NLP parameters):
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -29,7 +30,7 @@ import scipy.sparse.linalg
 
 from .analysis import analyze
 from .calls import BufferedFunction
-from .collocation import Collocation, Mesh, grid_tau, interpolate
+from .collocation import Collocation, Mesh, Transfer, grid_tau, interpolate
 from .errors import SolveError
 from .io import read_document, write_document
 from .shooting import polish_brake_point
@@ -82,11 +83,12 @@ def phase_mesh(mesh: Mesh, kind: str) -> Mesh:
     return mesh if kind == "half" else mesh.with_intervals(math.ceil(mesh.intervals / 2))
 
 
-def unpack_unknowns(w, n: int, mesh: Mesh, kind: str):
-    """(grids, durations, energy or None) from an NLP unknown vector of this layout."""
+def unpack_unknowns(w, n: int, mesh: Mesh, kind: str, size: int | None = None):
+    """(grids, durations, energy or None) from an NLP unknown vector of this layout;
+    `size` (grid columns per phase) if known."""
     w = np.asarray(w, dtype=float).ravel()
     phases = 2 if kind == "through_equilibrium" else 1
-    size = grid_tau(phase_mesh(mesh, kind)).size
+    size = size or grid_tau(phase_mesh(mesh, kind)).size
     shape, length = (2 * n, size), 2 * n * size
     grids = [w[i * length : (i + 1) * length].reshape(shape, order="F") for i in range(phases)]
     durations = w[phases * length : phases * length + phases].copy()
@@ -120,6 +122,22 @@ class SolverStats:
 
 
 # -- the NLP -----------------------------------------------------------------------------
+
+
+@dataclass
+class CondensedJacobian:
+    """The fixed-energy Jacobian at one point, the collocation points eliminated: the
+    knot transfer (Phi_k, Psi_k) and the (2n + 1) reduced matrix in (dx_0, dT) with
+    the boundary rows (p(0), the end condition, the energy), and its determinant."""
+
+    transfer: Transfer
+    Phi: np.ndarray  # (N + 1, 2n, 2n)
+    Psi: np.ndarray  # (N + 1, 2n)
+    reduced: np.ndarray  # (2n + 1, 2n + 1)
+    end_rows: slice
+    sign: int
+    log_determinant: float
+    energy_response: np.ndarray | None = None  # J^-1 e_E, computed on first use
 
 
 class ModeProblem:
@@ -168,8 +186,7 @@ class ModeProblem:
         self._potential = BufferedFunction(
             cs.Function("potential", [q, theta], [system.V(q, theta), system.V_gradient(q, theta)])
         )
-        if kind != "through_equilibrium":
-            self._pattern = self._square_pattern()
+        self._jacobian = None  # the condensed Jacobian at the last Newton solution
         self.build_time = time.perf_counter() - started
 
     @property
@@ -194,7 +211,7 @@ class ModeProblem:
 
     def unpack(self, w):
         """(grids, durations, energy or None) from an unknown vector."""
-        return unpack_unknowns(w, self.n, self.mesh, self.kind)
+        return unpack_unknowns(w, self.n, self.mesh, self.kind, self.collocation.size)
 
     def duration_index(self) -> slice:
         start = self.phases * self.grid_size
@@ -214,136 +231,142 @@ class ModeProblem:
 
     # -- the square system at fixed energy: residual, sparse Jacobian, Newton -----------
 
-    def _square_pattern(self):
-        """CSC layout of the Jacobian of (collocation, p(0), end, energy) w.r.t. w."""
-        n, nx, size = self.n, 2 * self.n, self.collocation.size
-        rows, cols = self.collocation.pattern
-        first = nx * (size - 1)  # rows before the boundary conditions
-        end_offset = nx * (size - 1) + (n if self.kind == "half" else 0)
-        rows = np.concatenate(
-            [rows, first + np.arange(n), first + n + np.arange(n), np.full(n, first + 2 * n)]
-        )
-        cols = np.concatenate([cols, n + np.arange(n), end_offset + np.arange(n), np.arange(n)])
-        order = np.lexsort((rows, cols))
-        indptr = np.searchsorted(cols[order], np.arange(self.n_unknowns + 1))
-        return order, rows[order], indptr
-
-    def evaluate(self, w, P):
-        """(g, dg/dw as scipy CSC) of the fixed-energy problem at w (kinds half, quarter)."""
+    def _residual(self, w, P):
+        """(g, collocation defects (N, d nx), continuity (N, nx)) of the fixed-energy
+        system at w; g stacks them with p(0), the end condition and the energy."""
         n = self.n
         (X,), durations, _ = self.unpack(w)
-        theta, qbar = P[2 + n :], P[2 : 2 + n]
-        residual, values = self.collocation.evaluate(X, durations[0], theta)
-        q0, end = X[:n, 0], X[:, -1]
-        end_residual = end[:n] - qbar if self.kind == "quarter" else end[n:]
-        potential, gradient = self._potential(q0, theta)
-        g = np.r_[residual, X[n:, 0], end_residual, potential[0] - P[1] - P[0]]
-        values = np.concatenate([values, np.ones(2 * n), gradient])
-        order, indices, indptr = self._pattern
-        J = scipy.sparse.csc_matrix(
-            (values[order], indices, indptr), shape=(self.n_unknowns, self.n_unknowns)
-        )
-        return g, J
+        defects, continuity = self.collocation.residuals(X, durations[0], P[2 + n :])
+        end = X[:n, -1] - P[2 : 2 + n] if self.kind == "quarter" else X[n:, -1]
+        potential = self._potential(X[:n, 0], P[2 + n :])[0]
+        g = np.r_[defects.ravel(), continuity.ravel(), X[n:, 0], end, potential[0] - P[1] - P[0]]
+        return g, defects, continuity
 
-    def condensed_step(self, w, P):
-        """(g, Newton step, determinant sign, log |det|) of the fixed-energy system at w.
-
-        The collocation points are eliminated interval by interval
-        (`Collocation.condense`), leaving a (2n + 1) system in (dx_0, dT) with the
-        boundary conditions; the determinant is that of the full Jacobian up to a sign
-        fixed by the problem's size, so its sign changes mark the same events.
-        """
+    def linearized(self, w, P) -> CondensedJacobian:
+        """The fixed-energy Jacobian at w, condensed (`Collocation.condense`) to a (2n + 1)
+        system in (dx_0, dT) with the boundary conditions."""
         n, nx = self.n, 2 * self.n
         (X,), durations, _ = self.unpack(w)
-        theta, qbar = P[2 + n :], P[2 : 2 + n]
-        lin = self.collocation.linearize(X, durations[0], theta)
+        theta = P[2 + n :]
+        transfer = self.collocation.condense(self.collocation.linearize(X, durations[0], theta))
+        Phi, Psi = transfer.accumulate()
         end_rows = slice(0, n) if self.kind == "quarter" else slice(n, nx)
-        end_residual = X[end_rows, -1] - (qbar if self.kind == "quarter" else 0.0)
-        potential, gradient = self._potential(X[:n, 0], theta)
-        energy_residual = potential[0] - P[1] - P[0]
-        g = np.r_[
-            lin.defects.ravel(), lin.continuity.ravel(), X[n:, 0], end_residual, energy_residual
-        ]
-        transfer = self.collocation.condense(lin)
-        Phi, Psi, R = transfer.accumulate()
-        reduced, right = np.zeros((nx + 1, nx + 1)), np.zeros(nx + 1)
-        reduced[:n, n:nx], right[:n] = np.eye(n), -X[n:, 0]
+        reduced = np.zeros((nx + 1, nx + 1))
+        reduced[:n, n:nx] = np.eye(n)
         reduced[n:nx, :nx], reduced[n:nx, nx] = Phi[-1][end_rows], Psi[-1][end_rows]
-        right[n:nx] = -end_residual - R[-1][end_rows]
-        reduced[nx, :n], right[nx] = gradient, -energy_residual
+        reduced[nx, :n] = self._potential(X[:n, 0], theta)[1]
         sign, log_determinant = np.linalg.slogdet(reduced)
-        if sign == 0:
-            return g, None, 0, -np.inf
-        y = np.linalg.solve(reduced, right)
-        knots = np.einsum("kac,c->ka", Phi, y[:nx]) + Psi * y[nx] + R
-        step = self.pack([self.collocation.grid_step(transfer, knots, y[nx])], [y[nx]])
-        return g, step, int(sign) * transfer.sign, float(log_determinant) + transfer.log_determinant
+        return CondensedJacobian(transfer, Phi, Psi, reduced, end_rows, int(sign), log_determinant)
 
-    def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None):
+    def newton_step(self, jacobian: CondensedJacobian, z, P, arclength=None):
+        """(g at z, the step -J^-1 g with J = `jacobian`, or None if J is singular).
+
+        z is w, or (w, E) with `arclength` = (tangent, anchor): then P[0] is set to E, g
+        gains the row tangent . (z - anchor) and the step solves the bordered system
+        [J, dg/dE; tangent] by the same condensation, with J^-1 dg/dE as a second solve.
+        """
+        if arclength is not None:
+            P[0] = z[-1]
+        g, defects, continuity = self._residual(z[: self.n_unknowns], P)
+        if jacobian.sign == 0:
+            return (g if arclength is None else np.r_[g, np.inf]), None
+        step = self._condensed_solve(jacobian, defects, continuity, g[-(2 * self.n + 1) :])
+        if arclength is None:
+            return g, step
+        tangent, anchor = arclength
+        border = tangent @ (z - anchor)
+        if jacobian.energy_response is None:  # J^-1 e_E, e_E the energy row (dg/dE = -e_E)
+            boundary = np.zeros(2 * self.n + 1)
+            boundary[-1] = -1.0
+            zero = np.zeros_like
+            jacobian.energy_response = self._condensed_solve(
+                jacobian, zero(defects), zero(continuity), boundary
+            )
+        response = jacobian.energy_response
+        energy_step = -(border + tangent[:-1] @ step) / (tangent[:-1] @ response + tangent[-1])
+        return np.r_[g, border], np.r_[step + response * energy_step, energy_step]
+
+    def _condensed_solve(self, jacobian, defects, continuity, boundary):
+        """-J^-1 g for g = (defects, continuity, boundary rows: p(0), end, energy)."""
+        n, nx = self.n, 2 * self.n
+        interior, R = jacobian.transfer.offsets(defects, continuity)
+        right = -np.r_[boundary[:n], boundary[n:nx] + R[-1][jacobian.end_rows], boundary[nx]]
+        y = np.linalg.solve(jacobian.reduced, right)
+        knots = np.einsum("kac,c->ka", jacobian.Phi, y[:nx]) + jacobian.Psi * y[nx] + R
+        grid = self.collocation.grid_step(jacobian.transfer, knots, y[nx], interior)
+        return self.pack([grid], [y[nx]])
+
+    def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None, reuse=False):
         """Newton's method on the square fixed-energy system; returns (w, SolverStats).
 
-        Each step is solved by condensation (`condensed_step`), and the stats carry the
-        Jacobian's determinant sign at the solution. With `arclength` = (tangent, anchor),
-        both of size n_unknowns + 1 over (w, E), the energy P[0] becomes an unknown too
-        and the row tangent . ((w, E) - anchor) = 0 closes the system (pseudo-arclength,
-        for passing folds in E; sparse LU), and the result is (w, E, stats).
+        Steps are solved by condensation (`linearized`, `newton_step`), and a Jacobian
+        serves as long as it contracts: each step's residual must fall 4x below the last
+        (2x for a step on a Jacobian linearised at its own start), else the step is
+        retaken on a fresh Jacobian. With `reuse` the first Jacobian is the one kept from
+        this problem's previous converged solve (continuation steps start close to it);
+        the Jacobian at the solution is always fresh, its determinant sign goes into the
+        stats and it is kept for the next `reuse`.
+        With `arclength` = (tangent, anchor), both of size n_unknowns + 1 over (w, E), the
+        energy P[0] becomes an unknown too and the row tangent . ((w, E) - anchor) = 0
+        closes the system (pseudo-arclength, for passing folds in E), and the result is
+        (w, E, stats).
         Stops when max |g| <= tol; fails (status says why) on a singular Jacobian, a
-        duration leaving its box, or a residual that stops decreasing.
+        duration leaving its box, a residual that stops decreasing, or after `max_iter`
+        Jacobians or 3 `max_iter` steps.
         """
         started = time.perf_counter()
         z = np.asarray(w0, dtype=float).copy()
         P = np.asarray(P, dtype=float).copy()
         if arclength is not None:
             z = np.r_[z, P[0]]
+
+        def linearize(z):
+            return self.linearized(z[: self.n_unknowns], P)
+
+        solve = functools.partial(self.newton_step, P=P, arclength=arclength)
         box = self.duration_index()
-        status, previous, error, sign = "max_iter", np.inf, np.inf, None
-        for iteration in range(max_iter + 1):
-            if arclength is None:
-                g, step, sign, _ = self.condensed_step(z, P)
-            else:
-                P[0] = z[-1]
-                g, step = self._arclength_step(z, P, *arclength)
-            error = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else np.inf
-            if error <= tol:
-                status = "converged"
-                break
-            if iteration == max_iter or not np.isfinite(error) or error > 0.5 * previous:
-                status = "diverged" if error > 0.5 * previous else status
-                break
+        jacobian, fresh, factorisations, steps = self._jacobian if reuse else None, False, 0, 0
+        if jacobian is None:
+            jacobian, fresh, factorisations = linearize(z), True, 1
+        g, step = solve(jacobian, z)
+        error, status = _max_abs(g), "max_iter"
+        while error > tol:
             if step is None:
                 status = "singular Jacobian"
                 break
-            previous = error
-            z += step
-            if not duration_bounds[0] < z[box][0] < duration_bounds[1]:
-                status = "duration left its box"
-                error = np.inf
+            if factorisations > max_iter or steps >= 3 * max_iter or not np.isfinite(error):
                 break
-        stats = SolverStats(
-            status,
-            iteration,
-            time.perf_counter() - started,
-            error,
-            "newton",
-            sign if status == "converged" and arclength is None else None,
-        )
+            trial = z + step
+            if not duration_bounds[0] < trial[box][0] < duration_bounds[1]:
+                status, error = "duration left its box", np.inf
+                break
+            trial_g, trial_step = solve(jacobian, trial)
+            trial_error = _max_abs(trial_g)
+            if trial_error <= (0.5 if fresh else 0.25) * error:
+                z, g, step, error, steps, fresh = (
+                    trial,
+                    trial_g,
+                    trial_step,
+                    trial_error,
+                    steps + 1,
+                    False,
+                )
+                continue
+            if fresh:
+                status = "diverged"
+                break
+            jacobian, fresh = linearize(z), True  # the chord stalls: a full step from z
+            factorisations += 1
+            g, step = solve(jacobian, z)
+        sign = None
+        if error <= tol:
+            status = "converged"
+            self._jacobian = jacobian if fresh else linearize(z)
+            sign = self._jacobian.sign
+        stats = SolverStats(status, steps, time.perf_counter() - started, error, "newton", sign)
         if arclength is not None:
             return z[:-1], float(z[-1]), stats
         return z, stats
-
-    def _arclength_step(self, z, P, tangent, anchor):
-        """(g, step) of the fixed-energy system bordered by the arclength row (sparse LU)."""
-        g, J = self.evaluate(z[: self.n_unknowns], P)
-        g = np.r_[g, tangent @ (z - anchor)]
-        energy_column = scipy.sparse.csc_matrix(
-            ([-1.0], ([self.n_unknowns - 1], [0])), shape=(self.n_unknowns, 1)
-        )
-        border = scipy.sparse.csc_matrix(tangent[None, :])
-        J = scipy.sparse.vstack([scipy.sparse.hstack([J, energy_column]), border]).tocsc()
-        try:
-            return g, scipy.sparse.linalg.splu(J).solve(-g)
-        except RuntimeError:
-            return g, None
 
     def correct(self, w0, P, duration_bounds, method="auto"):
         """Solve from w0 by `method`: "newton" (the square system only), "ipopt", or "auto"
@@ -355,11 +378,12 @@ class ModeProblem:
         return self.solve(w0, P, duration_bounds)
 
     def jacobian_sign(self, w, P) -> tuple[int, float]:
-        """(sign, log |det|) of the fixed-energy Jacobian (as `condensed_step` defines it):
-        a sign change along a family marks a branch point (a Floquet multiplier through
-        +1) or a fold."""
-        _, _, sign, log_determinant = self.condensed_step(w, P)
-        return sign, log_determinant
+        """(sign, log |det|) of the condensed fixed-energy Jacobian (`linearized`): a sign
+        change along a family marks a branch point (a Floquet multiplier through +1) or a
+        fold. As the mesh is refined it tends to the determinant of the shooting
+        Jacobian in (q0, p0, T/2), so it carries no sign flips of the mesh's own."""
+        jacobian = self.linearized(w, P)
+        return jacobian.sign, jacobian.log_determinant
 
     # -- guesses ----------------------------------------------------------------------
 
@@ -948,6 +972,10 @@ def _solve_through_equilibrium(system, report, base, mesh, solver_options):
         )
         return base
     return result
+
+
+def _max_abs(g) -> float:
+    return float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else np.inf
 
 
 def _fmt(values):

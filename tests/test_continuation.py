@@ -183,17 +183,17 @@ def test_cli_run_killed_midway_resumes_to_the_same_family(tmp_path):
 
 def test_fold_in_energy_is_passed_by_pseudo_arclength():
     """pendulum-5 (K = 20 I) family 1 folds: E peaks near 45.86 J and the branch comes back
-    down. Two verified brake orbits of the family then share an energy below the fold."""
+    down (to fold again near 30.9 J and rise past 46 J, where this trace stops). Two
+    verified brake orbits of the family then share an energy below the first fold."""
     system = lsm_ocp.library.get("pendulum-5")
-    family = trace_family(system, 1, 100.0, max_step=1.0, progress=False)
-    assert len(family.folds) == 1
-    fold = family.folds[0]
-    assert fold == pytest.approx(45.857, abs=0.01)
+    family = trace_family(system, 1, 46.0, max_step=1.0, progress=False)
+    assert family.folds[0] == pytest.approx(45.857, abs=0.01)
     energies = family.energies
-    peak = int(np.argmax(energies))
-    assert 0 < peak < len(energies) - 3 and energies[-1] < energies[peak] - 1.0
+    peak = int(np.argmax(np.diff(energies) < 0))  # the first turn
+    assert 0 < peak < len(energies) - 3 and np.min(energies[peak:]) < energies[peak] - 1.0
     periods = family.periods
     rising = np.interp(44.0, energies[: peak + 1], periods[: peak + 1])
-    falling = np.interp(44.0, energies[peak:][::-1], periods[peak:][::-1])
+    trough = peak + int(np.argmin(energies[peak:]))  # the falling part: peak to trough
+    falling = np.interp(44.0, energies[peak : trough + 1][::-1], periods[peak : trough + 1][::-1])
     assert abs(rising - falling) > 1e-3  # two different orbits of the family at 44 J
     assert family.all_verified
