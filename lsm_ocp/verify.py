@@ -38,7 +38,7 @@ METHODS = ("cvodes", "dop853", "auto")
 ESCALATION = (("cvodes", 1e-12), ("dop853", 1e-12), ("dop853", 1e-13), ("dop853", 3e-14))
 _SAMPLES = 1024  # per period, a multiple of 4 so that T/4 and T/2 are samples
 _STRIDE = 4  # energies on every 4th sample; their minima are refined on all samples
-_ZOOM_POINTS, _ZOOMS = 33, 4
+_ZOOM_POINTS, _ZOOMS = 33, 3
 
 
 @dataclass
@@ -117,9 +117,12 @@ def verify_orbit(
     energy = max(abs(H[0] - Vbar), 1e-300)
     orbit = _Orbit(states, period, functions, params, n)
     candidates = [i for i in _local_minima(kinetic) if kinetic[i] <= 1e-2 * np.max(kinetic)]
-    coarse = np.array([*candidates, int(np.argmin(V))])
-    minima = orbit.refined_minima(_STRIDE * coarse, [0] * len(candidates) + [1])
-    rests = int(np.sum(minima[:-1] <= REST_TOL * energy))
+    # a sample at rest is a rest point; the others may dip to rest between samples
+    sampled = [i for i in candidates if kinetic[i] <= REST_TOL * energy]
+    unclear = [i for i in candidates if kinetic[i] > REST_TOL * energy]
+    coarse = np.array([*unclear, int(np.argmin(V))])
+    minima = orbit.refined_minima(_STRIDE * coarse, [0] * len(unclear) + [1])
+    rests = len(sampled) + int(np.sum(minima[:-1] <= REST_TOL * energy))
     gap = minima[-1] - Vbar
     return Verification(
         closure_error=float(np.linalg.norm(states[:, -1] - x0)),
@@ -225,7 +228,7 @@ def _cvodes(system, rtol, atol):
 # -- sampling and refinement ---------------------------------------------------------------
 
 
-_ZOOM_BATCH = 4  # candidates refined per call
+_ZOOM_BATCH = 1  # candidates refined per call (mostly one: the minimum of V)
 _SLOPE_BATCH = 16  # sample columns per call of the vector field
 
 
