@@ -661,8 +661,9 @@ def solve_mode(
       guess (dominant linear mode, cosine similarity);
     * *sliding to the equilibrium*: the energy equation keeps q0 off qbar; the two-phase
       problem boxes the energy in [0.5, 1.5] E;
-    * *failed solve*: a constraint violation above 1e-9 raises `SolveError`; IPOPT's
-      status is reported, not trusted.
+    * *failed solve*: Newton on the square system runs first and IPOPT (with the box)
+      where Newton fails; a constraint violation above 1e-9 raises `SolveError`; the
+      solver's status is reported, not trusted.
 
     Returns a `Mode` whose `verification` is an independent integration (`verify_orbit`).
     """
@@ -781,14 +782,18 @@ def polished(system, report, result: Mode) -> Mode:
 
 
 def _finish(system, report, problem, mode, energy, w0, bounds, guess=None, energy_bounds=None):
-    """Solve, build the Mode, run the guards and the verification."""
+    """Solve (Newton on the square problems, IPOPT where it fails and for the two-phase
+    one), build the Mode, run the guards and the verification."""
     params = system.param_vector()
     P = problem.nlp_params(energy, report.equilibrium_energy, report.equilibrium, params)
-    w, stats = problem.solve(w0, P, bounds, energy_bounds)
+    if problem.kind == "through_equilibrium":
+        w, stats = problem.solve(w0, P, bounds, energy_bounds)
+    else:
+        w, stats = problem.correct(w0, P, bounds)
     if not stats.feasible:
         raise SolveError(
             f"{system.name} mode {mode}: no brake trajectory found at E = {energy:g} J "
-            f"(IPOPT: {stats.status}, {stats.iterations} iterations, constraint violation "
+            f"({stats.method}: {stats.status}, {stats.iterations} iterations, constraint violation "
             f"{stats.constraint_violation:.1e}). The energy may be beyond what this family "
             "reaches (a separatrix or a fold), or the guess too far: try a smaller energy, a "
             "guess from a neighbouring energy, or trace_family to see how far the family goes."

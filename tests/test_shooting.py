@@ -44,4 +44,5 @@ def test_polish_of_a_quarter_period_mode(systems):
     )
     np.testing.assert_allclose(q0, mode.q0, atol=1e-10)
     np.testing.assert_allclose(q1, -q0, atol=1e-15)
-    assert abs(2 * half_period - mode.period) < 1e-10
+    # the collocation solve stops at max |residual| <= 1e-10: its period is good to a few 1e-10
+    assert abs(2 * half_period - mode.period) < 5e-10
