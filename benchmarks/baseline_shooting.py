@@ -43,6 +43,7 @@ __all__ = [
     "PlainShooter",
     "TunedShooter",
     "numpy_model",
+    "resolve",
     "self_test",
     "trace_shooting",
 ]
@@ -317,11 +318,12 @@ def _initial_state(q0, order):
 
 
 class PlainShooter:
-    """Half-period map on numpy right-hand sides, scipy DOP853 at rtol = atol = PLAIN_TOL."""
+    """Half-period map on numpy right-hand sides, scipy DOP853 at rtol = atol = `tol`."""
 
-    def __init__(self, system):
+    def __init__(self, system, tol=PLAIN_TOL):
         self.model = numpy_model(system)
-        self.residual_tol = RESIDUAL_FACTOR * PLAIN_TOL
+        self.tol = tol
+        self.residual_tol = RESIDUAL_FACTOR * tol
         n = self.model.n
 
         def variational_field(t, y):
@@ -342,8 +344,8 @@ class PlainShooter:
             (0.0, half_period),
             _initial_state(q0, "C"),
             method="DOP853",
-            rtol=PLAIN_TOL,
-            atol=PLAIN_TOL,
+            rtol=self.tol,
+            atol=self.tol,
         )
         if solution.status != 0:
             return None
@@ -418,10 +420,10 @@ class TunedShooter:
     Time is scaled to [0, 1] with T/2 a parameter, so one integrator serves every T/2.
     """
 
-    def __init__(self, system):
+    def __init__(self, system, tol=TUNED_TOL):
         n = system.n
         self.n = n
-        self.residual_tol = RESIDUAL_FACTOR * TUNED_TOL
+        self.residual_tol = RESIDUAL_FACTOR * tol
         params = system.param_vector()
         variational = _variational_function(system)
         y = cs.SX.sym("y", variational.size1_in(0))
@@ -433,8 +435,8 @@ class TunedShooter:
             "ode": half_period * variational(y, param_symbol),
         }
         options = {
-            "abstol": TUNED_TOL,
-            "reltol": TUNED_TOL,
+            "abstol": tol,
+            "reltol": tol,
             "linear_multistep_method": "adams",
             "max_num_steps": 100_000,
         }
@@ -521,6 +523,22 @@ def _predict(solutions, energy, qbar, linear_guess):
     return q0_1 + weight * (q0_1 - q0_0), half_1 + weight * (half_1 - half_0)
 
 
+SHOOTERS = {"plain": PlainShooter, "tuned": TunedShooter}
+TIGHTER = (1e-13, 1e-14)  # integrator tolerances of `resolve`, tried in turn
+
+
+def resolve(system, strength, energy, q0, half_period, tol, shooters):
+    """(q0, T/2) re-solved by Newton from a solution with the integrator at `tol` (for
+    modes that do not verify at the default tolerance), or None; `shooters` caches the
+    shooters built, by (strength, tol)."""
+    key = (strength, tol)
+    if key not in shooters:
+        shooters[key] = SHOOTERS[strength](system, tol)
+    report = analyze(system)
+    result = _newton(shooters[key], q0, half_period, energy, report.equilibrium_energy)
+    return None if result is None else result[:2]
+
+
 def trace_shooting(system, mode: int, energies, strength: str = "plain", verify: bool = True):
     """Continue brake trajectories of `mode` (1-based) over increasing `energies` (J) by shooting.
 
@@ -533,16 +551,15 @@ def trace_shooting(system, mode: int, energies, strength: str = "plain", verify:
     evaluated) and "failed_energy" (J, None if all converged).
     """
     start, cpu_start = time.perf_counter(), time.process_time()
-    shooters = {"plain": PlainShooter, "tuned": TunedShooter}
-    if strength not in shooters:
-        raise ValueError(f"strength must be one of {list(shooters)}, got {strength!r}.")
+    if strength not in SHOOTERS:
+        raise ValueError(f"strength must be one of {list(SHOOTERS)}, got {strength!r}.")
     energies = [float(e) for e in energies]
     if any(e <= 0 for e in energies) or np.any(np.diff(energies) <= 0):
         raise ValueError("energies must be positive and increasing.")
     if not 1 <= mode <= system.n:
         raise ValueError(f"mode must be in 1..{system.n}, got {mode}.")
     report = analyze(system)
-    shooter = shooters[strength](system)
+    shooter = SHOOTERS[strength](system)
     qbar = report.equilibrium
     omega = report.omega[mode - 1]
     shape = report.mode_shapes[:, mode - 1]

@@ -40,7 +40,7 @@ from pathlib import Path
 import casadi
 import numpy as np
 import scipy
-from baseline_shooting import trace_shooting
+from baseline_shooting import PLAIN_TOL, TIGHTER, TUNED_TOL, resolve, trace_shooting
 
 import lsm_ocp
 from lsm_ocp.mode import mode_problem
@@ -210,21 +210,40 @@ def increasing_prefix(energies) -> np.ndarray:
     return energies[: drops[0] + 1] if drops.size else energies
 
 
-def verify_like_lsm_ocp(system, result) -> None:
+def verify_like_lsm_ocp(system, strength, result) -> None:
     """Re-verify, inside the baseline's time, each of its modes that trace_shooting's check
     (CVODES at 1e-12) does not close within CLOSURE_TOL, as lsm_ocp verifies its own modes:
     verify_orbit with method "auto" (that same check first, then DOP853 at tighter
-    tolerances, for unstable orbits). Updates "closures", "verify_seconds", "escalated"."""
-    started = time.perf_counter()
+    tolerances, for unstable orbits); a mode that still fails is re-solved with the
+    integrator at 1e-13, then 1e-14 (as lsm_ocp polishes such brake points by shooting at
+    tight tolerances), and checked again. Updates "q0", "half_periods", "closures",
+    "solve_seconds", "verify_seconds" and "escalated" ((E, first closure, final closure,
+    integrator tolerance of the final solve))."""
     qbar, params = lsm_ocp.analyze(system).equilibrium, system.param_vector()
-    result["escalated"] = []
+    result["escalated"], shooters = [], {}
     for index, closure in enumerate(result["closures"]):
-        if not closure <= CLOSURE_TOL:
-            q0, period = result["q0"][index], 2 * result["half_periods"][index]
-            check = lsm_ocp.verify_orbit(system, q0, period, qbar, params, method="auto")
-            result["closures"][index] = check.closure_error
-            result["escalated"].append((result["energies"][index], closure, check.closure_error))
-    result["verify_seconds"] += time.perf_counter() - started
+        if closure <= CLOSURE_TOL:
+            continue
+        energy, q0, half = (result[k][index] for k in ("energies", "q0", "half_periods"))
+        started = time.perf_counter()
+        check = lsm_ocp.verify_orbit(system, q0, 2 * half, qbar, params, method="auto")
+        result["verify_seconds"] += time.perf_counter() - started
+        tol = TUNED_TOL if strength == "tuned" else PLAIN_TOL
+        for tighter in TIGHTER:
+            if check.closure_error <= CLOSURE_TOL:
+                break
+            started = time.perf_counter()
+            solved = resolve(system, strength, energy, q0, half, tighter, shooters)
+            result["solve_seconds"] += time.perf_counter() - started
+            if solved is None:
+                break
+            (q0, half), tol = solved, tighter
+            started = time.perf_counter()
+            check = lsm_ocp.verify_orbit(system, q0, 2 * half, qbar, params, method="auto")
+            result["verify_seconds"] += time.perf_counter() - started
+        result["q0"][index], result["half_periods"][index] = q0, half
+        result["closures"][index] = check.closure_error
+        result["escalated"].append((energy, closure, check.closure_error, tol))
 
 
 def shooting_notes(family, result) -> list[str]:
@@ -242,7 +261,10 @@ def shooting_notes(family, result) -> list[str]:
             f"after {result['modes']} of {len(family)} modes"
         )
     if result["escalated"]:
-        checks = ", ".join(f"{e:.4g} J {a:.1e} -> {b:.1e}" for e, a, b in result["escalated"])
+        checks = ", ".join(
+            f"{e:.4g} J {a:.1e} -> {b:.1e} (solved at {tol:g})"
+            for e, a, b, tol in result["escalated"]
+        )
         notes.append(f"mode {family.mode}: closure over 1e-8 at CVODES 1e-12, re-checked: {checks}")
     return notes
 
@@ -257,7 +279,7 @@ def shooting_row(workload, strength, system_name, families) -> dict:
             result = trace_shooting(
                 system, family.mode, increasing_prefix(family.energies), strength
             )
-            verify_like_lsm_ocp(system, result)
+            verify_like_lsm_ocp(system, strength, result)
             results.append(result)
         return results
 
