@@ -34,7 +34,7 @@ from .collocation import Collocation, Mesh, Transfer, grid_tau, interpolate
 from .errors import SolveError
 from .io import read_document, write_document
 from .shooting import polish_brake_point
-from .verify import CLOSURE_TOL, Verification, verify_orbit
+from .verify import CLOSURE_TOL, ESCALATION, Verification, verify_orbit
 
 __all__ = [
     "KINDS",
@@ -698,9 +698,10 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
 
     First re-solve on meshes with twice the intervals while that divides the closure by
     at least 2 (the error was the discretisation's); a finer mesh that does not help is
-    dropped. Then, on unstable orbits where the closure is the collocation's rounding
-    amplified by the Floquet multipliers, polish the brake point by shooting; last, try
-    tighter integrators (`verify.ESCALATION`) in case the verification itself was short.
+    dropped. Then check with CVODES at tighter tolerances (the first rungs of
+    `verify.ESCALATION`): on unstable orbits the check's own error is amplified by the
+    Floquet multipliers. Then polish the brake point by shooting (where the closure is the
+    collocation's rounding, amplified); last, the whole ladder of integrators.
     """
     if result.kind == "through_equilibrium":
         return result
@@ -729,6 +730,13 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
         result = finer
         if ratio > 0.5:
             break  # better, but not by the discretisation's factor: stop refining
+    for method, tol in ESCALATION[1:]:  # maybe the check was short: tighter CVODES is cheap
+        if method != "cvodes" or result.verification.closure_error <= CLOSURE_TOL:
+            break
+        check = verify_orbit(
+            system, result.q0, result.period, report.equilibrium, result.params, tol, tol, method
+        )
+        result = replace(result, verification=check)
     if result.verification.closure_error > CLOSURE_TOL:
         result = polished(system, report, result)
     if result.verification.closure_error > CLOSURE_TOL:

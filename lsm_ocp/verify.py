@@ -35,7 +35,16 @@ REST_TOL = 1e-8  # kinetic energy / energy below which the system is at rest
 METHODS = ("cvodes", "dop853", "auto")
 # "auto": the fast integrator first, then tighter ones while the closure exceeds CLOSURE_TOL
 # (on unstable orbits the integration error grows by the largest Floquet multiplier).
-ESCALATION = (("cvodes", 1e-12), ("dop853", 1e-12), ("dop853", 1e-13), ("dop853", 3e-14))
+# CVODES at 1e-13 and 1e-14 agree with DOP853 at 1e-12 to the first digit on the unstable
+# 5-link orbits (multipliers 100-400) that fail at 1e-12, in a fifth of its time.
+ESCALATION = (
+    ("cvodes", 1e-12),
+    ("cvodes", 1e-13),
+    ("cvodes", 1e-14),
+    ("dop853", 1e-12),
+    ("dop853", 1e-13),
+    ("dop853", 3e-14),
+)
 _SAMPLES = 1024  # per period, a multiple of 4 so that T/4 and T/2 are samples
 _STRIDE = 4  # energies on every 4th sample; their minima are refined on all samples
 _ZOOM_POINTS, _ZOOMS = 33, 3
