@@ -137,7 +137,8 @@ class CondensedJacobian:
     end_rows: slice
     sign: int
     log_determinant: float
-    energy_response: np.ndarray | None = None  # J^-1 e_E, computed on first use
+    point: np.ndarray  # the w of the linearisation
+    energy_response: np.ndarray | None = None  # J^-1 e_E = dw/dE there, on first use
 
 
 class ModeProblem:
@@ -239,7 +240,8 @@ class ModeProblem:
         defects, continuity = self.collocation.residuals(X, durations[0], P[2 + n :])
         end = X[:n, -1] - P[2 : 2 + n] if self.kind == "quarter" else X[n:, -1]
         potential = self._potential(X[:n, 0], P[2 + n :])[0]
-        g = np.r_[defects.ravel(), continuity.ravel(), X[n:, 0], end, potential[0] - P[1] - P[0]]
+        energy = [potential[0] - P[1] - P[0]]
+        g = np.concatenate([defects.ravel(), continuity.ravel(), X[n:, 0], end, energy])
         return g, defects, continuity
 
     def linearized(self, w, P) -> CondensedJacobian:
@@ -256,7 +258,9 @@ class ModeProblem:
         reduced[n:nx, :nx], reduced[n:nx, nx] = Phi[-1][end_rows], Psi[-1][end_rows]
         reduced[nx, :n] = self._potential(X[:n, 0], theta)[1]
         sign, log_determinant = np.linalg.slogdet(reduced)
-        return CondensedJacobian(transfer, Phi, Psi, reduced, end_rows, int(sign), log_determinant)
+        return CondensedJacobian(
+            transfer, Phi, Psi, reduced, end_rows, int(sign), log_determinant, np.array(w)
+        )
 
     def newton_step(self, jacobian: CondensedJacobian, z, P, arclength=None):
         """(g at z, the step -J^-1 g with J = `jacobian`, or None if J is singular).
@@ -275,22 +279,38 @@ class ModeProblem:
             return g, step
         tangent, anchor = arclength
         border = tangent @ (z - anchor)
-        if jacobian.energy_response is None:  # J^-1 e_E, e_E the energy row (dg/dE = -e_E)
-            boundary = np.zeros(2 * self.n + 1)
-            boundary[-1] = -1.0
-            zero = np.zeros_like
-            jacobian.energy_response = self._condensed_solve(
-                jacobian, zero(defects), zero(continuity), boundary
-            )
-        response = jacobian.energy_response
+        response = self.energy_response(jacobian)
         energy_step = -(border + tangent[:-1] @ step) / (tangent[:-1] @ response + tangent[-1])
         return np.r_[g, border], np.r_[step + response * energy_step, energy_step]
+
+    def energy_response(self, jacobian: CondensedJacobian) -> np.ndarray:
+        """J^-1 e_E (e_E the energy row, dg/dE = -e_E): dw/dE along the family where J is
+        linearised at a solution; computed once per Jacobian."""
+        if jacobian.energy_response is None:
+            N, nx = jacobian.transfer.psi.shape
+            boundary = np.zeros(nx + 1)
+            boundary[-1] = -1.0
+            defects = np.zeros((N, self.mesh.degree * nx))
+            jacobian.energy_response = self._condensed_solve(
+                jacobian, defects, np.zeros((N, nx)), boundary
+            )
+        return jacobian.energy_response
+
+    def tangent(self, w) -> np.ndarray | None:
+        """dw/dE at w if w is the solution of this problem's last converged Newton solve
+        (whose Jacobian is kept), else None."""
+        jacobian = self._jacobian
+        if jacobian is None or not np.array_equal(jacobian.point, w):
+            return None
+        return self.energy_response(jacobian)
 
     def _condensed_solve(self, jacobian, defects, continuity, boundary):
         """-J^-1 g for g = (defects, continuity, boundary rows: p(0), end, energy)."""
         n, nx = self.n, 2 * self.n
         interior, R = jacobian.transfer.offsets(defects, continuity)
-        right = -np.r_[boundary[:n], boundary[n:nx] + R[-1][jacobian.end_rows], boundary[nx]]
+        right = -np.concatenate(
+            [boundary[:n], boundary[n:nx] + R[-1][jacobian.end_rows], boundary[nx:]]
+        )
         y = np.linalg.solve(jacobian.reduced, right)
         knots = np.einsum("kac,c->ka", jacobian.Phi, y[:nx]) + jacobian.Psi * y[nx] + R
         grid = self.collocation.grid_step(jacobian.transfer, knots, y[nx], interior)
@@ -410,7 +430,8 @@ class ModeProblem:
 def mode_problem(system, mesh: Mesh | None = None, kind: str = "half", solver_options=None):
     """The `ModeProblem` of this system, mesh and kind, built on first use and cached."""
     mesh = mesh or DEFAULT_MESH
-    key = ("mode_problem", kind, mesh, json.dumps(solver_options or {}, sort_keys=True))
+    options = json.dumps(solver_options, sort_keys=True) if solver_options else ""
+    key = ("mode_problem", kind, mesh, options)
     if key not in system.cache:
         system.cache[key] = ModeProblem(system, mesh, kind, solver_options)
     return system.cache[key]

@@ -114,7 +114,7 @@ def verify_orbit(
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
     n = system.n
     q0, qbar = np.asarray(q0, dtype=float), np.asarray(qbar, dtype=float)
-    x0 = np.r_[q0, np.zeros(n)]
+    x0 = np.concatenate([q0, np.zeros(n)])
     states = _integrate(system, x0, period, params, rtol, atol, method)  # (2n, S + 1)
     if states is None or not np.all(np.isfinite(states)):
         nan = float("nan")
@@ -190,7 +190,7 @@ def _integrate(system, x0, period, params, rtol, atol, method):
     if method == "cvodes":
         integrator = _cvodes(system, rtol, atol)
         try:
-            states = integrator(x0=x0, p=np.r_[period, params])[0]
+            states = integrator(x0=x0, p=np.concatenate([[period], params]))[0]
         except RuntimeError:
             return None
         return np.hstack([x0[:, None], states])
@@ -294,7 +294,7 @@ class _Orbit:
         V (row 1), as each index's row says; all candidates refined together."""
         indices, rows = np.asarray(indices), np.asarray(rows)
         lefts = np.mod(indices[:, None] + np.arange(-_STRIDE, _STRIDE + 1)[None, :], _SAMPLES)
-        columns = np.unique(np.r_[lefts.ravel(), lefts.ravel() + 1])  # Hermite end points
+        columns = np.unique(np.concatenate([lefts.ravel(), lefts.ravel() + 1]))  # Hermite ends
         slopes = np.zeros_like(self.states)
         slopes[:, columns] = _in_batches(
             self.functions["f"], self.states[:, columns], _SLOPE_BATCH, self.params
