@@ -1,13 +1,15 @@
 """Tracing a family of brake trajectories (an Eigenmanifold) in energy.
 
-From the linear limit, each step predicts the next solution by a secant in (unknowns,
-E), corrects it with Newton on the square collocation system (IPOPT where Newton
-fails), checks that the step stayed on the branch, and verifies the mode
-independently. Steps grow on easy corrections and halve on failure. A fold in energy
-is passed by pseudo-arclength. Sign changes of the collocation Jacobian's determinant
-mark branch points; on systems without the Rosenberg symmetry, sign changes of the side
-on which qbar lies mark isolated modes through the equilibrium. With a checkpoint file
-the family is saved after every accepted step and a killed run resumes exactly.
+From the linear limit, each step predicts the next solution (a cubic through the last
+two modes and their tangents dw/dE, else a parabola or a secant), corrects it with
+Newton on the square collocation system (chord steps on the Jacobian kept from the last
+mode), checks that the step stayed on the branch, and verifies the mode independently.
+Steps grow on easy corrections and halve on failure. A fold in energy is passed by
+pseudo-arclength. Sign changes of the condensed Jacobian's determinant, confirmed by the
+shooting determinant, mark branch points; on systems without the Rosenberg symmetry,
+sign changes of the side on which qbar lies mark isolated modes through the equilibrium.
+With a checkpoint file the family is saved after every accepted step and a killed run
+resumes exactly.
 """
 
 from __future__ import annotations
@@ -326,6 +328,16 @@ class _Tracer:
         for name in keep:
             setattr(self.family, name, getattr(saved, name))
         self.timings.update({k: v for k, v in saved.timings.items() if k in self.timings})
+        for index in range(max(len(saved.modes) - 2, 0), len(saved.modes)):
+            self.keep_tangent(index, self.problem())  # as the uninterrupted run had them
+
+    def keep_tangent(self, index, problem):
+        """Store dw/dE of accepted mode `index` for the predictor (natural steps only)."""
+        mode = self.family.modes[index]
+        if mode.mesh == problem.mesh and mode.kind == problem.kind:
+            if not self.family.state["arclength"]:
+                P = self.P(problem, mode.energy)
+                self.tangents[index] = problem.tangent(mode.unknowns, P)
 
     @property
     def mesh(self) -> Mesh:
@@ -582,10 +594,7 @@ class _Tracer:
     def accept(self, mode: Mode, problem):
         family, state = self.family, self.family.state
         family.modes.append(mode)
-        if mode.mesh == problem.mesh and not state["arclength"]:
-            tangent = problem.tangent(mode.unknowns)
-            if tangent is not None:
-                self.tangents[len(family.modes) - 1] = tangent
+        self.keep_tangent(len(family.modes) - 1, problem)
         started = time.perf_counter()
         sign = mode.solver.jacobian_sign
         if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here

@@ -1,4 +1,9 @@
-"""One brake trajectory (a nonlinear normal mode) as a collocation NLP solved by IPOPT.
+"""One brake trajectory (a nonlinear normal mode) as a collocation problem.
+
+At fixed energy the half- and quarter-period problems are square: they are solved by
+Newton's method on the Jacobian condensed to (x0, T) (the collocation points eliminated
+interval by interval), with chord steps while a Jacobian contracts; IPOPT solves them
+where Newton fails and solves the two-phase problem, which has an objective.
 
 A brake trajectory starts at rest at a brake point q0 and is at rest again at q1 half a
 period later. Three transcriptions, each built once per (system, mesh) and reused for
@@ -25,8 +30,6 @@ from dataclasses import dataclass, field, replace
 import casadi as cs
 import numpy as np
 import scipy.optimize
-import scipy.sparse
-import scipy.sparse.linalg
 
 from .analysis import analyze
 from .calls import BufferedFunction
@@ -296,13 +299,13 @@ class ModeProblem:
             )
         return jacobian.energy_response
 
-    def tangent(self, w) -> np.ndarray | None:
-        """dw/dE at w if w is the solution of this problem's last converged Newton solve
-        (whose Jacobian is kept), else None."""
-        jacobian = self._jacobian
-        if jacobian is None or not np.array_equal(jacobian.point, w):
-            return None
-        return self.energy_response(jacobian)
+    def tangent(self, w, P) -> np.ndarray:
+        """dw/dE at a solution w of the fixed-energy problem, on the Jacobian there: the
+        one kept from the last converged Newton solve if that ended at w, else a fresh
+        one, which is then kept (for the next solve's chord steps)."""
+        if self._jacobian is None or not np.array_equal(self._jacobian.point, w):
+            self._jacobian = self.linearized(w, P)
+        return self.energy_response(self._jacobian)
 
     def _condensed_solve(self, jacobian, defects, continuity, boundary):
         """-J^-1 g for g = (defects, continuity, boundary rows: p(0), end, energy)."""
