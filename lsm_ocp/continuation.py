@@ -395,9 +395,10 @@ class _Tracer:
         return self.family
 
     def start(self):
-        """The first mode, near the linear limit, by IPOPT from the linear mode."""
+        """The first mode, near the linear limit, by `solve_mode` from the linear mode."""
         energy = min(1e-3 * self.family.energy_max, 0.1 * self.max_step)
-        started = time.perf_counter()
+        problem = self.problem()  # the one solve_mode uses; its build is billed to "build"
+        built, started = problem.build_time, time.perf_counter()
         first = solve_mode(
             self.system,
             self.family.mode,
@@ -405,8 +406,12 @@ class _Tracer:
             self.kind == "quarter",
             None if self.adaptive else self.mesh,
         )
+        ipopt_build = problem.build_time - built  # where Newton failed and IPOPT was built
+        self.timings["build"] += ipopt_build
         self.timings["solve"] += first.solver.wall_time
-        self.timings["verify"] += time.perf_counter() - started - first.solver.wall_time
+        self.timings["verify"] += (
+            time.perf_counter() - started - first.solver.wall_time - ipopt_build
+        )
         if not first.verified or first.problems:
             raise SolveError(
                 f"the first mode at E = {energy:g} J did not verify "
