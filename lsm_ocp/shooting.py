@@ -121,21 +121,43 @@ def polish_brake_point(
     return q0, q1, (2 * duration if quarter else duration), correction
 
 
+DETERMINANT_STEP = 1e-4  # rad: central differences good to ~1e-8 at CVODES 1e-12
+
+
 def brake_jacobian_determinant(system, q0, half_period, params, quarter=False) -> float:
-    """det d(residual) / d(q0, T/2) of the shooting residual at a brake point (CVODES).
+    """det d(residual) / d(q0, T/2) of the shooting residual at a brake point.
 
     Zero where a nontrivial Floquet multiplier passes +1 with a time-reversible
     eigenvector (a branch point) or where E folds; an independent check of the
-    collocation determinant's sign changes.
+    collocation determinant's sign changes. d x(T/2) / d q0 by central differences
+    (step DETERMINANT_STEP) of the CVODES flow of the state alone at 1e-12: 2n + 1
+    integrations of 2n states, where the variational equations would integrate
+    2n (n + 1) states and take seconds to build for n = 12.
     """
     n = system.n
     duration = half_period / 2 if quarter else half_period
-    x, S, ok = _shoot(system, np.asarray(q0, dtype=float), duration, params, "cvodes", 1e-10)
-    if not ok:
-        return float("nan")
+    key = ("shooting.state_flow", 1e-12)
+    if key not in system.cache:
+        _, theta = system.symbols
+        x, T = cs.SX.sym("x", 2 * n), cs.SX.sym("T")
+        system.cache[key] = adams_flow("brake_map", x, system.f(x, theta), T, theta, 1e-12)
+    flow = system.cache[key]
+    q0 = np.asarray(q0, dtype=float)
+    p = np.concatenate([[duration], params])
     rows = slice(0, n) if quarter else slice(n, 2 * n)
+    try:
+        end = flow(x0=np.concatenate([q0, np.zeros(n)]), p=p)[0]
+        columns = []
+        for j in range(n):
+            step = np.zeros(2 * n)
+            step[j] = DETERMINANT_STEP
+            forward = flow(x0=np.concatenate([q0, np.zeros(n)]) + step, p=p)[0]
+            backward = flow(x0=np.concatenate([q0, np.zeros(n)]) - step, p=p)[0]
+            columns.append((forward - backward)[rows] / (2 * DETERMINANT_STEP))
+    except RuntimeError:  # CVODES gave up
+        return float("nan")
     jacobian = np.zeros((n + 1, n + 1))
-    jacobian[:n, :n] = S[rows]
-    jacobian[:n, n] = buffered(system, "f", system.f)(x, params)[rows]
+    jacobian[:n, :n] = np.array(columns).T
+    jacobian[:n, n] = buffered(system, "f", system.f)(end, params)[rows]
     jacobian[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
     return float(np.linalg.det(jacobian))

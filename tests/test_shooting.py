@@ -1,7 +1,8 @@
 import numpy as np
+import pytest
 
 from lsm_ocp import analyze, solve_mode, verify_orbit
-from lsm_ocp.shooting import polish_brake_point
+from lsm_ocp.shooting import _shoot, brake_jacobian_determinant, polish_brake_point
 
 
 def test_polish_returns_a_perturbed_brake_point_to_the_orbit(systems):
@@ -46,3 +47,24 @@ def test_polish_of_a_quarter_period_mode(systems):
     np.testing.assert_allclose(q1, -q0, atol=1e-15)
     # the collocation solve stops at max |residual| <= 1e-10: its period is good to a few 1e-10
     assert abs(2 * half_period - mode.period) < 5e-10
+
+
+@pytest.mark.parametrize(
+    "name, mode, energy", [("double-pendulum-s1", 1, 7.0), ("pendulum-5-paper", 2, 3.0)]
+)
+def test_brake_jacobian_determinant_matches_the_variational_equations(systems, name, mode, energy):
+    """The central-difference determinant against the one from the exact sensitivities
+    S' = (df/dx) S integrated with the state (CVODES at 1e-12)."""
+    system = systems(name)
+    found = solve_mode(system, mode, energy)
+    params = system.param_vector()
+    n, half_period = system.n, found.period / 2
+    x, S, ok = _shoot(system, found.q0, half_period, params, "cvodes", 1e-12)
+    assert ok
+    exact = np.zeros((n + 1, n + 1))
+    exact[:n, :n] = S[n:]
+    exact[:n, n] = np.array(system.f(x, params)).ravel()[n:]
+    exact[n, :n] = np.array(system.V_gradient(found.q0, params)).ravel()
+    reference = np.linalg.det(exact)
+    value = brake_jacobian_determinant(system, found.q0, half_period, params)
+    assert abs(value - reference) <= 1e-6 * abs(reference)
