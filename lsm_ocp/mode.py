@@ -366,14 +366,8 @@ class ModeProblem:
             trial_g, trial_step = solve(jacobian, trial)
             trial_error = _max_abs(trial_g)
             if trial_error <= (0.5 if fresh else 0.25) * error:
-                z, g, step, error, steps, fresh = (
-                    trial,
-                    trial_g,
-                    trial_step,
-                    trial_error,
-                    steps + 1,
-                    False,
-                )
+                z, g, step, error = trial, trial_g, trial_step, trial_error
+                steps, fresh = steps + 1, False
                 continue
             if fresh:
                 status = "diverged"
