@@ -334,10 +334,10 @@ class _Tracer:
     def keep_tangent(self, index, problem):
         """Store dw/dE of accepted mode `index` for the predictor (natural steps only)."""
         mode = self.family.modes[index]
-        if mode.mesh == problem.mesh and mode.kind == problem.kind:
-            if not self.family.state["arclength"]:
-                P = self.P(problem, mode.energy)
-                self.tangents[index] = problem.tangent(mode.unknowns, P)
+        natural = not self.family.state["arclength"]
+        if natural and mode.mesh == problem.mesh and mode.kind == problem.kind:
+            P = self.P(problem, mode.energy)
+            self.tangents[index] = problem.tangent(mode.unknowns, P)
 
     @property
     def mesh(self) -> Mesh:

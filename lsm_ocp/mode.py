@@ -141,6 +141,7 @@ class CondensedJacobian:
     sign: int
     log_determinant: float
     point: np.ndarray  # the w of the linearisation
+    params: np.ndarray  # the NLP parameters P there
     energy_response: np.ndarray | None = None  # J^-1 e_E = dw/dE there, on first use
 
 
@@ -262,7 +263,15 @@ class ModeProblem:
         reduced[nx, :n] = self._potential(X[:n, 0], theta)[1]
         sign, log_determinant = np.linalg.slogdet(reduced)
         return CondensedJacobian(
-            transfer, Phi, Psi, reduced, end_rows, int(sign), log_determinant, np.array(w)
+            transfer,
+            Phi,
+            Psi,
+            reduced,
+            end_rows,
+            int(sign),
+            log_determinant,
+            np.array(w),
+            np.array(P),
         )
 
     def newton_step(self, jacobian: CondensedJacobian, z, P, arclength=None):
@@ -303,9 +312,14 @@ class ModeProblem:
         """dw/dE at a solution w of the fixed-energy problem, on the Jacobian there: the
         one kept from the last converged Newton solve if that ended at w, else a fresh
         one, which is then kept (for the next solve's chord steps)."""
-        if self._jacobian is None or not np.array_equal(self._jacobian.point, w):
+        if not self._kept_at(w, P):
             self._jacobian = self.linearized(w, P)
         return self.energy_response(self._jacobian)
+
+    def _kept_at(self, w, P) -> bool:
+        """Is the kept Jacobian linearised at exactly (w, P)?"""
+        kept = self._jacobian
+        return kept is not None and np.array_equal(kept.point, w) and np.array_equal(kept.params, P)
 
     def _condensed_solve(self, jacobian, defects, continuity, boundary):
         """-J^-1 g for g = (defects, continuity, boundary rows: p(0), end, energy)."""
@@ -395,11 +409,13 @@ class ModeProblem:
         return self.solve(w0, P, duration_bounds)
 
     def jacobian_sign(self, w, P) -> tuple[int, float]:
-        """(sign, log |det|) of the condensed fixed-energy Jacobian (`linearized`): a sign
-        change along a family marks a branch point (a Floquet multiplier through +1) or a
-        fold. As the mesh is refined it tends to the determinant of the shooting
-        Jacobian in (q0, p0, T/2), so it carries no sign flips of the mesh's own."""
-        jacobian = self.linearized(w, P)
+        """(sign, log |det|) of the condensed fixed-energy Jacobian (`linearized`, or the
+        kept one if it is at (w, P)): a sign change along a family marks a branch point (a
+        Floquet multiplier through +1) or a fold. As the mesh is refined it tends to the
+        determinant of the shooting Jacobian in (q0, p0, T/2); on a coarse mesh the
+        unresolved fast modes can still flip it, hence the shooting check in
+        continuation."""
+        jacobian = self._jacobian if self._kept_at(w, P) else self.linearized(w, P)
         return jacobian.sign, jacobian.log_determinant
 
     # -- guesses ----------------------------------------------------------------------

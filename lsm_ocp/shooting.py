@@ -143,16 +143,13 @@ def brake_jacobian_determinant(system, q0, half_period, params, quarter=False) -
         system.cache[key] = adams_flow("brake_map", x, system.f(x, theta), T, theta, 1e-12)
     flow = system.cache[key]
     q0 = np.asarray(q0, dtype=float)
-    p = np.concatenate([[duration], params])
+    x0, p = np.concatenate([q0, np.zeros(n)]), np.concatenate([[duration], params])
     rows = slice(0, n) if quarter else slice(n, 2 * n)
     try:
-        end = flow(x0=np.concatenate([q0, np.zeros(n)]), p=p)[0]
+        end = flow(x0=x0, p=p)[0]
         columns = []
-        for j in range(n):
-            step = np.zeros(2 * n)
-            step[j] = DETERMINANT_STEP
-            forward = flow(x0=np.concatenate([q0, np.zeros(n)]) + step, p=p)[0]
-            backward = flow(x0=np.concatenate([q0, np.zeros(n)]) - step, p=p)[0]
+        for step in DETERMINANT_STEP * np.eye(2 * n)[:n]:  # the q0 directions
+            forward, backward = flow(x0=x0 + step, p=p)[0], flow(x0=x0 - step, p=p)[0]
             columns.append((forward - backward)[rows] / (2 * DETERMINANT_STEP))
     except RuntimeError:  # CVODES gave up
         return float("nan")
