@@ -274,8 +274,9 @@ class ModeProblem:
             np.array(P),
         )
 
-    def newton_step(self, jacobian: CondensedJacobian, z, P, arclength=None):
-        """(g at z, the step -J^-1 g with J = `jacobian`, or None if J is singular).
+    def newton_step(self, jacobian: CondensedJacobian, z, P, arclength=None, tol=0.0):
+        """(g at z, the step -J^-1 g with J = `jacobian`; None if J is singular or if
+        max |g| <= tol already, where no step is needed).
 
         z is w, or (w, E) with `arclength` = (tangent, anchor): then P[0] is set to E, g
         gains the row tangent . (z - anchor) and the step solves the bordered system
@@ -284,16 +285,20 @@ class ModeProblem:
         if arclength is not None:
             P[0] = z[-1]
         g, defects, continuity = self._residual(z[: self.n_unknowns], P)
-        if jacobian.sign == 0:
-            return (g if arclength is None else np.r_[g, np.inf]), None
+        if arclength is not None:
+            tangent, anchor = arclength
+            border = tangent @ (z - anchor)
+            g_full = np.r_[g, border if jacobian.sign else np.inf]
+        else:
+            g_full = g
+        if jacobian.sign == 0 or _max_abs(g_full) <= tol:
+            return g_full, None
         step = self._condensed_solve(jacobian, defects, continuity, g[-(2 * self.n + 1) :])
         if arclength is None:
             return g, step
-        tangent, anchor = arclength
-        border = tangent @ (z - anchor)
         response = self.energy_response(jacobian)
         energy_step = -(border + tangent[:-1] @ step) / (tangent[:-1] @ response + tangent[-1])
-        return np.r_[g, border], np.r_[step + response * energy_step, energy_step]
+        return g_full, np.r_[step + response * energy_step, energy_step]
 
     def energy_response(self, jacobian: CondensedJacobian) -> np.ndarray:
         """J^-1 e_E (e_E the energy row, dg/dE = -e_E): dw/dE along the family where J is
@@ -360,7 +365,7 @@ class ModeProblem:
         def linearize(z):
             return self.linearized(z[: self.n_unknowns], P)
 
-        solve = functools.partial(self.newton_step, P=P, arclength=arclength)
+        solve = functools.partial(self.newton_step, P=P, arclength=arclength, tol=tol)
         box = self.duration_index()
         jacobian, fresh, factorisations, steps = self._jacobian if reuse else None, False, 0, 0
         if jacobian is None:
