@@ -15,6 +15,7 @@ import casadi as cs
 import numpy as np
 import scipy.linalg
 
+from .calls import BufferedFunction
 from .errors import ModelError
 from .system import MechanicalSystem
 
@@ -266,26 +267,49 @@ def _analyze(system, equilibrium, resonance_tol, starts, seed):
 # -- equilibrium ---------------------------------------------------------------------------
 
 
-def _minimizer(system):
-    """IPOPT minimising V(q; params), built once per model."""
-    key = "analysis.minimizer"
+def _potential_derivatives(system):
+    """q, params -> (V, dV (n,), ddV (n, n)), one buffered call, built once per model."""
+    key = "analysis.potential_derivatives"
     if key not in system.cache:
         q, theta = system.symbols
-        solver = cs.nlpsol(
-            "equilibrium",
-            "ipopt",
-            {"x": q, "p": theta, "f": system.V(q, theta)},
-            {
-                "ipopt.print_level": 0,
-                "print_time": False,
-                "ipopt.sb": "yes",
-                "ipopt.max_iter": 200,
-                "ipopt.tol": 1e-12,
-                "ipopt.diverging_iterates_tol": 1e8,
-            },
+        V = system.V(q, theta)
+        function = BufferedFunction(
+            cs.Function("V_derivatives", [q, theta], [V, cs.gradient(V, q), cs.hessian(V, q)[0]])
         )
-        system.cache[key] = solver
+
+        def derivatives(q, params):
+            V, gradient, hessian = function(q, params)
+            return float(V[0]), gradient, hessian.reshape(gradient.size, gradient.size)
+
+        system.cache[key] = derivatives
     return system.cache[key]
+
+
+def _descend(derivatives, q, params, max_iter=200):
+    """A local minimum of V from q: Newton steps on the Hessian with its eigenvalues
+    replaced by their moduli (at least 1e-8 of the largest), so that every step descends
+    and saddles repel, each halved until V decreases enough (Armijo). Stops at a step
+    below 1e-13 (1 + |q|), or where V stops being finite (the caller classifies q)."""
+    V, gradient, hessian = derivatives(q, params)
+    for _ in range(max_iter):
+        if not (np.isfinite(V) and np.all(np.isfinite(gradient)) and np.all(np.isfinite(hessian))):
+            break
+        eigenvalues, vectors = np.linalg.eigh(hessian)
+        floor = 1e-8 * max(1.0, np.max(np.abs(eigenvalues)))
+        step = -vectors @ ((vectors.T @ gradient) / np.maximum(np.abs(eigenvalues), floor))
+        slope = float(gradient @ step)
+        for _ in range(40):
+            trial = derivatives(q + step, params)
+            if np.isfinite(trial[0]) and trial[0] <= V + 1e-4 * slope:
+                break
+            step, slope = 0.5 * step, 0.5 * slope
+        else:
+            break
+        q = q + step
+        V, gradient, hessian = trial
+        if np.linalg.norm(step) <= 1e-13 * (1.0 + np.linalg.norm(q)) or np.max(np.abs(q)) > 1e6:
+            break
+    return q
 
 
 def _starts(n, equilibrium, count, seed):
@@ -298,16 +322,11 @@ def _starts(n, equilibrium, count, seed):
 
 def _find_minima(system, params, equilibrium, count, seed):
     """Distinct strict local minima of V from several starts: ([(q, V)], reasons rejected)."""
-    solver = _minimizer(system)
+    derivatives = _potential_derivatives(system)
     minima, rejected = [], []
     for start in _starts(system.n, equilibrium, count, seed):
-        try:
-            result = solver(x0=start, p=params)
-        except RuntimeError as exc:
-            rejected.append(f"from q = {_fmt(start)}: evaluation failed ({exc})")
-            continue
-        q = _polish(system, np.array(result["x"]).ravel(), params)
-        verdict = _classify(system, q, params)
+        q = _descend(derivatives, start, params)
+        verdict = _classify(derivatives, q, params)
         if verdict != "minimum":
             rejected.append(f"from q = {_fmt(start)}: {verdict}")
             continue
@@ -317,29 +336,10 @@ def _find_minima(system, params, equilibrium, count, seed):
     return minima, rejected
 
 
-def _polish(system, q, params, iterations=5):
-    """Newton steps on dV(q) = 0 to bring IPOPT's answer to machine precision."""
-    for _ in range(iterations):
-        gradient = np.array(system.V_gradient(q, params)).ravel()
-        hessian = np.array(system.V_hessian(q, params))
-        if not (np.all(np.isfinite(gradient)) and np.all(np.isfinite(hessian))):
-            return q
-        try:
-            step = np.linalg.solve(hessian, gradient)
-        except np.linalg.LinAlgError:
-            return q
-        if not np.all(np.isfinite(step)) or np.linalg.norm(step) > 1e-3:
-            return q
-        q = q - step
-    return q
-
-
-def _classify(system, q, params):
+def _classify(derivatives, q, params):
     if not np.all(np.isfinite(q)) or np.max(np.abs(q)) > 1e6:
         return "diverged (V seems unbounded below)"
-    V = float(system.V(q, params))
-    gradient = np.array(system.V_gradient(q, params)).ravel()
-    hessian = np.array(system.V_hessian(q, params))
+    V, gradient, hessian = derivatives(q, params)
     if not (np.isfinite(V) and np.all(np.isfinite(gradient)) and np.all(np.isfinite(hessian))):
         return "V or its derivatives are NaN or infinite there"
     eigenvalues = np.linalg.eigvalsh(hessian)
