@@ -604,11 +604,8 @@ class _Tracer:
         sign = mode.solver.jacobian_sign
         if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here
             sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
-        changed = state["signs"] and sign != state["signs"][-1] and len(family.modes) >= 2
-        # under arclength a sign change is a fold; and the shooting determinant (independent
-        # of the mesh) must change sign too, else the collocation's was a mesh artefact
-        if changed and not state["arclength"] and self.shooting_sign_changed(*family.modes[-2:]):
-            self.locate_branch_point(problem, family.modes[-2], mode, state["signs"][-1])
+        if len(family.modes) >= 2 and not state["arclength"]:  # under arclength: a fold
+            self.check_branch_point(problem, family.modes[-2], mode, sign)
         state["signs"].append(sign)
         if not self.report.rosenberg_predicted and self.system.n == 2:
             side = _equilibrium_side(mode, self.report.equilibrium)
@@ -629,6 +626,26 @@ class _Tracer:
             if before * after < 0:
                 self.family.folds.append(_fold_energy(modes[-2], modes[-1], candidate))
 
+    def check_branch_point(self, problem, previous: Mode, mode: Mode, sign):
+        """Locate a branch point between two accepted modes if the condensed determinant
+        changed sign between them and the shooting determinant (independent of the mesh)
+        did too, else the collocation's change was a mesh artefact. Signs compare on one
+        mesh only: for the first mode on a finer mesh the previous mode is re-solved there
+        (a branch point between the two meshes' modes used to go unseen)."""
+        signs = self.family.state["signs"]
+        left = (previous.energy, previous.unknowns)
+        if signs:
+            left_sign = signs[-1]
+        else:
+            seed = _unknowns_on(problem, self.report, previous)
+            P = self.P(problem, previous.energy)
+            w, stats = problem.newton(seed, P, _box(problem, seed), keep=False)
+            if not stats.feasible:
+                return
+            left, left_sign = (previous.energy, w), stats.jacobian_sign
+        if sign != left_sign and self.shooting_sign_changed(previous, mode):
+            self.locate_branch_point(problem, left, (mode.energy, mode.unknowns), left_sign)
+
     def shooting_sign_changed(self, left: Mode, right: Mode) -> bool:
         determinants = [
             brake_jacobian_determinant(
@@ -638,14 +655,13 @@ class _Tracer:
         ]
         return bool(np.sign(determinants[0]) * np.sign(determinants[1]) < 0)
 
-    def locate_branch_point(self, problem, left: Mode, right: Mode, left_sign):
-        """Locate the determinant's zero between two modes of the branch: Illinois regula
-        falsi on sign * |det| (scaled by the left mode's), each iterate solved by marching
-        from one end of the bracket. Next to the zero Newton fails (the Jacobian is
-        singular there); the last estimate is recorded."""
-        if left.mesh != right.mesh or left.kind != right.kind:
-            return
-        reference = problem.jacobian_sign(left.unknowns, self.P(problem, left.energy))[1]
+    def locate_branch_point(self, problem, left, right, left_sign):
+        """Locate the determinant's zero between two solutions (energy, w) of the branch on
+        `problem`'s mesh: Illinois regula falsi on sign * |det| (scaled by the left one's),
+        each iterate solved by marching from one end of the bracket. Next to the zero
+        Newton fails (the Jacobian is singular there); the last estimate is recorded."""
+        (a, w_a), (b, w_b) = left, right
+        reference = problem.jacobian_sign(w_a, self.P(problem, a))[1]
 
         def march(energy, w_from, energy_from, chord):
             """Solve at `energy` from (w_from, energy_from) along `chord` in 1, else 4 steps."""
@@ -672,8 +688,7 @@ class _Tracer:
                     return sign * math.exp(min(logdet - reference, 700.0)), w
             return None, None
 
-        a, w_a, f_a = left.energy, left.unknowns, float(left_sign)
-        b, w_b = right.energy, right.unknowns
+        f_a = float(left_sign)
         f_b, _ = determinant(b, [(b, w_b), (a, w_a)])
         estimate, side = 0.5 * (a + b), 0
         for _ in range(60):

@@ -66,6 +66,22 @@ def test_branch_point_near_7_76_matches_shooting(dp_s1_family):
     assert signs[0] == -signs[1]
 
 
+def test_branch_point_between_modes_on_two_meshes_is_located():
+    """pendulum-5-paper family 2 at steps of 0.47 J: the branch point at 1.98 J falls
+    between the last mode on 10 intervals and the first on 20; the earlier mode is
+    re-solved on 20 intervals so that the determinant signs compare."""
+    system = lsm_ocp.library.get("pendulum-5-paper")
+    family = trace_family(system, 2, 3.0, max_step=0.5, progress=False)
+    assert len(family.branch_points) == 1
+    energy = family.branch_points[0]
+    left = max((m for m in family.modes if m.energy < energy), key=lambda m: m.energy)
+    right = min((m for m in family.modes if m.energy > energy), key=lambda m: m.energy)
+    assert left.mesh.intervals < right.mesh.intervals  # the case under test
+    below, above = family.mode_at(energy - 0.005), family.mode_at(energy + 0.005)
+    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)]
+    assert signs[0] == -signs[1]
+
+
 def test_mode_at_re_solves_between_stored_modes(dp_s1_family):
     _, family = dp_s1_family
     mode = family.mode_at(3.333)
