@@ -152,9 +152,10 @@ class Study:
 def _announce(family, how: str):
     energies = family.energies
     top = f"{energies.max():.4g} J" if len(family) else "no modes"
+    branches = ", ".join(f"{e:.4g}" for e in family.branch_points) or "none"
     print(
         f"{family.system['name']} family {family.mode}: {len(family)} modes up to {top} "
-        f"({how}); stop: {family.stop_reason}"
+        f"({how}); branch points (J): {branches}; stop: {family.stop_reason}"
     )
     return family
 
