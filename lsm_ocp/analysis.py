@@ -289,7 +289,8 @@ def _descend(derivatives, q, params, max_iter=200):
     """A local minimum of V from q: Newton steps on the Hessian with its eigenvalues
     replaced by their moduli (at least 1e-8 of the largest), so that every step descends
     and saddles repel, each halved until V decreases enough (Armijo). Stops at a step
-    below 1e-13 (1 + |q|), or where V stops being finite (the caller classifies q)."""
+    below 1e-13 (1 + |q|), where no halving decreases V (converged to rounding), where V
+    stops being finite or |q| passes 1e6 (unbounded below): the caller classifies q."""
     V, gradient, hessian = derivatives(q, params)
     for _ in range(max_iter):
         if not (np.isfinite(V) and np.all(np.isfinite(gradient)) and np.all(np.isfinite(hessian))):
