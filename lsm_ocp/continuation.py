@@ -315,6 +315,7 @@ class _Tracer:
         }
         self.timings = {"build": 0.0, "solve": 0.0, "verify": 0.0, "locate": 0.0}
         self.tangents = {}  # dw/dE of accepted modes by index, where Newton's Jacobian gave it
+        self.unrefined = None  # ((E, w), sign): the last candidate on the continuation's mesh
 
     # -- bookkeeping ----------------------------------------------------------------------
 
@@ -485,6 +486,7 @@ class _Tracer:
         failure = self.branch_guard(problem, w, predicted_w, w_last)
         if failure:
             return failure
+        self.unrefined = (energy, w), stats.jacobian_sign  # before any refinement of the mesh
         started = time.perf_counter()
         candidate = build_mode(
             self.system, self.report, problem, family.mode, w, self.P(problem, energy), stats
@@ -580,9 +582,13 @@ class _Tracer:
                 f"orbit's largest Floquet multiplier is {largest:.3g}, which amplifies "
                 "integration errors by that factor over one period"
             )
-        if candidate.mesh != self.mesh:
+        if candidate.mesh != self.mesh:  # determinant signs compare on one mesh only:
+            started = time.perf_counter()  # look on the old mesh, then drop its signs
+            right, sign = self.unrefined
+            self.check_branch_point(self.problem(), family.modes[-1], candidate, right, sign)
+            self.timings["locate"] += time.perf_counter() - started
             state["mesh"] = candidate.mesh.to_dict()
-            state["signs"] = []  # determinant signs are comparable on one mesh only
+            state["signs"] = []
         # Newton steps to converge: full steps under arclength, chord steps (contracting
         # about 50x each on a good step) otherwise
         fast, slow = (3, 6) if state["arclength"] else (5, 10)
@@ -604,8 +610,9 @@ class _Tracer:
         sign = mode.solver.jacobian_sign
         if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here
             sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
-        if len(family.modes) >= 2 and not state["arclength"]:  # under arclength: a fold
-            self.check_branch_point(problem, family.modes[-2], mode, sign)
+        if len(family.modes) >= 2:
+            right = (mode.energy, mode.unknowns)
+            self.check_branch_point(problem, family.modes[-2], mode, right, sign)
         state["signs"].append(sign)
         if not self.report.rosenberg_predicted and self.system.n == 2:
             side = _equilibrium_side(mode, self.report.equilibrium)
@@ -626,25 +633,18 @@ class _Tracer:
             if before * after < 0:
                 self.family.folds.append(_fold_energy(modes[-2], modes[-1], candidate))
 
-    def check_branch_point(self, problem, previous: Mode, mode: Mode, sign):
-        """Locate a branch point between two accepted modes if the condensed determinant
-        changed sign between them and the shooting determinant (independent of the mesh)
-        did too, else the collocation's change was a mesh artefact. Signs compare on one
-        mesh only: for the first mode on a finer mesh the previous mode is re-solved there
-        (a branch point between the two meshes' modes used to go unseen)."""
-        signs = self.family.state["signs"]
-        left = (previous.energy, previous.unknowns)
-        if signs:
-            left_sign = signs[-1]
-        else:
-            seed = _unknowns_on(problem, self.report, previous)
-            P = self.P(problem, previous.energy)
-            w, stats = problem.newton(seed, P, _box(problem, seed), keep=False)
-            if not stats.feasible:
-                return
-            left, left_sign = (previous.energy, w), stats.jacobian_sign
-        if sign != left_sign and self.shooting_sign_changed(previous, mode):
-            self.locate_branch_point(problem, left, (mode.energy, mode.unknowns), left_sign)
+    def check_branch_point(self, problem, previous: Mode, mode: Mode, right, sign):
+        """Locate a branch point between the accepted modes `previous` and `mode` if the
+        condensed determinant on `problem`'s mesh changed sign from `previous` to `right`
+        = (energy, w), `mode` as solved on that mesh (before any refinement), and the
+        shooting determinant, independent of the mesh, did too (else the collocation's
+        change was a mesh artefact). Under pseudo-arclength a sign change is a fold."""
+        state = self.family.state
+        if state["arclength"] or not state["signs"] or sign == state["signs"][-1]:
+            return
+        if self.shooting_sign_changed(previous, mode):
+            left = (previous.energy, previous.unknowns)
+            self.locate_branch_point(problem, left, right, state["signs"][-1])
 
     def shooting_sign_changed(self, left: Mode, right: Mode) -> bool:
         determinants = [

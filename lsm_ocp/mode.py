@@ -338,9 +338,7 @@ class ModeProblem:
         grid = self.collocation.grid_step(jacobian.transfer, knots, y[nx], interior)
         return self.pack([grid], [y[nx]])
 
-    def newton(
-        self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None, reuse=False, keep=True
-    ):
+    def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None, reuse=False):
         """Newton's method on the square fixed-energy system; returns (w, SolverStats).
 
         Steps are solved by condensation (`linearized`, `newton_step`), and a Jacobian
@@ -349,7 +347,7 @@ class ModeProblem:
         retaken on a fresh Jacobian. With `reuse` the first Jacobian is the one kept from
         this problem's previous converged solve (continuation steps start close to it);
         the Jacobian at the solution is always fresh, its determinant sign goes into the
-        stats and (unless `keep` is False) it is kept for the next `reuse`.
+        stats and it is kept for the next `reuse`.
         With `arclength` = (tangent, anchor), both of size n_unknowns + 1 over (w, E), the
         energy P[0] becomes an unknown too and the row tangent . ((w, E) - anchor) = 0
         closes the system (pseudo-arclength, for passing folds in E), and the result is
@@ -399,10 +397,8 @@ class ModeProblem:
         sign = None
         if error <= tol:
             status = "converged"
-            final = jacobian if fresh else linearize(z)
-            sign = final.sign
-            if keep:
-                self._jacobian = final
+            self._jacobian = jacobian if fresh else linearize(z)
+            sign = self._jacobian.sign
         stats = SolverStats(status, steps, time.perf_counter() - started, error, "newton", sign)
         if arclength is not None:
             return z[:-1], float(z[-1]), stats

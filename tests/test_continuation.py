@@ -68,8 +68,8 @@ def test_branch_point_near_7_76_matches_shooting(dp_s1_family):
 
 def test_branch_point_between_modes_on_two_meshes_is_located():
     """pendulum-5-paper family 2 at steps of 0.47 J: the branch point at 1.98 J falls
-    between the last mode on 10 intervals and the first on 20; the earlier mode is
-    re-solved on 20 intervals so that the determinant signs compare."""
+    between the last mode on 10 intervals and the first on 20, which was first solved on
+    10 intervals: the determinant signs compare there."""
     system = lsm_ocp.library.get("pendulum-5-paper")
     family = trace_family(system, 2, 3.0, max_step=0.5, progress=False)
     assert len(family.branch_points) == 1
