@@ -6,7 +6,9 @@ Newton on the square collocation system (chord steps on the Jacobian kept from t
 mode), checks that the step stayed on the branch, and verifies the mode independently.
 Steps grow on easy corrections and halve on failure. A fold in energy is passed by
 pseudo-arclength. Sign changes of the condensed Jacobian's determinant, confirmed by the
-shooting determinant, mark branch points; on systems without the Rosenberg symmetry,
+shooting determinant, mark branch points (compared on one mesh: across a refinement, on
+the coarser one; under arclength, those where E does not turn); on systems without the
+Rosenberg symmetry,
 sign changes of the side on which qbar lies mark isolated modes through the equilibrium.
 With a checkpoint file the family is saved after every accepted step and a killed run
 resumes exactly.
@@ -53,7 +55,8 @@ class Family:
 
     modes : ordered Modes (increasing arclength from the linear limit)
     folds, branch_points, equilibrium_crossings : energies (J) where E turns, where a
-        nontrivial Floquet multiplier passes +1, where a mode passes through qbar
+        nontrivial Floquet multiplier passes +1, where a mode passes through qbar; each
+        in the order traced (on a folded family one energy can carry several)
     stop_reason : why the trace ended; timings : seconds spent per activity
     """
 
@@ -316,6 +319,7 @@ class _Tracer:
         self.timings = {"build": 0.0, "solve": 0.0, "verify": 0.0, "locate": 0.0}
         self.tangents = {}  # dw/dE of accepted modes by index, where Newton's Jacobian gave it
         self.unrefined = None  # ((E, w), sign): the last candidate on the continuation's mesh
+        self.sign_change = None  # (index, sign before): under arclength, awaiting the next mode
 
     # -- bookkeeping ----------------------------------------------------------------------
 
@@ -610,7 +614,9 @@ class _Tracer:
         sign = mode.solver.jacobian_sign
         if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here
             sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
-        if len(family.modes) >= 2:
+        if len(family.modes) >= 2 and state["arclength"]:
+            self.check_arclength_change(sign)
+        elif len(family.modes) >= 2:
             right = (mode.energy, mode.unknowns)
             self.check_branch_point(problem, family.modes[-2], mode, right, sign)
         state["signs"].append(sign)
@@ -645,6 +651,48 @@ class _Tracer:
         if self.shooting_sign_changed(previous, mode):
             left = (previous.energy, previous.unknowns)
             self.locate_branch_point(problem, left, right, state["signs"][-1])
+
+    def check_arclength_change(self, sign):
+        """Under pseudo-arclength a sign change of the fixed-energy determinant between two
+        modes is a fold when E turns at either of them, which only the next mode shows: a
+        change is decided one mode late. If E does not turn and the shooting determinant
+        changed sign too, it is a branch point, located along the segment."""
+        modes, signs = self.family.modes, self.family.state["signs"]
+        pending, self.sign_change = self.sign_change, None
+        if signs and sign != signs[-1]:
+            self.sign_change = (len(modes) - 1, signs[-1])  # between the last two modes
+        if pending is None:
+            return
+        later, left_sign = pending
+        left, right = modes[later - 1], modes[later]
+        steps = np.diff([m.energy for m in modes[max(later - 2, 0) : later + 2]])
+        if np.any(steps[:-1] * steps[1:] < 0) or left.mesh != right.mesh:
+            return  # E turns: a fold
+        if self.shooting_sign_changed(left, right):
+            self.locate_on_segment(self.problem(right.mesh), left, right, left_sign)
+
+    def locate_on_segment(self, problem, left: Mode, right: Mode, left_sign):
+        """Bisect the segment between two modes in (w, E) for the determinant's sign change,
+        each point solved by pseudo-arclength on the hyperplane through it normal to the
+        segment (robust next to a fold, where fixed-energy solves can change branch)."""
+        start, end = (np.r_[m.unknowns, m.energy] for m in (left, right))
+        chord = end - start
+        tangent = chord / np.linalg.norm(chord)
+        low, high, estimate = 0.0, 1.0, 0.5 * (left.energy + right.energy)
+        while (high - low) * abs(chord[-1]) > _LOCATE_TOL:
+            middle = 0.5 * (low + high)
+            anchor = start + middle * chord
+            P = self.P(problem, anchor[-1])
+            box = _box(problem, anchor[:-1])
+            w, energy, stats = problem.newton(anchor[:-1], P, box, arclength=(tangent, anchor))
+            if not stats.feasible:
+                break
+            estimate = energy
+            if problem.jacobian_sign(w, self.P(problem, energy))[0] == left_sign:
+                low = middle
+            else:
+                high = middle
+        self.family.branch_points.append(float(estimate))
 
     def shooting_sign_changed(self, left: Mode, right: Mode) -> bool:
         determinants = [

@@ -213,3 +213,13 @@ def test_fold_in_energy_is_passed_by_pseudo_arclength():
     falling = np.interp(44.0, energies[peak : trough + 1][::-1], periods[peak : trough + 1][::-1])
     assert abs(rising - falling) > 1e-3  # two different orbits of the family at 44 J
     assert family.all_verified
+    # branch points (recorded in the order traced) on both sides of the fold: one rising,
+    # one falling, found although under arclength, where the other sign changes are folds
+    assert len([e for e in family.branch_points if 45.0 < e < family.folds[0]]) == 2
+    found = family.branch_points[-1]  # the falling one
+    falling_part = family.modes[peak : trough + 1]
+    right = next(m for m in falling_part if m.energy < found)
+    left = falling_part[falling_part.index(right) - 1]
+    assert left.energy > found > right.energy
+    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (left, right)]
+    assert signs[0] == -signs[1]
