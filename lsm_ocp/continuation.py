@@ -391,6 +391,10 @@ class _Tracer:
             reason = "interrupted (Ctrl-C); every accepted mode is kept"
         except SolveError as error:
             reason = f"could not start: {error}"
+        if self.sign_change is not None and not reason.startswith("interrupted"):
+            located = time.perf_counter()  # a change between the trace's last two modes
+            self.decide_sign_change(*self.sign_change)
+            self.timings["locate"] += time.perf_counter() - located
         self.family.stop_reason = reason
         self.timings["total"] = time.perf_counter() - started
         self.family.timings = dict(self.timings)
@@ -661,9 +665,13 @@ class _Tracer:
         pending, self.sign_change = self.sign_change, None
         if signs and sign != signs[-1]:
             self.sign_change = (len(modes) - 1, signs[-1])  # between the last two modes
-        if pending is None:
-            return
-        later, left_sign = pending
+        if pending is not None:
+            self.decide_sign_change(*pending)
+
+    def decide_sign_change(self, later, left_sign):
+        """The sign change between modes `later` - 1 and `later` under arclength: a fold if E
+        turns at either (at the last mode of a trace, only the turn before it is known)."""
+        modes = self.family.modes
         left, right = modes[later - 1], modes[later]
         steps = np.diff([m.energy for m in modes[max(later - 2, 0) : later + 2]])
         if np.any(steps[:-1] * steps[1:] < 0) or left.mesh != right.mesh:
