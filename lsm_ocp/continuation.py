@@ -315,11 +315,11 @@ class _Tracer:
             "arclength": False,
             "signs": [],
             "sides": [],
+            "sign_change": None,  # [index, sign before]: under arclength, awaiting the next mode
         }
         self.timings = {"build": 0.0, "solve": 0.0, "verify": 0.0, "locate": 0.0}
         self.tangents = {}  # dw/dE of accepted modes by index, where Newton's Jacobian gave it
         self.unrefined = None  # ((E, w), sign): the last candidate on the continuation's mesh
-        self.sign_change = None  # (index, sign before): under arclength, awaiting the next mode
 
     # -- bookkeeping ----------------------------------------------------------------------
 
@@ -391,9 +391,10 @@ class _Tracer:
             reason = "interrupted (Ctrl-C); every accepted mode is kept"
         except SolveError as error:
             reason = f"could not start: {error}"
-        if self.sign_change is not None and not reason.startswith("interrupted"):
+        pending = self.family.state.get("sign_change")
+        if pending is not None and not reason.startswith("interrupted"):
             located = time.perf_counter()  # a change between the trace's last two modes
-            self.decide_sign_change(*self.sign_change)
+            self.decide_sign_change(*pending)
             self.timings["locate"] += time.perf_counter() - located
         self.family.stop_reason = reason
         self.timings["total"] = time.perf_counter() - started
@@ -661,10 +662,10 @@ class _Tracer:
         modes is a fold when E turns at either of them, which only the next mode shows: a
         change is decided one mode late. If E does not turn and the shooting determinant
         changed sign too, it is a branch point, located along the segment."""
-        modes, signs = self.family.modes, self.family.state["signs"]
-        pending, self.sign_change = self.sign_change, None
-        if signs and sign != signs[-1]:
-            self.sign_change = (len(modes) - 1, signs[-1])  # between the last two modes
+        modes, state = self.family.modes, self.family.state
+        pending, state["sign_change"] = state.get("sign_change"), None
+        if state["signs"] and sign != state["signs"][-1]:
+            state["sign_change"] = [len(modes) - 1, state["signs"][-1]]  # the last two modes
         if pending is not None:
             self.decide_sign_change(*pending)
 
