@@ -8,10 +8,9 @@ Steps grow on easy corrections and halve on failure. A fold in energy is passed 
 pseudo-arclength. Sign changes of the condensed Jacobian's determinant, confirmed by the
 shooting determinant, mark branch points (compared on one mesh: across a refinement, on
 the coarser one; under arclength, those where E does not turn); on systems without the
-Rosenberg symmetry,
-sign changes of the side on which qbar lies mark isolated modes through the equilibrium.
-With a checkpoint file the family is saved after every accepted step and a killed run
-resumes exactly.
+Rosenberg symmetry, sign changes of the side on which qbar lies mark isolated modes
+through the equilibrium. With a checkpoint file the family is saved after every
+accepted step and a killed run resumes exactly.
 """
 
 from __future__ import annotations
@@ -649,7 +648,7 @@ class _Tracer:
         condensed determinant on `problem`'s mesh changed sign from `previous` to `right`
         = (energy, w), `mode` as solved on that mesh (before any refinement), and the
         shooting determinant, independent of the mesh, did too (else the collocation's
-        change was a mesh artefact). Under pseudo-arclength a sign change is a fold."""
+        change was a mesh artefact). Under pseudo-arclength, see check_arclength_change."""
         state = self.family.state
         if state["arclength"] or not state["signs"] or sign == state["signs"][-1]:
             return

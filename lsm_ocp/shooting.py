@@ -108,11 +108,7 @@ def polish_brake_point(
             break
         q1 = 2 * qbar - q0 if quarter else x[:n].copy()
         best = (size, q0.copy(), q1, duration)
-        jacobian = np.zeros((n + 1, n + 1))
-        jacobian[:n, :n] = S[rows]
-        jacobian[:n, n] = np.array(system.f(x, params)).ravel()[rows]
-        jacobian[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
-        step = np.linalg.solve(jacobian, -residual)
+        step = np.linalg.solve(_brake_jacobian(system, q0, x, S, params, rows), -residual)
         q0, duration = q0 + step[:n], duration + step[n]
     if best is None:
         return None
@@ -153,8 +149,17 @@ def brake_jacobian_determinant(system, q0, half_period, params, quarter=False) -
             columns.append((forward - backward)[rows] / (2 * DETERMINANT_STEP))
     except RuntimeError:  # CVODES gave up
         return float("nan")
+    sensitivity = np.zeros((2 * n, n))
+    sensitivity[rows] = np.array(columns).T
+    return float(np.linalg.det(_brake_jacobian(system, q0, end, sensitivity, params, rows)))
+
+
+def _brake_jacobian(system, q0, end, sensitivity, params, rows) -> np.ndarray:
+    """d(x(T/2)[rows], V(q0)) / d(q0, T/2), (n + 1, n + 1), from the end state x(T/2) and
+    S = d x(T/2) / d q0 (2n, n; only its `rows` are read) of a shot from (q0, 0)."""
+    n = system.n
     jacobian = np.zeros((n + 1, n + 1))
-    jacobian[:n, :n] = np.array(columns).T
+    jacobian[:n, :n] = sensitivity[rows]
     jacobian[:n, n] = buffered(system, "f", system.f)(end, params)[rows]
     jacobian[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
-    return float(np.linalg.det(jacobian))
+    return jacobian
