@@ -8,6 +8,7 @@ later layers can vary parameters without rebuilding anything.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -51,6 +52,11 @@ class MechanicalSystem:
         Which coordinates are angles on a circle (identified modulo 2 pi); used to
         merge equivalent equilibria and to find the other fixed points of the
         reflection symmetry on a torus.
+    coordinates : sequence of str, optional
+        Names of the coordinates (e.g. a robot's joint names); default q1 .. qn.
+    limits : array (n, 2), optional
+        Lower and upper bound of each coordinate (rad or m; +-inf where none), e.g. a
+        URDF's joint limits; modes whose brake points leave them are flagged.
 
     Attributes (CasADi Functions, built once)
     ----------
@@ -78,6 +84,8 @@ class MechanicalSystem:
         name: str | None = None,
         description: str | None = None,
         periodic=None,
+        coordinates=None,
+        limits=None,
     ):
         q, M, V = _as_sx(q, "q"), _as_sx(M, "M"), _as_sx(V, "V")
         names, symbols, defaults = _split_params(params or {})
@@ -94,6 +102,8 @@ class MechanicalSystem:
         self.name = name or "system"
         self.description = description or ""
         self.periodic = _check_periodic(periodic, n)
+        self.coordinates = _check_coordinates(coordinates, n)
+        self.limits = _check_limits(limits, n)
         self._defaults = dict(zip(names, defaults, strict=True))
         _check_numeric_symmetry(self)
 
@@ -201,6 +211,113 @@ class MechanicalSystem:
             },
         }
 
+    # -- identity and the serialized form -------------------------------------------------
+
+    @property
+    def fingerprint(self) -> str:
+        """SHA-256 (hex) of the expressions M(q, params) and V(q, params), the parameter
+        names and sizes, the coordinate names and `periodic`; not of the parameter values,
+        so caches keyed on it survive `with_params`. Identity of two models: the same
+        fingerprint and the same parameter values (`differences`)."""
+        if "fingerprint" not in self._core.functions:
+            digest = hashlib.sha256(self._core.functions["model"].serialize().encode())
+            for part in (self.param_names, self.param_sizes, self.coordinates, self.periodic):
+                digest.update(repr(part).encode())
+            self._core.functions["fingerprint"] = digest.hexdigest()
+        return self._core.functions["fingerprint"]
+
+    def differences(self, other: MechanicalSystem) -> list[str]:
+        """What makes `other` a different model from this one (empty if the same): the
+        expressions, parameter names, coordinates, or parameter values (rel. 1e-12)."""
+        found = []
+        if other.fingerprint != self.fingerprint:
+            what = [
+                label
+                for label, mine, theirs in (
+                    ("coordinates", self.coordinates, other.coordinates),
+                    ("periodic", self.periodic, other.periodic),
+                    ("parameter names", self.param_names, other.param_names),
+                )
+                if mine != theirs
+            ]
+            found.append(
+                f"the model differs ({', '.join(what) or 'the expressions of M(q) or V(q)'}: "
+                f"{other.name} {other.fingerprint[:12]} against {self.name} "
+                f"{self.fingerprint[:12]})"
+            )
+        else:
+            mine, theirs = self.param_vector(), other.param_vector()
+            if not np.allclose(mine, theirs, rtol=1e-12, atol=0.0):
+                changed = [
+                    f"{key} = {_short(other.params[key])} instead of {_short(value)}"
+                    for key, value in self.params.items()
+                    if not np.allclose(value, other.params[key], rtol=1e-12, atol=0.0)
+                ]
+                found.append("parameter values differ: " + "; ".join(changed))
+        return found
+
+    def serialize(self) -> dict:
+        """JSON-ready model: M and V as one CasADi Function in CasADi's serialized form,
+        parameter names, sizes and values, coordinates, periodic, limits, name and
+        description. `MechanicalSystem.deserialize` gives the model back exactly."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "n": self.n,
+            "coordinates": list(self.coordinates),
+            "periodic": list(self.periodic),
+            "limits": [[_bound(b) for b in row] for row in self.limits.tolist()],
+            "param_names": list(self.param_names),
+            "param_sizes": list(self.param_sizes),
+            "params": self.describe()["params"],
+            "casadi_version": cs.__version__,
+            "model": self._core.functions["model"].serialize(),
+            "fingerprint": self.fingerprint,
+        }
+
+    @classmethod
+    def deserialize(cls, data: Mapping) -> MechanicalSystem:
+        """The model of a `serialize()` record; ValueError naming what is wrong."""
+        try:
+            model = cs.Function.deserialize(data["model"])
+            n, sizes = int(data["n"]), [int(k) for k in data["param_sizes"]]
+            names = list(data["param_names"])
+            q = cs.SX.sym("q", n)
+            symbols = [cs.SX.sym(name, size) for name, size in zip(names, sizes, strict=True)]
+            theta = cs.vertcat(*symbols) if symbols else cs.SX(0, 1)
+            M, V = model(q, theta)
+            params = {
+                name: (symbol, data["params"][name])
+                for name, symbol in zip(names, symbols, strict=True)
+            }
+            limits = data.get("limits")
+            system = cls(
+                q,
+                M,
+                V,
+                params,
+                name=data["name"],
+                description=data.get("description", ""),
+                periodic=data["periodic"],
+                coordinates=data.get("coordinates"),
+                limits=None if limits is None else [[float(b) for b in r] for r in limits],
+            )
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            raise ValueError(f"the stored model cannot be read back: {exc!r}") from None
+        stored = data.get("fingerprint")
+        if stored is not None and stored != system.fingerprint:
+            raise ValueError(
+                f"the stored model {data['name']!r} does not match its fingerprint "
+                f"({system.fingerprint[:12]} against {str(stored)[:12]}): the file was "
+                f"changed, or written with CasADi {data.get('casadi_version')} (here "
+                f"{cs.__version__})."
+            )
+        return system
+
+    def __reduce__(self):
+        """Pickled as its serialized model (CasADi objects do not pickle themselves)."""
+        return (MechanicalSystem.deserialize, (self.serialize(),))
+
     def __repr__(self) -> str:
         return f"MechanicalSystem(name={self.name!r}, n={self.n}, params={list(self.param_names)})"
 
@@ -290,6 +407,35 @@ def _check_periodic(periodic, n):
     return periodic
 
 
+def _check_coordinates(coordinates, n):
+    if coordinates is None:
+        return tuple(f"q{i + 1}" for i in range(n))
+    names = tuple(str(c) for c in coordinates)
+    if len(names) != n or len(set(names)) != n or not all(names):
+        raise ValueError(f"coordinates must be {n} distinct non-empty names, got {names!r}.")
+    return names
+
+
+def _check_limits(limits, n):
+    if limits is None:
+        return np.tile([-np.inf, np.inf], (n, 1))
+    array = np.asarray(limits, dtype=float)
+    if array.shape != (n, 2) or np.any(np.isnan(array)) or np.any(array[:, 0] >= array[:, 1]):
+        raise ValueError(
+            f"limits must be an ({n}, 2) array of (lower, upper) with lower < upper, got "
+            f"{limits!r}."
+        )
+    return array.copy()
+
+
+def _bound(value):
+    return value if np.isfinite(value) else ("inf" if value > 0 else "-inf")
+
+
+def _short(value):
+    return np.array2string(np.asarray(value), precision=6) if np.ndim(value) else f"{value:.6g}"
+
+
 def _check_numeric_symmetry(system):
     """M symmetric at random configurations (catches what the symbolic test missed)."""
     rng = np.random.default_rng(0)
@@ -327,7 +473,18 @@ def _build_functions(q, M, V, theta):
         cs.mtimes(M, qdot) - p,
         pdot - cs.substitute(cs.gradient(kinetic_in_velocity, q), v, qdot) + grad_V,
     )
+    canonical_q, canonical_theta = cs.SX.sym("q", n), cs.SX.sym("params", theta.numel())
+    model = cs.Function("model", [q, theta], [M, V])
     return {
+        # the model on fresh, canonically named symbols: its serialized form is the same
+        # for the same expressions however they were built (the basis of the fingerprint)
+        "model": cs.Function(
+            "model",
+            [canonical_q, canonical_theta],
+            model(canonical_q, canonical_theta),
+            ["q", "params"],
+            ["M", "V"],
+        ),
         "M": cs.Function("M", [q, theta], [M], ["q", "params"], ["M"]),
         "V": cs.Function("V", [q, theta], [V], ["q", "params"], ["V"]),
         "H": cs.Function("H", [q, p, theta], [H], ["q", "p", "params"], ["H"]),

@@ -42,7 +42,10 @@ def test_double_pendulum_inertia_is_the_corrected_formula():
     ]
     np.testing.assert_allclose(M, expected, rtol=1e-14)
     # positive definite also at q2 = pi, where the paper's printed formula fails
-    assert np.all(np.linalg.eigvalsh(np.array(system.M([0, np.pi], system.param_vector())))) > 0
+    at_pi = np.array(system.M([0, np.pi], system.param_vector()))
+    assert np.all(np.linalg.eigvalsh(at_pi) > 0)
+    # and the eigenvalues there are those of the formula: [[I + m d^2, 0], [0, I + m d^2]]
+    np.testing.assert_allclose(np.linalg.eigvalsh(at_pi), [I + m * d**2] * 2, rtol=1e-14)
 
 
 def test_named_builtins_and_parameters():

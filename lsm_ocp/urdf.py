@@ -1,0 +1,540 @@
+"""Robots from URDF files: a fixed-base robot's joints as a `MechanicalSystem`.
+
+`from_urdf` reads the joints, limits and inertias of a URDF, builds the inertia matrix
+M(q) and the centre of mass with adam-robotics (CasADi SX, an optional dependency:
+``pip install 'lsm_ocp[urdf]'``) and adds elastic joints:
+
+    V(q) = m g z_com(q) + 1/2 sum_i k_i (q_i - r_i)^2,
+
+with gravity g along -z of the root link's frame, the total mass m, per-joint stiffness
+k (N m / rad or N / m) and rest positions r, the parameters ``stiffness`` and
+``rest_angle``. SI units throughout.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from pathlib import Path
+
+import casadi as cs
+import numpy as np
+
+from .errors import ModelError
+from .system import MechanicalSystem
+
+__all__ = ["from_urdf"]
+
+_MOVABLE = ("revolute", "continuous", "prismatic")
+_INSTALL = "pip install 'lsm_ocp[urdf]'"
+
+
+def from_urdf(
+    path,
+    stiffness,
+    joints=None,
+    rest_angle=None,
+    gravity: float = 9.81,
+    locked: Mapping | None = None,
+    name: str | None = None,
+) -> MechanicalSystem:
+    """The `MechanicalSystem` of a fixed-base robot described by a URDF file.
+
+    The coordinates q are the robot's revolute, continuous and prismatic joints (rad or
+    m), named after them; M(q) is the joint-space inertia matrix of the URDF's links
+    (the root link fixed in the world, its frame the world frame); V(q) is the gravity
+    potential (total mass * `gravity` * height of the centre of mass, gravity along -z)
+    plus a spring in every joint, 1/2 sum_i k_i (q_i - r_i)^2.
+
+    Parameters
+    ----------
+    path : str or Path
+        The URDF file (plain URDF; run xacro first on a .xacro file).
+    stiffness : float, sequence or mapping
+        Joint stiffness k (N m / rad, N / m for a prismatic joint): one value for every
+        joint, one per joint in the order of the coordinates, or a mapping joint name ->
+        value covering every joint. Required: a robot without springs has, in general,
+        no strict minimum of V (a joint on a vertical axis is not moved by gravity).
+        A joint may have k = 0 if gravity moves it (it is a revolute joint whose axis
+        is not vertical). Becomes the vector parameter ``stiffness``.
+    joints : sequence of str, optional
+        The joints that move, in this order; default every movable joint of the URDF in
+        file order, less those in `locked`. Movable joints left out are held at 0.
+    rest_angle : float, sequence or mapping, optional
+        Spring rest positions r (rad or m), given as `stiffness`; default 0. Becomes the
+        vector parameter ``rest_angle``.
+    gravity : float
+        Gravitational acceleration in m / s^2 along -z (0 for none).
+    locked : mapping joint name -> value, optional
+        Joints held at the given positions (rad or m).
+    name : str, optional
+        Name of the system; default the URDF's robot name.
+
+    Returns
+    -------
+    MechanicalSystem
+        With `coordinates` the joint names, `limits` the URDF's joint limits (+-inf for
+        continuous joints), `periodic` True for continuous joints, and parameters
+        ``stiffness`` and ``rest_angle`` (one entry per joint). Its description says
+        which joints are held and where.
+
+    Raises
+    ------
+    ModelError
+        adam-robotics or liecasadi is missing, the file is missing or not a URDF, the
+        robot has a floating or planar joint or a mimic joint among the coordinates, a
+        joint moves no mass, or V cannot have a strict minimum (a joint with zero
+        stiffness that gravity does not move; a negative stiffness).
+    ValueError
+        Unknown joint names in `joints` or `locked`, or `stiffness` / `rest_angle` with
+        the wrong number of values.
+    """
+    path = Path(path)
+    root = _read_urdf(path)
+    urdf_joints = _movable_joints(root, path)
+    movable = list(urdf_joints)
+    locked = dict(locked or {})
+    free = _free_joints(path, urdf_joints, joints, locked)
+    held = _held_joints(movable, free, locked)
+    n = len(free)
+    k_values = _per_joint("stiffness", stiffness, free, required=True)
+    r_values = _per_joint("rest_angle", 0.0 if rest_angle is None else rest_angle, free)
+    gravity = _finite("gravity", gravity)
+    for joint in free:
+        if urdf_joints[joint]["mimic"]:
+            raise ModelError(
+                f"{path.name}: joint {joint!r} mimics joint "
+                f"{urdf_joints[joint]['mimic']!r}, which from_urdf does not model (it "
+                f"would move independently). Hold it instead: locked={{{joint!r}: 0.0}}."
+            )
+
+    kindyn = _kindyn(path, root, movable)
+    q = cs.SX.sym("q", n)
+    positions = cs.vertcat(*[q[free.index(j)] if j in free else cs.SX(held[j][0]) for j in movable])
+    M_full = _sx(path, kindyn, "mass_matrix", positions)
+    com = _sx(path, kindyn, "CoM_position", positions)
+    total_mass = float(kindyn.get_total_mass())
+    columns = [6 + movable.index(j) for j in free]
+    M = cs.SX(n, n)
+    for a in range(n):
+        for b in range(a, n):
+            M[a, b] = M[b, a] = M_full[columns[a], columns[b]]
+    # m g z_com = g sum_i m_i z_i (adam's CoM divides by the total mass)
+    V_gravity = total_mass * gravity * com[2] if total_mass > 0 else cs.SX(0)
+
+    _check_inertia(path, q, M, free, urdf_joints)
+    _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity)
+
+    k, rest = cs.SX.sym("stiffness", n), cs.SX.sym("rest_angle", n)
+    V = V_gravity + 0.5 * cs.dot(k, (q - rest) ** 2)
+    robot = root.get("name") or path.stem
+    limits = [urdf_joints[j]["limits"] for j in free]
+    return MechanicalSystem(
+        q,
+        M,
+        V,
+        params={"stiffness": (k, k_values), "rest_angle": (rest, r_values)},
+        name=name or robot,
+        description=_description(robot, path, free, held, gravity),
+        periodic=[urdf_joints[j]["type"] == "continuous" for j in free],
+        coordinates=free,
+        limits=limits,
+    )
+
+
+# -- reading the URDF -------------------------------------------------------------------
+
+
+def _read_urdf(path: Path) -> ET.Element:
+    if not path.is_file():
+        where = "is a directory" if path.is_dir() else "does not exist"
+        raise ModelError(
+            f"cannot read the URDF {str(path)!r}: the path {where}. Give the path of a "
+            ".urdf file (relative to the current directory or absolute)."
+        )
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ModelError(
+            f"{str(path)!r} is not a URDF: it is not well-formed XML ({exc}). A .xacro file "
+            "must be expanded first: xacro robot.urdf.xacro > robot.urdf."
+        ) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ModelError(f"cannot read the URDF {str(path)!r}: {exc}.") from None
+    if root.tag != "robot":
+        raise ModelError(
+            f"{str(path)!r} is not a URDF: its root element is <{root.tag}>, not <robot>. "
+            "from_urdf reads URDF files (an SDF or MJCF model must be converted to URDF)."
+        )
+    if root.find("joint") is None:
+        raise ModelError(f"{str(path)!r} is a URDF without joints: there is nothing to move.")
+    if any("xacro" in str(element.tag) for element in root.iter()):
+        raise ModelError(
+            f"{str(path)!r} contains xacro macros; expand it first: "
+            "xacro robot.urdf.xacro > robot.urdf."
+        )
+    return root
+
+
+def _movable_joints(root: ET.Element, path: Path) -> dict:
+    """Movable joints in file order: name -> {type, limits, mimic}."""
+    out = {}
+    for element in root.findall("joint"):
+        joint, kind = element.get("name"), element.get("type")
+        if kind in ("floating", "planar"):
+            raise ModelError(
+                f"{path.name}: joint {joint!r} is {kind}; from_urdf models fixed-base robots "
+                "with revolute, continuous and prismatic joints. Make the robot's base fixed "
+                f'(type="fixed" for {joint!r}) to study its joints.'
+            )
+        if kind not in _MOVABLE:
+            continue
+        limit = element.find("limit")
+        lower, upper = -math.inf, math.inf
+        if kind != "continuous" and limit is not None:
+            lower = float(limit.get("lower", -math.inf))
+            upper = float(limit.get("upper", math.inf))
+            if not lower < upper:
+                raise ModelError(
+                    f"{path.name}: joint {joint!r} has limits [{lower}, {upper}], so it cannot "
+                    f"move. Hold it: locked={{{joint!r}: {lower}}}."
+                )
+        mimic = element.find("mimic")
+        out[joint] = {
+            "type": kind,
+            "limits": [lower, upper],
+            "mimic": None if mimic is None else mimic.get("joint"),
+        }
+    if not out:
+        raise ModelError(
+            f"{path.name} has no revolute, continuous or prismatic joint: there is nothing to move."
+        )
+    return out
+
+
+def _free_joints(path, urdf_joints, joints, locked):
+    movable = list(urdf_joints)
+    for label, names in (("joints", [] if joints is None else list(joints)), ("locked", locked)):
+        unknown = [j for j in names if j not in urdf_joints]
+        if unknown:
+            raise ValueError(
+                f"{path.name} has no movable joint(s) {unknown} (given in {label}); its "
+                f"revolute, continuous and prismatic joints are {movable}."
+            )
+    if joints is None:
+        free = [j for j in movable if j not in locked]
+    else:
+        free = [str(j) for j in joints]
+        repeated = sorted({j for j in free if free.count(j) > 1})
+        if repeated:
+            raise ValueError(f"joints lists {repeated} more than once.")
+        both = [j for j in free if j in locked]
+        if both:
+            raise ValueError(
+                f"joint(s) {both} are both in joints and in locked; a joint either moves or "
+                "is held."
+            )
+    if not free:
+        raise ValueError(
+            f"no joint of {path.name} is left to move (all of {movable} are locked); "
+            "leave at least one out of locked."
+        )
+    return free
+
+
+def _held_joints(movable, free, locked):
+    """Joints not in q: name -> (value, why)."""
+    held = {}
+    for joint in movable:
+        if joint in free:
+            continue
+        if joint in locked:
+            held[joint] = (_finite(f"locked[{joint!r}]", locked[joint]), "locked")
+        else:
+            held[joint] = (0.0, "not in joints")
+    return held
+
+
+def _per_joint(label, value, free, required=False):
+    n = len(free)
+    if value is None and required:
+        raise ValueError(
+            f"{label} is required: give one value for every joint or one per joint {free}."
+        )
+    if isinstance(value, Mapping):
+        unknown = [j for j in value if j not in free]
+        missing = [j for j in free if j not in value]
+        if unknown or missing:
+            raise ValueError(
+                f"{label} as a mapping must give exactly the joints {free}; "
+                + "; ".join(
+                    text
+                    for text in (
+                        f"unknown {unknown}" if unknown else "",
+                        f"missing {missing}" if missing else "",
+                    )
+                    if text
+                )
+                + "."
+            )
+        value = [value[j] for j in free]
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be numbers, got {value!r}.") from None
+    if array.ndim == 0:
+        array = np.full(n, float(array))
+    if array.ndim != 1 or array.size != n:
+        raise ValueError(
+            f"{label} has {array.size} values but there are {n} joints {free}; give one "
+            f"value for all or one per joint (got {value!r})."
+        )
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{label} has a value that is NaN or infinite: {value!r}.")
+    return array.copy()
+
+
+def _finite(label, value):
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be a number, got {value!r}.") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{label} must be finite, got {value!r}.")
+    return number
+
+
+# -- the rigid-body model through adam --------------------------------------------------
+
+
+def _kindyn(path, root, movable):
+    try:
+        from adam.casadi import KinDynComputations
+    except ImportError as exc:
+        missing = getattr(exc, "name", None) or "adam-robotics"
+        raise ModelError(
+            f"from_urdf needs adam-robotics and liecasadi, and importing them failed "
+            f"({missing} is missing: {exc}). Install them with {_INSTALL}, or pip install "
+            "adam-robotics liecasadi."
+        ) from None
+    # the parsed tree as text (adam takes a path only if it ends in .urdf)
+    text = ET.tostring(_normalised(root, path), encoding="unicode")
+    try:
+        kindyn = KinDynComputations(text, list(movable))
+    except Exception as exc:  # urdf_parser_py and adam raise many kinds
+        raise ModelError(
+            f"adam-robotics cannot build the rigid-body model of {path.name}: {exc!r}. "
+            "Check the URDF's links and joints (every joint needs a parent and a child link, "
+            "every inertial a mass and an inertia)."
+        ) from None
+    _repair_prismatic_subspaces(path, kindyn)
+    return kindyn
+
+
+def _normalised(root, path):
+    """A copy of the URDF as adam-robotics 0.5 reads it right.
+
+    Only links, joints and materials are kept (transmissions, gazebo and sensor tags make
+    urdf_parser_py print warnings); URDF's defaults are written out where adam needs
+    them (a zero `<origin>`, the axis (1, 0, 0)); axes are made unit vectors; and every
+    prismatic joint gets a zero origin rotation, its origin moved to a fixed joint before
+    it (into a new massless link): adam 0.5 translates a prismatic joint by q * axis in
+    its parent's frame, not in the joint frame as URDF defines, and without a rotation in
+    the origin the two agree."""
+    root = copy.deepcopy(root)
+    for child in list(root):
+        if child.tag not in ("link", "joint", "material"):
+            root.remove(child)
+    for link in root.findall("link"):
+        inertial = link.find("inertial")
+        if inertial is not None and inertial.find("origin") is None:
+            ET.SubElement(inertial, "origin", {"xyz": "0 0 0", "rpy": "0 0 0"})
+    for joint in root.findall("joint"):
+        name, kind = joint.get("name"), joint.get("type")
+        origin = joint.find("origin")
+        if origin is None:
+            origin = ET.SubElement(joint, "origin", {"xyz": "0 0 0", "rpy": "0 0 0"})
+        if kind not in _MOVABLE:
+            continue
+        axis = joint.find("axis")
+        if axis is None:
+            axis = ET.SubElement(joint, "axis", {"xyz": "1 0 0"})
+        direction = _numbers(path, name, "axis xyz", axis.get("xyz", "1 0 0"))
+        length = float(np.linalg.norm(direction))
+        if not length > 0:
+            raise ModelError(
+                f"{path.name}: joint {name!r} has the axis (0, 0, 0); give it a direction."
+            )
+        axis.set("xyz", " ".join(repr(float(v)) for v in direction / length))
+        if kind != "prismatic" or not np.any(
+            _numbers(path, name, "origin rpy", origin.get("rpy", "0 0 0"))
+        ):
+            continue
+        parent = joint.find("parent")
+        frame = f"{name}__lsm_ocp_frame"
+        ET.SubElement(root, "link", {"name": frame})
+        fixed = ET.SubElement(root, "joint", {"name": f"{name}__lsm_ocp_origin", "type": "fixed"})
+        ET.SubElement(fixed, "parent", {"link": parent.get("link")})
+        ET.SubElement(fixed, "child", {"link": frame})
+        fixed.append(copy.deepcopy(origin))
+        parent.set("link", frame)
+        origin.set("xyz", "0 0 0")
+        origin.set("rpy", "0 0 0")
+    return root
+
+
+def _numbers(path, joint, label, text):
+    try:
+        values = np.array(text.split(), dtype=float)
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise ModelError(
+            f"{path.name}: joint {joint!r} has {label}={text!r}; it must be three numbers."
+        )
+    return values
+
+
+def _repair_prismatic_subspaces(path, kindyn):
+    """adam-robotics 0.5.0 builds a prismatic joint's motion subspace as 12 x 1 (three
+    3-vectors of zeros instead of three zeros); give those joints the 6 x 1 (axis, 0)."""
+    algorithms = getattr(kindyn, "rbdalgos", None)
+    model = getattr(algorithms, "model", None)
+    joints = getattr(model, "joints", {})
+    broken = [
+        joint
+        for joint in joints.values()
+        if joint.type == "prismatic" and _shape(joint.motion_subspace()) != (6, 1)
+    ]
+    if not broken:
+        return
+    per_node = getattr(algorithms, "_joints_per_node", None)
+    subspaces = getattr(algorithms, "_motion_subspaces", None)
+    if per_node is None or subspaces is None:
+        raise ModelError(
+            f"{path.name}: the installed adam-robotics models the prismatic joint(s) "
+            f"{[j.name for j in broken]} wrongly (motion subspace of shape "
+            f"{_shape(broken[0].motion_subspace())}); hold them with locked={{name: value}}, "
+            f"or install the version of {_INSTALL}."
+        )
+    math_ = algorithms.math
+    for joint in broken:
+        zero = math_.zeros(1)
+        axis = joint.axis
+        subspace = math_.vertcat(axis[0], axis[1], axis[2], zero, zero, zero)
+        joint.motion_subspace = lambda subspace=subspace: subspace
+        for index, node_joint in enumerate(per_node):
+            if node_joint is joint:
+                subspaces[index] = subspace
+
+
+def _shape(value):
+    return tuple(getattr(value, "array", value).shape)
+
+
+def _sx(path, kindyn, method, positions):
+    """adam's `method` (mass_matrix or CoM_position) at the SX `positions`, as SX.
+
+    Versions of adam return SX, MX or only a Function; a Function is evaluated on the SX
+    arguments (expanded first if it is not an SXFunction)."""
+    base = cs.SX.eye(4)
+    try:
+        result = getattr(kindyn, method)(base, positions)
+        if isinstance(result, (cs.SX, cs.DM)):
+            return cs.SX(result)
+    except Exception:  # e.g. "You are using casadi MX": the Function below
+        pass
+    try:
+        function = getattr(kindyn, f"{method}_fun")()
+        if not function.is_a("SXFunction"):
+            function = function.expand()
+        return cs.SX(function(base, positions))
+    except Exception as exc:
+        raise ModelError(
+            f"adam-robotics cannot compute the {method} of {path.name} as CasADi SX: "
+            f"{exc!r}. Install the version of {_INSTALL}, or hold the joints it fails on "
+            "with locked={name: value}."
+        ) from None
+
+
+# -- checks of what the modes need ------------------------------------------------------
+
+
+def _samples(free, urdf_joints, count=8, seed=0):
+    rng = np.random.default_rng(seed)
+    low = np.array([max(urdf_joints[j]["limits"][0], -math.pi) for j in free])
+    high = np.array([min(urdf_joints[j]["limits"][1], math.pi) for j in free])
+    return [rng.uniform(low, high) for _ in range(count)]
+
+
+def _check_inertia(path, q, M, free, urdf_joints):
+    function = cs.Function("M", [q], [M])
+    for sample in _samples(free, urdf_joints, count=4, seed=1):
+        matrix = np.array(function(sample))
+        if not np.all(np.isfinite(matrix)):
+            raise ModelError(
+                f"{path.name}: the inertia matrix is NaN or infinite at q = "
+                f"{np.round(sample, 3).tolist()}; check the masses and inertias of the URDF."
+            )
+        scale = max(1e-300, float(np.max(np.abs(np.diag(matrix)))))
+        still = [j for j, d in zip(free, np.diag(matrix), strict=True) if d <= 1e-12 * scale]
+        if still:
+            raise ModelError(
+                f"{path.name}: joint(s) {still} move no mass (the links after them have no "
+                "inertial, or zero mass and inertia), so M(q) is singular. Hold them, e.g. "
+                f"locked={{{still[0]!r}: 0.0}}, or give those links their inertia."
+            )
+        eigenvalues = np.linalg.eigvalsh(0.5 * (matrix + matrix.T))
+        if eigenvalues[0] <= 1e-12 * max(scale, abs(eigenvalues[-1])):
+            raise ModelError(
+                f"{path.name}: the inertia matrix of joints {free} is not positive definite "
+                f"at q = {np.round(sample, 3).tolist()} (eigenvalues "
+                f"{np.array2string(eigenvalues, precision=3)}): two joints move the same "
+                "mass the same way; hold one of them with locked."
+            )
+
+
+def _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity):
+    negative = [f"{j} = {k:g}" for j, k in zip(free, k_values, strict=True) if k < 0]
+    if negative:
+        raise ModelError(
+            f"{path.name}: negative stiffness ({', '.join(negative)}); a joint spring must have "
+            "stiffness >= 0 (a positive value for each joint that gravity does not hold)."
+        )
+    gradient = cs.Function("dV", [q], [cs.gradient(V_gravity, q)])
+    forces = np.abs(np.array([np.array(gradient(s)).ravel() for s in _samples(free, urdf_joints)]))
+    scale = max(1.0, float(np.max(forces)))
+    flat = []
+    for i, joint in enumerate(free):
+        if k_values[i] > 0:
+            continue
+        if urdf_joints[joint]["type"] == "prismatic":
+            flat.append(f"{joint!r} (prismatic: without a spring V is linear in it)")
+        elif np.max(forces[:, i]) <= 1e-9 * scale:
+            why = (
+                "gravity = 0"
+                if gravity == 0
+                else "its axis is vertical, or the links it moves have their centre of mass on it"
+            )
+            flat.append(f"{joint!r} (gravity does not move it: {why})")
+    if flat:
+        suggestion = np.where(k_values > 0, k_values, 10.0)
+        raise ModelError(
+            f"{path.name}: V(q) has no strict minimum: joint(s) {', '.join(flat)} have "
+            "stiffness 0. Nonlinear normal modes spring from a strict minimum of V, so those "
+            "joints need a spring: give stiffness a positive value for them (e.g. stiffness="
+            f"{np.round(suggestion, 6).tolist()}), or hold them with locked={{name: value}}."
+        )
+
+
+def _description(robot, path, free, held, gravity):
+    text = (
+        f"{robot} from {path.name}: {len(free)} elastic joints ({', '.join(free)}), "
+        f"gravity {gravity:g} m/s^2 along -z"
+    )
+    if held:
+        parts = [f"{j} = {value:g} ({why})" for j, (value, why) in held.items()]
+        text += "; held: " + ", ".join(parts)
+    return text
