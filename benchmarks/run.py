@@ -184,7 +184,7 @@ def lsm_ocp_notes(families) -> list[str]:
             found.append(
                 "verified only by " + ", ".join(f"{k} ({n})" for k, n in escalated.items())
             )
-        if not family.stop_reason.startswith("reached energy_max"):
+        if family.stop.kind is not lsm_ocp.StopKind.REACHED:
             found.append(f"stop: {family.stop_reason}")
         if found:
             notes.append(f"mode {family.mode}: {'; '.join(found)}")

@@ -1,31 +1,35 @@
-"""The `lsm-ocp` command: thin wrappers over the public API."""
+"""The `lsm-ocp` command: thin wrappers over the public API.
+
+Only the standard library is imported before `main` has set up the signals, so that a
+Ctrl-C (or SIGTERM) at any moment, start-up included, ends the command with exit code
+130 (143) and one line, not a traceback. Long traces stop at their next step and keep
+every mode (see `lsm_ocp.interrupts`).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import warnings
 from pathlib import Path
-
-from . import library
-from .analysis import analyze
-from .collocation import Mesh
-from .continuation import load_family, trace_family
-from .errors import LsmOcpError
-from .mode import DEFAULT_MESH, solve_mode
-from .verify import verify_orbit
 
 SYSTEM_HELP = "a built-in name (see `lsm-ocp systems`) or path/to/file.py:function"
 
 
 def _cmd_systems(args):
+    from . import library
+
     for name, text in library.describe().items():
         print(f"{name:<20} {text}")
     return 0
 
 
 def _cmd_check(args):
+    from . import library
+    from .analysis import analyze
+
     report = analyze(library.load(args.system))
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
@@ -35,6 +39,9 @@ def _cmd_check(args):
 
 
 def _mesh(args):
+    from .collocation import Mesh
+    from .mode import DEFAULT_MESH
+
     return Mesh(
         intervals=args.intervals or DEFAULT_MESH.intervals,
         degree=args.degree or DEFAULT_MESH.degree,
@@ -43,10 +50,18 @@ def _mesh(args):
 
 
 def _cmd_mode(args):
+    from . import library
+    from .io import check_writable
+    from .mode import solve_mode
+
     system = library.load(args.system)
+    if args.save:
+        check_writable(args.save, args.force)  # before the work, not after
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         mode = solve_mode(system, args.mode, args.energy, args.rosenberg, _mesh(args))
+    if args.save:
+        mode.save(args.save, overwrite=args.force)
     if args.json:
         data = mode.to_dict()
         data.pop("unknowns")
@@ -61,7 +76,7 @@ def _cmd_mode(args):
 
 def _family_json(family) -> dict:
     return {
-        "system": family.system,
+        "system": family.system_info,
         "mode": family.mode,
         "rosenberg": family.rosenberg,
         "modes": len(family),
@@ -75,16 +90,18 @@ def _family_json(family) -> dict:
         "branch_points": family.branch_points,
         "equilibrium_crossings": family.equilibrium_crossings,
         "stop_reason": family.stop_reason,
+        "stop_kind": family.stop.kind.name,
         "timings": family.timings,
     }
 
 
 def _cmd_family(args):
-    from .plot import family_figure
+    from . import interrupts, library
+    from .continuation import trace_family
+    from .family import StopKind
 
     system = library.load(args.system)
     out = Path(args.out)
-    resume = out if args.resume and out.exists() else None
     mesh = _mesh(args) if (args.intervals or args.degree or args.scheme) else None
     family = trace_family(
         system,
@@ -94,26 +111,47 @@ def _cmd_family(args):
         mesh=mesh,
         max_step=args.max_step,
         checkpoint=out,
-        resume=resume,
+        resume=out if args.resume else None,
         progress=not args.json,
+        overwrite=args.force,
     )
-    family.save(out)
+    if family.stop.kind is StopKind.INTERRUPTED:
+        print(
+            f"lsm-ocp family: {family.stop_reason}: {len(family)} modes in {out}", file=sys.stderr
+        )
+        return interrupts.exit_code(interrupts.received())
     if args.plot:
+        from .plot import family_figure
+
         family_figure(family, args.plot)
     if args.json:
         print(json.dumps(_family_json(family), indent=2))
     else:
         print(family.summary())
         print(f"  saved {out}" + (f", figure {args.plot}" if args.plot else ""))
-    interrupted = family.stop_reason.startswith("interrupted")
-    return 130 if interrupted else (0 if family.all_verified and len(family) else 1)
+    return 0 if family.all_verified and len(family) else 1
+
+
+def _loaded_family(path, system_spec):
+    """The family in `path` (of its stored model; `--system` must be that model), with
+    at least one mode."""
+    from . import library
+    from .errors import FileError
+    from .family import load_family
+
+    family = load_family(path, library.load(system_spec) if system_spec else None)
+    if not len(family):
+        raise FileError(f"{path} holds no modes yet (header only): nothing to show.")
+    return family
 
 
 def _cmd_verify(args):
-    family = load_family(args.file)
-    system = family.system_object(library.load(args.system) if args.system else None)
+    from .verify import verify_orbit
+
+    family = _loaded_family(args.file, args.system)
+    system = family.model()
     print(
-        f"{family.system['name']} family {family.mode}: re-verifying {len(family)} modes "
+        f"{system.name} family {family.mode}: re-verifying {len(family)} modes "
         f"with {args.method} (rtol = atol = {args.tol:g})"
     )
     print(
@@ -144,7 +182,11 @@ def _cmd_verify(args):
 def _cmd_plot(args):
     from .plot import family_figure
 
-    families = [load_family(path) for path in args.files]
+    families = [_loaded_family(path, None) for path in args.files]
+    n = min(f.equilibrium.size for f in families)
+    for flag, value in (("--i", args.i), ("--j", args.j)):
+        if not 1 <= value <= n:
+            raise ValueError(f"{flag} {value} is not a coordinate: the families have 1 .. {n}.")
     family_figure(families, args.out, coordinates=(args.i - 1, args.j - 1))
     print(f"wrote {args.out}")
     return 0
@@ -152,11 +194,14 @@ def _cmd_plot(args):
 
 def _cmd_design(args):
     from .design import design, designed_families, read_design_spec
+    from .io import check_writable
     from .plot import design_figure
 
     arguments, outputs = read_design_spec(args.spec)
     figure = Path(args.plot) if args.plot else outputs["figure"]
     out = Path(args.out) if args.out else outputs["file"]
+    if out:
+        check_writable(out, args.force)  # before the work, not after
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         result = design(**arguments)
@@ -171,7 +216,7 @@ def _cmd_design(args):
     else:
         print(result.summary())
     if out:
-        result.save(out)
+        result.save(out, overwrite=args.force)
     if figure:
         design_figure(result, designed_families(result), figure)
     if not args.json:
@@ -179,10 +224,52 @@ def _cmd_design(args):
     return 0 if result.verified else 1
 
 
+def _positive_float(text: str) -> float:
+    """argparse type: a positive, finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive, finite number")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: a positive integer."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive integer")
+    return value
+
+
+def _tolerance(text: str) -> float:
+    """argparse type: an integrator tolerance double precision can follow."""
+    value = _positive_float(text)
+    if not 1e-14 <= value <= 1e-3:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} must lie in [1e-14, 1e-3] (below 1e-14 double precision cannot follow)"
+        )
+    return value
+
+
 def _add_mesh_options(parser):
-    parser.add_argument("--intervals", type=int, help="collocation intervals per half period")
-    parser.add_argument("--degree", type=int, help="collocation polynomial degree")
+    parser.add_argument(
+        "--intervals", type=_positive_int, help="collocation intervals per half period"
+    )
+    parser.add_argument(
+        "--degree", type=_positive_int, help="collocation polynomial degree (1 .. 9)"
+    )
     parser.add_argument("--scheme", choices=["legendre", "radau"], help="collocation points")
+
+
+def _add_force(parser, what):
+    parser.add_argument(
+        "--force", action="store_true", help=f"replace {what} even if it holds modes"
+    )
 
 
 def _parser():
@@ -202,21 +289,28 @@ def _parser():
 
     mode = commands.add_parser("mode", help="one brake trajectory, verified independently")
     mode.add_argument("system", help=SYSTEM_HELP)
-    mode.add_argument("--mode", type=int, default=1, help="linear mode number (1 = lowest)")
-    mode.add_argument("--energy", type=float, default=1.0, help="J above the equilibrium")
+    mode.add_argument("--mode", type=_positive_int, default=1, help="linear mode (1 = lowest)")
+    mode.add_argument("--energy", type=_positive_float, default=1.0, help="J above the equilibrium")
     mode.add_argument("--rosenberg", action="store_true", help="quarter-period symmetric problem")
     _add_mesh_options(mode)
+    mode.add_argument("--save", help="write the mode and its model (JSON)")
+    _add_force(mode, "the --save file")
     mode.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     mode.set_defaults(run=_cmd_mode)
 
     family = commands.add_parser("family", help="trace a family (Eigenmanifold) in energy")
     family.add_argument("system", help=SYSTEM_HELP)
-    family.add_argument("--mode", type=int, default=1, help="linear mode number (1 = lowest)")
-    family.add_argument("--energy-max", type=float, default=10.0, help="J above the equilibrium")
+    family.add_argument("--mode", type=_positive_int, default=1, help="linear mode (1 = lowest)")
+    family.add_argument(
+        "--energy-max", type=_positive_float, default=10.0, help="J above the equilibrium"
+    )
     family.add_argument("--rosenberg", action="store_true", help="quarter-period symmetric problem")
-    family.add_argument("--max-step", type=float, help="largest energy step in J")
+    family.add_argument("--max-step", type=_positive_float, help="largest energy step in J")
     family.add_argument("--out", required=True, help="family file (JSON), also the checkpoint")
-    family.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    family.add_argument(
+        "--resume", action="store_true", help="continue the run saved in --out (same options)"
+    )
+    _add_force(family, "--out")
     family.add_argument("--plot", help="also write a figure (PNG or PDF)")
     _add_mesh_options(family)
     family.add_argument("--json", action="store_true", help="print JSON instead of a summary")
@@ -224,9 +318,11 @@ def _parser():
 
     verify = commands.add_parser("verify", help="re-verify every mode of a family file")
     verify.add_argument("file")
-    verify.add_argument("--system", help="the model, for a family of a system of your own")
+    verify.add_argument("--system", help="the model, checked against the one in the file")
     verify.add_argument("--method", choices=["dop853", "cvodes"], default="dop853")
-    verify.add_argument("--tol", type=float, default=1e-12, help="integrator rtol = atol")
+    verify.add_argument(
+        "--tol", type=_tolerance, default=1e-12, help="integrator rtol = atol (1e-14 .. 1e-3)"
+    )
     verify.set_defaults(run=_cmd_verify)
 
     plot = commands.add_parser("plot", help="generator and backbone figure of family files")
@@ -240,18 +336,27 @@ def _parser():
     design.add_argument("spec", help="TOML: system, parameters, bounds, [[targets]], [output]")
     design.add_argument("--out", help="design file (JSON); default [output] file of the spec")
     design.add_argument("--plot", help="figure of the designed families; default [output] figure")
+    _add_force(design, "the design file")
     design.add_argument("--json", action="store_true", help="print JSON instead of a table")
     design.set_defaults(run=_cmd_design)
     return parser
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    from . import interrupts
+    from .errors import LsmOcpError
+
+    interrupts.raise_on_signals()
     try:
-        return args.run(args)
-    except (LsmOcpError, ValueError, OSError) as exc:
-        print(f"lsm-ocp {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        args = _parser().parse_args(argv)
+        try:
+            return args.run(args)
+        except (LsmOcpError, ValueError, TypeError, OSError) as exc:
+            print(f"lsm-ocp {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:
+        print("lsm-ocp: interrupted", file=sys.stderr)
+        return interrupts.exit_code(interrupts.received())
 
 
 if __name__ == "__main__":

@@ -15,18 +15,20 @@ accepted step and a killed run resumes exactly.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from . import library
+from . import interrupts
 from .analysis import analyze
 from .collocation import Mesh
-from .errors import ModelError, SolveError
-from .io import append_records, package_version, read_records, write_records
+from .errors import FileError, ModelError, SolveError
+from .family import Family, Stop, StopKind, load_family, unknowns_on
+from .io import append_records, check_writable, locked
 from .mode import (
     DEFAULT_MESH,
     MAX_INTERVALS,
@@ -37,202 +39,17 @@ from .mode import (
     refine_mesh,
     solve_mode,
 )
+from .options import check_mesh, check_mode, positive, signal_name
 from .shooting import brake_jacobian_determinant
+from .system import MechanicalSystem
 from .verify import CLOSURE_TOL, floquet_multipliers
 
-__all__ = ["Family", "load_family", "trace_family"]
+__all__ = ["trace_family"]
 
 _PERIOD_TOL = 0.05  # branch guard: |T/2 / predicted - 1|
 _SIMILARITY_TOL = 0.99  # branch guard: modal-content cosine with the predictor
 _SEPARATRIX_RATIO = 10.0  # period / linear period beyond which the family is near a separatrix
 _LOCATE_TOL = 1e-7  # J, bracket width when locating branch points and crossings
-
-
-@dataclass
-class Family:
-    """A traced family of brake trajectories of one linear mode (a value).
-
-    modes : ordered Modes (increasing arclength from the linear limit)
-    folds, branch_points, equilibrium_crossings : energies (J) where E turns, where a
-        nontrivial Floquet multiplier passes +1, where a mode passes through qbar; each
-        in the order traced (on a folded family one energy can carry several)
-    stop_reason : why the trace ended; timings : seconds spent per activity
-    """
-
-    system: dict
-    mode: int
-    rosenberg: bool
-    energy_max: float
-    max_step: float
-    equilibrium: np.ndarray
-    linear_period: float
-    modes: list = field(default_factory=list)
-    folds: list = field(default_factory=list)
-    branch_points: list = field(default_factory=list)
-    equilibrium_crossings: list = field(default_factory=list)
-    stop_reason: str = "not started"
-    timings: dict = field(default_factory=dict)
-    state: dict = field(default_factory=dict)  # continuation state for resume
-    package_version: str = field(default_factory=package_version)
-    _system_object: object = field(default=None, repr=False, compare=False)
-
-    # -- arrays -------------------------------------------------------------------------
-
-    @property
-    def energies(self) -> np.ndarray:
-        """(N,) energies above the equilibrium, J."""
-        return np.array([m.energy for m in self.modes])
-
-    @property
-    def periods(self) -> np.ndarray:
-        """(N,) periods T, s."""
-        return np.array([m.period for m in self.modes])
-
-    @property
-    def frequencies(self) -> np.ndarray:
-        """(N,) angular frequencies 2 pi / T, rad/s."""
-        return 2 * np.pi / self.periods
-
-    @property
-    def brake_points(self) -> np.ndarray:
-        """(N, 2, n): the generator's two branches, [:, 0] the q0 side and [:, 1] the q1 side."""
-        if not self.modes:
-            return np.zeros((0, 2, self.equilibrium.size))
-        return np.array([[m.q0, m.q1] for m in self.modes])
-
-    @property
-    def potential_gaps(self) -> np.ndarray:
-        """(N,) min over each orbit of V - V(qbar), J (independent integration)."""
-        return np.array([m.verification.potential_gap for m in self.modes])
-
-    @property
-    def closures(self) -> np.ndarray:
-        return np.array([m.verification.closure_error for m in self.modes])
-
-    @property
-    def all_verified(self) -> bool:
-        return all(m.verified for m in self.modes)
-
-    def __len__(self) -> int:
-        return len(self.modes)
-
-    # -- re-solving ---------------------------------------------------------------------
-
-    def system_object(self, system=None):
-        """The MechanicalSystem of this family (rebuilt from the library after `load`)."""
-        if system is not None:
-            return system
-        if self._system_object is None:
-            try:
-                self._system_object = library.rebuild(self.system)
-            except ValueError:
-                raise ValueError(
-                    f"{self.system['name']!r} is not a built-in system: pass system=..."
-                ) from None
-        return self._system_object
-
-    def mode_at(self, energy: float, system=None) -> Mode:
-        """Re-solve exactly at `energy` (J) between stored modes, seeded by interpolation."""
-        energies = self.energies
-        if not len(energies) or not energies.min() <= energy <= energies.max():
-            raise ValueError(
-                f"energy {energy} J is outside the traced range "
-                f"[{energies.min() if len(energies) else 'none'}, "
-                f"{energies.max() if len(energies) else 'none'}] J."
-            )
-        system = self.system_object(system)
-        report = analyze(system)
-        index = int(np.argmin(np.abs(energies - energy)))
-        nearest = self.modes[index]
-        problem = mode_problem(system, nearest.mesh, nearest.kind)
-        neighbour = self.modes[index + 1 if index + 1 < len(self) else index - 1]
-        w0 = _interpolated(problem, report, nearest, neighbour, energy)
-        P = problem.nlp_params(
-            energy, report.equilibrium_energy, report.equilibrium, system.param_vector()
-        )
-        predicted = w0[problem.duration_index()][0]
-        w, stats = problem.correct(w0, P, (0.8 * predicted, 1.25 * predicted))
-        if not stats.feasible:
-            raise SolveError(
-                f"re-solving mode {self.mode} at E = {energy} J failed ({stats.status})."
-            )
-        return build_mode(system, report, problem, self.mode, w, P, stats)
-
-    # -- files --------------------------------------------------------------------------
-
-    _HEADER = ("system", "mode", "rosenberg", "energy_max", "max_step", "linear_period")
-    _UPDATE = ("folds", "branch_points", "equilibrium_crossings", "stop_reason", "timings", "state")
-
-    def header(self) -> dict:
-        """The fields fixed when a trace starts (first line of the file)."""
-        return {
-            **{name: getattr(self, name) for name in self._HEADER},
-            "equilibrium": self.equilibrium.tolist(),
-            "package_version": self.package_version,
-        }
-
-    def update(self) -> dict:
-        """The fields that change as the trace goes on."""
-        return {name: getattr(self, name) for name in self._UPDATE}
-
-    def to_dict(self) -> dict:
-        """JSON-ready data: header, update fields and every mode."""
-        return {**self.header(), **self.update(), "modes": [m.to_dict() for m in self.modes]}
-
-    @classmethod
-    def from_records(cls, header, records) -> Family:
-        family = cls(
-            **{name: header[name] for name in cls._HEADER},
-            equilibrium=np.array(header["equilibrium"]),
-            package_version=header.get("package_version", "unknown"),
-        )
-        for record in records:
-            if "mode" in record:
-                family.modes.append(Mode.from_dict(record["mode"]))
-            else:
-                for name in cls._UPDATE:
-                    setattr(family, name, record["update"][name])
-        return family
-
-    def records(self, start=0) -> list:
-        """File records: the modes from index `start`, then the current update."""
-        return [{"mode": m.to_dict()} for m in self.modes[start:]] + [{"update": self.update()}]
-
-    def save(self, path) -> None:
-        """Write the family (system, mesh, version, every mode with its verification)
-        as one file, atomically."""
-        write_records(path, "family", self.header(), self.records())
-
-    @classmethod
-    def load(cls, path) -> Family:
-        return cls.from_records(*read_records(path, "family"))
-
-    def summary(self) -> str:
-        energies = self.energies
-        span = f"{energies.min():.4g} .. {energies.max():.4g} J" if len(self) else "none"
-        lines = [
-            f"{self.system['name']} family {self.mode}"
-            f"{' (Rosenberg, quarter period)' if self.rosenberg else ''}: {len(self)} modes, "
-            f"E = {span}",
-            f"  stop: {self.stop_reason}",
-            f"  worst closure {np.max(self.closures) if len(self) else float('nan'):.2e}, "
-            f"all verified: {self.all_verified}",
-            f"  period {self.linear_period:.6g} s (linear) -> "
-            f"{self.periods[-1] if len(self) else float('nan'):.6g} s",
-            f"  folds: {_list(self.folds)}; branch points: {_list(self.branch_points)}; "
-            f"modes through qbar: {_list(self.equilibrium_crossings)}",
-            "  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
-        ]
-        return "\n".join(lines)
-
-
-def load_family(path) -> Family:
-    """Read a family written by `Family.save` (or a checkpoint)."""
-    return Family.load(path)
-
-
-def _list(values):
-    return ", ".join(f"{v:.6g} J" for v in values) if values else "none"
 
 
 # -- tracing ---------------------------------------------------------------------------------
@@ -248,6 +65,7 @@ def trace_family(
     checkpoint=None,
     resume=None,
     progress=True,
+    overwrite: bool = False,
 ) -> Family:
     """Trace the family of `mode` from the linear limit up to `energy_max` J above qbar.
 
@@ -258,29 +76,84 @@ def trace_family(
     energy_max : J above the equilibrium
     rosenberg : trace with the quarter-period problem (Rosenberg systems only)
     mesh : fixed collocation mesh; by default `Mesh()`, doubled where verification needs
-    max_step : largest energy step, J (default energy_max / 25)
-    checkpoint : path rewritten (atomically) after every accepted step
-    resume : path of a checkpoint to continue; the result equals an uninterrupted run
+    max_step : largest energy step, J (default energy_max / 25; on resume, the file's)
+    checkpoint : path rewritten (atomically) after every accepted step, locked against
+        other writers while the trace runs; a file there that holds modes is replaced
+        only with `overwrite=True` (or when it is the `resume` file)
+    resume : path of a checkpoint of the same run to continue: the same model (name,
+        expressions, parameter values), mode, `rosenberg`, mesh options and `max_step`,
+        else FileError naming the difference. A higher `energy_max` extends the family;
+        the result equals an uninterrupted run.
     progress : True prints a progress line to stderr; a callable receives the Family
 
-    Returns a `Family`; its `stop_reason` says why the trace ended (reached energy_max,
-    repeated solver failure, separatrix, rest points no longer 2, verification failed,
-    interrupted). Ctrl-C returns what was computed (and saved).
+    Returns a `Family`; its `stop` says why the trace ended (`StopKind`: reached
+    energy_max, repeated solver failure, separatrix, rest points no longer 2,
+    verification failed, interrupted, ...). SIGINT or SIGTERM stops the trace after the
+    current step and returns (and saves) what was computed, stop kind INTERRUPTED; a
+    second SIGINT raises KeyboardInterrupt at once.
     """
-    tracer = _Tracer(system, mode, energy_max, rosenberg, mesh, max_step, checkpoint, progress)
-    if resume is not None:
-        tracer.resume(load_family(resume))
-    return tracer.run()
+    if not isinstance(system, MechanicalSystem):
+        raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {type(system).__name__}.")
+    mode = check_mode(mode, system)
+    energy_max = positive("energy_max", energy_max, "J")
+    max_step = None if max_step is None else positive("max_step", max_step, "J")
+    mesh = None if mesh is None else check_mesh(mesh)
+    with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
+        saved = None
+        if resume is not None:
+            if not Path(resume).is_file():
+                raise FileError(f"cannot resume: {resume} does not exist.")
+            saved = load_family(resume, system)
+            max_step = _check_same_run(saved, resume, mode, rosenberg, mesh, max_step, energy_max)
+        if checkpoint is not None and not _same_file(checkpoint, resume):
+            check_writable(checkpoint, overwrite)
+        with interrupts.deferred():
+            tracer = _Tracer(system, mode, energy_max, rosenberg, mesh, max_step, checkpoint)
+            tracer.progress = progress
+            if saved is not None:
+                tracer.resume(saved)
+            return tracer.run()
+
+
+def _same_file(a, b) -> bool:
+    return b is not None and Path(a).resolve() == Path(b).resolve()
+
+
+def _check_same_run(saved: Family, path, mode, rosenberg, mesh, max_step, energy_max) -> float:
+    """The max_step to resume `saved` with; FileError naming what makes the request
+    another run (the model is checked when the file is loaded)."""
+    wanted_mesh = (mesh or DEFAULT_MESH).to_dict()
+    differences = [
+        f"{label} {theirs} instead of {mine}"
+        for label, mine, theirs in (
+            ("mode", saved.mode, mode),
+            ("rosenberg", saved.rosenberg, bool(rosenberg)),
+            ("mesh", saved.mesh, wanted_mesh),
+            ("adaptive mesh", saved.adaptive, mesh is None),
+            ("max_step", saved.max_step, saved.max_step if max_step is None else max_step),
+        )
+        if mine != theirs
+    ]
+    if differences:
+        raise FileError(
+            f"cannot resume {path}: it is another run (asked for "
+            + "; ".join(differences)
+            + "). Resume with the file's options, or start a new file."
+        )
+    reached = float(np.max(saved.energies)) if len(saved) else 0.0
+    if energy_max < reached * (1 - 1e-12):
+        raise FileError(
+            f"cannot resume {path} to energy_max = {energy_max:g} J: the file already reaches "
+            f"{reached:.6g} J. Ask for energy_max >= {reached:.6g} J to extend it, or read it "
+            "with load_family."
+        )
+    return saved.max_step
 
 
 class _Tracer:
     """Mutable state of one trace; everything needed to resume lives in `family.state`."""
 
-    def __init__(self, system, mode, energy_max, rosenberg, mesh, max_step, checkpoint, progress):
-        if energy_max is None or not np.isfinite(energy_max) or energy_max <= 0:
-            raise ValueError(f"energy_max must be a positive number of J, got {energy_max!r}.")
-        if int(mode) != mode or not 1 <= mode <= system.n:
-            raise ValueError(f"mode must be an integer from 1 to {system.n}, got {mode!r}.")
+    def __init__(self, system, mode, energy_max, rosenberg, mesh, max_step, checkpoint):
         self.system, self.report = system, analyze(system)
         if rosenberg and not self.report.rosenberg_predicted:
             raise ModelError(
@@ -292,24 +165,25 @@ class _Tracer:
         self.kind = "quarter" if rosenberg else "half"
         self.adaptive = mesh is None
         self.max_step = float(max_step or energy_max / 25)
-        if self.max_step <= 0:
-            raise ValueError(f"max_step must be positive, got {max_step!r}.")
         self.min_step = 1e-6 * self.max_step
-        self.checkpoint, self.progress = checkpoint, progress
+        self.checkpoint, self.progress = checkpoint, True
         self.saved_modes = None  # modes already in the checkpoint file during this run
         self.params = system.param_vector()
+        start_mesh = (mesh or DEFAULT_MESH).to_dict()
         self.family = Family(
-            system=system.describe(),
-            mode=int(mode),
+            system=system,
+            system_info=system.describe(),
+            mode=mode,
             rosenberg=bool(rosenberg),
-            energy_max=float(energy_max),
+            energy_max=energy_max,
             max_step=self.max_step,
             equilibrium=self.report.equilibrium.copy(),
             linear_period=float(self.report.linear_periods[mode - 1]),
-            _system_object=system,
+            mesh=start_mesh,
+            adaptive=self.adaptive,
         )
         self.family.state = {
-            "mesh": (mesh or DEFAULT_MESH).to_dict(),
+            "mesh": start_mesh,
             "step": min(self.max_step, 1e-2 * energy_max),
             "arclength": False,
             "signs": [],
@@ -323,14 +197,12 @@ class _Tracer:
     # -- bookkeeping ----------------------------------------------------------------------
 
     def resume(self, saved: Family):
-        if saved.system["name"] != self.system.name or saved.mode != self.family.mode:
-            raise ValueError(
-                f"cannot resume: the checkpoint holds {saved.system['name']} mode {saved.mode}, "
-                f"not {self.system.name} mode {self.family.mode}."
-            )
+        """Continue `saved` (checked to be the same run by `_check_same_run`)."""
         keep = ("modes", "folds", "branch_points", "equilibrium_crossings", "state")
         for name in keep:
             setattr(self.family, name, getattr(saved, name))
+        for mode in self.family.modes:
+            mode.system = self.system
         self.timings.update({k: v for k, v in saved.timings.items() if k in self.timings})
         for index in range(max(len(saved.modes) - 2, 0), len(saved.modes)):
             self.keep_tangent(index, self.problem())  # as the uninterrupted run had them
@@ -364,8 +236,8 @@ class _Tracer:
         if self.checkpoint is None:
             return
         self.family.timings = dict(self.timings)
-        if self.saved_modes is None:
-            self.family.save(self.checkpoint)
+        if self.saved_modes is None:  # whether it may be replaced was checked at the start
+            self.family.save(self.checkpoint, overwrite=True)
         else:
             append_records(self.checkpoint, self.family.records(self.saved_modes))
         self.saved_modes = len(self.family.modes)
@@ -381,27 +253,48 @@ class _Tracer:
     def run(self) -> Family:
         started = time.perf_counter() - sum(self.timings.values())
         try:
-            if not self.family.modes:
+            if not self.family.modes and not interrupts.requested():
                 self.start()
-            reason = None
-            while reason is None:
-                reason = self.step()
-        except KeyboardInterrupt:
-            reason = "interrupted (Ctrl-C); every accepted mode is kept"
+            stop = None
+            while stop is None:
+                stop = self.interrupted() or self.step()
         except SolveError as error:
-            reason = f"could not start: {error}"
+            stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
         pending = self.family.state.get("sign_change")
-        if pending is not None and not reason.startswith("interrupted"):
+        if pending is not None and stop.kind is not StopKind.INTERRUPTED:
             located = time.perf_counter()  # a change between the trace's last two modes
             self.decide_sign_change(*pending)
             self.timings["locate"] += time.perf_counter() - located
-        self.family.stop_reason = reason
+        self.family.stop = stop
         self.timings["total"] = time.perf_counter() - started
         self.family.timings = dict(self.timings)
         self.save()
         if self.progress is True:
             sys.stderr.write("\n")
         return self.family
+
+    def interrupted(self) -> Stop | None:
+        """The stop of a trace asked to end (SIGINT, SIGTERM, a parent's request)."""
+        if not interrupts.requested():
+            return None
+        signum = interrupts.received()
+        by = f" by {signal_name(signum)}" if signum else ""
+        return self.stopped(
+            StopKind.INTERRUPTED, f"interrupted{by}; every accepted mode is kept (resume it)"
+        )
+
+    def separatrix(self, mode: Mode) -> Stop:
+        ratio = mode.period / self.family.linear_period
+        return self.stopped(
+            StopKind.SEPARATRIX,
+            f"period growing without bound: T = {mode.period:.4g} s is {ratio:.1f} x the "
+            f"linear period at E = {mode.energy:.6g} J (a separatrix: the family ends at an "
+            "orbit of infinite period)",
+        )
+
+    def stopped(self, kind: StopKind, message: str) -> Stop:
+        modes = self.family.modes
+        return Stop(kind, message, modes[-1].energy if modes else None)
 
     def start(self):
         """The first mode, near the linear limit, by `solve_mode` from the linear mode."""
@@ -429,15 +322,17 @@ class _Tracer:
         self.accept(first, self.problem())
 
     def step(self):
-        """One continuation step; returns a stop reason or None to go on."""
+        """One continuation step; returns a Stop or None to go on."""
         state, family = self.family.state, self.family
         last = family.modes[-1]
         if last.energy >= family.energy_max * (1 - 1e-12):
-            return f"reached energy_max = {family.energy_max:g} J"
+            return self.stopped(StopKind.REACHED, f"reached energy_max = {family.energy_max:g} J")
         if state["arclength"] and last.energy < family.modes[0].energy:
-            return "the family folded back below its first energy"
+            return self.stopped(
+                StopKind.FOLDED_BACK, "the family folded back below its first energy"
+            )
         if last.period > _SEPARATRIX_RATIO * family.linear_period:
-            return _separatrix_reason(family, last)
+            return self.separatrix(last)
         halvings = 0
         while True:
             result = self.attempt(state["step"])
@@ -446,25 +341,28 @@ class _Tracer:
             state["step"] *= 0.5
             halvings += 1
             if halvings >= 8 and last.period > 3 * family.linear_period:
-                return _separatrix_reason(family, last)
+                return self.separatrix(last)
             if state["step"] < self.min_step:
                 if not state["arclength"] and len(family.modes) >= 2:
                     state["arclength"] = True  # maybe a fold: try pseudo-arclength
                     state["step"] = self.max_step * 0.1
                     continue
                 if last.period > 2 * family.linear_period:
-                    return _separatrix_reason(family, last)
-                return f"repeated solver failure near E = {last.energy:.6g} J ({result})"
+                    return self.separatrix(last)
+                return self.stopped(
+                    StopKind.SOLVER_FAILURE,
+                    f"repeated solver failure near E = {last.energy:.6g} J ({result})",
+                )
 
     def attempt(self, step):
         """Predict, correct and check one step of size `step`; a Mode or a failure text."""
         family, state = self.family, self.family.state
         problem = self.problem()
         last = family.modes[-1]
-        w_last = _unknowns_on(problem, self.report, last)
+        w_last = unknowns_on(problem, self.report, last)
         if len(family.modes) >= 2:
             previous = family.modes[-2]
-            w_prev = _unknowns_on(problem, self.report, previous)
+            w_prev = unknowns_on(problem, self.report, previous)
             secant_w, secant_E = w_last - w_prev, last.energy - previous.energy
         else:
             secant_w, secant_E = _scaling_secant(problem, self.report, w_last, last.energy)
@@ -567,28 +465,49 @@ class _Tracer:
         return None
 
     def after_accept(self, candidate: Mode):
-        """Accept (or stop on) a corrected, verified candidate; a stop reason or None."""
+        """Accept (or stop on) a corrected, verified candidate; a Stop or None."""
         family, state = self.family, self.family.state
         if candidate.verification.rest_points != 2:
-            return (
-                f"brake points no longer 2: {candidate.verification.rest_points} rest points per "
-                f"period at E = {candidate.energy:.6g} J"
+            return self.stopped(
+                StopKind.REST_POINTS,
+                f"brake points no longer 2: {candidate.verification.rest_points} rest points "
+                f"per period at E = {candidate.energy:.6g} J",
             )
         if not candidate.verified and candidate.period > 3 * family.linear_period:
-            return _separatrix_reason(family, candidate)
-        if not candidate.verified:
-            largest = np.max(
-                np.abs(
-                    floquet_multipliers(self.system, candidate.q0, candidate.period, self.params)
+            return self.separatrix(candidate)
+        if not candidate.verified:  # the closure failed, and the segment test where run
+            from .verify import SEGMENT_TOL
+
+            check = candidate.verification
+            largest = check.max_multiplier
+            if largest is None:
+                largest = np.max(
+                    np.abs(
+                        floquet_multipliers(
+                            self.system, candidate.q0, candidate.period, self.params
+                        )
+                    )
                 )
-            )
-            return (
+            segments = ""
+            if check.decided_by == "segments":
+                polish = (
+                    "its multiple-shooting polish failed"
+                    if check.polished_defect is None
+                    else f"polished defect {check.polished_defect:.1e}, distance to the "
+                    f"polished orbit {check.polish_distance:.1e}"
+                )
+                segments = (
+                    f"; the segment test on {check.segments} segments fails too (defect "
+                    f"{check.segment_defect:.1e}, {polish}, tolerance {SEGMENT_TOL:g})"
+                )
+            return self.stopped(
+                StopKind.VERIFICATION,
                 f"verification failed at E = {candidate.energy:.6g} J: closure "
-                f"{candidate.verification.closure_error:.1e} even on "
+                f"{check.closure_error:.1e} even on "
                 f"{candidate.mesh.intervals} intervals (max {MAX_INTERVALS}) and with "
-                f"{candidate.verification.method} at rtol {candidate.verification.rtol:g}; the "
+                f"{check.method} at rtol {check.rtol:g}{segments}; the "
                 f"orbit's largest Floquet multiplier is {largest:.3g}, which amplifies "
-                "integration errors by that factor over one period"
+                "integration errors by that factor over one period",
             )
         if candidate.mesh != self.mesh:  # determinant signs compare on one mesh only:
             started = time.perf_counter()  # look on the old mesh, then drop its signs
@@ -794,13 +713,6 @@ def _box(problem, w, low=0.8, high=1.25):
     return (low * predicted, high * predicted)
 
 
-def _unknowns_on(problem, report, mode: Mode):
-    """A mode's NLP unknowns on `problem`'s mesh (resampled when the mesh differs)."""
-    if mode.mesh == problem.mesh and mode.kind == problem.kind:
-        return mode.unknowns
-    return problem.seed(mode.sample, mode.period, report.equilibrium, mode.energy)
-
-
 def _scaling_secant(problem, report, w, energy):
     """d(unknowns)/dE near the linear limit: amplitudes scale as sqrt(E), T/2 stays."""
     (X,), _durations, _ = problem.unpack(w)
@@ -808,14 +720,6 @@ def _scaling_secant(problem, report, w, energy):
     offset = np.r_[report.equilibrium, np.zeros(n)][:, None]
     derivative = (X - offset) / (2 * energy)
     return problem.pack([derivative], [0.0]), 1.0
-
-
-def _interpolated(problem, report, a: Mode, b: Mode, energy):
-    w_a, w_b = _unknowns_on(problem, report, a), _unknowns_on(problem, report, b)
-    if b.energy == a.energy:
-        return w_a
-    fraction = (energy - a.energy) / (b.energy - a.energy)
-    return (1 - fraction) * w_a + fraction * w_b
 
 
 def _equilibrium_side(mode: Mode, qbar) -> float:
@@ -839,20 +743,12 @@ def _fold_energy(a: Mode, b: Mode, c: Mode) -> float:
     return float(np.polyval(coefficients, np.clip(vertex, 0.0, 2.0)))
 
 
-def _separatrix_reason(family: Family, mode: Mode) -> str:
-    return (
-        f"period growing without bound: T = {mode.period:.4g} s is "
-        f"{mode.period / family.linear_period:.1f} x the linear period at E = {mode.energy:.6g} J "
-        "(a separatrix: the family ends at an orbit of infinite period)"
-    )
-
-
 def _print_progress(family: Family):
     last = family.modes[-1]
     fraction = min(1.0, max(0.0, last.energy / family.energy_max))
     bar = "#" * int(30 * fraction) + "-" * (30 - int(30 * fraction))
     text = (
-        f"\r{family.system['name']} mode {family.mode} [{bar}] E = {last.energy:.4g}/"
+        f"\r{family.system.name} mode {family.mode} [{bar}] E = {last.energy:.4g}/"
         f"{family.energy_max:g} J, {len(family)} modes, step {family.state['step']:.3g} J, "
         f"closure {last.verification.closure_error:.1e}"
     )

@@ -42,7 +42,7 @@ from .analysis import analyze
 from .collocation import Collocation, Mesh, grid_tau
 from .continuation import trace_family
 from .errors import LsmOcpError, ModelError, SolveError
-from .io import read_document, write_document
+from .io import parse_record, read_document, stored_system, write_document
 from .mode import (
     DEFAULT_MESH,
     IPOPT_OPTIONS,
@@ -54,6 +54,7 @@ from .mode import (
     solve_mode,
     unpack_unknowns,
 )
+from .system import MechanicalSystem
 from .verify import CLOSURE_TOL, integrated_motion, verify_orbit
 
 __all__ = [
@@ -687,7 +688,7 @@ def _assess(system, report, free, targets, problem, w, box, solves, feasible, sh
         problems=problems,
         notes=notes,
         solves=[{"stage": stage, **s.to_dict()} for stage, s in solves],
-        _system_object=designed,
+        system=designed,
     )
 
 
@@ -726,7 +727,7 @@ def _block_mode(system, target, block, w, qbar, params, stats) -> Mode:
     grids, durations, _ = unpack_unknowns(unknowns, n, block.mesh, block.kind)
     q0, q1, period = grids[0][:n, 0].copy(), grids[-1][:n, -1].copy(), 2 * float(np.sum(durations))
     return Mode(
-        system=system.name,
+        system=system,
         mode=target.mode,
         energy=target.energy,
         q0=q0,
@@ -897,16 +898,9 @@ class Design:
     notes: list = field(default_factory=list)
     solves: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
-    regularization: float = 1e-4
+    regularization: float = 1e-10
     mesh: Mesh = DEFAULT_MESH
-    _system_object: object = field(default=None, repr=False, compare=False)
-
-    @property
-    def system(self):
-        """The designed MechanicalSystem (rebuilt from the library after `load`)."""
-        if self._system_object is None:
-            self._system_object = _rebuild(self.system_info)
-        return self._system_object
+    system: MechanicalSystem | None = field(default=None, repr=False, compare=False)
 
     @property
     def verified(self) -> bool:
@@ -932,7 +926,8 @@ class Design:
     # -- files --------------------------------------------------------------------------
 
     def to_dict(self) -> dict:
-        """JSON-ready data, enough to rebuild the Design with `from_dict`."""
+        """JSON-ready data, enough to rebuild the Design with `from_dict` given its
+        designed system (`save` stores that model with it)."""
         return {
             "system": self.system_info,
             "free": list(self.free),
@@ -960,10 +955,9 @@ class Design:
         }
 
     @classmethod
-    def from_dict(cls, data, system=None) -> Design:
-        designed = None
-        if system is not None:
-            designed = system.with_params(**_arrays(data["system"]["params"]))
+    def from_dict(cls, data, system: MechanicalSystem | None) -> Design:
+        """The Design of a `to_dict` record; `system` the designed MechanicalSystem."""
+        designed = system
         return cls(
             system_info=data["system"],
             free=list(data["free"]),
@@ -971,8 +965,8 @@ class Design:
             nominal=_arrays(data["nominal"]),
             bounds=data["bounds"],
             targets=[ModeTarget.from_dict(t) for t in data["targets"]],
-            modes=[None if m is None else Mode.from_dict(m) for m in data["modes"]],
-            design_modes=[Mode.from_dict(m) for m in data["design_modes"]],
+            modes=[None if m is None else Mode.from_dict(m, designed) for m in data["modes"]],
+            design_modes=[Mode.from_dict(m, designed) for m in data["design_modes"]],
             residuals=data["residuals"],
             design_residuals=data["design_residuals"],
             equilibrium=np.array(data["equilibrium"]),
@@ -987,18 +981,22 @@ class Design:
             timings=dict(data["timings"]),
             regularization=float(data["regularization"]),
             mesh=Mesh(**data["mesh"]),
-            _system_object=designed,
+            system=designed,
         )
 
-    def save(self, path) -> None:
-        """Write the design as one JSON document (atomically)."""
-        write_document(path, "design", self.to_dict())
+    def save(self, path, overwrite: bool = False) -> None:
+        """Write the design and its designed model as one JSON document (atomically); a
+        file that holds modes is replaced only with `overwrite=True`."""
+        data = {**self.to_dict(), "model": self.system.serialize()}
+        write_document(path, "design", data, overwrite=overwrite)
 
     @classmethod
-    def load(cls, path, system=None) -> Design:
-        """Read a saved design; `system` (any parameter values) rebuilds the designed
-        system of a model that is not built in."""
-        return cls.from_dict(read_document(path, "design"), system)
+    def load(cls, path, system: MechanicalSystem | None = None) -> Design:
+        """Read a saved design, of the designed model stored with it; `system`, if given,
+        must be that model (the designed parameter values included)."""
+        data = read_document(path, "design")
+        designed = stored_system(path, data.get("model"), system)
+        return parse_record(path, "the design", lambda: cls.from_dict(data, designed))
 
     # -- report -------------------------------------------------------------------------
 
@@ -1063,16 +1061,6 @@ def _arrays(values: dict) -> dict:
     return {k: np.array(v) if isinstance(v, list) else v for k, v in values.items()}
 
 
-def _rebuild(info: dict):
-    try:
-        return library.rebuild(info)
-    except ValueError:
-        raise ValueError(
-            f"{info['name']!r} is not a built-in system: load the design with "
-            "Design.load(path, system=...)."
-        ) from None
-
-
 # -- spec files and figures ------------------------------------------------------------------
 
 
@@ -1108,28 +1096,75 @@ def read_design_spec(path) -> tuple[dict, dict]:
             f"regularization, [nominal], [bounds], [mesh], [output]); unknown keys: "
             f"{sorted(unknown) or 'none'}."
         )
-    system = library.load(spec["system"])
+    system = library.load(_relative_spec(path, _typed(path, spec, "system", str)))
     if spec.get("nominal"):
-        system = system.with_params(**spec["nominal"])
-    try:
-        targets = [ModeTarget(**t) for t in spec["targets"]]
-    except TypeError as error:
-        raise ValueError(f"{path}: a [[targets]] entry has an unknown field ({error}).") from None
+        system = system.with_params(**_typed(path, spec, "nominal", dict))
+    targets = []
+    for number, entry in enumerate(_typed(path, spec, "targets", list), start=1):
+        if not isinstance(entry, dict) or "energy" not in entry:
+            raise ValueError(
+                f"{path}: [[targets]] entry {number} needs an energy (J above the equilibrium)."
+            )
+        unknown = sorted(set(entry) - set(ModeTarget.__dataclass_fields__))
+        if unknown:
+            raise ValueError(
+                f"{path}: [[targets]] entry {number} has unknown field(s) {unknown}; a target "
+                f"takes {', '.join(ModeTarget.__dataclass_fields__)}."
+            )
+        try:
+            targets.append(ModeTarget(**entry))
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{path}: [[targets]] entry {number}: {error}") from None
+    mesh = None
+    if "mesh" in spec:
+        try:
+            mesh = Mesh(**_typed(path, spec, "mesh", dict))
+        except TypeError:
+            fields = ", ".join(Mesh.__dataclass_fields__)
+            raise ValueError(
+                f"{path}: [mesh] has keys {sorted(spec['mesh'])}; a mesh takes {fields}."
+            ) from None
     arguments = {
         "system": system,
-        "parameters": list(spec["parameters"]),
+        "parameters": list(_typed(path, spec, "parameters", list)),
         "targets": targets,
-        "bounds": spec.get("bounds"),
-        "mesh": Mesh(**spec["mesh"]) if "mesh" in spec else None,
+        "bounds": _typed(path, spec, "bounds", dict) if "bounds" in spec else None,
+        "mesh": mesh,
     }
     if "regularization" in spec:
-        arguments["regularization"] = float(spec["regularization"])
-    output = spec.get("output", {})
+        arguments["regularization"] = float(_typed(path, spec, "regularization", (int, float)))
+    output = _typed(path, spec, "output", dict) if "output" in spec else {}
+    unknown = set(output) - {"figure", "file"}
+    if unknown:
+        raise ValueError(f"{path}: [output] takes figure and file, not {sorted(unknown)}.")
     outputs = {
-        "figure": path.parent / output.get("figure", f"{path.stem}.png"),
-        "file": path.parent / output["file"] if "file" in output else None,
+        "figure": path.parent / _typed(path, output, "figure", str, "[output] ")
+        if "figure" in output
+        else path.parent / f"{path.stem}.png",
+        "file": path.parent / _typed(path, output, "file", str, "[output] ")
+        if "file" in output
+        else None,
     }
     return arguments, outputs
+
+
+def _typed(path, table: dict, key: str, kind, where: str = ""):
+    """table[key], ValueError naming the spec file and key if it is not of `kind`."""
+    value = table[key]
+    if not isinstance(value, kind) or isinstance(value, bool):
+        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+        raise ValueError(
+            f"{path}: {where}{key} must be a {names}, got {value!r} ({type(value).__name__})."
+        )
+    return value
+
+
+def _relative_spec(path: Path, system: str) -> str:
+    """A system file spec "file.py:function" relative to the design spec's folder."""
+    if ":" not in system or system in library.names():
+        return system
+    file, _, function = system.rpartition(":")
+    return f"{(path.parent / file) if not Path(file).is_absolute() else file}:{function}"
 
 
 def designed_families(result: Design, max_step: float | None = None) -> list:

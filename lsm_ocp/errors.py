@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["LsmOcpError", "ModelError", "SolveError"]
+__all__ = ["FileError", "LsmOcpError", "ModelError", "SolveError"]
 
 
 class LsmOcpError(Exception):
@@ -16,3 +16,8 @@ class ModelError(LsmOcpError, ValueError):
 
 class SolveError(LsmOcpError, RuntimeError):
     """A numerical solve did not produce an acceptable answer."""
+
+
+class FileError(LsmOcpError, ValueError):
+    """A file cannot be read, written or resumed as asked (malformed, of another run or
+    model, locked by another process, or holding modes that would be overwritten)."""

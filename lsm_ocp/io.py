@@ -5,29 +5,45 @@ A document (one Mode) is one JSON object {"format": "lsm_ocp", "kind": ..., "for
 object with a "header" instead of "data" on the first line, then one JSON record per line.
 Whole files are written to a temporary file in the same folder and renamed over the
 target, so a reader never sees half a file; a checkpoint grows by appending records, and
-a record torn by a killed process (the last line) is ignored when reading.
+a record torn by a killed process (the last line) is ignored when reading. A file that
+holds modes is replaced only when asked (`overwrite`), and one process at a time writes
+a checkpoint (`locked`: an exclusive `flock` on a companion ".NAME.lock" file).
+
+Files of format version 2 carry the model they were computed with (the serialized
+`MechanicalSystem`); `stored_system` reads it back and checks a system given by the user
+against it. Version 1 files (no model) still load, with a warning.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import math
 import os
 import tempfile
+import warnings
 from importlib import metadata
 from pathlib import Path
+
+from .errors import FileError
+from .system import MechanicalSystem
 
 __all__ = [
     "FORMAT_VERSION",
     "append_records",
+    "check_writable",
+    "locked",
     "package_version",
+    "parse_record",
     "read_document",
     "read_records",
+    "stored_system",
     "write_document",
     "write_records",
 ]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the model travels with the file
 
 
 def package_version() -> str:
@@ -89,13 +105,16 @@ def _write_atomically(path, text: str) -> None:
         raise
 
 
-def write_document(path, kind: str, data: dict) -> None:
-    """Write `data` as a document of `kind` to `path`, atomically."""
+def write_document(path, kind: str, data: dict, overwrite: bool = False) -> None:
+    """Write `data` as a document of `kind` to `path`, atomically (see `check_writable`)."""
+    check_writable(path, overwrite)
     _write_atomically(path, _line({**_identity(kind), "data": data}))
 
 
-def write_records(path, kind: str, header: dict, records: list) -> None:
-    """Write a record file (header line, then one line per record), atomically."""
+def write_records(path, kind: str, header: dict, records: list, overwrite: bool = False) -> None:
+    """Write a record file (header line, then one line per record), atomically (see
+    `check_writable`)."""
+    check_writable(path, overwrite)
     lines = [_line({**_identity(kind), "header": header})]
     lines += [_line(record) for record in records]
     _write_atomically(path, "".join(lines))
@@ -109,50 +128,163 @@ def append_records(path, records: list) -> None:
 
 
 def read_records(path, kind: str) -> tuple[dict, list]:
-    """(header, records) of a record file of `kind`; a torn last line is dropped."""
+    """(header, records) of a record file of `kind`, each record a dict; a torn last line
+    is dropped. FileError naming the file and line for anything else."""
     path = Path(path)
-    lines = path.read_text().splitlines()
+    lines = _text(path).splitlines()
     if not lines:
-        raise ValueError(f"{path} is empty, not an lsm_ocp file.")
+        raise FileError(f"{path} is empty, not an lsm_ocp file.")
     identity = _parse(path, lines[0])
     _check_identity(path, identity, kind)
-    if "header" not in identity:
-        raise ValueError(f"{path} holds a single document, not records.")
+    if not isinstance(identity.get("header"), dict):
+        raise FileError(f"{path} holds a single document, not records (no header line).")
     records = []
     for number, line in enumerate(lines[1:], start=2):
         try:
-            records.append(_restore(json.loads(line)))
+            record = json.loads(line)
         except json.JSONDecodeError:
             if number == len(lines):
                 break  # the last record was torn by an interrupted write
-            raise ValueError(f"{path}: line {number} is not valid JSON.") from None
+            raise FileError(f"{path}: line {number} is not valid JSON.") from None
+        if not isinstance(record, dict):
+            raise FileError(
+                f"{path}: line {number} is a {type(record).__name__}, not a record (an object)."
+            )
+        records.append(_restore(record))
     return _restore(identity["header"]), records
+
+
+def _text(path) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise FileError(f"{path} is not an lsm_ocp file (not UTF-8 text).") from None
 
 
 def _parse(path, text):
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{path} is not an lsm_ocp file (invalid JSON: {exc}).") from None
+        raise FileError(f"{path} is not an lsm_ocp file (invalid JSON: {exc}).") from None
 
 
 def read_document(path, kind: str) -> dict:
-    """The data of a document of `kind` at `path`; ValueError if it is something else."""
+    """The data of a document of `kind` at `path`; FileError if it is something else."""
     path = Path(path)
-    document = _parse(path, path.read_text())
+    document = _parse(path, _text(path))
     _check_identity(path, document, kind)
-    if "data" not in document:
-        raise ValueError(f"{path} holds records, not a single document.")
+    if not isinstance(document.get("data"), dict):
+        raise FileError(f"{path} holds records, not a single document.")
     return _restore(document["data"])
 
 
 def _check_identity(path, document, kind):
     if not isinstance(document, dict) or document.get("format") != "lsm_ocp":
-        raise ValueError(f"{path} is not an lsm_ocp file.")
+        raise FileError(f"{path} is not an lsm_ocp file.")
     if document.get("kind") != kind:
-        raise ValueError(f"{path} holds a {document.get('kind')!r}, not a {kind!r}.")
-    if document.get("format_version", 0) > FORMAT_VERSION:
-        raise ValueError(
+        raise FileError(f"{path} holds a {document.get('kind')!r}, not a {kind!r}.")
+    version = document.get("format_version", 0)
+    if not isinstance(version, int):
+        raise FileError(f"{path}: format_version {version!r} is not an integer.")
+    if version > FORMAT_VERSION:
+        raise FileError(
             f"{path} was written by lsm_ocp {document.get('package_version')} in format "
-            f"version {document['format_version']}; this lsm_ocp reads up to {FORMAT_VERSION}."
+            f"version {version}; this lsm_ocp reads up to {FORMAT_VERSION}: upgrade lsm_ocp."
         )
+
+
+def parse_record(path, what: str, build):
+    """`build()` (a value made from a file's record), with a malformed record reported as
+    a FileError naming the file and `what` (e.g. "record 3")."""
+    try:
+        return build()
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        detail = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise FileError(f"{path}: {what} is malformed ({detail}).") from None
+
+
+def stored_system(path, model, given: MechanicalSystem | None = None):
+    """The MechanicalSystem stored in a file (`model` its serialized form, None in files
+    without one). A `given` system must be the stored model (same fingerprint and
+    parameter values), else FileError saying what differs; it is then returned (with its
+    built solvers). Without a stored model the given system (or None) is returned, with a
+    warning that the model cannot be checked."""
+    if model is None:
+        warnings.warn(
+            f"{path} carries no model (written by an lsm_ocp before format version 2): its "
+            "modes cannot be checked against a system"
+            + (", the system given is trusted." if given is not None else "; pass system=..."),
+            stacklevel=3,
+        )
+        return given
+    try:
+        stored = MechanicalSystem.deserialize(model)
+    except ValueError as exc:
+        raise FileError(f"{path}: {exc}") from None
+    if given is None:
+        return stored
+    differences = stored.differences(given)
+    if differences:
+        raise FileError(
+            f"{path} holds modes of {stored.name}, and the system given is not that model: "
+            + "; ".join(differences)
+            + ". Leave the system out to use the stored model."
+        )
+    return given
+
+
+def check_writable(path, overwrite: bool) -> None:
+    """FileError unless `path` may be written: it does not exist, is empty, is an lsm_ocp
+    file that holds no modes, or `overwrite` is True."""
+    path = Path(path)
+    if overwrite or not path.exists() or path.stat().st_size == 0:
+        return
+    held = _modes_held(path)
+    if held == 0:
+        return
+    what = "an lsm_ocp file with modes" if held is None else f"{held} modes"
+    raise FileError(
+        f"{path} exists and holds {what}; refusing to overwrite it. Pass overwrite=True "
+        "(CLI: --force) to replace it, resume it (--resume), or choose another file."
+    )
+
+
+def _modes_held(path) -> int | None:
+    """How many mode records a file holds (None: not countable, e.g. not lsm_ocp)."""
+    try:
+        lines = _text(path).splitlines()
+        identity = json.loads(lines[0]) if lines else None
+    except (FileError, json.JSONDecodeError, OSError):
+        return None
+    if not isinstance(identity, dict) or identity.get("format") != "lsm_ocp":
+        return None
+    if "data" in identity:
+        return 1
+    return sum('"mode"' in line[:12] for line in lines[1:])
+
+
+@contextlib.contextmanager
+def locked(path):
+    """Hold an exclusive lock on writing `path` (POSIX `flock` on ".NAME.lock" beside it)
+    for the duration of the block; FileError at once if another process holds it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lock_path = path.parent / f".{path.name}.lock"
+    with open(lock_path, "a+") as stream:
+        try:
+            fcntl.flock(stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            stream.seek(0)
+            holder = stream.read().strip() or "another process"
+            raise FileError(
+                f"{path} is being written by {holder}; wait for it to finish (or stop it), "
+                "or write to another file. Two runs on one file would mix their modes."
+            ) from None
+        stream.seek(0)
+        stream.truncate()
+        stream.write(f"process {os.getpid()}")
+        stream.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(stream.fileno(), fcntl.LOCK_UN)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
@@ -25,7 +26,6 @@ __all__ = [
     "load",
     "n_link_pendulum",
     "names",
-    "rebuild",
 ]
 
 POTENTIALS = ("s1", "s2", "a")
@@ -216,15 +216,6 @@ def get(name: str) -> MechanicalSystem:
     return factory()
 
 
-def rebuild(description: dict) -> MechanicalSystem:
-    """The built-in system of a `MechanicalSystem.describe()` record, with its parameters."""
-    system = get(description["name"])
-    params = {
-        k: np.asarray(v) if isinstance(v, list) else v for k, v in description["params"].items()
-    }
-    return system.with_params(**params)
-
-
 def load(spec: str) -> MechanicalSystem:
     """A built-in name, or `path/to/file.py:function` returning a `MechanicalSystem`."""
     if ":" not in spec or spec in _BUILTINS:
@@ -235,10 +226,7 @@ def load(spec: str) -> MechanicalSystem:
         raise ValueError(f"cannot load {spec!r}: no file {path_text!r}.")
     module_spec = importlib.util.spec_from_file_location(f"lsm_ocp_user_{path.stem}", path)
     module = importlib.util.module_from_spec(module_spec)
-    try:
-        module_spec.loader.exec_module(module)
-    except Exception as exc:
-        raise ValueError(f"cannot load {spec!r}: importing {path} failed: {exc!r}") from None
+    _run_user_code(spec, path, "importing it", lambda: module_spec.loader.exec_module(module))
     factory = getattr(module, function_name, None)
     if not callable(factory):
         available = [k for k, v in vars(module).items() if callable(v) and not k.startswith("_")]
@@ -246,9 +234,30 @@ def load(spec: str) -> MechanicalSystem:
             f"cannot load {spec!r}: {path} has no function {function_name!r} "
             f"(callables there: {', '.join(available) or 'none'})."
         )
-    system = factory()
+    system = _run_user_code(spec, path, f"calling {function_name}()", factory)
     if not isinstance(system, MechanicalSystem):
         raise ValueError(
             f"{spec!r} returned {type(system).__name__}, not a lsm_ocp.MechanicalSystem."
         )
     return system
+
+
+def _run_user_code(spec, path, doing, call):
+    """call(), with any error of the user's code (SystemExit included) as one ValueError
+    that quotes it and says where in the user's file it was raised."""
+    try:
+        return call()
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except BaseException as exc:  # the user's code may raise anything, sys.exit included
+        frames = [
+            f
+            for f in traceback.extract_tb(exc.__traceback__)
+            if Path(f.filename).resolve() == path.resolve()
+        ]
+        where = f" at {frames[-1].filename}:{frames[-1].lineno}" if frames else ""
+        what = f"sys.exit({exc.code!r})" if isinstance(exc, SystemExit) else repr(exc)
+        raise ValueError(
+            f"cannot load {spec!r}: {doing} raised {what}{where}. Fix the model file; it must "
+            "define a function that returns a lsm_ocp.MechanicalSystem."
+        ) from None

@@ -35,8 +35,10 @@ from .analysis import analyze
 from .calls import BufferedFunction
 from .collocation import Collocation, Mesh, Transfer, grid_tau, interpolate
 from .errors import SolveError
-from .io import read_document, write_document
+from .io import parse_record, read_document, stored_system, write_document
+from .options import check_mesh, check_mode, positive
 from .shooting import polish_brake_point
+from .system import MechanicalSystem
 from .verify import CLOSURE_TOL, ESCALATION, Verification, verify_orbit
 
 __all__ = [
@@ -481,10 +483,11 @@ class Mode:
     t (K,), q (K, n), p (K, n): the half period [0, T/2] on the collocation grid;
     `sample(times)` evaluates the collocation polynomial anywhere (periodic extension);
     `solver`: SolverStats; `verification`: the independent check (`verify.Verification`);
-    `problems`: guards that tripped (another mode, a spurious period, ...), empty if none.
+    `problems`: guards that tripped (another mode, a spurious period, ...), empty if none;
+    `system`: the MechanicalSystem it is a mode of (in files: its serialized model).
     """
 
-    system: str
+    system: MechanicalSystem
     mode: int
     energy: float
     q0: np.ndarray
@@ -507,7 +510,8 @@ class Mode:
 
     @property
     def verified(self) -> bool:
-        """Independent closure <= 1e-8 and two rest points per period."""
+        """Two rest points per period and the independent closure <= 1e-8, or, where the
+        closure failed, the segment test passed (`verify.Verification.passed`)."""
         return self.verification.passed
 
     @property
@@ -585,9 +589,10 @@ class Mode:
         return out[:, :n], out[:, n:]
 
     def to_dict(self) -> dict:
-        """JSON-ready data, enough to rebuild the Mode with `Mode.from_dict`."""
+        """JSON-ready data, enough to rebuild the Mode with `Mode.from_dict` given its
+        system (the model itself is stored once per file, not per mode)."""
         return {
-            "system": self.system,
+            "system": self.system.name,
             "mode": self.mode,
             "energy": self.energy,
             "q0": self.q0.tolist(),
@@ -607,9 +612,11 @@ class Mode:
         }
 
     @classmethod
-    def from_dict(cls, data) -> Mode:
+    def from_dict(cls, data, system: MechanicalSystem | None) -> Mode:
+        """The Mode of a `to_dict` record, a mode of `system`; KeyError, TypeError or
+        ValueError for a malformed record."""
         return cls(
-            system=data["system"],
+            system=system,
             mode=int(data["mode"]),
             energy=float(data["energy"]),
             q0=np.array(data["q0"]),
@@ -627,18 +634,24 @@ class Mode:
             polish=data.get("polish"),
         )
 
-    def save(self, path) -> None:
-        """Write the mode as one JSON file (atomically)."""
-        write_document(path, "mode", self.to_dict())
+    def save(self, path, overwrite: bool = False) -> None:
+        """Write the mode and its model as one JSON file (atomically); a file that
+        already holds modes is replaced only with `overwrite=True`."""
+        data = {**self.to_dict(), "model": self.system.serialize()}
+        write_document(path, "mode", data, overwrite=overwrite)
 
     @classmethod
-    def load(cls, path) -> Mode:
-        return cls.from_dict(read_document(path, "mode"))
+    def load(cls, path, system: MechanicalSystem | None = None) -> Mode:
+        """Read a mode written by `save`, a mode of the model stored with it; `system`,
+        if given, must be that model (else ValueError saying what differs)."""
+        data = read_document(path, "mode")
+        stored = stored_system(path, data.get("model"), system)
+        return parse_record(path, "the mode", lambda: cls.from_dict(data, stored))
 
     def summary(self) -> str:
         v = self.verification
         lines = [
-            f"{self.system} mode {self.mode} at E = {self.energy:.8g} J ({self.kind} problem)",
+            f"{self.system.name} mode {self.mode} at E = {self.energy:.8g} J ({self.kind} problem)",
             f"  q0 = {_fmt(self.q0)}",
             f"  q1 = {_fmt(self.q1)}",
             f"  period T = {self.period:.12g} s",
@@ -706,7 +719,7 @@ def solve_mode(
 
     Returns a `Mode` whose `verification` is an independent integration (`verify_orbit`).
     """
-    energy = _check_request(system, mode, energy)
+    mode, energy = _check_request(system, mode, energy, mesh)
     report = analyze(system)
     _warn_if_resonant(report, mode)
     adaptive, mesh = mesh is None, mesh or DEFAULT_MESH
@@ -739,8 +752,11 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
     at least 2 (the error was the discretisation's); a finer mesh that does not help is
     dropped. Then check with CVODES at tighter tolerances (the first rungs of
     `verify.ESCALATION`): on unstable orbits the check's own error is amplified by the
-    Floquet multipliers. Then polish the brake point by shooting (where the closure is the
-    collocation's rounding, amplified); last, the whole ladder of integrators.
+    Floquet multipliers. Where the closure still fails, the segment test decides
+    (`polished(..., segments=True)`: K segments from the collocation, polished by multiple
+    shooting; well conditioned however unstable the orbit). Only where that fails too:
+    polish the brake point by single shooting and run the whole ladder of integrators
+    (the Verification then keeps the segment figures, and the closure decides).
     """
     if result.kind == "through_equilibrium":
         return result
@@ -776,8 +792,12 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
             system, result.q0, result.period, report.equilibrium, result.params, tol, tol, method
         )
         result = replace(result, verification=check)
-    if result.verification.closure_error > CLOSURE_TOL:
-        result = polished(system, report, result)
+    if result.verification.closure_error <= CLOSURE_TOL:
+        return result
+    by_segments = polished(system, report, result, segments=True)
+    if by_segments.verified:
+        return by_segments
+    result = polished(system, report, result)
     if result.verification.closure_error > CLOSURE_TOL:
         result = replace(
             result,
@@ -785,14 +805,62 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
                 system, result.q0, result.period, report.equilibrium, result.params, method="auto"
             ),
         )
-    return result
+    if result.verified:
+        return result
+    closure = result.verification  # failed both: the segment figures, the best closure
+    return replace(
+        result,
+        verification=replace(
+            by_segments.verification,
+            closure_error=closure.closure_error,
+            method=closure.method,
+            rtol=closure.rtol,
+            atol=closure.atol,
+        ),
+    )
 
 
-def polished(system, report, result: Mode) -> Mode:
-    """`result` with q0, q1 and T from Newton by shooting, re-verified: by CVODES first,
+def polished(system, report, result: Mode, segments: bool = False) -> Mode:
+    """`result` with q0, q1 and T from Newton by shooting, re-verified.
+
+    By single shooting (default): verified by the full-period closure, by CVODES first,
     then, if the closure still fails, by DOP853 at its tightest tolerance (slower, and on
     orbits with multipliers of 1e3-1e4 the difference between verifying and not).
-    `result` itself if the polish fails or verifies worse; the trajectory is kept."""
+    `result` itself if the polish fails or verifies worse.
+
+    With `segments`: the segment test (`verify.segment_check` on `result.sample`, K from
+    the largest Floquet multiplier, polished by multiple shooting); the Verification is
+    the segment test's (decided_by "segments", with `result`'s full-period closure), and
+    q0, q1, T are the polished ones where the polish converged.
+
+    Either way the collocation trajectory (`unknowns`, hence `sample`) is kept.
+    """
+    if segments:
+        from .verify import segment_check  # (module imports are shared with other edits)
+
+        check = segment_check(
+            system,
+            result.sample,
+            result.period,
+            report.equilibrium,
+            result.energy,
+            result.params,
+            kind=result.kind,
+            closure=result.verification,
+        )
+        if check.polished is None:
+            return replace(result, verification=check.verification)
+        correction = float(
+            np.max(np.abs(np.r_[check.q0 - result.q0, (check.period - result.period) / 2]))
+        )
+        return replace(
+            result,
+            q0=check.q0,
+            q1=check.q1,
+            period=check.period,
+            verification=check.verification,
+            polish=correction,
+        )
     best = result
     for method in ("cvodes", "dop853"):
         outcome = polish_brake_point(
@@ -864,7 +932,7 @@ def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
     params = np.asarray(P[2 + n :])
     verification = verify_orbit(system, q0, period, qbar, params)
     return Mode(
-        system=system.name,
+        system=system,
         mode=mode,
         energy=energy,
         q0=q0.copy(),
@@ -880,16 +948,13 @@ def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
     )
 
 
-def _check_request(system, mode, energy):
-    if int(mode) != mode or not 1 <= mode <= system.n:
-        raise ValueError(
-            f"mode must be an integer from 1 to {system.n} for {system.name}, got {mode!r}."
-        )
-    if energy is None or not np.isfinite(energy) or energy <= 0:
-        raise ValueError(
-            f"energy must be a positive number of joules above the equilibrium, got {energy!r}."
-        )
-    return float(energy)
+def _check_request(system, mode, energy, mesh):
+    """(mode, energy) checked; lsm_ocp's TypeError or ValueError for a bad argument."""
+    if not isinstance(system, MechanicalSystem):
+        raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {type(system).__name__}.")
+    if mesh is not None:
+        check_mesh(mesh)
+    return check_mode(mode, system), positive("energy", energy, "J above the equilibrium")
 
 
 def _warn_if_resonant(report, mode):

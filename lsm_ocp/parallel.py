@@ -1,14 +1,17 @@
 """Tracing the families of several modes at once, one worker process per family.
 
-CasADi objects do not pickle, so a worker receives the system's identity and rebuilds
-it: a built-in system by its `MechanicalSystem.describe()` record (`library.rebuild`),
-a system of one's own by its file spec `path/to/file.py:function` (`library.load`).
-Workers are started with the "spawn" method and return their `Family` without the
-system object; the caller's system is attached again.
+Workers are processes of a standard `concurrent.futures.ProcessPoolExecutor` (started
+by "spawn"). Each receives the serialized model (`MechanicalSystem.serialize`), so any
+system can be traced there, a model of one's own or a `with_params` variant as well as a
+built-in; families come back pickled with their model and are given the caller's system
+object again. A worker that dies ends the call with an error instead of being replaced.
+A stop request (SIGINT, SIGTERM) reaches every worker through an Event: each ends its
+family after the current step, with stop kind INTERRUPTED, and returns it.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import json
 import multiprocessing
@@ -18,10 +21,10 @@ import signal
 import threading
 from pathlib import Path
 
-import numpy as np
-
-from . import library
-from .continuation import Family, trace_family
+from . import interrupts, library
+from .continuation import trace_family
+from .errors import LsmOcpError
+from .family import Family, StopKind
 from .system import MechanicalSystem
 
 __all__ = ["trace_families"]
@@ -35,8 +38,6 @@ def trace_families(system, modes=None, workers=None, **trace_options) -> list[Fa
     Parameters
     ----------
     system : MechanicalSystem, a built-in name, or a file spec "path/to/file.py:function"
-        In worker processes a MechanicalSystem must be a built-in (`library.names()`,
-        any parameter values); any other system needs its file spec, or workers=1.
     modes : linear mode numbers (1 = lowest); default all 1..n
     workers : processes (at most len(modes)); default os.cpu_count(); 1 traces the
         families one after the other in this process
@@ -47,34 +48,70 @@ def trace_families(system, modes=None, workers=None, **trace_options) -> list[Fa
         `progress` may be a callable only with workers=1.
 
     Returns the families in the order of `modes`. An exception raised while tracing a
-    mode is re-raised here, with a note naming the mode. Ctrl-C stops every worker
-    and returns the families already finished (each running one is kept up to its
-    last accepted step in its checkpoint, if given).
+    mode is re-raised here, with a note naming the mode; a worker process that dies
+    raises LsmOcpError. SIGINT or SIGTERM stops every family after its current step and
+    returns them (stop kind INTERRUPTED; each kept in its checkpoint, if given).
     """
-    system_object = library.load(system) if isinstance(system, str) else system
-    modes = _checked_modes(modes, system_object.n)
-    if workers is not None and (int(workers) != workers or workers < 1):
+    system = library.load(system) if isinstance(system, str) else system
+    if not isinstance(system, MechanicalSystem):
+        raise TypeError(
+            "system must be a MechanicalSystem, a built-in name or 'path/to/file.py:function', "
+            f"got {type(system).__name__}."
+        )
+    modes = _checked_modes(modes, system.n)
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
         raise ValueError(f"workers must be a positive integer, got {workers!r}.")
     workers = min(len(modes), int(workers or os.cpu_count() or 1))
-    options = {mode: _mode_options(trace_options, system_object.name, mode) for mode in modes}
+    options = {mode: _mode_options(trace_options, system.name, mode) for mode in modes}
     if workers == 1:
-        return _trace_in_process(system_object, modes, options)
+        return _trace_in_process(system, modes, options)
     if callable(trace_options.get("progress")):
         raise ValueError("a progress callable runs only in-process: pass workers=1.")
-    identity = json.dumps(_identity(system))
-    tasks = [(identity, mode, options[mode]) for mode in modes]
-    finished = {}
-    pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_start_worker)
-    try:
-        for family in pool.imap_unordered(_trace_in_worker, tasks):
-            family._system_object = system_object
-            finished[family.mode] = family
-    except KeyboardInterrupt:
-        pass
-    finally:
-        pool.terminate()
-        pool.join()
+    with interrupts.deferred():
+        finished = _trace_in_workers(system, modes, options, workers)
+    for family in finished.values():
+        _attach(family, system)
     return [finished[mode] for mode in modes if mode in finished]
+
+
+def _trace_in_workers(system, modes, options, workers) -> dict:
+    """{mode: Family} traced by `workers` processes; stops them all on a stop request."""
+    context = multiprocessing.get_context("spawn")
+    stop = context.Event()
+    model = json.dumps(system.serialize())
+    finished = {}
+    executor = concurrent.futures.ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_start_worker, initargs=(stop,)
+    )
+    try:
+        futures = {
+            executor.submit(_trace_in_worker, model, mode, options[mode]): mode for mode in modes
+        }
+        pending = set(futures)
+        while pending:
+            done, pending = concurrent.futures.wait(
+                pending, timeout=0.2, return_when=concurrent.futures.FIRST_COMPLETED
+            )
+            for future in done:
+                if not future.cancelled():
+                    finished[futures[future]] = future.result()
+            if interrupts.requested() and not stop.is_set():
+                stop.set()  # running families end at their next step; queued ones never start
+                for future in pending:
+                    future.cancel()
+    except concurrent.futures.process.BrokenProcessPool:
+        raise LsmOcpError(
+            "a worker process of trace_families died (killed, out of memory, or unable to "
+            "start: workers are spawned, so the calling script must be importable, i.e. a "
+            "file, not standard input, with its work under `if __name__ == '__main__':`). "
+            "Use workers=1 to trace in this process."
+        ) from None
+    finally:
+        stop.set()
+        executor.shutdown(wait=True, cancel_futures=True)
+    return finished
 
 
 def _checked_modes(modes, n) -> list[int]:
@@ -106,44 +143,11 @@ def _mode_options(trace_options, name, mode) -> dict:
     return options
 
 
-def _identity(system):
-    """What a worker rebuilds `system` from: a file spec (str) or a describe() record."""
-    if isinstance(system, str):
-        if ":" in system and system not in library.names():
-            path, _, function = system.rpartition(":")
-            return f"{Path(path).resolve()}:{function}"
-        return system
-    if isinstance(system, MechanicalSystem) and _is_built_in(system):
-        return system.describe()
-    raise ValueError(
-        f"{getattr(system, 'name', system)!r} is not a built-in system, so worker processes "
-        "cannot rebuild it (CasADi objects do not pickle): pass a built-in name, or the "
-        "file spec 'path/to/file.py:function' that builds it, or use workers=1 to trace "
-        "in this process."
-    )
-
-
-def _is_built_in(system: MechanicalSystem, points: int = 3) -> bool:
-    """Whether `library.rebuild(system.describe())` is this very model (M and V agree
-    at random configurations)."""
-    if system.name not in library.names():
-        return False
-    rebuilt = library.rebuild(system.describe())
-    if rebuilt.n != system.n or rebuilt.param_names != system.param_names:
-        return False
-    params = system.param_vector()
-    for q in np.random.default_rng(0).uniform(-np.pi, np.pi, (points, system.n)):
-        same_M = np.allclose(rebuilt.M(q, params).full(), system.M(q, params).full())
-        if not same_M or not np.isclose(float(rebuilt.V(q, params)), float(system.V(q, params))):
-            return False
-    return True
-
-
 def _trace_in_process(system, modes, options) -> list[Family]:
     families = []
     for mode in modes:
         families.append(_trace(system, mode, options[mode]))
-        if families[-1].stop_reason.startswith("interrupted"):
+        if families[-1].stop.kind is StopKind.INTERRUPTED:
             break  # Ctrl-C: trace_family kept what it had; do not start the next mode
     return families
 
@@ -157,25 +161,30 @@ def _trace(system, mode, options) -> Family:
         raise
 
 
+def _attach(family: Family, system: MechanicalSystem) -> None:
+    """Give a family from a worker the caller's system object (the same model, with its
+    built solvers) in place of its unpickled copy."""
+    family.system = system
+    for mode in family.modes:
+        mode.system = system
+
+
 @functools.cache
-def _system_in_worker(identity: str):
-    """The system of a JSON identity, built once per worker (with its solvers, cached)."""
-    identity = json.loads(identity)
-    return library.load(identity) if isinstance(identity, str) else library.rebuild(identity)
+def _system_in_worker(model_json: str) -> MechanicalSystem:
+    """The model of a worker's task, built once per worker (its solvers cached on it)."""
+    return MechanicalSystem.deserialize(json.loads(model_json))
 
 
-def _trace_in_worker(task) -> Family:
-    """Worker: trace one family of the system with this identity (JSON)."""
-    identity, mode, options = task
-    family = _trace(_system_in_worker(identity), mode, options)
-    family._system_object = None  # CasADi objects do not pickle
-    return family
+def _trace_in_worker(model_json: str, mode: int, options: dict) -> Family:
+    """Worker: trace one family of the serialized model `model_json`."""
+    return _trace(_system_in_worker(model_json), mode, options)
 
 
-def _start_worker():
-    """Worker initializer: Ctrl-C goes to the parent, which stops the workers; and a
-    worker exits as soon as its parent is gone (killed), instead of tracing on."""
+def _start_worker(stop):
+    """Worker initializer: a stop request of the parent (`stop` set) ends the trace at its
+    next step; Ctrl-C goes to the parent; a worker exits as soon as its parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    interrupts.watch(stop)
     parent = multiprocessing.parent_process()
     threading.Thread(target=_exit_with, args=(parent.sentinel,), daemon=True).start()
 

@@ -114,7 +114,7 @@ def family_figure(families, path=None, coordinates=(0, 1), title=None):
             )
         plot_backbone(family, right)
         if index == 0:
-            left.set_title(title or family.system["name"])
+            left.set_title(title or family.system_info["name"])
     left.set_aspect("equal", adjustable="datalim")
     left.legend(fontsize=7, loc="best")
     right.legend(fontsize=7, loc="best")

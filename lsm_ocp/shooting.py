@@ -10,6 +10,10 @@ q0 and T to ~1e-13 (DOP853 at 3e-14 does as well, 3-4x slower on the 5-link pend
 
 Half period: unknowns (q0, T/2), residual (p(T/2), V(q0) - V(qbar) - E).
 Quarter period (Rosenberg): unknowns (q0, T/4), residual (q(T/4) - qbar, same energy).
+
+Where one shot over T/2 is itself too ill-conditioned (multipliers of 1e5 and more),
+`polish_segments` is the multiple-shooting form: m segment states and the duration as
+unknowns, the same end and energy conditions plus continuity between segments.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import scipy.integrate
 
 from .calls import BufferedFunction, adams_flow, buffered
 
-__all__ = ["POLISH_TOL", "brake_jacobian_determinant", "polish_brake_point"]
+__all__ = ["POLISH_TOL", "brake_jacobian_determinant", "polish_brake_point", "polish_segments"]
 
 POLISH_TOL = {"cvodes": 1e-13, "dop853": 3e-14}  # rtol = atol (scipy's floor is 100 eps)
 
@@ -163,3 +167,103 @@ def _brake_jacobian(system, q0, end, sensitivity, params, rows) -> np.ndarray:
     jacobian[:n, n] = buffered(system, "f", system.f)(end, params)[rows]
     jacobian[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
     return jacobian
+
+
+# -- multiple shooting -------------------------------------------------------------------
+
+
+def _segment_flow(system, tol):
+    """Buffered CVODES (Adams) for y = (x, vec(Phi)), Phi' = df/dx Phi, Phi(0) = I: the
+    state and its full (2n, 2n) sensitivity over one segment (duration a parameter)."""
+    key = ("shooting.segment_flow", tol)
+    if key not in system.cache:
+        _, theta = system.symbols
+        nx = 2 * system.n
+        x, Phi, duration = cs.SX.sym("x", nx), cs.SX.sym("Phi", nx, nx), cs.SX.sym("h")
+        rhs = cs.vertcat(system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), Phi)))
+        system.cache[key] = adams_flow(
+            "segments", cs.vertcat(x, cs.vec(Phi)), rhs, duration, theta, tol
+        )
+    return system.cache[key]
+
+
+def polish_segments(
+    system,
+    starts,
+    duration,
+    energy,
+    qbar,
+    Vbar,
+    params,
+    quarter=False,
+    iterations=8,
+    tol=POLISH_TOL["cvodes"],
+):
+    """Multiple-shooting Newton on m segments of [0, T/2] (or [0, T/4] with `quarter`);
+    returns (starts, end, duration, residual) or None.
+
+    `starts` (2n, m): the states at t_k = k h, h = duration / m, k = 0..m-1, on the
+    orbit (e.g. from the collocation); `duration` is T/2 (T/4 with `quarter`). Unknowns:
+    q0 (p0 = 0 is kept), the states x_1..x_{m-1} and the duration; residual: the
+    continuity defects phi_h(x_k) - x_{k+1} (k < m - 1), the brake condition
+    p(T/2) = 0 at the end of the last segment (q(T/4) = qbar with `quarter`), and the
+    energy V(q0) - Vbar - E. Square: n + 2n (m - 1) + 1 equations and unknowns. Each
+    segment is integrated independently by CVODES (Adams) at rtol = atol = `tol` with
+    its state sensitivity (the variational equations on the explicit vector field), so
+    the Jacobian's blocks grow only by the amplification within one segment, however
+    unstable the orbit. Returns the best iterate (smallest max |residual|): the polished
+    starts (2n, m), the state at the end of the last segment (2n,), the duration and
+    that residual.
+    """
+    n, nx = system.n, 2 * system.n
+    X = np.array(starts, dtype=float, copy=True)
+    m = X.shape[1]
+    X[n:, 0] = 0.0
+    flow = _segment_flow(system, tol)
+    field = buffered(system, "f", system.f)
+    rows = slice(0, n) if quarter else slice(n, nx)
+    target = np.asarray(qbar, dtype=float) if quarter else np.zeros(n)
+    size = n + nx * (m - 1) + 1
+    best = None
+    for _ in range(iterations):
+        h = duration / m
+        residual, jacobian = np.zeros(size), np.zeros((size, size))
+        try:
+            ends = []
+            for k in range(m):
+                y = flow(x0=np.r_[X[:, k], np.eye(nx).ravel()], p=np.r_[h, params])[0]
+                ends.append((y[:nx], y[nx:].reshape(nx, nx, order="F")))
+        except RuntimeError:  # CVODES gave up
+            break
+        if not all(np.all(np.isfinite(end)) for end, _ in ends):
+            break
+        for k, (end, Phi) in enumerate(ends):
+            block = Phi[:, :n] if k == 0 else Phi  # derivative in the segment's own start
+            column = 0 if k == 0 else n + nx * (k - 1)
+            width = block.shape[1]
+            slope = field(end, params) / m  # d end / d duration
+            if k < m - 1:
+                span = slice(nx * k, nx * (k + 1))
+                residual[span] = end - X[:, k + 1]
+                jacobian[span, column : column + width] = block
+                jacobian[span, n + nx * k : n + nx * (k + 1)] = -np.eye(nx)
+                jacobian[span, -1] = slope
+            else:
+                span = slice(nx * k, nx * k + n)
+                residual[span] = end[rows] - target
+                jacobian[span, column : column + width] = block[rows]
+                jacobian[span, -1] = slope[rows]
+        residual[-1] = float(system.V(X[:n, 0], params)) - Vbar - energy
+        jacobian[-1, :n] = np.array(system.V_gradient(X[:n, 0], params)).ravel()
+        error = float(np.max(np.abs(residual)))
+        if best is not None and error >= best[3]:
+            break
+        best = (X.copy(), ends[-1][0].copy(), float(duration), error)
+        try:
+            step = np.linalg.solve(jacobian, -residual)
+        except np.linalg.LinAlgError:
+            break
+        X[:n, 0] += step[:n]
+        X[:, 1:] += step[n:-1].reshape(m - 1, nx).T
+        duration += step[-1]
+    return best

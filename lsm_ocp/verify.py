@@ -12,25 +12,35 @@ interpolation between samples (states and slopes known).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, fields
 
 import casadi as cs
 import numpy as np
 import scipy.integrate
 
 from .calls import BufferedFunction, adams_flow, buffered
+from .shooting import polish_segments
 
 __all__ = [
     "CLOSURE_TOL",
     "ESCALATION",
     "METHODS",
+    "SEGMENT_TOL",
+    "SegmentCheck",
     "Verification",
     "floquet_multipliers",
     "integrated_motion",
+    "segment_check",
+    "segment_count",
     "verify_orbit",
+    "verify_segments",
 ]
 
 CLOSURE_TOL = 1e-8  # a mode counts as verified with closure_error at most this
+SEGMENT_TOL = 1e-8  # or with polished defect and polish distance (relative) at most this
+SEGMENT_GROWTH = 10.0  # K segments with |mu_max|^(1/K) at most this
+MIN_SEGMENTS = 4  # so that T/4 and T/2 are segment ends
 REST_TOL = 1e-8  # kinetic energy / energy below which the system is at rest
 METHODS = ("cvodes", "dop853", "auto")
 # "auto": the fast integrator first, then tighter ones while the closure exceeds CLOSURE_TOL
@@ -60,7 +70,19 @@ class Verification:
     potential_gap : min_t V(q(t)) - V(qbar) in J (0 for an orbit through qbar)
     symmetry_error : |q(T/2) - (2 qbar - q0)| (0 for a Rosenberg mode)
     equilibrium_error : |q(T/4) - qbar| (0 for a Rosenberg mode)
-    method, rtol, atol : the integrator and its tolerances
+    method, rtol, atol : the integrator and its tolerances (of the full-period closure)
+
+    The segment test (`segment_check`, only where the closure fails; else these keep
+    their defaults, as in records written before it existed):
+    segments : K, the number of segments of one period (0: not run)
+    segment_defect : max_k |phi(x_k) - x_{k+1}| / scale over the K segments started from
+        the collocation's states x_k, scale = max(1, max_k |x_k|)
+    polished_defect : the same for the states polished by multiple shooting
+    polish_distance : max(max_k |x_k polished - x_k| / scale, |T polished - T| / T)
+    max_multiplier : the largest Floquet multiplier's modulus, which set K
+    decided_by : "closure" or "segments", the test `passed` reads; with "segments" the
+        energy drift, rest points, potential gap and symmetry errors are those of the
+        polished orbit integrated segment by segment
     """
 
     closure_error: float
@@ -72,18 +94,37 @@ class Verification:
     method: str
     rtol: float
     atol: float
+    segments: int = 0
+    segment_defect: float | None = None
+    polished_defect: float | None = None
+    polish_distance: float | None = None
+    max_multiplier: float | None = None
+    decided_by: str = "closure"
 
     @property
     def passed(self) -> bool:
-        """Closure within CLOSURE_TOL and exactly two rest points per period."""
-        return bool(self.closure_error <= CLOSURE_TOL and self.rest_points == 2)
+        """Two rest points per period and: closure within CLOSURE_TOL (decided by the
+        closure), or polished defect and polish distance both within SEGMENT_TOL (decided
+        by the segments)."""
+        if self.rest_points != 2:
+            return False
+        if self.decided_by == "segments":
+            return bool(
+                self.polished_defect is not None
+                and self.polish_distance is not None
+                and self.polished_defect <= SEGMENT_TOL
+                and self.polish_distance <= SEGMENT_TOL
+            )
+        return bool(self.closure_error <= CLOSURE_TOL)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "passed": self.passed}
 
     @classmethod
     def from_dict(cls, data) -> Verification:
-        return cls(**{k: v for k, v in data.items() if k != "passed"})
+        """From `to_dict`'s output, or from an older record without the segment fields."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
 
 
 def verify_orbit(
@@ -119,6 +160,21 @@ def verify_orbit(
     if states is None or not np.all(np.isfinite(states)):
         nan = float("nan")
         return Verification(nan, nan, 0, nan, nan, nan, method, rtol, atol)
+    return Verification(
+        closure_error=float(np.linalg.norm(states[:, -1] - x0)),
+        **_measures(system, states, period, qbar, params),
+        method=method,
+        rtol=rtol,
+        atol=atol,
+    )
+
+
+def _measures(system, states, period, qbar, params) -> dict:
+    """energy_drift, rest_points, potential_gap, symmetry_error and equilibrium_error of
+    one period sampled at the S + 1 times k T / S (states (2n, S + 1), column 0 the brake
+    point (q0, 0))."""
+    n = system.n
+    q0 = states[:n, 0]
     functions = _sample_functions(system)
     kinetic, V = _energies(functions["samples"], states[:, :_SAMPLES:_STRIDE], params)
     H = kinetic + V
@@ -133,17 +189,13 @@ def verify_orbit(
     minima = orbit.refined_minima(_STRIDE * coarse, [0] * len(unclear) + [1])
     rests = len(sampled) + int(np.sum(minima[:-1] <= REST_TOL * energy))
     gap = minima[-1] - Vbar
-    return Verification(
-        closure_error=float(np.linalg.norm(states[:, -1] - x0)),
-        energy_drift=float(np.max(np.abs(H - H[0])) / energy),
-        rest_points=int(rests),
-        potential_gap=float(gap),
-        symmetry_error=float(np.linalg.norm(states[:n, _SAMPLES // 2] - (2 * qbar - q0))),
-        equilibrium_error=float(np.linalg.norm(states[:n, _SAMPLES // 4] - qbar)),
-        method=method,
-        rtol=rtol,
-        atol=atol,
-    )
+    return {
+        "energy_drift": float(np.max(np.abs(H - H[0])) / energy),
+        "rest_points": int(rests),
+        "potential_gap": float(gap),
+        "symmetry_error": float(np.linalg.norm(states[:n, _SAMPLES // 2] - (2 * qbar - q0))),
+        "equilibrium_error": float(np.linalg.norm(states[:n, _SAMPLES // 4] - qbar)),
+    }
 
 
 def floquet_multipliers(system, q0, period: float, params=None, tol: float = 1e-11) -> np.ndarray:
@@ -180,6 +232,261 @@ def integrated_motion(system, q0, period: float, params=None, tol: float = 1e-12
         return x[:n].T, x[n:].T
 
     return state
+
+
+# -- the segment test ------------------------------------------------------------------
+
+
+def segment_count(multiplier: float, growth: float = SEGMENT_GROWTH) -> int:
+    """K: the smallest power of 2, at least MIN_SEGMENTS (and at most the 1024 samples of
+    a period), with |multiplier|^(1/K) <= growth."""
+    needed = math.log(max(abs(float(multiplier)), 1.0)) / math.log(growth)
+    count = MIN_SEGMENTS
+    while count < needed and count < _SAMPLES:
+        count *= 2
+    return count
+
+
+@dataclass
+class SegmentCheck:
+    """What `segment_check` found: its `verification`, the K segment start times `times`
+    (s), the states there `starts` (2n, K, from the orbit given), the `polished` ones
+    (2n, K; None if the multiple-shooting Newton failed) and their `period`, and the
+    relative defect of every segment, (K,) each (`polished_defects` None without polish).
+    Segment k runs from times[k] to times[k] + T / K; its defect compares its end with
+    the next start (the first one for the last segment)."""
+
+    verification: Verification
+    times: np.ndarray
+    starts: np.ndarray
+    polished: np.ndarray | None
+    period: float
+    defects: np.ndarray
+    polished_defects: np.ndarray | None
+
+    @property
+    def q0(self) -> np.ndarray:
+        """The brake point at t = 0 (polished if the polish succeeded)."""
+        states = self.starts if self.polished is None else self.polished
+        return states[: states.shape[0] // 2, 0].copy()
+
+    @property
+    def q1(self) -> np.ndarray:
+        """The brake point at t = T/2 (polished if the polish succeeded)."""
+        states = self.starts if self.polished is None else self.polished
+        return states[: states.shape[0] // 2, states.shape[1] // 2].copy()
+
+
+def segment_check(
+    system,
+    sample,
+    period: float,
+    qbar,
+    energy: float | None = None,
+    params=None,
+    kind: str = "half",
+    segments: int | None = None,
+    multiplier: float | None = None,
+    closure: Verification | None = None,
+    method: str = "cvodes",
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+) -> SegmentCheck:
+    """The segment test of a brake orbit, well conditioned however unstable the orbit.
+
+    sample : times -> (q, p), each (len(times), n), the orbit to check over one period
+        (e.g. `Mode.sample`, the collocation polynomial); period : T (s); qbar : (n,)
+    energy : J above V(qbar) (default V(q(0)) - V(qbar)); kind : "half" or "quarter"
+        (Rosenberg, q(T/4) = qbar), the brake condition the polish keeps
+    segments : K, a power of 2 from 4 to 1024; by default `segment_count` of the largest
+        Floquet multiplier (`multiplier`, computed by `floquet_multipliers` if omitted),
+        so that an error grows by at most SEGMENT_GROWTH = 10 within one segment
+    closure : a full-period Verification of the same orbit, whose closure (and its
+        method and tolerances) is reported; by default one is run on the polished orbit
+        (`verify_orbit` with `method`, `rtol`, `atol`)
+    method, rtol, atol : the segments' integrator, "cvodes" (Adams) or "dop853" (scipy),
+        on the explicit vector field f only
+
+    The states at t_k = k T / K are taken from `sample`; each segment is integrated
+    independently from its start and its end compared with the next start (relative to
+    the state scale max(1, max_k |x_k|)): the collocation's defects. Then the starts of
+    [0, T/2] (of [0, T/4] for "quarter") are polished by multiple shooting
+    (`shooting.polish_segments`: brake condition, energy, continuity; CVODES at 1e-13),
+    extended to the period by the time reversal x(T - t) = (q(t), -p(t)) (and for
+    "quarter" the mirror x(T/2 - t) = (2 qbar - q(t), p(t))), and the polished segments
+    are integrated again: their defects, energy drift, rest points, potential gap and
+    symmetry errors (from the segment ends, i.e. integrated values) go into the
+    Verification with decided_by = "segments".
+    """
+    if kind not in ("half", "quarter"):
+        raise ValueError(f"kind must be 'half' or 'quarter', got {kind!r}.")
+    if method not in ("cvodes", "dop853"):
+        raise ValueError(f"method must be 'cvodes' or 'dop853', got {method!r}.")
+    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
+    n = system.n
+    qbar = np.asarray(qbar, dtype=float)
+    q_first = np.asarray(sample(np.zeros(1))[0], dtype=float)[0]
+    if segments is None:
+        if multiplier is None:
+            multiplier = float(np.max(np.abs(floquet_multipliers(system, q_first, period, params))))
+        segments = segment_count(multiplier)
+    K = int(segments)
+    if K < MIN_SEGMENTS or K > _SAMPLES or K & (K - 1):
+        raise ValueError(f"segments must be a power of 2 from {MIN_SEGMENTS} to {_SAMPLES}.")
+    times = np.arange(K) * (period / K)
+    q, p = sample(times)
+    starts = np.vstack([np.asarray(q, dtype=float).T, np.asarray(p, dtype=float).T])
+    scale = max(1.0, float(np.max(np.linalg.norm(starts, axis=0))))
+    ends, run = _segments(system, starts, period, params, method, rtol, atol)
+    defects = _defects(starts, ends, scale)
+
+    V = buffered(system, "V", system.V)
+    Vbar = float(V(qbar, params)[0])
+    energy = float(V(q_first, params)[0]) - Vbar if energy is None else float(energy)
+    quarter = kind == "quarter"
+    m = K // 4 if quarter else K // 2
+    outcome = polish_segments(
+        system, starts[:, :m], period / (4 if quarter else 2), energy, qbar, Vbar, params, quarter
+    )
+    polished, polished_period, polished_defects, distance = None, period, None, None
+    if outcome is not None:
+        X, end, duration, _ = outcome
+        polished_period = (4 if quarter else 2) * duration
+        polished = _whole_period(X, end, K, qbar, quarter)
+        polished_ends, polished_run = _segments(
+            system, polished, polished_period, params, method, rtol, atol
+        )
+        polished_defects = _defects(polished, polished_ends, scale)
+        distance = max(
+            float(np.max(np.linalg.norm(polished - starts, axis=0))) / scale,
+            abs(polished_period - period) / period,
+        )
+        if polished_run is not None:
+            run = polished_run
+    if closure is None:
+        closure = verify_orbit(
+            system,
+            polished[:n, 0] if polished is not None else q_first,
+            polished_period,
+            qbar,
+            params,
+            rtol,
+            atol,
+            method,
+        )
+    if run is None or not np.all(np.isfinite(run)):
+        nan = float("nan")
+        measures = {
+            "energy_drift": nan,
+            "rest_points": 0,
+            "potential_gap": nan,
+            "symmetry_error": nan,
+            "equilibrium_error": nan,
+        }
+    else:
+        measures = _measures(system, run, polished_period, qbar, params)
+    verification = Verification(
+        closure_error=closure.closure_error,
+        **measures,
+        method=closure.method,
+        rtol=closure.rtol,
+        atol=closure.atol,
+        segments=K,
+        segment_defect=float(np.max(defects)),
+        polished_defect=None if polished_defects is None else float(np.max(polished_defects)),
+        polish_distance=distance,
+        max_multiplier=None if multiplier is None else float(multiplier),
+        decided_by="segments",
+    )
+    return SegmentCheck(
+        verification, times, starts, polished, polished_period, defects, polished_defects
+    )
+
+
+def verify_segments(system, sample, period: float, qbar, **options) -> Verification:
+    """`segment_check(system, sample, period, qbar, **options).verification`."""
+    return segment_check(system, sample, period, qbar, **options).verification
+
+
+def _defects(starts, ends, scale) -> np.ndarray:
+    """|end of segment k - start of segment k + 1| / scale, (K,); inf where it failed."""
+    if ends is None:
+        return np.full(starts.shape[1], np.inf)
+    misses = np.linalg.norm(ends - np.roll(starts, -1, axis=1), axis=0) / scale
+    return np.where(np.isfinite(misses), misses, np.inf)
+
+
+def _whole_period(X, end, K, qbar, quarter) -> np.ndarray:
+    """The K starts of a period from the m polished ones of [0, T/2] (or [0, T/4]) and the
+    state `end` at T/2 (T/4), by the brake orbit's symmetries; (2n, K)."""
+    nx, m = X.shape
+    n = nx // 2
+    full = np.zeros((nx, K))
+    full[:, :m] = X
+    if quarter:  # x(T/2 - t) = (2 qbar - q(t), p(t))
+        full[:, m] = np.r_[qbar, end[n:]]
+        for k in range(m):
+            full[:, 2 * m - k] = np.r_[2 * qbar - X[:n, k], X[n:, k]]
+        half = 2 * m
+    else:
+        full[:, m] = np.r_[end[:n], np.zeros(n)]
+        half = m
+    for k in range(1, half):  # x(T - t) = (q(t), -p(t))
+        full[:, K - k] = np.r_[full[:n, k], -full[n:, k]]
+    return full
+
+
+def _segments(system, starts, period, params, method, rtol, atol):
+    """Integrate K segments of T / K, each from its own start (columns of `starts`):
+    (ends (2n, K), states (2n, S + 1) at the S + 1 times k T / S), the states at segment
+    joins being the ends of the segments before; (None, None) if an integration failed."""
+    nx, K = starts.shape
+    per, h = _SAMPLES // K, period / K
+    run, ends = np.zeros((nx, _SAMPLES + 1)), np.zeros((nx, K))
+    run[:, 0] = starts[:, 0]
+    field = buffered(system, "f", system.f)
+    for k in range(K):
+        if method == "cvodes":
+            try:
+                out = _segment_cvodes(system, per, rtol, atol)(x0=starts[:, k], p=np.r_[h, params])
+            except RuntimeError:
+                return None, None
+            out = np.reshape(out[0], (nx, per), order="F")
+        else:
+            solution = scipy.integrate.solve_ivp(
+                lambda t, x: field(x, params),
+                (0.0, h),
+                starts[:, k],
+                method="DOP853",
+                rtol=rtol,
+                atol=atol,
+                t_eval=np.linspace(0.0, h, per + 1)[1:],
+            )
+            if solution.status != 0:
+                return None, None
+            out = solution.y
+        run[:, k * per + 1 : (k + 1) * per + 1] = out
+        ends[:, k] = out[:, -1]
+    return ends, run
+
+
+def _segment_cvodes(system, per, rtol, atol):
+    """CVODES (Adams) over one segment in scaled time, output at its `per` samples."""
+    key = ("verify.segment", per, rtol, atol)
+    if key not in system.cache:
+        _, theta = system.symbols
+        x, duration = cs.SX.sym("x", 2 * system.n), cs.SX.sym("h")
+        system.cache[key] = adams_flow(
+            "verify_segment",
+            x,
+            system.f(x, theta),
+            duration,
+            theta,
+            rtol,
+            atol,
+            outputs=np.linspace(0.0, 1.0, per + 1)[1:],
+        )
+    return system.cache[key]
 
 
 # -- integration ---------------------------------------------------------------------------

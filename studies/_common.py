@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import lsm_ocp
+from lsm_ocp import StopKind
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "out"
 
@@ -81,7 +82,7 @@ class Study:
         if path.exists():
             cached = lsm_ocp.load_family(path)
             if cached.package_version == lsm_ocp.__version__:
-                if not cached.stop_reason.startswith(("interrupted", "not started")):
+                if cached.stop.kind not in (StopKind.INTERRUPTED, StopKind.NOT_STARTED):
                     return _announce(cached, "cached")
                 resume = path
         family = lsm_ocp.trace_family(
@@ -93,7 +94,7 @@ class Study:
             resume=resume,
             progress=False,
         )
-        if family.stop_reason.startswith("interrupted"):
+        if family.stop.kind is StopKind.INTERRUPTED:
             raise KeyboardInterrupt  # the checkpoint keeps every mode: a rerun resumes
         return _announce(family, f"traced in {family.timings.get('total', 0.0):.1f} s")
 
@@ -105,7 +106,7 @@ class Study:
     def check_gaps(self, family, rosenberg: bool) -> None:
         """Rosenberg manifolds: every mode passes through qbar; otherwise only isolated ones."""
         gaps, energies = family.potential_gaps, family.energies
-        name = f"{family.system['name']} family {family.mode}"
+        name = f"{family.system.name} family {family.mode}"
         if not self.check(
             family.all_verified and len(family), f"{name}: all {len(family)} modes verified"
         ):
@@ -154,7 +155,7 @@ def _announce(family, how: str):
     top = f"{energies.max():.4g} J" if len(family) else "no modes"
     branches = ", ".join(f"{e:.4g}" for e in family.branch_points) or "none"
     print(
-        f"{family.system['name']} family {family.mode}: {len(family)} modes up to {top} "
+        f"{family.system.name} family {family.mode}: {len(family)} modes up to {top} "
         f"({how}); branch points (J): {branches}; stop: {family.stop_reason}"
     )
     return family

@@ -66,7 +66,7 @@ def row(study: Study, name: str, label: str) -> dict:
         report.guaranteed_eigenmanifolds == 2,
         f"{name}: both modes non-resonant (margins {np.round(report.resonance_margins, 4)})",
     )
-    found = [f for f in families if f.all_verified and f.stop_reason.startswith("reached")]
+    found = [f for f in families if f.all_verified and f.stop.kind is lsm_ocp.StopKind.REACHED]
     study.check(len(found) == 2, f"{name}: 2 Eigenmanifolds traced to {energy_max:g} J")
     for family in families:
         study.check_gaps(family, report.rosenberg_predicted)

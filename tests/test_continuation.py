@@ -132,13 +132,13 @@ def test_interrupted_trace_resumes_to_the_same_family(tmp_path):
 
     def interrupt_after_eight(family):
         if len(family.modes) == 8:
-            raise KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGINT)  # a real Ctrl-C, delivered right here
 
     checkpoint = tmp_path / "family.jsonl"
     partial = trace_family(
         system, 2, 4.0, max_step=0.2, checkpoint=checkpoint, progress=interrupt_after_eight
     )
-    assert partial.stop_reason.startswith("interrupted") and len(partial) == 8
+    assert partial.stop.kind is lsm_ocp.StopKind.INTERRUPTED and len(partial) == 8
     resumed = trace_family(
         system, 2, 4.0, max_step=0.2, checkpoint=checkpoint, resume=checkpoint, progress=False
     )
@@ -154,7 +154,8 @@ def test_save_load_and_a_torn_last_line(tmp_path, dp_s1_family):
     loaded = load_family(path)
     np.testing.assert_array_equal(loaded.brake_points, family.brake_points)
     assert loaded.branch_points == family.branch_points
-    assert loaded.system["name"] == "double-pendulum-s1"
+    assert loaded.system.name == "double-pendulum-s1"
+    assert not loaded.system.differences(family.system)
     header = json.loads(path.read_text().splitlines()[0])
     assert header["kind"] == "family" and "package_version" in header
     with open(path, "a") as stream:

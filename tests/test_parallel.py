@@ -29,7 +29,7 @@ def test_two_workers_give_the_in_process_families(in_process, tmp_path):
     assert [f.mode for f in families] == [1, 2]
     for family in families:
         assert_same_family(family, in_process[family.mode])
-        assert family.system_object() is system
+        assert family.system is system and all(m.system is system for m in family.modes)
         saved = load_family(tmp_path / f"double-pendulum-s1-{family.mode}.jsonl")
         assert_same_family(saved, in_process[family.mode])
 
@@ -43,10 +43,14 @@ def test_one_worker_traces_in_process_in_the_order_given(in_process):
         assert_same_family(family, in_process[family.mode])
 
 
-def test_a_system_workers_cannot_rebuild_is_refused():
-    heavier = lsm_ocp.library.double_pendulum("s1", mass=0.5)  # a built-in's name, not its model
-    with pytest.raises(ValueError, match="workers=1"):
-        trace_families(heavier, modes=(1, 2), workers=2, energy_max=ENERGY_MAX)
+def test_in_memory_models_and_variants_are_traced_by_workers():
+    """Workers get the serialized model: a builder argument that is not a param (mass)
+    and a with_params variant reach them exactly (no rebuilding by name)."""
+    heavier = lsm_ocp.library.double_pendulum("s1", mass=0.5).with_params(stiffness=12.0)
+    families = trace_families(heavier, modes=(1, 2), workers=2, energy_max=0.5, progress=False)
+    for family in families:
+        assert_same_family(family, trace_family(heavier, family.mode, 0.5, progress=False))
+        assert not family.system.differences(heavier)
 
 
 def test_a_file_spec_is_rebuilt_and_worker_errors_name_the_mode(tmp_path):

@@ -1,0 +1,310 @@
+"""The traced family of one linear mode (an Eigenmanifold) as a value, and its file.
+
+A family file is JSON lines (`io.write_records`): a header with the fields fixed when the
+trace starts, the serialized model among them, then one record per accepted mode and an
+"update" record with what changed (special points, stop, timings, continuation state).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .analysis import analyze
+from .errors import FileError, SolveError
+from .io import package_version, parse_record, read_records, stored_system, write_records
+from .mode import DEFAULT_MESH, Mode, build_mode, mode_problem
+from .system import MechanicalSystem
+
+__all__ = ["Family", "Stop", "StopKind", "load_family", "unknowns_on"]
+
+
+class StopKind(enum.Enum):
+    """Why a trace ended."""
+
+    NOT_STARTED = "not started"
+    REACHED = "reached energy_max"
+    SOLVER_FAILURE = "repeated solver failure"
+    SEPARATRIX = "separatrix"
+    REST_POINTS = "rest points no longer 2"
+    VERIFICATION = "verification failed"
+    FOLDED_BACK = "folded back below the first energy"
+    START_FAILED = "could not start"
+    INTERRUPTED = "interrupted"
+    UNKNOWN = "unknown"  # a file written before stops had kinds
+
+
+@dataclass(frozen=True)
+class Stop:
+    """The end of a trace: its `kind`, a sentence for people, and the energy (J) of the
+    last mode (None before the first)."""
+
+    kind: StopKind = StopKind.NOT_STARTED
+    message: str = "not started"
+    energy: float | None = None
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind.name, "message": self.message, "energy": self.energy}
+
+    @classmethod
+    def from_dict(cls, data) -> Stop:
+        energy = data.get("energy")
+        return cls(StopKind[data["kind"]], str(data["message"]), energy and float(energy))
+
+
+@dataclass
+class Family:
+    """A traced family of brake trajectories of one linear mode (a value).
+
+    system : the MechanicalSystem (after loading, the model stored in the file; None
+        only for files written before models were stored); system_info : its
+        `describe()` record (name, description, parameter values)
+    modes : ordered Modes (increasing arclength from the linear limit)
+    folds, branch_points, equilibrium_crossings : energies (J) where E turns, where the
+        fixed-energy brake Jacobian is singular (confirmed by shooting), where a mode
+        passes through qbar; each in the order traced
+    stop : a `Stop` (kind, message, energy); stop_reason : its message
+    mesh, adaptive : the mesh the trace started on and whether it was refined as needed
+    timings : seconds spent per activity; state : continuation state for resume
+    """
+
+    system: MechanicalSystem | None
+    system_info: dict
+    mode: int
+    rosenberg: bool
+    energy_max: float
+    max_step: float
+    equilibrium: np.ndarray
+    linear_period: float
+    mesh: dict
+    adaptive: bool
+    modes: list = field(default_factory=list)
+    folds: list = field(default_factory=list)
+    branch_points: list = field(default_factory=list)
+    equilibrium_crossings: list = field(default_factory=list)
+    stop: Stop = field(default_factory=Stop)
+    timings: dict = field(default_factory=dict)
+    state: dict = field(default_factory=dict)
+    package_version: str = field(default_factory=package_version)
+
+    # -- arrays -------------------------------------------------------------------------
+
+    @property
+    def stop_reason(self) -> str:
+        return self.stop.message
+
+    @property
+    def energies(self) -> np.ndarray:
+        """(N,) energies above the equilibrium, J."""
+        return np.array([m.energy for m in self.modes])
+
+    @property
+    def periods(self) -> np.ndarray:
+        """(N,) periods T, s."""
+        return np.array([m.period for m in self.modes])
+
+    @property
+    def frequencies(self) -> np.ndarray:
+        """(N,) angular frequencies 2 pi / T, rad/s."""
+        return 2 * np.pi / self.periods
+
+    @property
+    def brake_points(self) -> np.ndarray:
+        """(N, 2, n): the generator's two branches, [:, 0] the q0 side and [:, 1] the q1 side."""
+        if not self.modes:
+            return np.zeros((0, 2, self.equilibrium.size))
+        return np.array([[m.q0, m.q1] for m in self.modes])
+
+    @property
+    def potential_gaps(self) -> np.ndarray:
+        """(N,) min over each orbit of V - V(qbar), J (independent integration)."""
+        return np.array([m.verification.potential_gap for m in self.modes])
+
+    @property
+    def closures(self) -> np.ndarray:
+        return np.array([m.verification.closure_error for m in self.modes])
+
+    @property
+    def all_verified(self) -> bool:
+        return all(m.verified for m in self.modes)
+
+    def __len__(self) -> int:
+        return len(self.modes)
+
+    # -- re-solving ---------------------------------------------------------------------
+
+    def model(self, system: MechanicalSystem | None = None) -> MechanicalSystem:
+        """The family's system; a `system` given must be that model (FileError saying
+        what differs). For a file without a stored model, `system` is required."""
+        if self.system is None:
+            if system is None:
+                raise FileError(
+                    f"this family of {self.system_info['name']} carries no model (a file "
+                    "written before format version 2): pass system=..."
+                )
+            return system
+        if system is not None and system is not self.system:
+            differences = self.system.differences(system)
+            if differences:
+                raise FileError(
+                    f"the family is of {self.system.name}, and the system given is not that "
+                    "model: " + "; ".join(differences) + "."
+                )
+        return self.system
+
+    def mode_at(self, energy: float, system: MechanicalSystem | None = None) -> Mode:
+        """Re-solve exactly at `energy` (J) between stored modes, seeded by interpolation."""
+        energy = _energy(energy)
+        energies = self.energies
+        if not len(energies) or not energies.min() <= energy <= energies.max():
+            raise ValueError(
+                f"energy {energy} J is outside the traced range "
+                f"[{energies.min() if len(energies) else 'none'}, "
+                f"{energies.max() if len(energies) else 'none'}] J."
+            )
+        system = self.model(system)
+        report = analyze(system)
+        index = int(np.argmin(np.abs(energies - energy)))
+        nearest = self.modes[index]
+        problem = mode_problem(system, nearest.mesh, nearest.kind)
+        neighbour = self.modes[index + 1 if index + 1 < len(self) else index - 1]
+        w0 = _interpolated(problem, report, nearest, neighbour, energy)
+        P = problem.nlp_params(
+            energy, report.equilibrium_energy, report.equilibrium, system.param_vector()
+        )
+        predicted = w0[problem.duration_index()][0]
+        w, stats = problem.correct(w0, P, (0.8 * predicted, 1.25 * predicted))
+        if not stats.feasible:
+            raise SolveError(
+                f"re-solving mode {self.mode} at E = {energy} J failed ({stats.status})."
+            )
+        return build_mode(system, report, problem, self.mode, w, P, stats)
+
+    # -- files --------------------------------------------------------------------------
+
+    _HEADER = ("mode", "rosenberg", "energy_max", "max_step", "linear_period", "mesh", "adaptive")
+    _UPDATE = ("folds", "branch_points", "equilibrium_crossings", "timings", "state")
+
+    def header(self) -> dict:
+        """The fields fixed when a trace starts (first line of the file), with the model."""
+        return {
+            "system": self.system_info,
+            "model": None if self.system is None else self.system.serialize(),
+            **{name: getattr(self, name) for name in self._HEADER},
+            "equilibrium": self.equilibrium.tolist(),
+            "package_version": self.package_version,
+        }
+
+    def update(self) -> dict:
+        """The fields that change as the trace goes on."""
+        return {
+            **{name: getattr(self, name) for name in self._UPDATE},
+            "stop": self.stop.to_dict(),
+        }
+
+    def to_dict(self) -> dict:
+        """JSON-ready data: header, update fields and every mode."""
+        return {**self.header(), **self.update(), "modes": [m.to_dict() for m in self.modes]}
+
+    @classmethod
+    def from_records(cls, header, records, path="family", system=None) -> Family:
+        """The family of a file's (header, records); `system` as in `stored_system`."""
+        system = stored_system(path, header.get("model"), system)
+        family = parse_record(path, "the header", lambda: cls._from_header(header, system))
+        for number, record in enumerate(records, start=2):
+            parse_record(path, f"line {number}", lambda r=record: family._read(r))
+        return family
+
+    @classmethod
+    def _from_header(cls, header, system) -> Family:
+        return cls(
+            system=system,
+            system_info=dict(header["system"]),
+            mode=int(header["mode"]),
+            rosenberg=bool(header["rosenberg"]),
+            energy_max=float(header["energy_max"]),
+            max_step=float(header["max_step"]),
+            linear_period=float(header["linear_period"]),
+            mesh=dict(header.get("mesh") or DEFAULT_MESH.to_dict()),  # before it was stored
+            adaptive=bool(header.get("adaptive", True)),
+            equilibrium=np.array(header["equilibrium"], dtype=float),
+            package_version=str(header.get("package_version", "unknown")),
+        )
+
+    def _read(self, record: dict) -> None:
+        if "mode" in record:
+            self.modes.append(Mode.from_dict(record["mode"], self.system))
+            return
+        update = record["update"]
+        for name in self._UPDATE:
+            setattr(self, name, update[name])
+        if "stop" in update:
+            self.stop = Stop.from_dict(update["stop"])
+        else:  # before stops had kinds
+            self.stop = Stop(StopKind.UNKNOWN, str(update["stop_reason"]))
+
+    def records(self, start=0) -> list:
+        """File records: the modes from index `start`, then the current update."""
+        return [{"mode": m.to_dict()} for m in self.modes[start:]] + [{"update": self.update()}]
+
+    def save(self, path, overwrite: bool = False) -> None:
+        """Write the family (its model, mesh, version, every mode with its verification)
+        as one file, atomically; a file holding modes is replaced only with
+        `overwrite=True`."""
+        write_records(path, "family", self.header(), self.records(), overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path, system: MechanicalSystem | None = None) -> Family:
+        """Read a family file; its modes are of the model stored in it (`system`, if
+        given, must be that model)."""
+        return cls.from_records(*read_records(path, "family"), path=path, system=system)
+
+    def summary(self) -> str:
+        energies = self.energies
+        span = f"{energies.min():.4g} .. {energies.max():.4g} J" if len(self) else "none"
+        lines = [
+            f"{self.system_info['name']} family {self.mode}"
+            f"{' (Rosenberg, quarter period)' if self.rosenberg else ''}: {len(self)} modes, "
+            f"E = {span}",
+            f"  stop: {self.stop_reason}",
+            f"  worst closure {np.max(self.closures) if len(self) else float('nan'):.2e}, "
+            f"all verified: {self.all_verified}",
+            f"  period {self.linear_period:.6g} s (linear) -> "
+            f"{self.periods[-1] if len(self) else float('nan'):.6g} s",
+            f"  folds: {_list(self.folds)}; branch points: {_list(self.branch_points)}; "
+            f"modes through qbar: {_list(self.equilibrium_crossings)}",
+            "  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
+        ]
+        return "\n".join(lines)
+
+
+def load_family(path, system: MechanicalSystem | None = None) -> Family:
+    """Read a family written by `Family.save` (or a checkpoint); see `Family.load`."""
+    return Family.load(path, system)
+
+
+def unknowns_on(problem, report, mode: Mode) -> np.ndarray:
+    """A mode's NLP unknowns on `problem`'s mesh (resampled when the mesh differs)."""
+    if mode.mesh == problem.mesh and mode.kind == problem.kind:
+        return mode.unknowns
+    return problem.seed(mode.sample, mode.period, report.equilibrium, mode.energy)
+
+
+def _interpolated(problem, report, a: Mode, b: Mode, energy):
+    w_a, w_b = unknowns_on(problem, report, a), unknowns_on(problem, report, b)
+    if b.energy == a.energy:
+        return w_a
+    fraction = (energy - a.energy) / (b.energy - a.energy)
+    return (1 - fraction) * w_a + fraction * w_b
+
+
+def _energy(value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f"energy must be a number of joules, got {value!r}.")
+    return float(value)
+
+
+def _list(values):
+    return ", ".join(f"{v:.6g} J" for v in values) if values else "none"
