@@ -15,7 +15,106 @@ import sys
 import warnings
 from pathlib import Path
 
-SYSTEM_HELP = "a built-in name (see `lsm-ocp systems`) or path/to/file.py:function"
+SYSTEM_HELP = (
+    "a built-in name (see `lsm-ocp systems`), path/to/file.py:function, or path/to/robot.urdf "
+    "(with --stiffness)"
+)
+_URDF_FLAGS = ("stiffness", "rest_angle", "joints", "lock", "gravity")
+
+
+def _numbers(text: str, what: str, single: bool = False):
+    """A float, or a list of floats for a comma list (not if `single`); ValueError naming
+    `what`."""
+    parts = [part.strip() for part in str(text).split(",")]
+    expected = "a number" if single else "a number or a comma list of numbers (e.g. 10 or 10,20)"
+    try:
+        values = [float(part) for part in parts]
+    except ValueError:
+        raise ValueError(f"{what}: {text!r} is not {expected}.") from None
+    if single and len(values) > 1:
+        raise ValueError(f"{what}: {text!r} is not {expected} (it takes one value).")
+    bad = [part for part, value in zip(parts, values, strict=True) if not math.isfinite(value)]
+    if bad:
+        raise ValueError(f"{what}: {text!r} has values that are not finite ({', '.join(bad)}).")
+    return values[0] if len(values) == 1 else values
+
+
+def _assignments(items, flag: str, example: str) -> dict:
+    """NAME=VALUE texts (repeated `flag`) as name -> the text after '='."""
+    out = {}
+    for item in items or []:
+        name, equals, value = str(item).partition("=")
+        name = name.strip()
+        if not equals or not name or not value.strip():
+            raise ValueError(f"{flag} {item!r} is not NAME=VALUE (e.g. {flag} {example}).")
+        if name in out:
+            raise ValueError(f"{flag} {name} is given more than once.")
+        out[name] = value
+    return out
+
+
+def _system(args):
+    """The MechanicalSystem of the SYSTEM argument: a built-in, a file's function or a
+    URDF (with --stiffness, --rest-angle, --joints, --lock, --gravity), then the --param
+    values applied with `with_params`."""
+    spec = args.system
+    given = [
+        "--" + flag.replace("_", "-")
+        for flag in _URDF_FLAGS
+        if getattr(args, flag, None) not in (None, [])
+    ]
+    if spec.lower().endswith(".urdf"):
+        from .urdf import from_urdf
+
+        if args.stiffness is None:
+            raise ValueError(
+                f"{spec} is a URDF: --stiffness is required (one value for every joint, or a "
+                "comma list with one per joint, in N m / rad or N / m), since a robot without "
+                "springs has in general no strict minimum of V."
+            )
+        joints = None
+        if args.joints is not None:
+            joints = [name.strip() for name in args.joints.split(",")]
+            if not all(joints):
+                raise ValueError(f"--joints {args.joints!r} has an empty joint name.")
+        locked = {
+            name: _numbers(value, f"--lock {name}", single=True)
+            for name, value in _assignments(args.lock, "--lock", "elbow=0.5").items()
+        }
+        gravity = 9.81 if args.gravity is None else _numbers(args.gravity, "--gravity", True)
+        system = from_urdf(
+            spec,
+            stiffness=_numbers(args.stiffness, "--stiffness"),
+            joints=joints,
+            rest_angle=None
+            if args.rest_angle is None
+            else _numbers(args.rest_angle, "--rest-angle"),
+            gravity=gravity,
+            locked=locked,
+        )
+    else:
+        if given:
+            raise ValueError(
+                f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} only to a "
+                f"URDF SYSTEM (path/to/robot.urdf); set the parameters of {spec} with --param "
+                "NAME=VALUE (e.g. --param stiffness=12)."
+            )
+        from . import library
+
+        system = library.load(spec)
+    values = {}
+    for name, text in _assignments(getattr(args, "param", None), "--param", "stiffness=12").items():
+        if name not in system.param_names:
+            raise ValueError(
+                f"--param {name}: {system.name} has no parameter {name!r}; its parameters are "
+                f"{', '.join(system.param_names) or 'none'}."
+            )
+        values[name] = _numbers(text, f"--param {name}")
+        try:
+            system.with_params(**{name: values[name]})
+        except ValueError as exc:
+            raise ValueError(f"--param {name}={text}: {exc}") from None
+    return system.with_params(**values) if values else system
 
 
 def _cmd_systems(args):
@@ -27,10 +126,9 @@ def _cmd_systems(args):
 
 
 def _cmd_check(args):
-    from . import library
     from .analysis import analyze
 
-    report = analyze(library.load(args.system))
+    report = analyze(_system(args))
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:
@@ -50,11 +148,11 @@ def _mesh(args):
 
 
 def _cmd_mode(args):
-    from . import library
     from .io import check_writable
     from .mode import solve_mode
 
-    system = library.load(args.system)
+    system = _system(args)
+    samples = _trajectory_samples(args)
     if args.save:
         check_writable(args.save, args.force)  # before the work, not after
     with warnings.catch_warnings(record=True) as caught:
@@ -62,16 +160,40 @@ def _cmd_mode(args):
         mode = solve_mode(system, args.mode, args.energy, args.rosenberg, _mesh(args))
     if args.save:
         mode.save(args.save, overwrite=args.force)
+    if args.out:
+        from .export import write_trajectory
+
+        write_trajectory(mode, args.out, samples, overwrite=args.force)
     if args.json:
         data = mode.to_dict()
         data.pop("unknowns")
         data["warnings"] = [str(w.message) for w in caught]
+        if args.out:
+            data["trajectory"] = {"file": args.out, "samples": samples}
         print(json.dumps(data, indent=2))
     else:
         for w in caught:
             print(f"warning: {w.message}", file=sys.stderr)
         print(mode.summary())
+        if args.out:
+            print(f"  wrote {args.out} ({samples} samples over one period)")
     return 0 if mode.verified and not mode.problems else 1
+
+
+def _trajectory_samples(args) -> int:
+    """--samples (default 1001), after checking that --out may be written (before the
+    work, not after)."""
+    from .export import check_trajectory_writable
+
+    if args.out is None:
+        if args.samples is not None:
+            raise ValueError("--samples sets the rows of the --out trajectory; give --out too.")
+        return 0
+    samples = 1001 if args.samples is None else args.samples
+    if samples < 2:
+        raise ValueError(f"--samples {samples}: a period needs at least 2 samples (both ends).")
+    check_trajectory_writable(args.out, args.force)
+    return samples
 
 
 def _family_json(family) -> dict:
@@ -96,11 +218,18 @@ def _family_json(family) -> dict:
 
 
 def _cmd_family(args):
-    from . import interrupts, library
+    from .io import locked
+
+    with locked(args.out):  # a second writer is refused before any work
+        return _trace_family(args)
+
+
+def _trace_family(args):
+    from . import interrupts
     from .continuation import trace_family
     from .family import StopKind
 
-    system = library.load(args.system)
+    system = _system(args)
     out = Path(args.out)
     mesh = _mesh(args) if (args.intervals or args.degree or args.scheme) else None
     family = trace_family(
@@ -143,6 +272,27 @@ def _loaded_family(path, system_spec):
     if not len(family):
         raise FileError(f"{path} holds no modes yet (header only): nothing to show.")
     return family
+
+
+def _cmd_export(args):
+    from .export import write_trajectory
+
+    samples = _trajectory_samples(args)
+    family = _loaded_family(args.file, None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        mode = family.mode_at(args.energy)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    write_trajectory(mode, args.out, samples, overwrite=args.force)
+    print(
+        f"{mode.system.name} mode {mode.mode} at E = {mode.energy:.8g} J: period "
+        f"T = {mode.period:.12g} s, verified: {'yes' if mode.verified else 'NO'}"
+    )
+    for text in mode.problems:
+        print(f"  problem: {text}")
+    print(f"  wrote {args.out} ({samples} samples over one period)")
+    return 0 if mode.verified and not mode.problems else 1
 
 
 def _cmd_verify(args):
@@ -272,6 +422,49 @@ def _add_force(parser, what):
     )
 
 
+def _add_system_options(parser):
+    """SYSTEM and the options that build it: --param for any system, the URDF flags."""
+    parser.add_argument("system", help=SYSTEM_HELP)
+    parser.add_argument(
+        "--param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="set a parameter of the system (repeatable; a vector as a comma list)",
+    )
+    urdf = parser.add_argument_group("URDF systems (SYSTEM = path/to/robot.urdf)")
+    urdf.add_argument(
+        "--stiffness",
+        metavar="K[,K...]",
+        help="joint stiffness in N m/rad (N/m if prismatic): one value, or one per joint; required",
+    )
+    urdf.add_argument(
+        "--rest-angle", metavar="R[,R...]", help="spring rest positions in rad or m (default 0)"
+    )
+    urdf.add_argument(
+        "--joints", metavar="A,B,...", help="the joints that move (the others are held at 0)"
+    )
+    urdf.add_argument(
+        "--lock",
+        action="append",
+        metavar="NAME=VALUE",
+        help="hold a joint at VALUE (rad or m; repeatable)",
+    )
+    urdf.add_argument("--gravity", metavar="G", help="m/s^2 along -z (default 9.81)")
+
+
+def _add_trajectory_options(parser, required=False):
+    parser.add_argument(
+        "--out",
+        required=required,
+        help="write the orbit over one period: .csv (columns t, q_*, qdot_*, p_*, energy) or .npz",
+    )
+    parser.add_argument(
+        "--samples",
+        type=_positive_int,
+        help="uniform samples over one period, both ends included (default 1001)",
+    )
+
+
 def _parser():
     parser = argparse.ArgumentParser(
         prog="lsm-ocp",
@@ -283,23 +476,28 @@ def _parser():
     systems.set_defaults(run=_cmd_systems)
 
     check = commands.add_parser("check", help="theorem conditions at the equilibrium")
-    check.add_argument("system", help=SYSTEM_HELP)
+    _add_system_options(check)
     check.add_argument("--json", action="store_true", help="print JSON instead of a table")
     check.set_defaults(run=_cmd_check)
 
     mode = commands.add_parser("mode", help="one brake trajectory, verified independently")
-    mode.add_argument("system", help=SYSTEM_HELP)
+    _add_system_options(mode)
     mode.add_argument("--mode", type=_positive_int, default=1, help="linear mode (1 = lowest)")
     mode.add_argument("--energy", type=_positive_float, default=1.0, help="J above the equilibrium")
     mode.add_argument("--rosenberg", action="store_true", help="quarter-period symmetric problem")
     _add_mesh_options(mode)
     mode.add_argument("--save", help="write the mode and its model (JSON)")
-    _add_force(mode, "the --save file")
+    _add_trajectory_options(mode)
+    mode.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the --save file even if it holds modes, and an existing --out file",
+    )
     mode.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     mode.set_defaults(run=_cmd_mode)
 
     family = commands.add_parser("family", help="trace a family (Eigenmanifold) in energy")
-    family.add_argument("system", help=SYSTEM_HELP)
+    _add_system_options(family)
     family.add_argument("--mode", type=_positive_int, default=1, help="linear mode (1 = lowest)")
     family.add_argument(
         "--energy-max", type=_positive_float, default=10.0, help="J above the equilibrium"
@@ -315,6 +513,17 @@ def _parser():
     _add_mesh_options(family)
     family.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     family.set_defaults(run=_cmd_family)
+
+    export = commands.add_parser(
+        "export", help="the trajectory of a stored family's mode at one energy (CSV or npz)"
+    )
+    export.add_argument("file", help="family file (JSON lines)")
+    export.add_argument(
+        "--energy", type=_positive_float, required=True, help="J above the equilibrium"
+    )
+    _add_trajectory_options(export, required=True)
+    export.add_argument("--force", action="store_true", help="replace an existing --out file")
+    export.set_defaults(run=_cmd_export)
 
     verify = commands.add_parser("verify", help="re-verify every mode of a family file")
     verify.add_argument("file")
@@ -346,9 +555,12 @@ def main(argv=None) -> int:
     from . import interrupts
     from .errors import LsmOcpError
 
-    interrupts.raise_on_signals()
+    previous = interrupts.raise_on_signals()
     try:
-        args = _parser().parse_args(argv)
+        try:
+            args = _parser().parse_args(argv)
+        except SystemExit as done:  # --help, or a bad option (argparse printed why)
+            return int(done.code or 0)
         try:
             return args.run(args)
         except (LsmOcpError, ValueError, TypeError, OSError) as exc:
@@ -357,6 +569,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("lsm-ocp: interrupted", file=sys.stderr)
         return interrupts.exit_code(interrupts.received())
+    finally:
+        interrupts.restore(previous)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ points, knot 1, ..., knot N (the end). A duration D scales time: t = D tau.
 from __future__ import annotations
 
 import functools
+import numbers
 from dataclasses import asdict, dataclass
 
 import casadi as cs
@@ -33,9 +34,13 @@ class Mesh:
     scheme: str = "legendre"
 
     def __post_init__(self):
-        if int(self.intervals) != self.intervals or self.intervals < 1:
+        for name in ("intervals", "degree"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise ValueError(f"Mesh.{name} must be an integer, got {value!r}.")
+        if self.intervals < 1:
             raise ValueError(f"Mesh.intervals must be a positive integer, got {self.intervals!r}.")
-        if int(self.degree) != self.degree or not 1 <= self.degree <= 9:
+        if not 1 <= self.degree <= 9:
             raise ValueError(f"Mesh.degree must be an integer from 1 to 9, got {self.degree!r}.")
         if self.scheme not in SCHEMES:
             raise ValueError(f"Mesh.scheme must be one of {SCHEMES}, got {self.scheme!r}.")

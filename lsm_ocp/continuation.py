@@ -394,9 +394,12 @@ class _Tracer:
             return failure
         self.unrefined = (energy, w), stats.jacobian_sign  # before any refinement of the mesh
         started = time.perf_counter()
-        candidate = build_mode(
-            self.system, self.report, problem, family.mode, w, self.P(problem, energy), stats
-        )
+        try:
+            candidate = build_mode(
+                self.system, self.report, problem, family.mode, w, self.P(problem, energy), stats
+            )
+        except ModelError as error:  # M singular on the orbit: a smaller step may stay clear
+            return str(error)
         if candidate.verification.closure_error > CLOSURE_TOL:
             finest = MAX_INTERVALS if self.adaptive else candidate.mesh.intervals
             candidate = refine_mesh(self.system, self.report, candidate, max_intervals=finest)

@@ -18,7 +18,7 @@ import contextlib
 import signal
 import threading
 
-__all__ = ["deferred", "exit_code", "raise_on_signals", "received", "requested", "watch"]
+__all__ = ["deferred", "exit_code", "raise_on_signals", "received", "requested", "restore", "watch"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _state = {"depth": 0, "received": None, "events": []}
@@ -55,12 +55,18 @@ def _raise(signum, frame):
     raise KeyboardInterrupt
 
 
-def raise_on_signals() -> None:
+def raise_on_signals() -> dict:
     """For a command-line program: SIGINT and SIGTERM raise KeyboardInterrupt (outside
-    `deferred()`), `received()` telling which; the program maps it to `exit_code`."""
+    `deferred()`), `received()` telling which; the program maps it to `exit_code`.
+    Returns the previous handlers, for `restore`."""
     _state["received"] = None
-    for signum in _SIGNALS:
-        signal.signal(signum, _raise)
+    return {signum: signal.signal(signum, _raise) for signum in _SIGNALS}
+
+
+def restore(handlers: dict) -> None:
+    """Put back the signal handlers `raise_on_signals` replaced."""
+    for signum, handler in handlers.items():
+        signal.signal(signum, handler)
 
 
 def watch(event) -> None:

@@ -263,13 +263,20 @@ def _modes_held(path) -> int | None:
     return sum('"mode"' in line[:12] for line in lines[1:])
 
 
+_HELD = set()  # lock files this process holds (a second flock in one process would block)
+
+
 @contextlib.contextmanager
 def locked(path):
     """Hold an exclusive lock on writing `path` (POSIX `flock` on ".NAME.lock" beside it)
-    for the duration of the block; FileError at once if another process holds it."""
+    for the duration of the block; FileError at once if another process holds it.
+    Re-entrant within one process."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    lock_path = path.parent / f".{path.name}.lock"
+    lock_path = (path.parent / f".{path.name}.lock").resolve()
+    if lock_path in _HELD:
+        yield
+        return
     with open(lock_path, "a+") as stream:
         try:
             fcntl.flock(stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -284,7 +291,9 @@ def locked(path):
         stream.truncate()
         stream.write(f"process {os.getpid()}")
         stream.flush()
+        _HELD.add(lock_path)
         try:
             yield
         finally:
+            _HELD.discard(lock_path)
             fcntl.flock(stream.fileno(), fcntl.LOCK_UN)

@@ -34,7 +34,7 @@ import scipy.optimize
 from .analysis import analyze
 from .calls import BufferedFunction
 from .collocation import Collocation, Mesh, Transfer, grid_tau, interpolate
-from .errors import SolveError
+from .errors import ModelError, SolveError
 from .io import parse_record, read_document, stored_system, write_document
 from .options import check_mesh, check_mode, positive
 from .shooting import polish_brake_point
@@ -558,15 +558,29 @@ class Mode:
             X = np.hstack([X, mirrored])
         return t, X[:n].T.copy(), X[n:].T.copy()
 
-    def sample(self, times):
-        """(q, p) at any `times` (s), each of shape (len(times), n); periodic in T."""
+    def sample(self, times, velocities: bool = False):
+        """(q, p) at any `times` (s), each of shape (len(times), n); periodic in T.
+
+        With `velocities=True`, (q, qdot, p): also the joint velocities qdot = M(q)^-1 p
+        (rad/s or m/s), M evaluated numerically at every sample with the mode's
+        parameters.
+        """
         times = np.atleast_1d(np.asarray(times, dtype=float)) % self.period
         half = self.period / 2
         forward = times <= half
         s = np.where(forward, times, self.period - times)  # x(T - s) = (q(s), -p(s))
         q, p = self._half_period_state(s)
         p[~forward] *= -1
-        return q, p
+        if not velocities:
+            return q, p
+        params = np.asarray(self.params, dtype=float)
+        qdot = np.array(
+            [
+                np.linalg.solve(np.array(self.system.M(qk, params)), pk)
+                for qk, pk in zip(q, p, strict=True)
+            ]
+        ).reshape(q.shape)
+        return q, qdot, p
 
     def _half_period_state(self, s):
         n = self.n
@@ -619,14 +633,14 @@ class Mode:
             system=system,
             mode=int(data["mode"]),
             energy=float(data["energy"]),
-            q0=np.array(data["q0"]),
-            q1=np.array(data["q1"]),
+            q0=np.array(data["q0"], dtype=float),
+            q1=np.array(data["q1"], dtype=float),
             period=float(data["period"]),
-            equilibrium=np.array(data["equilibrium"]),
-            params=np.array(data["params"]),
+            equilibrium=np.array(data["equilibrium"], dtype=float),
+            params=np.array(data["params"], dtype=float),
             kind=data["kind"],
             mesh=Mesh(**data["mesh"]),
-            unknowns=np.array(data["unknowns"]),
+            unknowns=np.array(data["unknowns"], dtype=float),
             solver=SolverStats.from_dict(data["solver"]),
             verification=Verification.from_dict(data["verification"]),
             problems=list(data.get("problems", [])),
@@ -754,21 +768,19 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
     `verify.ESCALATION`): on unstable orbits the check's own error is amplified by the
     Floquet multipliers. Where the closure still fails, the segment test decides
     (`polished(..., segments=True)`: K segments from the collocation, polished by multiple
-    shooting; well conditioned however unstable the orbit). Only where that fails too:
-    polish the brake point by single shooting and run the whole ladder of integrators
-    (the Verification then keeps the segment figures, and the closure decides).
+    shooting; well conditioned however unstable the orbit); where it fails, the mesh is
+    refined again (twice the intervals, at most `max_intervals`) while that brings the
+    collocation closer to the polished orbit. Only where the segment test fails on the
+    finest mesh too: polish the brake point by single shooting and run the whole ladder
+    of integrators (the Verification then keeps the segment figures, and the closure
+    decides).
     """
     if result.kind == "through_equilibrium":
         return result
-    while (
-        result.verification.closure_error > CLOSURE_TOL
-        and 2 * result.mesh.intervals <= max_intervals
-    ):
+
+    def resolved(result, intervals):  # `result` re-solved on a finer mesh, or None
         problem = mode_problem(
-            system,
-            result.mesh.with_intervals(2 * result.mesh.intervals),
-            result.kind,
-            solver_options,
+            system, result.mesh.with_intervals(intervals), result.kind, solver_options
         )
         w0 = problem.seed(result.sample, result.period, report.equilibrium, result.energy)
         P = problem.nlp_params(
@@ -776,12 +788,21 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
         )
         w, stats = problem.correct(w0, P, _duration_box(w0[problem.duration_index()][0], 0.9, 1.1))
         if not stats.feasible:
-            break
+            return None
         finer = build_mode(system, report, problem, result.mode, w, P, stats)
+        finer.problems = list(result.problems)
+        return finer
+
+    while (
+        result.verification.closure_error > CLOSURE_TOL
+        and 2 * result.mesh.intervals <= max_intervals
+    ):
+        finer = resolved(result, 2 * result.mesh.intervals)
+        if finer is None:
+            break
         ratio = finer.verification.closure_error / result.verification.closure_error
         if ratio >= 1.0:
             break  # no better on the finer mesh: keep the coarse one
-        finer.problems = list(result.problems)
         result = finer
         if ratio > 0.5:
             break  # better, but not by the discretisation's factor: stop refining
@@ -795,6 +816,19 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
     if result.verification.closure_error <= CLOSURE_TOL:
         return result
     by_segments = polished(system, report, result, segments=True)
+    # the closure cannot tell the discretisation's error here; the polish distance can
+    while not by_segments.verified and result.mesh.intervals < max_intervals:
+        finer = resolved(result, min(2 * result.mesh.intervals, max_intervals))
+        if finer is None:
+            break
+        if finer.verification.closure_error <= CLOSURE_TOL:
+            return finer
+        again = polished(system, report, finer, segments=True)
+        distance = again.verification.polish_distance
+        before = by_segments.verification.polish_distance
+        if distance is None or (before is not None and distance >= before):
+            break  # no closer on the finer mesh: keep the coarse one
+        result, by_segments = finer, again
     if by_segments.verified:
         return by_segments
     result = polished(system, report, result)
@@ -930,6 +964,7 @@ def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
     else:
         period, q1 = 2 * float(np.sum(durations)), grids[-1][:n, -1]
     params = np.asarray(P[2 + n :])
+    check_inertia(system, np.hstack([X[:n] for X in grids]).T, params, mode, energy)
     verification = verify_orbit(system, q0, period, qbar, params)
     return Mode(
         system=system,
@@ -946,6 +981,23 @@ def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
         solver=stats,
         verification=verification,
     )
+
+
+def check_inertia(system, configurations, params, mode: int, energy: float) -> None:
+    """ModelError unless M(q) is positive definite at every row of `configurations`
+    ((K, n), on an orbit): where it is singular the equations of motion break down."""
+    for q in configurations:
+        M = np.array(system.M(q, params))
+        try:
+            np.linalg.cholesky(M)
+        except np.linalg.LinAlgError:
+            eigenvalues = np.linalg.eigvalsh(0.5 * (M + M.T))
+            raise ModelError(
+                f"{system.name}: M(q) is singular or not positive definite on the orbit of "
+                f"mode {mode} at E = {energy:.6g} J, at q = {_fmt(q)} (smallest eigenvalue "
+                f"{eigenvalues[0]:.3g}): the equations of motion break down there. Check M, "
+                "or stay at lower energies."
+            ) from None
 
 
 def _check_request(system, mode, energy, mesh):

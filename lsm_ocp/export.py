@@ -1,0 +1,142 @@
+"""Trajectories out: a mode sampled on a uniform time grid, as CSV or NumPy's npz.
+
+What a controller needs as a reference: one period [0, T] of the orbit on `samples`
+uniformly spaced times, both ends included (t[0] = 0, t[-1] = T, so the last row repeats
+the first state), with
+
+    t          time (s)
+    q_<name>   the coordinate `name` (rad for a revolute joint, m for a prismatic one or a
+               length coordinate), one column per coordinate in the system's order
+    qdot_<name> its velocity dq/dt = M(q)^-1 p (rad/s or m/s)
+    p_<name>   its conjugate momentum p = M(q) qdot (kg m^2/s, or kg m/s)
+    energy     H(q, p) - V(qbar): the total energy above the equilibrium qbar (J), the
+               mode's `energy`; constant along the orbit up to the discretisation error
+
+CSV files have one header row of these names and numbers at full double precision (17
+significant digits, so every value reads back to the same double); npz files hold the
+arrays `t` (K,), `q`, `qdot`, `p` (K, n), `energy` (K,) and `coordinates` (n,) (the
+names, as strings).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FileError
+
+__all__ = ["SUFFIXES", "trajectory", "write_trajectory"]
+
+SUFFIXES = (".csv", ".npz")
+
+
+def trajectory(mode, samples: int = 1001) -> dict:
+    """The orbit of `mode` on `samples` uniform times over one period, ends included:
+    {"t": (K,), "q", "qdot", "p": (K, n), "energy": (K,), "coordinates": (n,) str}
+    (units in the module docstring)."""
+    samples = _check_samples(samples)
+    system = mode.system
+    if system is None:
+        raise ValueError("the mode carries no model (an old file): it cannot be sampled.")
+    t = np.linspace(0.0, mode.period, samples)
+    q, qdot, p = mode.sample(t, velocities=True)
+    params = np.asarray(mode.params, dtype=float)
+    floor = float(system.V(np.asarray(mode.equilibrium, dtype=float), params))
+    energy = (
+        np.array([float(system.H(qk, pk, params)) for qk, pk in zip(q, p, strict=True)]) - floor
+    )
+    return {
+        "t": t,
+        "q": q,
+        "qdot": qdot,
+        "p": p,
+        "energy": energy,
+        "coordinates": np.array(system.coordinates, dtype=str),
+    }
+
+
+def write_trajectory(mode, path, samples: int = 1001, overwrite: bool = False) -> Path:
+    """Write `trajectory(mode, samples)` to `path`: CSV for a ``.csv`` suffix, NumPy's
+    npz for ``.npz`` (the columns and arrays of the module docstring). An existing file
+    is replaced only with `overwrite=True` (FileError otherwise); the file is written
+    atomically (a temporary file renamed over it). Returns the path."""
+    path = Path(path)
+    suffix = _check_suffix(path)
+    check_trajectory_writable(path, overwrite)
+    data = trajectory(mode, samples)
+    if suffix == ".csv":
+        payload = _csv(data).encode()
+    else:
+        buffer = io.BytesIO()
+        np.savez(buffer, **data)
+        payload = buffer.getvalue()
+    _write_atomically(path, payload)
+    return path
+
+
+def check_trajectory_writable(path, overwrite: bool = False) -> None:
+    """ValueError for a suffix other than .csv / .npz; FileError if `path` exists and
+    `overwrite` is False (a trajectory file is never appended to or merged)."""
+    path = Path(path)
+    _check_suffix(path)
+    if path.exists() and not overwrite:
+        raise FileError(
+            f"{path} exists; refusing to overwrite it. Pass overwrite=True (CLI: --force) "
+            "to replace it, or choose another file."
+        )
+
+
+def _check_suffix(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in SUFFIXES:
+        raise ValueError(
+            f"cannot write a trajectory to {path}: the suffix must be one of "
+            f"{', '.join(SUFFIXES)} (got {path.suffix or 'none'!r})."
+        )
+    return suffix
+
+
+def _check_samples(samples) -> int:
+    if isinstance(samples, bool) or int(samples) != samples or samples < 2:
+        raise ValueError(
+            f"samples must be an integer >= 2 (both ends of the period), got {samples!r}."
+        )
+    return int(samples)
+
+
+def _csv(data) -> str:
+    names = list(data["coordinates"])
+    header = (
+        ["t"]
+        + [f"q_{name}" for name in names]
+        + [f"qdot_{name}" for name in names]
+        + [f"p_{name}" for name in names]
+        + ["energy"]
+    )
+    table = np.column_stack([data["t"], data["q"], data["qdot"], data["p"], data["energy"]])
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerow(header)  # quotes a name with a comma
+    text.writelines(",".join(f"{value:.17g}" for value in row) + "\n" for row in table.tolist())
+    return text.getvalue()
+
+
+def _write_atomically(path: Path, payload: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            stream.write(payload)
+            stream.flush()
+            os.fsync(stream.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise

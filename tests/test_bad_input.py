@@ -1,0 +1,189 @@
+"""Bad input gets a clear error, never a hang or a traceback: each case names the
+offending value or file (table-driven over the CLI, then the API)."""
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+import lsm_ocp
+from lsm_ocp import FileError, Mesh
+from lsm_ocp.cli import main
+
+MODELS = """
+import sys
+
+import casadi as cs
+import lsm_ocp
+
+
+def raises():
+    raise RuntimeError("my model is broken")
+
+
+def exits():
+    sys.exit(3)
+
+
+def singular():
+    q = cs.SX.sym("q", 2)
+    M = cs.diag(cs.vertcat(1, 1 - q[0] ** 2 / 4))  # singular at |q1| = 2
+    return lsm_ocp.MechanicalSystem(q, M, 0.5 * q[0] ** 2 + q[1] ** 2, name="singular")
+"""
+
+SPEC = 'system = "double-pendulum-s1"\nparameters = ["stiffness"]\n'
+TARGET = "[[targets]]\nmode = 1\nenergy = 2.0\nperiod = 2.7\n"
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """A small family file and damaged copies of it, design specs and model files."""
+    folder = tmp_path_factory.mktemp("bad")
+    good = folder / "good.jsonl"
+    assert main(["family", "double-pendulum-s1", "--energy-max", "0.3", "--out", str(good)]) == 0
+    lines = good.read_text().splitlines(keepends=True)
+    header = json.loads(lines[0])
+    record = json.loads(lines[1])
+
+    def write(name, text):
+        (folder / name).write_text(text)
+
+    missing = json.loads(lines[0])
+    del missing["header"]["mode"]
+    write("missing_key.jsonl", json.dumps(missing) + "\n" + "".join(lines[1:]))
+    wrong = json.loads(lines[0])
+    wrong["header"]["energy_max"] = "ten"
+    write("wrong_type.jsonl", json.dumps(wrong) + "\n" + "".join(lines[1:]))
+    record["mode"]["q0"] = "abc"
+    write("bad_record.jsonl", lines[0] + json.dumps(record) + "\n" + "".join(lines[2:]))
+    write("list_record.jsonl", lines[0] + "[1, 2, 3]\n" + "".join(lines[1:]))
+    write("header_only.jsonl", json.dumps(header) + "\n")
+    (folder / "garbage.jsonl").write_bytes(b"\x89\xff\xfe garbage \x00\x01")
+    write("spec_mesh.toml", SPEC + "[mesh]\nnodes = 3\n" + TARGET)
+    write("spec_figure.toml", SPEC + "[output]\nfigure = 3\n" + TARGET)
+    write("spec_no_energy.toml", SPEC + "[[targets]]\nmode = 1\nperiod = 2.7\n")
+    write("models.py", MODELS)
+    return folder
+
+
+# (arguments, text the one-line error must contain); {d} is the files' folder
+CLI_CASES = [
+    ("family double-pendulum-s1 --max-step nan --out {d}/x.jsonl", "--max-step: 'nan'"),
+    ("family double-pendulum-s1 --max-step 0 --out {d}/x.jsonl", "--max-step: '0'"),
+    ("family double-pendulum-s1 --max-step -0.1 --out {d}/x.jsonl", "--max-step: '-0.1'"),
+    ("family double-pendulum-s1 --energy-max inf --out {d}/x.jsonl", "--energy-max: 'inf'"),
+    ("family double-pendulum-s1 --intervals 0 --out {d}/x.jsonl", "--intervals: '0'"),
+    ("family double-pendulum-s1 --degree 0 --out {d}/x.jsonl", "--degree: '0'"),
+    ("family double-pendulum-s1 --degree 12 --out {d}/x.jsonl", "degree must be an integer"),
+    ("mode double-pendulum-s1 --energy abc", "--energy: 'abc'"),
+    ("mode double-pendulum-s1 --mode 3", "from 1 to 2"),
+    ("verify {d}/good.jsonl --tol 0", "--tol: '0'"),
+    ("verify {d}/good.jsonl --tol 1e-20", "--tol: '1e-20'"),
+    # resume refuses options it would otherwise ignore, and files that are not there
+    (
+        "family double-pendulum-s1 --energy-max 0.3 --intervals 20 --out {d}/good.jsonl --resume",
+        "another run (asked for mesh",
+    ),
+    (
+        "family double-pendulum-s1 --energy-max 0.3 --rosenberg --out {d}/good.jsonl --resume",
+        "rosenberg True instead of False",
+    ),
+    (
+        "family double-pendulum-s1 --energy-max 0.3 --max-step 0.05 --out {d}/good.jsonl --resume",
+        "max_step 0.05 instead of",
+    ),
+    ("family double-pendulum-s1 --energy-max 0.1 --out {d}/good.jsonl --resume", "already reaches"),
+    ("family double-pendulum-s2 --energy-max 0.3 --out {d}/good.jsonl --resume", "not that model"),
+    (
+        "family double-pendulum-s1 --energy-max 0.3 --out {d}/nothing.jsonl --resume",
+        "nothing.jsonl does not exist",
+    ),
+    ("family double-pendulum-s1 --energy-max 0.3 --out {d}/good.jsonl", "refusing to overwrite"),
+    ("plot {d}/good.jsonl --out {d}/x.png --i 0", "--i 0 is not a coordinate"),
+    ("plot {d}/good.jsonl --out {d}/x.png --j 3", "--j 3 is not a coordinate"),
+    ("verify {d}/missing_key.jsonl", "missing_key.jsonl: the header is malformed (missing key"),
+    ("verify {d}/wrong_type.jsonl", "wrong_type.jsonl: the header is malformed"),
+    ("verify {d}/bad_record.jsonl", "bad_record.jsonl: line 2 is malformed"),
+    ("plot {d}/list_record.jsonl --out {d}/x.png", "list_record.jsonl: line 2 is a list"),
+    ("verify {d}/garbage.jsonl", "garbage.jsonl is not an lsm_ocp file"),
+    ("verify {d}/header_only.jsonl", "header_only.jsonl holds no modes"),
+    ("plot {d}/header_only.jsonl --out {d}/x.png", "header_only.jsonl holds no modes"),
+    ("verify {d}/good.jsonl --system double-pendulum-s2", "not that model"),
+    ("design {d}/spec_mesh.toml", "[mesh] has keys ['nodes']"),
+    ("design {d}/spec_figure.toml", "[output] figure must be a str, got 3"),
+    ("design {d}/spec_no_energy.toml", "entry 1 needs an energy"),
+    ("check {d}/models.py:raises", "RuntimeError('my model is broken') at"),
+    ("check {d}/models.py:exits", "sys.exit(3) at"),
+    ("mode {d}/models.py:singular --energy 2.5", "M(q) is singular or not positive definite"),
+]
+
+
+@pytest.mark.parametrize(("arguments", "message"), CLI_CASES)
+def test_cli_bad_input(files, capsys, arguments, message):
+    code = main(arguments.format(d=files).split())
+    _, err = capsys.readouterr()
+    assert code == 2
+    assert message in err
+    assert "Traceback" not in err
+
+
+def test_argparse_errors_exit_2_with_the_usage(capsys):
+    assert main(["family", "double-pendulum-s1", "--out", "x.jsonl", "--max-step", "nan"]) == 2
+    err = capsys.readouterr().err
+    assert "must be a positive, finite number" in err and err.startswith("usage:")
+
+
+def test_a_model_file_that_raises_names_its_line(files, capsys):
+    main(["check", f"{files}/models.py:raises"])
+    err = capsys.readouterr().err
+    assert f"{files}/models.py:9" in err and err.count("\n") == 1
+
+
+# -- the API: lsm_ocp's TypeError or ValueError, not CasADi's overload dump ----------------
+
+API_CASES = [
+    (lambda s: lsm_ocp.solve_mode(s, 1, "2"), TypeError, "energy must be a number"),
+    (lambda s: lsm_ocp.solve_mode(s, [1], 2.0), TypeError, "mode must be an integer"),
+    (lambda s: lsm_ocp.solve_mode(s, 1, 2.0, mesh=(10, 6)), TypeError, "mesh must be a"),
+    (lambda s: lsm_ocp.solve_mode(s, 1, -1.0), ValueError, "energy must be a positive"),
+    (lambda s: lsm_ocp.solve_mode("double-pendulum-s1", 1, 1.0), TypeError, "MechanicalSystem"),
+    (lambda s: lsm_ocp.trace_family(s, 1, math.nan), ValueError, "energy_max must be"),
+    (lambda s: lsm_ocp.trace_family(s, 1, 1.0, max_step=0.0), ValueError, "max_step must be"),
+    (lambda s: lsm_ocp.trace_family(s, 1, 1.0, max_step="0.1"), TypeError, "max_step must be"),
+    (lambda s: lsm_ocp.trace_family(s, 1, 1.0, mesh=(10, 6)), TypeError, "mesh must be a"),
+    (lambda s: lsm_ocp.trace_family(s, 1), ValueError, "energy_max is required"),
+    (lambda s: lsm_ocp.trace_family(s, 1, 1.0, resume="/no/such/file"), FileError, "not exist"),
+    (
+        lambda s: lsm_ocp.trace_families(s, modes=[1], workers=0, energy_max=1.0),
+        ValueError,
+        "workers must be",
+    ),
+    (lambda s: lsm_ocp.Mesh(intervals="ten"), ValueError, "intervals must be an integer"),
+]
+
+
+@pytest.mark.parametrize(("call", "error", "message"), API_CASES)
+def test_api_bad_input(systems, call, error, message):
+    with pytest.raises(error, match=message):
+        call(systems("double-pendulum-s1"))
+
+
+def test_mesh_default_is_a_mesh():
+    assert isinstance(lsm_ocp.Mesh(), Mesh)
+
+
+def test_workers_that_cannot_start_fail_fast(tmp_path):
+    """A script on standard input cannot be re-imported by spawned workers: the call
+    raises at once with the reason (a multiprocessing.Pool respawned them forever)."""
+    script = (
+        "import lsm_ocp\n"
+        "lsm_ocp.trace_families('double-pendulum-s1', workers=2, energy_max=0.2, progress=False)\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-"], input=script, capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode != 0
+    assert "a worker process of trace_families died" in run.stderr
+    assert "workers=1" in run.stderr
