@@ -8,6 +8,14 @@ rtol = atol = 1e-12 by default. Nothing of the collocation solution but q0 and t
 period enters. The states are sampled 1024 times per period; energies are evaluated on
 every 4th sample, and rest points and the potential gap refined by cubic Hermite
 interpolation between samples (states and slopes known).
+
+On strongly unstable orbits one period amplifies any error by the largest Floquet
+multiplier (1e5 to 1e10 on the 5-link pendulum above 30 J), and no closure test in
+double precision can pass. The segment test (`segment_check`) is well conditioned: the
+orbit's states at K equally spaced times (K from the multipliers, |mu|^(1/K) <= 10) are
+integrated segment by segment, compared at the segment ends, then polished by multiple
+shooting (`shooting.polish_segments`) into a true orbit nearby, whose distance to the
+given orbit and whose own defects decide (`SEGMENT_TOL`, relative to the state scale).
 """
 
 from __future__ import annotations
@@ -41,6 +49,7 @@ CLOSURE_TOL = 1e-8  # a mode counts as verified with closure_error at most this
 SEGMENT_TOL = 1e-8  # or with polished defect and polish distance (relative) at most this
 SEGMENT_GROWTH = 10.0  # K segments with |mu_max|^(1/K) at most this
 MIN_SEGMENTS = 4  # so that T/4 and T/2 are segment ends
+_FALLBACK_SEGMENTS = 32  # where the multipliers cannot be computed
 REST_TOL = 1e-8  # kinetic energy / energy below which the system is at rest
 METHODS = ("cvodes", "dop853", "auto")
 # "auto": the fast integrator first, then tighter ones while the closure exceeds CLOSURE_TOL
@@ -328,8 +337,15 @@ def segment_check(
     q_first = np.asarray(sample(np.zeros(1))[0], dtype=float)[0]
     if segments is None:
         if multiplier is None:
-            multiplier = float(np.max(np.abs(floquet_multipliers(system, q_first, period, params))))
-        segments = segment_count(multiplier)
+            try:
+                multiplier = float(
+                    np.max(np.abs(floquet_multipliers(system, q_first, period, params)))
+                )
+            except RuntimeError:  # CVODES gave up on the variational equations
+                multiplier = float("nan")
+        finite = np.isfinite(multiplier)
+        segments = segment_count(multiplier) if finite else _FALLBACK_SEGMENTS
+        multiplier = multiplier if finite else None
     K = int(segments)
     if K < MIN_SEGMENTS or K > _SAMPLES or K & (K - 1):
         raise ValueError(f"segments must be a power of 2 from {MIN_SEGMENTS} to {_SAMPLES}.")

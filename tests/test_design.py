@@ -140,7 +140,15 @@ def test_design_saves_and_loads(recovered, tmp_path):
     assert loaded.verified == result.verified
     np.testing.assert_array_equal(loaded.modes[0].q0, result.modes[0].q0)
     assert loaded.system.params == result.system.params
+    assert not loaded.system.differences(result.system)  # the designed model, stored
+    assert loaded.modes[0].system is loaded.system
     assert loaded.summary() == result.summary()
+    with pytest.raises(lsm_ocp.FileError, match="refusing to overwrite"):
+        result.save(path)
+    result.save(path, overwrite=True)
+    nominal = lsm_ocp.library.get("double-pendulum-s1")  # k = 10, not the designed k
+    with pytest.raises(lsm_ocp.FileError, match="parameter values differ: stiffness"):
+        Design.load(path, system=nominal)
 
 
 def test_cli_design_prints_the_table_and_writes_files(tmp_path, capsys):
