@@ -8,6 +8,7 @@ the equilibrium, and from these the predictions of the theorems "Eigenmanifolds"
 
 from __future__ import annotations
 
+import collections
 import itertools
 from dataclasses import dataclass, field
 
@@ -172,13 +173,21 @@ def analyze(
         give NaN/inf at the equilibrium.
     """
     default_call = equilibrium is None and resonance_tol == 1e-3 and starts == 8 and seed == 0
-    cached = system.__dict__.get("_analysis") if default_call else None
-    if cached is not None:
-        return cached
-    report = _analyze(system, equilibrium, resonance_tol, starts, seed)
-    if default_call:
-        system.__dict__["_analysis"] = report
-    return report
+    if not default_call:
+        return _analyze(system, equilibrium, resonance_tol, starts, seed)
+    key = (system.fingerprint, tuple(system.param_vector()))
+    if key not in _REPORTS:
+        _REPORTS[key] = _analyze(system, equilibrium, resonance_tol, starts, seed)
+        while len(_REPORTS) > _REPORTS_KEPT:
+            _REPORTS.popitem(last=False)
+    _REPORTS.move_to_end(key)
+    return _REPORTS[key]
+
+
+# The reports of default calls, by model identity (fingerprint, parameter values), most
+# recent last: `analyze` is called by every solve, trace and design of a system.
+_REPORTS: collections.OrderedDict = collections.OrderedDict()
+_REPORTS_KEPT = 256
 
 
 def _analyze(system, equilibrium, resonance_tol, starts, seed):
@@ -269,8 +278,8 @@ def _analyze(system, equilibrium, resonance_tol, starts, seed):
 
 def _potential_derivatives(system):
     """q, params -> (V, dV (n,), ddV (n, n)), one buffered call, built once per model."""
-    key = "analysis.potential_derivatives"
-    if key not in system.cache:
+
+    def build():
         q, theta = system.symbols
         V = system.V(q, theta)
         function = BufferedFunction(
@@ -281,8 +290,9 @@ def _potential_derivatives(system):
             V, gradient, hessian = function(q, params)
             return float(V[0]), gradient, hessian.reshape(gradient.size, gradient.size)
 
-        system.cache[key] = derivatives
-    return system.cache[key]
+        return derivatives
+
+    return system.cached(__name__, "potential_derivatives", build)
 
 
 def _descend(derivatives, q, params, max_iter=200):

@@ -62,11 +62,23 @@ class BufferedFunction:
 
 
 def buffered(system, name: str, function: cs.Function) -> BufferedFunction:
-    """A `BufferedFunction` of `function`, built once per system (in `system.cache`)."""
-    key = ("buffered", name)
-    if key not in system.cache:
-        system.cache[key] = BufferedFunction(function)
-    return system.cache[key]
+    """A `BufferedFunction` of `function`, built once per system."""
+    return system.cached(__name__, ("buffered", name), lambda: BufferedFunction(function))
+
+
+def variational_flow(system, tol: float) -> BufferedFunction:
+    """CVODES (Adams) for y = (x, vec(Phi)), Phi' = df/dx Phi: the state and its full
+    (2n, 2n) sensitivity over a duration (a parameter, before the system's), built once
+    per system and tolerance (monodromy matrices, multiple-shooting Jacobians)."""
+
+    def build():
+        _, theta = system.symbols
+        nx = 2 * system.n
+        x, Phi, duration = cs.SX.sym("x", nx), cs.SX.sym("Phi", nx, nx), cs.SX.sym("T")
+        rhs = cs.vertcat(system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), Phi)))
+        return adams_flow("variational", cs.vertcat(x, cs.vec(Phi)), rhs, duration, theta, tol)
+
+    return system.cached(__name__, ("variational_flow", tol), build)
 
 
 def adams_flow(

@@ -5,14 +5,15 @@ NLP (the simultaneous approach). Its unknowns are
 
     w = (free parameter entries (m), equilibrium qbar (n), one block per target)
 
-where a block is the brake trajectory of one `ModeTarget`, transcribed as in `mode.py`:
-a collocation grid X of shape (2n, size) and the duration T/2 (kind ``half``), or, for a
-target `through_equilibrium`, two grids and durations: brake point -> qbar in t1 and
-qbar -> brake point in t2 (the layout of `mode.py`'s ``through_equilibrium`` kind, whose
-phases use half the mesh's intervals each). Constraints: dV/dq(qbar; theta) = 0, and
-per block the collocation, p(0) = 0, p(T/2) = 0, V(q0) - V(qbar) = E, the exact target
-equations and, for two phases, continuity and q(t1) = qbar. Soft targets and the
-regularisation toward the nominal parameters form the objective.
+where a block is the brake trajectory of one `ModeTarget` in the layout of `brake.py`
+(`BrakeLayout` with the energy fixed): a collocation grid X of shape (2n, size) and the
+duration T/2 (kind ``half``), or, for a target `through_equilibrium`, two grids and
+durations: brake point -> qbar in t1 and qbar -> brake point in t2 (each phase on half
+the mesh's intervals). Constraints: dV/dq(qbar; theta) = 0, and per block
+`brake.brake_equations` (collocation, for two phases continuity, p(0) = 0, p(T/2) = 0,
+V(q0) - V(qbar) = E) and the exact target equations (`ModeTarget.residual`, for two
+phases including q(t1) = qbar). Soft targets and the regularisation toward the nominal
+parameters form the objective.
 
 The NLP is built once per (system, mesh, free parameters, target structure); energies,
 target values, weights and the fixed parameter values are NLP parameters. Each block is
@@ -39,21 +40,12 @@ import numpy as np
 
 from . import library
 from .analysis import analyze
-from .collocation import Collocation, Mesh, grid_tau
+from .brake import BrakeLayout, brake_collocation, brake_equations, closest_approach, decode, seed
+from .collocation import Mesh
 from .continuation import trace_family
 from .errors import LsmOcpError, ModelError, SolveError
 from .io import parse_record, read_document, stored_system, write_document
-from .mode import (
-    DEFAULT_MESH,
-    IPOPT_OPTIONS,
-    Mode,
-    SolverStats,
-    closest_approach,
-    phase_mesh,
-    run_ipopt,
-    solve_mode,
-    unpack_unknowns,
-)
+from .mode import DEFAULT_MESH, IPOPT_OPTIONS, Mode, SolverStats, run_ipopt, solve_mode
 from .system import MechanicalSystem
 from .verify import CLOSURE_TOL, integrated_motion, verify_orbit
 
@@ -84,6 +76,14 @@ _DESIGN_IPOPT = {**IPOPT_OPTIONS, "ipopt.max_iter": 200}
 
 def _as_tuple(values, cast):
     return None if values is None else tuple(cast(v) for v in np.ravel(values))
+
+
+def _column(parts) -> np.ndarray | cs.MX:
+    """Scalars and columns stacked: a CasADi column where any part is symbolic, else a
+    numpy vector."""
+    if any(isinstance(part, (cs.MX, cs.SX)) for part in parts):
+        return cs.vertcat(*parts)
+    return np.concatenate([np.ravel(np.asarray(part, dtype=float)) for part in parts] or [[]])
 
 
 @dataclass(frozen=True)
@@ -181,18 +181,39 @@ class ModeTarget:
         labels += ["T"] if self.period is not None else []
         return labels + (["|q - qbar|"] if self.through_equilibrium else [])
 
-    def measured(self, q0, q1, period) -> np.ndarray:
-        """The targeted quantities of a brake trajectory, in the order of `values`."""
-        q0, q1 = np.ravel(q0), np.ravel(q1)
+    def _measured_parts(self, q0, q1, period) -> list:
         parts = [q0[i] for i in self._coordinates("brake_point")]
         parts += [q1[i] for i in self._coordinates("other_brake_point")]
-        return np.array(parts + ([period] if self.period is not None else []), dtype=float)
+        return parts + ([period] if self.period is not None else [])
+
+    def measured(self, q0, q1, period):
+        """The targeted quantities of a brake trajectory, in the order of `values`: of
+        q0, q1 ((n,) rad or m) and the period (s), numpy (a vector) or CasADi (a column)."""
+        return _column(self._measured_parts(q0, q1, period))
+
+    def residual(self, q0, q1, period, miss=None, wanted=None):
+        """The target's residual, achieved - wanted: the targeted q0[i], q1[i] (rad or m)
+        and T (s) minus `wanted` (default `values()`), then for `through_equilibrium` the n
+        entries of `miss` = q(t1) - qbar. Zero where the target is met.
+
+        The one definition of what a target asks: indexing, subtraction and stacking only,
+        so it is evaluated on numpy arrays (a vector, for the re-solved modes) and on
+        CasADi expressions (a column, the design NLP's constraints or soft terms) alike.
+        """
+        wanted = self.values() if wanted is None else wanted
+        parts = [value - wanted[k] for k, value in enumerate(self._measured_parts(q0, q1, period))]
+        return _column(parts + ([miss] if self.through_equilibrium else []))
 
     def residuals(self, q0, q1, period, miss=None) -> dict:
-        """label -> signed residual (achieved - wanted); `miss` the distance to qbar."""
-        out = dict(zip(self.labels(), self.measured(q0, q1, period) - self.values(), strict=False))
+        """label -> signed residual (achieved - wanted) of `residual` on numbers; `miss`
+        (n,) = q(t1) - qbar, reported as its length |q - qbar|."""
+        q0, q1 = np.ravel(q0), np.ravel(q1)
+        miss = None if miss is None else np.ravel(miss)
+        vector = self.residual(q0, q1, float(period), miss)
+        count = self.values().size
+        out = dict(zip(self.labels()[:count], vector[:count], strict=True))
         if self.through_equilibrium:
-            out["|q - qbar|"] = float(miss)
+            out["|q - qbar|"] = float(np.linalg.norm(vector[count:]))
         return {k: float(v) for k, v in out.items()}
 
     def describe(self) -> str:
@@ -301,36 +322,25 @@ def _free_parameters(system, parameters, bounds) -> _Free:
 
 
 class _Block:
-    """Where one target's brake trajectory sits in the design unknowns."""
+    """Where one target's brake trajectory (a `BrakeLayout`, the energy fixed) sits in the
+    design unknowns: w[start:stop]."""
 
-    def __init__(self, kind: str, mesh: Mesh, n: int, start: int):
-        self.kind, self.mesh, self.n, self.start = kind, mesh, n, start
-        self.phases = 2 if kind == "through_equilibrium" else 1
-        self.tau = grid_tau(phase_mesh(mesh, kind))
-        self.grid_length = 2 * n * self.tau.size
-        self.stop = start + self.phases * (self.grid_length + 1)
+    def __init__(self, layout: BrakeLayout, start: int):
+        self.layout, self.start, self.stop = layout, start, start + layout.length
 
     @property
     def durations(self) -> slice:
-        return slice(self.stop - self.phases, self.stop)
+        """The block's duration(s) in the design unknowns."""
+        inner = self.layout.durations
+        return slice(self.start + inner.start, self.start + inner.stop)
 
-    def mode_unknowns(self, w, energy) -> np.ndarray:
-        """The block in the unknown layout of `mode.py` (a `Mode`'s `unknowns`)."""
-        block = np.asarray(w[self.start : self.stop], dtype=float)
-        return np.r_[block, energy] if self.phases == 2 else block.copy()
+    def unknowns(self, w) -> np.ndarray:
+        """The block's part of the design unknowns, in its layout."""
+        return np.asarray(w[self.start : self.stop], dtype=float)
 
     def seed(self, mode: Mode, qbar) -> np.ndarray:
         """Block unknowns sampled from a brake trajectory `mode`."""
-        if self.phases == 2:
-            t1 = closest_approach(mode.sample, mode.period, qbar)[0]
-            pieces = [(0.0, t1), (t1, mode.period / 2)]
-        else:
-            pieces = [(0.0, mode.period / 2)]
-        grids = []
-        for begin, end in pieces:
-            q, p = mode.sample(begin + (end - begin) * self.tau)
-            grids.append(np.hstack([q, p]).ravel())  # grid columns (q, p) one after another
-        return np.concatenate([*grids, [end - begin for begin, end in pieces]])
+        return seed(self.layout, mode.sample, mode.period, qbar)
 
 
 class DesignProblem:
@@ -341,15 +351,14 @@ class DesignProblem:
     by unknowns; the regularisation is sum(((free - nominal) / max(|nominal|, 1))^2).
     """
 
-    def __init__(self, system, mesh: Mesh, free: _Free, structures):
+    def __init__(self, system, mesh: Mesh, free: _Free, targets):
+        """`targets` (ModeTarget) enter only by their `structure()`; their energies,
+        weights and values are NLP parameters."""
         n, n_params, m = system.n, system.n_params, free.size
         self.n = n
         selection = np.zeros((n_params, m))
         selection[free.index, np.arange(m)] = 1.0
-        value_counts = [
-            sum(sum(mask or ()) for mask in masks) + has_period
-            for _, masks, has_period, _ in structures
-        ]
+        value_counts = [target.values().size for target in targets]
         P = cs.MX.sym("P", n_params + 1 + sum(2 + k for k in value_counts))
         nominal_theta, regularization = P[:n_params], P[n_params]
         free_symbol, qbar = cs.MX.sym("free", m), cs.MX.sym("qbar", n)
@@ -360,35 +369,28 @@ class DesignProblem:
             (free_symbol - nominal_free) / cs.fmax(cs.fabs(nominal_free), 1.0)
         )
         unknowns, constraints = [free_symbol, qbar], [system.V_gradient(qbar, theta)]
-        collocations = {}
+        Vbar, collocations = system.V(qbar, theta), {}
         self.blocks, offset, start = [], n_params + 1, m + n
-        for (kind, masks, has_period, soft), count in zip(structures, value_counts, strict=True):
-            block = _Block(kind, mesh, n, start)
+        for target, count in zip(targets, value_counts, strict=True):
+            layout = BrakeLayout(n, mesh, target.kind, energy_unknown=False)
+            block = _Block(layout, start)
             start = block.stop
             self.blocks.append(block)
-            if kind not in collocations:
-                collocations[kind] = Collocation(system.implicit_dynamics, phase_mesh(mesh, kind))
-            collocation = collocations[kind]
+            if target.kind not in collocations:
+                collocations[target.kind] = brake_collocation(system, layout)
             energy, weight = P[offset], P[offset + 1]
             values = P[offset + 2 : offset + 2 + count]
             offset += 2 + count
-            grids = [cs.MX.sym("X", 2 * n, collocation.size) for _ in range(block.phases)]
-            durations = [cs.MX.sym("duration") for _ in range(block.phases)]
-            unknowns += [cs.vec(X) for X in grids] + durations
-            for X, duration in zip(grids, durations, strict=True):
-                constraints += list(collocation.constraints(X, duration, theta))
-            q0, q1 = grids[0][:n, 0], grids[-1][:n, -1]
-            constraints += [grids[0][n:, 0], grids[-1][n:, -1]]  # at rest at both ends
-            constraints.append(system.V(q0, theta) - system.V(qbar, theta) - energy)
-            if block.phases == 2:
-                constraints.append(grids[1][:, 0] - grids[0][:, -1])
-            measured = [q0[i] for i, chosen in enumerate(masks[0] or ()) if chosen]
-            measured += [q1[i] for i, chosen in enumerate(masks[1] or ()) if chosen]
-            measured += [2 * sum(durations)] if has_period else []
-            residual = cs.vertcat(*measured) - values if measured else cs.MX(0, 1)
-            if block.phases == 2:
-                residual = cs.vertcat(residual, grids[0][:n, -1] - qbar)
-            if soft:
+            variables = layout.symbols()
+            equations = brake_equations(
+                system, collocations[target.kind], variables, qbar, Vbar, theta, energy
+            )
+            unknowns.append(variables.vector)
+            constraints.append(equations.stacked())
+            residual = target.residual(
+                variables.q0, variables.q1(), variables.period, equations.miss, values
+            )
+            if target.soft:
                 objective += weight * cs.sumsqr(residual)
             else:
                 constraints.append(residual)
@@ -422,9 +424,7 @@ def design_problem(system, mesh: Mesh, free: _Free, targets) -> DesignProblem:
     """The `DesignProblem` for this structure, built on first use and cached on the system."""
     structures = tuple(t.structure() for t in targets)
     key = ("design_problem", mesh, tuple(free.index.tolist()), structures)
-    if key not in system.cache:
-        system.cache[key] = DesignProblem(system, mesh, free, structures)
-    return system.cache[key]
+    return system.cached(__name__, key, lambda: DesignProblem(system, mesh, free, targets))
 
 
 # -- the design --------------------------------------------------------------------------
@@ -588,7 +588,7 @@ def _unknown_box(problem, free, targets, starts):
     for block, target, start in zip(problem.blocks, targets, starts, strict=True):
         halves = [start.period / 2] + ([target.period / 2] if target.period else [])
         low, high = 0.5 * min(halves), 1.9 * max(halves)
-        if block.phases == 2:
+        if block.layout.phases == 2:
             low, high = 0.02 * low, 0.98 * high
         lbx[block.durations], ubx[block.durations] = low, high
     return lbx, ubx
@@ -722,22 +722,16 @@ def _same_configuration(a, b, periodic, tol=1e-6) -> bool:
 
 def _block_mode(system, target, block, w, qbar, params, stats) -> Mode:
     """One block of the design NLP as a `Mode`, checked by the independent integration."""
-    n = system.n
-    unknowns = block.mode_unknowns(w, target.energy)
-    grids, durations, _ = unpack_unknowns(unknowns, n, block.mesh, block.kind)
-    q0, q1, period = grids[0][:n, 0].copy(), grids[-1][:n, -1].copy(), 2 * float(np.sum(durations))
-    return Mode(
+    unknowns, layout = block.unknowns(w), block.layout
+    q0, period = layout.q0(unknowns), layout.period(unknowns)
+    return decode(
+        layout,
+        unknowns,
         system=system,
         mode=target.mode,
         energy=target.energy,
-        q0=q0,
-        q1=q1,
-        period=period,
-        equilibrium=qbar.copy(),
-        params=params.copy(),
-        kind=block.kind,
-        mesh=block.mesh,
-        unknowns=unknowns,
+        equilibrium=qbar,
+        params=params,
         solver=stats,
         verification=verify_orbit(system, q0, period, qbar, params, method="auto"),
     )
@@ -752,7 +746,9 @@ def _assess_target(designed, target, block, w, qbar, theta, stats, box, family):
     if np.any(edge | np.isclose(durations, ubx[block.durations], rtol=1e-6)):
         problems.append("a duration reached its box (a spurious orbit)")
     own = _block_mode(designed, target, block, w, qbar, theta, stats)
-    miss = np.linalg.norm(own.segments[0][1][: designed.n, -1] - qbar)
+    miss = None
+    if target.through_equilibrium:
+        miss = block.layout.junction(block.unknowns(w)) - qbar
     design_residual = target.residuals(own.q0, own.q1, own.period, miss)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -767,7 +763,8 @@ def _assess_target(designed, target, block, w, qbar, theta, stats, box, family):
     miss = None
     if target.through_equilibrium:
         motion = integrated_motion(designed, resolved.q0, resolved.period, theta)
-        miss = closest_approach(motion, resolved.period, qbar)[1]
+        closest = closest_approach(motion, resolved.period, qbar)[0]
+        miss = motion(np.array([closest]))[0][0] - qbar
     residual = target.residuals(resolved.q0, resolved.q1, resolved.period, miss)
     problems += [f"solve_mode: {text}" for text in resolved.problems]
     problems += _mode_problems(target, resolved, family)

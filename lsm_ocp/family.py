@@ -18,7 +18,7 @@ from .io import package_version, parse_record, read_records, stored_system, writ
 from .mode import DEFAULT_MESH, Mode, build_mode, mode_problem
 from .system import MechanicalSystem
 
-__all__ = ["Family", "Stop", "StopKind", "load_family", "unknowns_on"]
+__all__ = ["Family", "PointKind", "SpecialPoint", "Stop", "StopKind", "load_family", "unknowns_on"]
 
 
 class StopKind(enum.Enum):
@@ -54,6 +54,42 @@ class Stop:
         return cls(StopKind[data["kind"]], str(data["message"]), energy and float(energy))
 
 
+class PointKind(enum.Enum):
+    """What happens at a special point of a family."""
+
+    BRANCH_POINT = "branch point"  # the fixed-energy brake Jacobian is singular
+    FOLD = "fold"  # the energy turns along the family
+    EQUILIBRIUM_CROSSING = "equilibrium crossing"  # a mode passes through qbar
+
+
+@dataclass(frozen=True)
+class SpecialPoint:
+    """A special point of a family: its `kind`, `energy` (J above qbar), `index` of the
+    nearest mode in trace order, and `data`, what located it (JSON-ready)."""
+
+    kind: PointKind
+    energy: float
+    index: int
+    data: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": self.kind.name,
+            "energy": self.energy,
+            "index": self.index,
+            "data": self.data,
+        }
+
+    @classmethod
+    def from_dict(cls, data) -> SpecialPoint:
+        return cls(
+            PointKind[data["kind"]],
+            float(data["energy"]),
+            int(data["index"]),
+            dict(data.get("data", {})),
+        )
+
+
 @dataclass
 class Family:
     """A traced family of brake trajectories of one linear mode (a value).
@@ -62,9 +98,10 @@ class Family:
         only for files written before models were stored); system_info : its
         `describe()` record (name, description, parameter values)
     modes : ordered Modes (increasing arclength from the linear limit)
-    folds, branch_points, equilibrium_crossings : energies (J) where E turns, where the
+    special_points : `SpecialPoint`s in trace order; `folds`, `branch_points`,
+        `equilibrium_crossings` are their energies (J) by kind: where E turns, where the
         fixed-energy brake Jacobian is singular (confirmed by shooting), where a mode
-        passes through qbar; each in the order traced
+        passes through qbar
     stop : a `Stop` (kind, message, energy); stop_reason : its message
     mesh, adaptive : the mesh the trace started on and whether it was refined as needed
     timings : seconds spent per activity; state : continuation state for resume
@@ -81,9 +118,7 @@ class Family:
     mesh: dict
     adaptive: bool
     modes: list = field(default_factory=list)
-    folds: list = field(default_factory=list)
-    branch_points: list = field(default_factory=list)
-    equilibrium_crossings: list = field(default_factory=list)
+    special_points: list = field(default_factory=list)
     stop: Stop = field(default_factory=Stop)
     timings: dict = field(default_factory=dict)
     state: dict = field(default_factory=dict)
@@ -94,6 +129,22 @@ class Family:
     @property
     def stop_reason(self) -> str:
         return self.stop.message
+
+    def energies_of(self, kind: PointKind) -> list[float]:
+        """Energies (J) of the special points of `kind`, in trace order."""
+        return [point.energy for point in self.special_points if point.kind is kind]
+
+    @property
+    def branch_points(self) -> list[float]:
+        return self.energies_of(PointKind.BRANCH_POINT)
+
+    @property
+    def folds(self) -> list[float]:
+        return self.energies_of(PointKind.FOLD)
+
+    @property
+    def equilibrium_crossings(self) -> list[float]:
+        return self.energies_of(PointKind.EQUILIBRIUM_CROSSING)
 
     @property
     def energies(self) -> np.ndarray:
@@ -185,7 +236,7 @@ class Family:
     # -- files --------------------------------------------------------------------------
 
     _HEADER = ("mode", "rosenberg", "energy_max", "max_step", "linear_period", "mesh", "adaptive")
-    _UPDATE = ("folds", "branch_points", "equilibrium_crossings", "timings", "state")
+    _UPDATE = ("timings", "state")
 
     def header(self) -> dict:
         """The fields fixed when a trace starts (first line of the file), with the model."""
@@ -201,6 +252,7 @@ class Family:
         """The fields that change as the trace goes on."""
         return {
             **{name: getattr(self, name) for name in self._UPDATE},
+            "special_points": [point.to_dict() for point in self.special_points],
             "stop": self.stop.to_dict(),
         }
 
@@ -242,8 +294,10 @@ class Family:
             setattr(self, name, update[name])
         if "stop" in update:
             self.stop = Stop.from_dict(update["stop"])
-        else:  # before stops had kinds
+            self.special_points = [SpecialPoint.from_dict(p) for p in update["special_points"]]
+        else:  # files of lsm_ocp 0.1: energies by kind, stop reasons as text
             self.stop = Stop(StopKind.UNKNOWN, str(update["stop_reason"]))
+            self.special_points = _points_of_energies(self.energies, update)
 
     def records(self, start=0) -> list:
         """File records: the modes from index `start`, then the current update."""
@@ -298,6 +352,22 @@ def _interpolated(problem, report, a: Mode, b: Mode, energy):
         return w_a
     fraction = (energy - a.energy) / (b.energy - a.energy)
     return (1 - fraction) * w_a + fraction * w_b
+
+
+def _points_of_energies(energies, update) -> list[SpecialPoint]:
+    """Special points from the lists of energies files of lsm_ocp 0.1 stored (the order
+    among kinds is lost: by energy)."""
+    kinds = (
+        ("branch_points", PointKind.BRANCH_POINT),
+        ("folds", PointKind.FOLD),
+        ("equilibrium_crossings", PointKind.EQUILIBRIUM_CROSSING),
+    )
+    points = [
+        SpecialPoint(kind, float(E), int(np.argmin(np.abs(energies - E))) if len(energies) else 0)
+        for key, kind in kinds
+        for E in update.get(key, [])
+    ]
+    return sorted(points, key=lambda point: point.energy)
 
 
 def _energy(value) -> float:

@@ -32,8 +32,9 @@ import numpy as np
 import scipy.optimize
 
 from .analysis import analyze
+from .brake import KINDS, BrakeLayout, brake_collocation, brake_equations, decode, seed
 from .calls import BufferedFunction
-from .collocation import Collocation, Mesh, Transfer, grid_tau, interpolate
+from .collocation import Mesh, Transfer, interpolate
 from .errors import ModelError, SolveError
 from .io import parse_record, read_document, stored_system, write_document
 from .options import check_mesh, check_mode, positive
@@ -51,7 +52,6 @@ __all__ = [
     "solve_mode",
 ]
 
-KINDS = ("half", "quarter", "through_equilibrium")
 FEASIBILITY_TOL = 1e-9  # largest constraint violation of an accepted solve
 DEFAULT_MESH = Mesh()
 IPOPT_OPTIONS = {
@@ -81,24 +81,6 @@ def run_ipopt(solver, residual, w0, P, lbx, ubx):
     g = np.array(residual(w, P)).ravel()
     violation = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("inf")
     return w, SolverStats(status, int(iterations), time.perf_counter() - started, violation)
-
-
-def phase_mesh(mesh: Mesh, kind: str) -> Mesh:
-    """The mesh of each phase: the half period uses `mesh`, quarter and two-phase half of it."""
-    return mesh if kind == "half" else mesh.with_intervals(math.ceil(mesh.intervals / 2))
-
-
-def unpack_unknowns(w, n: int, mesh: Mesh, kind: str, size: int | None = None):
-    """(grids, durations, energy or None) from an NLP unknown vector of this layout;
-    `size` (grid columns per phase) if known."""
-    w = np.asarray(w, dtype=float).ravel()
-    phases = 2 if kind == "through_equilibrium" else 1
-    size = size or grid_tau(phase_mesh(mesh, kind)).size
-    shape, length = (2 * n, size), 2 * n * size
-    grids = [w[i * length : (i + 1) * length].reshape(shape, order="F") for i in range(phases)]
-    durations = w[phases * length : phases * length + phases].copy()
-    energy = float(w[-1]) if kind == "through_equilibrium" else None
-    return grids, durations, energy
 
 
 @dataclass
@@ -150,42 +132,28 @@ class CondensedJacobian:
 class ModeProblem:
     """The brake-trajectory NLP of one system, mesh and kind (see module docstring).
 
-    NLP parameters P = (E, V(qbar), qbar (n), system params). The unknowns w hold the
-    collocation grid(s) X of shape (2n, size) column by column, then the duration(s),
-    and for ``through_equilibrium`` the energy.
+    NLP parameters P = (E, V(qbar), qbar (n), system params). The unknowns w are laid
+    out by `layout` (`brake.BrakeLayout`: the collocation grid(s) X of shape (2n, size)
+    column by column, then the duration(s), and for ``through_equilibrium`` the energy);
+    the constraints are `brake.brake_equations`.
     """
 
     def __init__(self, system, mesh: Mesh, kind: str, solver_options=None):
-        if kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}.")
         started = time.perf_counter()
+        self.layout = BrakeLayout(system.n, mesh, kind)
         self.kind, self.mesh, self.n = kind, mesh, system.n
-        self.collocation = Collocation(system.implicit_dynamics, phase_mesh(mesh, kind))
-        self.phases = 2 if kind == "through_equilibrium" else 1
-        n, nx, size = system.n, 2 * system.n, self.collocation.size
-        self.grid_size = nx * size
+        self.collocation = brake_collocation(system, self.layout)
+        n = system.n
         P = cs.MX.sym("P", 2 + n + system.n_params)
         energy, Vbar, qbar, theta = P[0], P[1], P[2 : 2 + n], P[2 + n :]
-        grids = [cs.MX.sym(f"X{i}", nx, size) for i in range(self.phases)]
-        durations = [cs.MX.sym(f"duration{i}") for i in range(self.phases)]
-        unknowns = [cs.vec(X) for X in grids] + durations
-        constraints = []
-        for X, duration in zip(grids, durations, strict=True):
-            constraints += list(self.collocation.constraints(X, duration, theta))
-        start, end = grids[0][:, 0], grids[-1][:, -1]
-        objective = 0
-        if kind == "through_equilibrium":
-            energy = cs.MX.sym("E")
-            unknowns.append(energy)
-            constraints.append(grids[1][:, 0] - grids[0][:, -1])
-            miss = grids[0][:n, -1] - qbar
-            objective = cs.sumsqr(miss) / cs.fmax(cs.sumsqr(start[:n] - qbar), 1e-12)
-        constraints.append(start[n:])  # p(0) = 0
-        constraints.append(end[:n] - qbar if kind == "quarter" else end[n:])
-        constraints.append(system.V(start[:n], theta) - Vbar - energy)
-        w, g = cs.vertcat(*unknowns), cs.vertcat(*constraints)
+        variables = self.layout.symbols()
+        fixed_energy = None if self.layout.energy_unknown else energy
+        equations = brake_equations(
+            system, self.collocation, variables, qbar, Vbar, theta, fixed_energy
+        )
+        w, g = variables.vector, equations.stacked()
         self.n_unknowns = w.numel()
-        self._nlp = {"x": w, "p": P, "g": g, "f": objective}
+        self._nlp = {"x": w, "p": P, "g": g, "f": equations.objective}
         self._options = {**IPOPT_OPTIONS, **(solver_options or {})}
         self._solver = None
         self.residual = cs.Function("residual", [w, P], [g])
@@ -209,20 +177,17 @@ class ModeProblem:
     # -- packing ----------------------------------------------------------------------
 
     def pack(self, grids, durations, energy=None) -> np.ndarray:
-        """Unknown vector from grids (each (2n, size)), durations and (two-phase) energy."""
-        parts = [np.asarray(X, dtype=float).ravel(order="F") for X in grids]
-        parts.append(np.asarray(durations, dtype=float).ravel())
-        if self.kind == "through_equilibrium":
-            parts.append([float(energy)])
-        return np.concatenate(parts)
+        """Unknown vector from grids (each (2n, size)), durations and (two-phase) energy
+        (`BrakeLayout.pack`)."""
+        return self.layout.pack(grids, durations, energy)
 
     def unpack(self, w):
-        """(grids, durations, energy or None) from an unknown vector."""
-        return unpack_unknowns(w, self.n, self.mesh, self.kind, self.collocation.size)
+        """(grids, durations, energy or None) from an unknown vector (`BrakeLayout.unpack`)."""
+        return self.layout.unpack(w)
 
     def duration_index(self) -> slice:
-        start = self.phases * self.grid_size
-        return slice(start, start + self.phases)
+        """The slice of the unknowns holding the duration(s) (`BrakeLayout.durations`)."""
+        return self.layout.durations
 
     # -- solving ----------------------------------------------------------------------
 
@@ -280,12 +245,13 @@ class ModeProblem:
         """(g at z, the step -J^-1 g with J = `jacobian`; None if J is singular or if
         max |g| <= tol already, where no step is needed).
 
-        z is w, or (w, E) with `arclength` = (tangent, anchor): then P[0] is set to E, g
-        gains the row tangent . (z - anchor) and the step solves the bordered system
-        [J, dg/dE; tangent] by the same condensation, with J^-1 dg/dE as a second solve.
+        z is w, or (w, E) with `arclength` = (tangent, anchor): then the residual is taken
+        at energy E (P with P[0] = E; `P` itself is not changed), g gains the row
+        tangent . (z - anchor) and the step solves the bordered system [J, dg/dE; tangent]
+        by the same condensation, with J^-1 dg/dE as a second solve.
         """
         if arclength is not None:
-            P[0] = z[-1]
+            P = np.r_[z[-1], P[1:]]
         g, defects, continuity = self._residual(z[: self.n_unknowns], P)
         if arclength is not None:
             tangent, anchor = arclength
@@ -364,8 +330,10 @@ class ModeProblem:
         if arclength is not None:
             z = np.r_[z, P[0]]
 
-        def linearize(z):
-            return self.linearized(z[: self.n_unknowns], P)
+        def linearize(z):  # at the energy of z under arclength
+            return self.linearized(
+                z[: self.n_unknowns], P if arclength is None else np.r_[z[-1], P[1:]]
+            )
 
         solve = functools.partial(self.newton_step, P=P, arclength=arclength, tol=tol)
         box = self.duration_index()
@@ -428,20 +396,9 @@ class ModeProblem:
     # -- guesses ----------------------------------------------------------------------
 
     def seed(self, state, period, qbar, energy):
-        """Unknowns sampled from a periodic brake motion `state(t) -> (q, p)` of `period`."""
-        tau = self.collocation.tau
-        if self.kind == "through_equilibrium":
-            t_star = closest_approach(state, period, qbar)[0]
-            pieces = [(0.0, t_star), (t_star, period / 2)]
-        else:
-            span = period / 2 if self.kind == "half" else period / 4
-            pieces = [(0.0, span)]
-        grids, durations = [], []
-        for begin, end in pieces:
-            q, p = state(begin + (end - begin) * tau)
-            grids.append(np.vstack([q.T, p.T]))
-            durations.append(end - begin)
-        return self.pack(grids, durations, energy)
+        """Unknowns sampled from a periodic brake motion `state(t) -> (q, p)` of `period`
+        (`brake.seed`)."""
+        return seed(self.layout, state, period, qbar, energy)
 
     def nlp_params(self, energy, Vbar, qbar, params) -> np.ndarray:
         return np.r_[float(energy), float(Vbar), np.asarray(qbar, dtype=float), params]
@@ -452,24 +409,7 @@ def mode_problem(system, mesh: Mesh | None = None, kind: str = "half", solver_op
     mesh = mesh or DEFAULT_MESH
     options = json.dumps(solver_options, sort_keys=True) if solver_options else ""
     key = ("mode_problem", kind, mesh, options)
-    if key not in system.cache:
-        system.cache[key] = ModeProblem(system, mesh, kind, solver_options)
-    return system.cache[key]
-
-
-def closest_approach(state, period, qbar, samples=801) -> tuple[float, float]:
-    """(t, |q(t) - qbar|) where the motion `state(t) -> (q, p)` of `period` comes closest to
-    qbar within the half period [0, T/2], refined between samples."""
-    times = np.linspace(0.0, period / 2, samples)
-    q, _ = state(times)
-    index = int(np.clip(np.argmin(np.linalg.norm(q - qbar, axis=1)), 1, samples - 2))
-    best = scipy.optimize.minimize_scalar(
-        lambda t: float(np.sum((state(np.array([t]))[0][0] - qbar) ** 2)),
-        bounds=(times[index - 1], times[index + 1]),
-        method="bounded",
-        options={"xatol": 1e-13},
-    )
-    return float(best.x), math.sqrt(max(float(best.fun), 0.0))
+    return system.cached(__name__, key, lambda: ModeProblem(system, mesh, kind, solver_options))
 
 
 # -- the result --------------------------------------------------------------------------
@@ -535,17 +475,19 @@ class Mode:
     def p(self) -> np.ndarray:
         return self._grid()[2]
 
-    def _phase_mesh(self):
-        return phase_mesh(self.mesh, self.kind)
+    @property
+    def layout(self) -> BrakeLayout:
+        """Where the numbers of `unknowns` sit (`brake.BrakeLayout` of n, mesh, kind)."""
+        return BrakeLayout(self.n, self.mesh, self.kind)
 
     @property
     def segments(self) -> list:
         """[(duration, grid (2n, size))] covering [0, T/2], or [0, T/4] for quarter."""
-        grids, durations, _ = unpack_unknowns(self.unknowns, self.n, self.mesh, self.kind)
+        grids, durations, _ = self.layout.unpack(self.unknowns)
         return [(float(d), X) for d, X in zip(durations, grids, strict=True)]
 
     def _grid(self):
-        n, tau = self.n, grid_tau(self._phase_mesh())
+        n, tau = self.n, self.layout.tau
         times, states, offset = [], [], 0.0
         for duration, X in self.segments:
             times.append(offset + duration * tau)
@@ -583,13 +525,13 @@ class Mode:
         return q, qdot, p
 
     def _half_period_state(self, s):
-        n = self.n
+        n, mesh = self.n, self.layout.phase_mesh
         if self.kind == "quarter":
             quarter = self.period / 4
             mirrored = s > quarter
             r = np.where(mirrored, self.period / 2 - s, s)
             duration, X = self.segments[0]
-            x = interpolate(self._phase_mesh(), X, r / duration)
+            x = interpolate(mesh, X, r / duration)
             q, p = x[:, :n], x[:, n:]
             q[mirrored] = 2 * self.equilibrium - q[mirrored]
             return q, p
@@ -598,7 +540,7 @@ class Mode:
         for index, (duration, X) in enumerate(self.segments):
             last = index == len(self.segments) - 1
             inside = (s >= offset) & ((s <= offset + duration) | last)
-            out[inside] = interpolate(self._phase_mesh(), X, (s[inside] - offset) / duration)
+            out[inside] = interpolate(mesh, X, (s[inside] - offset) / duration)
             offset += duration
         return out[:, :n], out[:, n:]
 
@@ -954,30 +896,22 @@ def _finish(system, report, problem, mode, energy, w0, bounds, guess=None, energ
 
 def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
     """The `Mode` value of an NLP solution `w` (with its independent verification)."""
-    grids, durations, free_energy = problem.unpack(w)
+    grids, _durations, free_energy = problem.unpack(w)
     n = system.n
     energy = float(P[0]) if free_energy is None else free_energy
     qbar = report.equilibrium
-    q0 = grids[0][:n, 0]
-    if problem.kind == "quarter":
-        period, q1 = 4 * durations[0], 2 * qbar - q0
-    else:
-        period, q1 = 2 * float(np.sum(durations)), grids[-1][:n, -1]
+    q0, period = problem.layout.q0(w), problem.layout.period(w)
     params = np.asarray(P[2 + n :])
     check_inertia(system, np.hstack([X[:n] for X in grids]).T, params, mode, energy)
     verification = verify_orbit(system, q0, period, qbar, params)
-    return Mode(
+    return decode(
+        problem.layout,
+        w,
         system=system,
         mode=mode,
         energy=energy,
-        q0=q0.copy(),
-        q1=np.asarray(q1).copy(),
-        period=period,
-        equilibrium=qbar.copy(),
-        params=params.copy(),
-        kind=problem.kind,
-        mesh=problem.mesh,
-        unknowns=np.asarray(w, dtype=float).copy(),
+        equilibrium=qbar,
+        params=params,
         solver=stats,
         verification=verification,
     )

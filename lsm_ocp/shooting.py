@@ -22,7 +22,7 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
-from .calls import BufferedFunction, adams_flow, buffered
+from .calls import BufferedFunction, adams_flow, buffered, variational_flow
 
 __all__ = ["POLISH_TOL", "brake_jacobian_determinant", "polish_brake_point", "polish_segments"]
 
@@ -34,19 +34,18 @@ def _flow_with_sensitivity(system, method, tol=None):
     over the scaled time [0, 1] (duration as a parameter), or the buffered right-hand
     side for scipy's DOP853."""
     tol = POLISH_TOL[method] if tol is None else tol
-    key = ("shooting.flow", method, tol)
-    if key not in system.cache:
+
+    def build():
         _, theta = system.symbols
         n = system.n
         x, S, duration = cs.SX.sym("x", 2 * n), cs.SX.sym("S", 2 * n, n), cs.SX.sym("T")
         y = cs.vertcat(x, cs.vec(S))
         rhs = cs.vertcat(system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), S)))
         if method == "cvodes":
-            flow = adams_flow("shooting", y, rhs, duration, theta, tol)
-        else:
-            flow = BufferedFunction(cs.Function("flow", [y, theta], [rhs]))
-        system.cache[key] = flow
-    return system.cache[key]
+            return adams_flow("shooting", y, rhs, duration, theta, tol)
+        return BufferedFunction(cs.Function("flow", [y, theta], [rhs]))
+
+    return system.cached(__name__, ("flow", method, tol), build)
 
 
 def _shoot(system, q0, duration, params, method, tol=None):
@@ -136,12 +135,13 @@ def brake_jacobian_determinant(system, q0, half_period, params, quarter=False) -
     """
     n = system.n
     duration = half_period / 2 if quarter else half_period
-    key = ("shooting.state_flow", 1e-12)
-    if key not in system.cache:
+
+    def build():
         _, theta = system.symbols
         x, T = cs.SX.sym("x", 2 * n), cs.SX.sym("T")
-        system.cache[key] = adams_flow("brake_map", x, system.f(x, theta), T, theta, 1e-12)
-    flow = system.cache[key]
+        return adams_flow("brake_map", x, system.f(x, theta), T, theta, 1e-12)
+
+    flow = system.cached(__name__, ("state_flow", 1e-12), build)
     q0 = np.asarray(q0, dtype=float)
     x0, p = np.concatenate([q0, np.zeros(n)]), np.concatenate([[duration], params])
     rows = slice(0, n) if quarter else slice(n, 2 * n)
@@ -170,21 +170,6 @@ def _brake_jacobian(system, q0, end, sensitivity, params, rows) -> np.ndarray:
 
 
 # -- multiple shooting -------------------------------------------------------------------
-
-
-def _segment_flow(system, tol):
-    """Buffered CVODES (Adams) for y = (x, vec(Phi)), Phi' = df/dx Phi, Phi(0) = I: the
-    state and its full (2n, 2n) sensitivity over one segment (duration a parameter)."""
-    key = ("shooting.segment_flow", tol)
-    if key not in system.cache:
-        _, theta = system.symbols
-        nx = 2 * system.n
-        x, Phi, duration = cs.SX.sym("x", nx), cs.SX.sym("Phi", nx, nx), cs.SX.sym("h")
-        rhs = cs.vertcat(system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), Phi)))
-        system.cache[key] = adams_flow(
-            "segments", cs.vertcat(x, cs.vec(Phi)), rhs, duration, theta, tol
-        )
-    return system.cache[key]
 
 
 def polish_segments(
@@ -219,7 +204,7 @@ def polish_segments(
     X = np.array(starts, dtype=float, copy=True)
     m = X.shape[1]
     X[n:, 0] = 0.0
-    flow = _segment_flow(system, tol)
+    flow = variational_flow(system, tol)
     field = buffered(system, "f", system.f)
     rows = slice(0, n) if quarter else slice(n, nx)
     target = np.asarray(qbar, dtype=float) if quarter else np.zeros(n)

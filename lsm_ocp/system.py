@@ -123,7 +123,6 @@ class MechanicalSystem:
         for key, value in values.items():
             old = self._defaults[key]
             new._defaults[key] = _check_default(key, value, np.size(old), np.ndim(old) > 0)
-        new.__dict__.pop("_analysis", None)
         return new
 
     # -- sizes and parameters ----------------------------------------------------------
@@ -195,10 +194,14 @@ class MechanicalSystem:
         """(q, params) symbols of the model, for building expressions on top of it."""
         return self._core.q, self._core.param_symbol
 
-    @property
-    def cache(self) -> dict:
-        """Storage for solvers built on this model (shared by `with_params` copies)."""
-        return self._core.cache
+    def cached(self, owner: str, key, build):
+        """The object `build()` made for module `owner` (its `__name__`) under `key`, built
+        once per model and shared by `with_params` copies: each module owns its entries
+        (solvers, integrators, buffered calls), so none reads another's."""
+        entry = (owner, key)
+        if entry not in self._core.cache:
+            self._core.cache[entry] = build()
+        return self._core.cache[entry]
 
     def describe(self) -> dict:
         """JSON-ready identification: name, description and parameter values."""

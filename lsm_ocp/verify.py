@@ -27,7 +27,7 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
-from .calls import BufferedFunction, adams_flow, buffered
+from .calls import BufferedFunction, adams_flow, buffered, variational_flow
 from .shooting import polish_segments
 
 __all__ = [
@@ -215,14 +215,8 @@ def floquet_multipliers(system, q0, period: float, params=None, tol: float = 1e-
     """
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
     nx = 2 * system.n
-    key = ("verify.monodromy", tol)
-    if key not in system.cache:  # the state and its variational equations, Phi' = df/dx Phi
-        _, theta = system.symbols
-        x, Phi, T = cs.SX.sym("x", nx), cs.SX.sym("Phi", nx, nx), cs.SX.sym("T")
-        rhs = cs.vertcat(system.f(x, theta), cs.vec(cs.mtimes(system.f_jacobian(x, theta), Phi)))
-        system.cache[key] = adams_flow("monodromy", cs.vertcat(x, cs.vec(Phi)), rhs, T, theta, tol)
     start = np.r_[np.asarray(q0, dtype=float), np.zeros(system.n), np.eye(nx).ravel(order="F")]
-    final = system.cache[key](x0=start, p=np.r_[period, params])[0]
+    final = variational_flow(system, tol)(x0=start, p=np.r_[period, params])[0]
     multipliers = np.linalg.eigvals(final[nx:].reshape(nx, nx, order="F"))
     return multipliers[np.argsort(np.abs(multipliers))]
 
@@ -488,11 +482,11 @@ def _segments(system, starts, period, params, method, rtol, atol):
 
 def _segment_cvodes(system, per, rtol, atol):
     """CVODES (Adams) over one segment in scaled time, output at its `per` samples."""
-    key = ("verify.segment", per, rtol, atol)
-    if key not in system.cache:
+
+    def build():
         _, theta = system.symbols
         x, duration = cs.SX.sym("x", 2 * system.n), cs.SX.sym("h")
-        system.cache[key] = adams_flow(
+        return adams_flow(
             "verify_segment",
             x,
             system.f(x, theta),
@@ -502,7 +496,8 @@ def _segment_cvodes(system, per, rtol, atol):
             atol,
             outputs=np.linspace(0.0, 1.0, per + 1)[1:],
         )
-    return system.cache[key]
+
+    return system.cached(__name__, ("segment", per, rtol, atol), build)
 
 
 # -- integration ---------------------------------------------------------------------------
@@ -541,11 +536,11 @@ def _dop853(system, x0, period, params, rtol, atol):
 
 def _cvodes(system, rtol, atol):
     """CVODES (Adams) over one period in scaled time s = t / T, output at every sample."""
-    key = ("verify.cvodes", rtol, atol)
-    if key not in system.cache:
+
+    def build():
         _, theta = system.symbols
         x, period = cs.SX.sym("x", 2 * system.n), cs.SX.sym("T")
-        system.cache[key] = adams_flow(
+        return adams_flow(
             "verify",
             x,
             system.f(x, theta),
@@ -554,7 +549,8 @@ def _cvodes(system, rtol, atol):
             atol,
             outputs=np.linspace(0.0, 1.0, _SAMPLES + 1)[1:],
         )
-    return system.cache[key]
+
+    return system.cached(__name__, ("cvodes", rtol, atol), build)
 
 
 # -- sampling and refinement ---------------------------------------------------------------
@@ -567,8 +563,8 @@ _SLOPE_BATCH = 16  # sample columns per call of the vector field
 def _sample_functions(system):
     """Buffered CasADi maps of fixed sizes: (kinetic energy, V) on all samples and on a
     batch of zoom points, and f on a batch of sample columns."""
-    key = "verify.samples"
-    if key not in system.cache:
+
+    def build():
         q, theta = system.symbols
         p = cs.SX.sym("p", system.n)
         energies = cs.Function(
@@ -580,12 +576,13 @@ def _sample_functions(system):
         def mapped(function, count):  # the parameters (input 1) are shared, not mapped
             return BufferedFunction(function.map(function.name(), "serial", count, [1], []))
 
-        system.cache[key] = {
+        return {
             "samples": mapped(energies, _SAMPLES // _STRIDE),
             "zoom": mapped(energies, _ZOOM_BATCH * _ZOOM_POINTS),
             "f": mapped(system.f, _SLOPE_BATCH),
         }
-    return system.cache[key]
+
+    return system.cached(__name__, "samples", build)
 
 
 def _energies(function, states, params):

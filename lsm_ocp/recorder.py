@@ -1,0 +1,63 @@
+"""What a trace leaves behind as it goes: the checkpoint file, progress, timings.
+
+The checkpoint is rewritten whole (atomically) on the first save of a run, then grows by
+appended records: a mode and the update that follows it, so a killed run resumes from
+its last complete record.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from .family import Family
+from .io import append_records
+
+__all__ = ["Recorder"]
+
+
+class Recorder:
+    """Checkpoint, progress and timings of one trace. `checkpoint` a path or None;
+    `progress` True (a line on stderr), False, or a callable receiving the Family."""
+
+    def __init__(self, checkpoint, progress):
+        self.checkpoint, self.progress = checkpoint, progress
+        self.timings = {"build": 0.0, "solve": 0.0, "verify": 0.0, "locate": 0.0}
+        self.saved_modes = None  # modes already in the checkpoint during this run
+
+    def save(self, family: Family) -> None:
+        """Checkpoint `family` (whether the file may be replaced was checked at the start)."""
+        if self.checkpoint is None:
+            return
+        family.timings = dict(self.timings)
+        if self.saved_modes is None:
+            family.save(self.checkpoint, overwrite=True)
+        else:
+            append_records(self.checkpoint, family.records(self.saved_modes))
+        self.saved_modes = len(family.modes)
+
+    def report(self, family: Family) -> None:
+        if callable(self.progress):
+            self.progress(family)
+        elif self.progress:
+            _print_progress(family)
+
+    def close(self) -> None:
+        if self.progress is True:
+            sys.stderr.write("\n")
+
+
+def _print_progress(family: Family):
+    last = family.modes[-1]
+    fraction = min(1.0, max(0.0, last.energy / family.energy_max))
+    bar = "#" * int(30 * fraction) + "-" * (30 - int(30 * fraction))
+    text = (
+        f"\r{family.system.name} mode {family.mode} [{bar}] E = {last.energy:.4g}/"
+        f"{family.energy_max:g} J, {len(family)} modes, step {family.state['step']:.3g} J, "
+        f"closure {last.verification.closure_error:.1e}"
+    )
+    stream = sys.stderr
+    if stream.isatty():
+        stream.write(text)
+    elif len(family) % 25 == 1:
+        stream.write(text.lstrip("\r") + "\n")
+    stream.flush()

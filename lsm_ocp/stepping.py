@@ -1,0 +1,224 @@
+"""One step along a family: predictor, corrector, branch guard and step control.
+
+Each step predicts the next solution (a cubic through the last two modes and their
+tangents dw/dE, else a parabola or a secant), corrects it with Newton on the square
+collocation system (chord steps on the Jacobian kept from the last mode), checks that
+the step stayed on the branch, and verifies the mode independently (refining the mesh
+where the closure asks). Steps grow on easy corrections and halve on failure; where
+they fall below the smallest step the trace switches to pseudo-arclength (a fold).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .errors import ModelError
+from .events import duration_box
+from .family import Stop, StopKind, unknowns_on
+from .mode import MAX_INTERVALS, Mode, build_mode, modal_coordinates, refine_mesh
+from .stops import separatrix
+from .verify import CLOSURE_TOL
+
+if TYPE_CHECKING:
+    from .continuation import Trace
+
+__all__ = ["Stepper"]
+
+PERIOD_TOL = 0.05  # branch guard: |T/2 / predicted - 1|
+SIMILARITY_TOL = 0.99  # branch guard: modal-content cosine with the predictor
+
+
+class Stepper:
+    """The predictor-corrector of one trace. `tangents` holds dw/dE of accepted modes
+    (natural steps) by index; `unrefined` the last candidate as solved on the
+    continuation's mesh, ((E, w), determinant sign), before any refinement."""
+
+    def __init__(self, trace: Trace):
+        self.trace = trace
+        self.tangents = {}
+        self.unrefined = None
+
+    def next_mode(self) -> Mode | Stop:
+        """A corrected, verified candidate for the next mode, or the Stop of the trace
+        where none can be found (step halved to the smallest, arclength tried)."""
+        trace = self.trace
+        family, state = trace.family, trace.family.state
+        last = family.modes[-1]
+        halvings = 0
+        while True:
+            result = self.attempt(state["step"])
+            if isinstance(result, Mode):
+                return result
+            state["step"] *= 0.5
+            halvings += 1
+            if halvings >= 8 and last.period > 3 * family.linear_period:
+                return separatrix(trace, last)
+            if state["step"] < trace.min_step:
+                if not state["arclength"] and len(family.modes) >= 2:
+                    state["arclength"] = True  # maybe a fold: try pseudo-arclength
+                    state["step"] = trace.max_step * 0.1
+                    continue
+                if last.period > 2 * family.linear_period:
+                    return separatrix(trace, last)
+                return trace.stopped(
+                    StopKind.SOLVER_FAILURE,
+                    f"repeated solver failure near E = {last.energy:.6g} J ({result})",
+                )
+
+    def attempt(self, step: float) -> Mode | str:
+        """Predict, correct and check one step of size `step` (J, or arclength); a Mode
+        or a failure text."""
+        trace = self.trace
+        family, state = trace.family, trace.family.state
+        problem = trace.problem()
+        last = family.modes[-1]
+        w_last = unknowns_on(problem, trace.report, last)
+        if len(family.modes) >= 2:
+            previous = family.modes[-2]
+            w_prev = unknowns_on(problem, trace.report, previous)
+            secant_w, secant_E = w_last - w_prev, last.energy - previous.energy
+        else:
+            secant_w, secant_E = _scaling_secant(problem, trace.report, w_last, last.energy)
+        started = time.perf_counter()
+        if state["arclength"]:
+            length = math.hypot(np.linalg.norm(secant_w), secant_E)
+            tangent = np.r_[secant_w, secant_E] / length
+            scale = step / max(abs(secant_E), 1e-3 * step) if secant_E else 1.0
+            anchor = np.r_[w_last, last.energy] + min(scale, 10.0) * length * tangent
+            predicted_w, predicted_E = anchor[:-1], float(anchor[-1])
+            box = duration_box(problem, predicted_w)
+            w, energy, stats = problem.newton(
+                predicted_w, trace.P(problem, predicted_E), box, arclength=(tangent, anchor)
+            )
+        else:
+            energy = min(last.energy + step, family.energy_max)
+            if family.energy_max - energy < 0.05 * step:
+                energy = family.energy_max
+            predicted_w = self.extrapolate(problem, energy, w_last, secant_w, secant_E)
+            box = duration_box(problem, predicted_w)
+            # Newton only: a failed step is halved (IPOPT, slow to build on fine meshes, was
+            # tried here and cost a minute on the 5-link pendulum before a fold it can't pass)
+            w, stats = problem.newton(predicted_w, trace.P(problem, energy), box, reuse=True)
+        trace.timings["solve"] += time.perf_counter() - started
+        if not stats.feasible:
+            return f"corrector: {stats.status}"
+        failure = self.branch_guard(problem, w, predicted_w, w_last)
+        if failure:
+            return failure
+        self.unrefined = (energy, w), stats.jacobian_sign
+        return self.verified_candidate(problem, w, energy, stats)
+
+    def verified_candidate(self, problem, w, energy, stats) -> Mode | str:
+        """The Mode of a corrected solution, verified (the mesh refined where the closure
+        asks), or a failure text where M is singular on the orbit."""
+        trace = self.trace
+        started = time.perf_counter()
+        P = trace.P(problem, energy)
+        try:
+            candidate = build_mode(
+                trace.system, trace.report, problem, trace.family.mode, w, P, stats
+            )
+        except ModelError as error:  # M singular on the orbit: a smaller step may stay clear
+            return str(error)
+        if candidate.verification.closure_error > CLOSURE_TOL:
+            finest = MAX_INTERVALS if trace.adaptive else candidate.mesh.intervals
+            candidate = refine_mesh(trace.system, trace.report, candidate, max_intervals=finest)
+        trace.timings["verify"] += time.perf_counter() - started
+        return candidate
+
+    def extrapolate(self, problem, energy, w_last, secant_w, secant_E) -> np.ndarray:
+        """Predicted unknowns at `energy`: the cubic through the last two modes and their
+        tangents dw/dE when both are known on this mesh; else the parabola through the
+        last three modes when they share the mesh and lie on one side of E; else the
+        secant. (The cubic leaves a residual about 100x below the parabola's.)"""
+        modes = self.trace.family.modes
+        last, count = modes[-1], len(modes)
+        if count >= 2 and all(
+            modes[i].mesh == problem.mesh and i in self.tangents for i in (count - 2, count - 1)
+        ):
+            before = modes[-2]
+            span = last.energy - before.energy
+            s = (energy - before.energy) / span
+            weights = (
+                2 * s**3 - 3 * s**2 + 1,
+                s**3 - 2 * s**2 + s,
+                3 * s**2 - 2 * s**3,
+                s**3 - s**2,
+            )
+            return (
+                weights[0] * before.unknowns
+                + weights[1] * span * self.tangents[count - 2]
+                + weights[2] * last.unknowns
+                + weights[3] * span * self.tangents[count - 1]
+            )
+        if count >= 3 and all(m.mesh == problem.mesh for m in modes[-3:]):
+            energies = np.array([m.energy for m in modes[-3:]])
+            if np.all(np.diff(energies) > 0):
+                weights = [
+                    np.prod(
+                        [
+                            (energy - energies[j]) / (energies[i] - energies[j])
+                            for j in range(3)
+                            if j != i
+                        ]
+                    )
+                    for i in range(3)
+                ]
+                return sum(c * m.unknowns for c, m in zip(weights, modes[-3:], strict=True))
+        return w_last + secant_w * ((energy - last.energy) / secant_E)
+
+    def branch_guard(self, problem, w, predicted, w_last) -> str | None:
+        """A failure text if the corrected step jumped off the branch, else None."""
+        report = self.trace.report
+        span = problem.duration_index()
+        ratio = w[span][0] / predicted[span][0]
+        if abs(ratio - 1) > PERIOD_TOL:
+            return f"branch guard: T/2 moved {100 * (ratio - 1):+.1f}% from the prediction"
+        q0, expected_q0, last_q0 = (_brake_point(problem, v) for v in (w, predicted, w_last))
+        found, expected = modal_coordinates(report, q0), modal_coordinates(report, expected_q0)
+        cosine = found @ expected / (np.linalg.norm(found) * np.linalg.norm(expected))
+        if cosine < SIMILARITY_TOL:
+            return f"branch guard: modal content cosine {cosine:.4f} with the prediction"
+        correction = np.linalg.norm(q0 - expected_q0)
+        stride = np.linalg.norm(expected_q0 - last_q0)
+        if correction > max(stride, 1e-9):
+            return "branch guard: the correction exceeded the step"
+        return None
+
+    def adapt(self, candidate: Mode) -> None:
+        """Step control from the Newton steps the candidate took to converge: full steps
+        under arclength, chord steps (contracting about 50x each on a good step) else."""
+        trace, state = self.trace, self.trace.family.state
+        fast, slow = (3, 6) if state["arclength"] else (5, 10)
+        iterations = candidate.solver.iterations
+        if iterations <= fast:
+            state["step"] = min(2 * state["step"], trace.max_step)
+        elif iterations >= slow:
+            state["step"] *= 0.7
+
+    def keep_tangent(self, index: int, problem) -> None:
+        """Store dw/dE of accepted mode `index` for the predictor (natural steps only)."""
+        trace = self.trace
+        mode = trace.family.modes[index]
+        natural = not trace.family.state["arclength"]
+        if natural and mode.mesh == problem.mesh and mode.kind == problem.kind:
+            self.tangents[index] = problem.tangent(mode.unknowns, trace.P(problem, mode.energy))
+
+
+def _brake_point(problem, w) -> np.ndarray:
+    """q0 (n,) of the unknowns `w`."""
+    grids, _, _ = problem.unpack(w)
+    return grids[0][: problem.n, 0]
+
+
+def _scaling_secant(problem, report, w, energy):
+    """d(unknowns)/dE near the linear limit: amplitudes scale as sqrt(E), T/2 stays."""
+    (X,), _durations, _ = problem.unpack(w)
+    n = report.n
+    offset = np.r_[report.equilibrium, np.zeros(n)][:, None]
+    derivative = (X - offset) / (2 * energy)
+    return problem.pack([derivative], [0.0]), 1.0
