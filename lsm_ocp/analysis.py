@@ -34,7 +34,7 @@ class Report:
     `mode_shapes` has shape (n, n), column k the M(qbar)-normalised shape of mode k+1.
     """
 
-    system: str
+    system_info: dict  # MechanicalSystem.describe(): name, description, parameter values
     n: int
     equilibrium: np.ndarray
     equilibrium_energy: float
@@ -77,7 +77,8 @@ class Report:
     def to_dict(self) -> dict:
         """JSON-ready data."""
         return {
-            "system": self.system,
+            "system": self.system_info["name"],
+            "system_info": self.system_info,
             "n": self.n,
             "equilibrium": self.equilibrium.tolist(),
             "equilibrium_energy": self.equilibrium_energy,
@@ -111,7 +112,7 @@ class Report:
     def __str__(self) -> str:
         yes = {True: "yes", False: "no"}
         lines = [
-            f"System {self.system} (n = {self.n})",
+            f"System {self.system_info['name']} (n = {self.n})",
             f"  equilibrium q = {_fmt(self.equilibrium)}, V = {self.equilibrium_energy:.6g} J"
             f"  ({len(self.minima)} minimum/minima found, unique: {yes[self.unique_minimum]})",
             f"  M(q) positive definite: {yes[self.inertia_positive_definite]}"
@@ -241,7 +242,7 @@ def _analyze(system, equilibrium, resonance_tol, starts, seed):
             "its basin at high energy."
         )
     return Report(
-        system=system.name,
+        system_info=system.describe(),
         n=n,
         equilibrium=qbar,
         equilibrium_energy=Vbar,

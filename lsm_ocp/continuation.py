@@ -193,7 +193,7 @@ class Trace:
         self.timings["build"] += time.perf_counter() - started
         return problem
 
-    def P(self, problem, energy: float) -> np.ndarray:
+    def nlp_params(self, problem, energy: float) -> np.ndarray:
         """The NLP parameters of `problem` at `energy` (J above qbar)."""
         report = self.report
         return problem.nlp_params(
@@ -230,8 +230,8 @@ class Trace:
             if not self.family.modes and not interrupts.requested():
                 self.start()
             stop = None
-            while stop is None:
-                stop = self.interrupted() or self.step()
+            while stop is None:  # a finished family is finished, whatever was asked after
+                stop = self.finished() or self.interrupted() or self.step()
         except SolveError as error:
             stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
         located = time.perf_counter()
@@ -280,13 +280,17 @@ class Trace:
             )
         self.accept(first)
 
-    def step(self) -> Stop | None:
-        """One continuation step; a Stop, or None to go on."""
+    def finished(self) -> Stop | None:
+        """The Stop of a stop rule on the last accepted mode (energy_max reached, ...)."""
         last = self.family.modes[-1]
         for rule in BEFORE_STEP:
             stop = rule(self, last)
             if stop is not None:
                 return stop
+        return None
+
+    def step(self) -> Stop | None:
+        """One continuation step; a Stop, or None to go on."""
         candidate = self.stepper.next_mode()
         if isinstance(candidate, Stop):
             return candidate
@@ -311,7 +315,7 @@ class Trace:
         started = time.perf_counter()
         sign = mode.solver.jacobian_sign
         if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here
-            sign = problem.jacobian_sign(mode.unknowns, self.P(problem, mode.energy))[0]
+            sign = problem.jacobian_sign(mode.unknowns, self.nlp_params(problem, mode.energy))[0]
         for detector in self.detectors:
             detector.accepted(self, mode, sign)
         self.timings["locate"] += time.perf_counter() - started

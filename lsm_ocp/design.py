@@ -472,21 +472,10 @@ def design(
     if not (np.isfinite(regularization) and regularization > 0):
         raise ValueError(f"regularization must be positive, got {regularization!r}.")
     mesh = mesh or DEFAULT_MESH
-    report, n = analyze(system), system.n
-    timings = {}
+    report, timings = analyze(system), {}
     starts = _warm_starts(system, targets)
     timings["warm start"] = time.perf_counter() - started
-    notes = []
-    exact = sum(t.equations(n) for t in targets if not t.soft)
-    posed = targets
-    if exact > free.size:
-        message = (
-            f"degenerate: {exact} exact target equations for {free.size} free parameters; "
-            "solved as least squares"
-        )
-        warnings.warn(f"{system.name}: {message}", stacklevel=2)
-        notes.append(message)
-        posed = [replace(t, soft=True) for t in targets]
+    posed, notes = _posed_targets(system, targets, free)
     mark = time.perf_counter()
     problem = design_problem(system, mesh, free, posed)
     timings["build"] = time.perf_counter() - mark
@@ -527,6 +516,20 @@ def design(
     result.notes = notes + result.notes
     result.timings, result.regularization, result.mesh = timings, float(regularization), mesh
     return result
+
+
+def _posed_targets(system, targets, free) -> tuple[list[ModeTarget], list[str]]:
+    """(the targets as posed, notes): all soft, with a warning, when the exact ones give
+    more equations than there are free parameter entries (degenerate)."""
+    exact = sum(t.equations(system.n) for t in targets if not t.soft)
+    if exact <= free.size:
+        return targets, []
+    message = (
+        f"degenerate: {exact} exact target equations for {free.size} free parameters; "
+        "solved as least squares"
+    )
+    warnings.warn(f"{system.name}: {message}", stacklevel=3)
+    return [replace(t, soft=True) for t in targets], [message]
 
 
 def _check_targets(system, targets) -> list[ModeTarget]:
@@ -618,54 +621,33 @@ def _assess(system, report, free, targets, problem, w, box, solves, feasible, sh
     theta = system.param_vector()
     theta[free.index] = free_values
     designed = system.with_params(**system.params_from_vector(theta))
-    problems, notes = [], []
     hessian = np.linalg.eigvalsh(np.array(designed.V_hessian(qbar, theta)))
-    if hessian[0] <= 0:
-        problems.append(
-            f"the designed equilibrium {_fmt(qbar)} is not a strict minimum (Hessian "
-            f"eigenvalues {_fmt(hessian)})"
-        )
-    problems += _equilibrium_problems(designed, report.equilibrium, qbar)
-    notes += free.on_bounds(free_values)
+    problems = _equilibrium_problems(designed, report.equilibrium, qbar, hessian)
+    notes = free.on_bounds(free_values)
     try:
         families = _families(designed, targets)
     except LsmOcpError as error:  # no equilibrium to trace from: reported above
         families = dict.fromkeys({t.mode for t in targets}, f"no family traced: {error}")
     stats = solves[-1][1]
-    design_modes, modes, residuals, design_residuals = [], [], [], []
-    for number, (target, block) in enumerate(zip(targets, problem.blocks, strict=True), start=1):
-        outcome = _assess_target(
-            designed, target, block, w, qbar, theta, stats, box, families[target.mode]
-        )
-        own, resolved, design_residual, residual, target_notes, target_problems = outcome
-        design_modes.append(own)
-        modes.append(resolved)
-        design_residuals.append(design_residual)
-        residuals.append(residual)
+    outcomes = [
+        _assess_target(designed, target, block, w, qbar, theta, stats, box, families[target.mode])
+        for target, block in zip(targets, problem.blocks, strict=True)
+    ]
+    columns = [list(column) for column in zip(*outcomes, strict=True)]
+    design_modes, modes, design_residuals, residuals = columns[:4]
+    for number, (*_, target_notes, target_problems) in enumerate(outcomes, start=1):
         notes += [f"target {number}: {text}" for text in target_notes]
         problems += [f"target {number}: {text}" for text in target_problems]
-    unmet = [
-        number
-        for number, (target, residual) in enumerate(zip(targets, residuals, strict=True), start=1)
-        if not target.soft and not max(map(abs, residual.values())) <= RESIDUAL_TOL
-    ]
-    for number in unmet:
-        target, residual = targets[number - 1], residuals[number - 1]
-        worst = max(residual, key=lambda k: abs(residual[k]))
-        active = "; ".join(free.on_bounds(free_values))
-        problems.append(
-            f"target {number} ({target.describe()}) not met: {shortfall} misses {worst} by "
-            f"{residual[worst]:+.3g}" + (f" ({active})" if active else "")
+    unmet = _unmet(targets, residuals)
+    active = "; ".join(free.on_bounds(free_values))
+    problems += [_unmet_text(number, targets, residuals, shortfall, active) for number in unmet]
+    if not feasible and not stats.feasible:
+        problems.append(f"the compromise solve failed as well ({stats.status})")
+    elif not feasible and not unmet:
+        notes.append(
+            "the exact targets could not be imposed as constraints, but the compromise "
+            f"meets each within {RESIDUAL_TOL:g} (the target map may be singular here)"
         )
-    if not feasible:
-        final = solves[-1]
-        if not final[1].feasible:
-            problems.append(f"the compromise solve failed as well ({final[1].status})")
-        elif not unmet:
-            notes.append(
-                "the exact targets could not be imposed as constraints, but the compromise "
-                f"meets each within {RESIDUAL_TOL:g} (the target map may be singular here)"
-            )
     ratios_before, ratios_after = report.frequency_ratios, _frequency_ratios(designed)
     notes += _resonance_crossings(ratios_before, ratios_after, {t.mode for t in targets})
     return Design(
@@ -692,15 +674,40 @@ def _assess(system, report, free, targets, problem, w, box, solves, feasible, sh
     )
 
 
-def _equilibrium_problems(designed, nominal_qbar, qbar) -> list[str]:
-    """The designed qbar must be where V descends to from the nominal equilibrium, and the
+def _unmet(targets, residuals) -> list[int]:
+    """Numbers (1-based) of the exact targets whose residuals exceed RESIDUAL_TOL."""
+    return [
+        number
+        for number, (target, residual) in enumerate(zip(targets, residuals, strict=True), start=1)
+        if not target.soft and not max(map(abs, residual.values())) <= RESIDUAL_TOL
+    ]
+
+
+def _unmet_text(number, targets, residuals, shortfall, active) -> str:
+    """What target `number` misses, by its worst residual; `active` the bounds text."""
+    target, residual = targets[number - 1], residuals[number - 1]
+    worst = max(residual, key=lambda k: abs(residual[k]))
+    return (
+        f"target {number} ({target.describe()}) not met: {shortfall} misses {worst} by "
+        f"{residual[worst]:+.3g}" + (f" ({active})" if active else "")
+    )
+
+
+def _equilibrium_problems(designed, nominal_qbar, qbar, hessian) -> list[str]:
+    """The designed qbar must be a strict minimum (`hessian`: the eigenvalues of V's
+    Hessian there), where V descends to from the nominal equilibrium, and the
     equilibrium `analyze` (hence `solve_mode`) picks on the designed system."""
     problems = []
+    if hessian[0] <= 0:
+        problems.append(
+            f"the designed equilibrium {_fmt(qbar)} is not a strict minimum (Hessian "
+            f"eigenvalues {_fmt(hessian)})"
+        )
     try:
         descended = analyze(designed, equilibrium=nominal_qbar).equilibrium
         chosen = analyze(designed).equilibrium
     except ModelError as error:
-        return [f"the designed system has no usable equilibrium: {error}"]
+        return [*problems, f"the designed system has no usable equilibrium: {error}"]
     if not _same_configuration(descended, qbar, designed.periodic):
         problems.append(
             f"the equilibrium moved to another minimum: V descends from the nominal "
@@ -1096,6 +1103,21 @@ def read_design_spec(path) -> tuple[dict, dict]:
     system = library.load(_relative_spec(path, _typed(path, spec, "system", str)))
     if spec.get("nominal"):
         system = system.with_params(**_typed(path, spec, "nominal", dict))
+    targets, mesh = _spec_targets(path, spec), _spec_mesh(path, spec)  # errors in this order
+    arguments = {
+        "system": system,
+        "parameters": list(_typed(path, spec, "parameters", list)),
+        "targets": targets,
+        "bounds": _typed(path, spec, "bounds", dict) if "bounds" in spec else None,
+        "mesh": mesh,
+    }
+    if "regularization" in spec:
+        arguments["regularization"] = float(_typed(path, spec, "regularization", (int, float)))
+    return arguments, _spec_outputs(path, spec)
+
+
+def _spec_targets(path, spec) -> list[ModeTarget]:
+    """The ModeTargets of a spec's [[targets]], ValueError naming the entry at fault."""
     targets = []
     for number, entry in enumerate(_typed(path, spec, "targets", list), start=1):
         if not isinstance(entry, dict) or "energy" not in entry:
@@ -1112,24 +1134,24 @@ def read_design_spec(path) -> tuple[dict, dict]:
             targets.append(ModeTarget(**entry))
         except (TypeError, ValueError) as error:
             raise ValueError(f"{path}: [[targets]] entry {number}: {error}") from None
-    mesh = None
-    if "mesh" in spec:
-        try:
-            mesh = Mesh(**_typed(path, spec, "mesh", dict))
-        except TypeError:
-            fields = ", ".join(Mesh.__dataclass_fields__)
-            raise ValueError(
-                f"{path}: [mesh] has keys {sorted(spec['mesh'])}; a mesh takes {fields}."
-            ) from None
-    arguments = {
-        "system": system,
-        "parameters": list(_typed(path, spec, "parameters", list)),
-        "targets": targets,
-        "bounds": _typed(path, spec, "bounds", dict) if "bounds" in spec else None,
-        "mesh": mesh,
-    }
-    if "regularization" in spec:
-        arguments["regularization"] = float(_typed(path, spec, "regularization", (int, float)))
+    return targets
+
+
+def _spec_mesh(path, spec) -> Mesh | None:
+    """The spec's [mesh], or None where it has none."""
+    if "mesh" not in spec:
+        return None
+    try:
+        return Mesh(**_typed(path, spec, "mesh", dict))
+    except TypeError:
+        fields = ", ".join(Mesh.__dataclass_fields__)
+        raise ValueError(
+            f"{path}: [mesh] has keys {sorted(spec['mesh'])}; a mesh takes {fields}."
+        ) from None
+
+
+def _spec_outputs(path, spec) -> dict:
+    """{"figure": Path, "file": Path or None} from the spec's [output]."""
     output = _typed(path, spec, "output", dict) if "output" in spec else {}
     unknown = set(output) - {"figure", "file"}
     if unknown:
@@ -1142,7 +1164,7 @@ def read_design_spec(path) -> tuple[dict, dict]:
         if "file" in output
         else None,
     }
-    return arguments, outputs
+    return outputs
 
 
 def _typed(path, table: dict, key: str, kind, where: str = ""):

@@ -140,13 +140,13 @@ def _bisect_segment(trace, problem, left: Mode, right: Mode, left_sign):
     while (high - low) * abs(chord[-1]) > LOCATE_TOL:
         middle = 0.5 * (low + high)
         anchor = start + middle * chord
-        P = trace.P(problem, anchor[-1])
+        P = trace.nlp_params(problem, anchor[-1])
         box = duration_box(problem, anchor[:-1])
         w, energy, stats = problem.newton(anchor[:-1], P, box, arclength=(tangent, anchor))
         if not stats.feasible:
             break
         estimate = energy
-        if problem.jacobian_sign(w, trace.P(problem, energy))[0] == left_sign:
+        if problem.jacobian_sign(w, trace.nlp_params(problem, energy))[0] == left_sign:
             low = middle
         else:
             high = middle
@@ -160,7 +160,7 @@ def _regula_falsi(trace, problem, left, right, left_sign):
     each iterate solved by marching from one end of the bracket. Next to the zero Newton
     fails (the Jacobian is singular there); the last estimate is returned."""
     (a, w_a), (b, w_b) = left, right
-    reference = problem.jacobian_sign(w_a, trace.P(problem, a))[1]
+    reference = problem.jacobian_sign(w_a, trace.nlp_params(problem, a))[1]
 
     def march(energy, w_from, energy_from, chord):
         """Solve at `energy` from (w_from, energy_from) along `chord` in 1, else 4 steps."""
@@ -169,7 +169,7 @@ def _regula_falsi(trace, problem, left, right, left_sign):
             for k in range(1, substeps + 1):
                 target = energy_from + (energy - energy_from) * k / substeps
                 seed = w + chord * (target - reached)
-                P = trace.P(problem, target)
+                P = trace.nlp_params(problem, target)
                 w, stats = problem.newton(seed, P, duration_box(problem, seed), reuse=True)
                 if not stats.feasible:
                     break
@@ -183,7 +183,7 @@ def _regula_falsi(trace, problem, left, right, left_sign):
         for end_energy, end_w in ends:
             w = march(energy, end_w, end_energy, chord)
             if w is not None:
-                sign, logdet = problem.jacobian_sign(w, trace.P(problem, energy))
+                sign, logdet = problem.jacobian_sign(w, trace.nlp_params(problem, energy))
                 return sign * math.exp(min(logdet - reference, 700.0)), w
         return None, None
 
@@ -270,7 +270,7 @@ class EquilibriumCrossings(Detector):
         total = float(np.sum(durations))
         low, high = sorted((left.energy, right.energy))
         margin = high - low
-        P = trace.P(problem, seed_from.energy)
+        P = trace.nlp_params(problem, seed_from.energy)
         w, stats = problem.solve(w0, P, (0.02 * total, 0.98 * total), (low - margin, high + margin))
         if not stats.feasible:
             return

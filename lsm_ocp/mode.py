@@ -442,7 +442,7 @@ class Mode:
     verification: Verification
     problems: list = field(default_factory=list)
     rosenberg_found: bool | None = None
-    polish: float | None = None  # |change of (q0, T/2)| when polished by shooting
+    polish_change: float | None = None  # |change of (q0, T/2)| when polished by shooting
 
     @property
     def n(self) -> int:
@@ -563,7 +563,7 @@ class Mode:
             "verified": self.verified,
             "problems": list(self.problems),
             "rosenberg_found": self.rosenberg_found,
-            "polish": self.polish,
+            "polish_change": self.polish_change,
             "unknowns": self.unknowns.tolist(),
         }
 
@@ -587,7 +587,7 @@ class Mode:
             verification=Verification.from_dict(data["verification"]),
             problems=list(data.get("problems", [])),
             rosenberg_found=data.get("rosenberg_found"),
-            polish=data.get("polish"),
+            polish_change=data.get("polish_change", data.get("polish")),
         )
 
     def save(self, path, overwrite: bool = False) -> None:
@@ -623,8 +623,8 @@ class Mode:
         ]
         if self.rosenberg_found is not None:
             lines.append(f"  mode through the equilibrium found: {self.rosenberg_found}")
-        if self.polish is not None:
-            lines.append(f"  brake point polished by shooting (change {self.polish:.1e})")
+        if self.polish_change is not None:
+            lines.append(f"  brake point polished by shooting (change {self.polish_change:.1e})")
         lines += [f"  problem: {text}" for text in self.problems]
         return "\n".join(lines)
 
@@ -694,7 +694,7 @@ def solve_mode(
     state, period = _seed_motion(system, report, mode, energy, guess)
     w0 = problem.seed(state, period, report.equilibrium, energy)
     bounds = _duration_box(w0[problem.duration_index()][0])
-    result = _finish(system, report, problem, mode, energy, w0, bounds, guess)
+    result = solve_and_check(system, report, problem, mode, energy, w0, bounds, guess)
     return refine_mesh(system, report, result, solver_options) if adaptive else result
 
 
@@ -709,7 +709,7 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
     dropped. Then check with CVODES at tighter tolerances (the first rungs of
     `verify.ESCALATION`): on unstable orbits the check's own error is amplified by the
     Floquet multipliers. Where the closure still fails, the segment test decides
-    (`polished(..., segments=True)`: K segments from the collocation, polished by multiple
+    (`polish_by_shooting(..., segments=True)`: K segments from the collocation, polished by multiple
     shooting; well conditioned however unstable the orbit); where it fails, the mesh is
     refined again (twice the intervals, at most `max_intervals`) while that brings the
     collocation closer to the polished orbit. Only where the segment test fails on the
@@ -757,7 +757,7 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
         result = replace(result, verification=check)
     if result.verification.closure_error <= CLOSURE_TOL:
         return result
-    by_segments = polished(system, report, result, segments=True)
+    by_segments = polish_by_shooting(system, report, result, segments=True)
     # the closure cannot tell the discretisation's error here; the polish distance can
     while not by_segments.verified and result.mesh.intervals < max_intervals:
         finer = resolved(result, min(2 * result.mesh.intervals, max_intervals))
@@ -765,7 +765,7 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
             break
         if finer.verification.closure_error <= CLOSURE_TOL:
             return finer
-        again = polished(system, report, finer, segments=True)
+        again = polish_by_shooting(system, report, finer, segments=True)
         distance = again.verification.polish_distance
         before = by_segments.verification.polish_distance
         if distance is None or (before is not None and distance >= before):
@@ -773,7 +773,7 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
         result, by_segments = finer, again
     if by_segments.verified:
         return by_segments
-    result = polished(system, report, result)
+    result = polish_by_shooting(system, report, result)
     if result.verification.closure_error > CLOSURE_TOL:
         result = replace(
             result,
@@ -796,7 +796,7 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
     )
 
 
-def polished(system, report, result: Mode, segments: bool = False) -> Mode:
+def polish_by_shooting(system, report, result: Mode, segments: bool = False) -> Mode:
     """`result` with q0, q1 and T from Newton by shooting, re-verified.
 
     By single shooting (default): verified by the full-period closure, by CVODES first,
@@ -835,7 +835,7 @@ def polished(system, report, result: Mode, segments: bool = False) -> Mode:
             q1=check.q1,
             period=check.period,
             verification=check.verification,
-            polish=correction,
+            polish_change=correction,
         )
     best = result
     for method in ("cvodes", "dop853"):
@@ -865,14 +865,16 @@ def polished(system, report, result: Mode, segments: bool = False) -> Mode:
                     q1=q1,
                     period=2 * half_period,
                     verification=verification,
-                    polish=correction,
+                    polish_change=correction,
                 )
         if best.verification.closure_error <= CLOSURE_TOL:
             break
     return best
 
 
-def _finish(system, report, problem, mode, energy, w0, bounds, guess=None, energy_bounds=None):
+def solve_and_check(
+    system, report, problem, mode, energy, w0, bounds, guess=None, energy_bounds=None
+):
     """Solve (Newton on the square problems, IPOPT where it fails and for the two-phase
     one), build the Mode, run the guards and the verification."""
     params = system.param_vector()
@@ -947,7 +949,8 @@ def _warn_if_resonant(report, mode):
     if not report.non_resonant[mode - 1]:
         ratios = report.frequency_ratios[mode - 1]
         warnings.warn(
-            f"{report.system}: mode {mode} is resonant (frequency ratios {np.round(ratios, 4)}, "
+            f"{report.system_info['name']}: mode {mode} is resonant (frequency ratios "
+            f"{np.round(ratios, 4)}, "
             f"margin {report.resonance_margins[mode - 1]:.2e}); the Lyapunov subcenter theorem "
             "does not guarantee a unique family, and the solve may land on another family.",
             stacklevel=3,
@@ -1056,7 +1059,7 @@ def _solve_through_equilibrium(system, report, base, mesh, solver_options):
     bounds = (0.02 * total, 0.98 * total)
     energy_bounds = (0.5 * base.energy, 1.5 * base.energy)
     try:
-        result = _finish(
+        result = solve_and_check(
             system, report, problem, base.mode, base.energy, w0, bounds, base, energy_bounds
         )
     except SolveError:

@@ -92,7 +92,10 @@ class Stepper:
             predicted_w, predicted_E = anchor[:-1], float(anchor[-1])
             box = duration_box(problem, predicted_w)
             w, energy, stats = problem.newton(
-                predicted_w, trace.P(problem, predicted_E), box, arclength=(tangent, anchor)
+                predicted_w,
+                trace.nlp_params(problem, predicted_E),
+                box,
+                arclength=(tangent, anchor),
             )
         else:
             energy = min(last.energy + step, family.energy_max)
@@ -102,7 +105,9 @@ class Stepper:
             box = duration_box(problem, predicted_w)
             # Newton only: a failed step is halved (IPOPT, slow to build on fine meshes, was
             # tried here and cost a minute on the 5-link pendulum before a fold it can't pass)
-            w, stats = problem.newton(predicted_w, trace.P(problem, energy), box, reuse=True)
+            w, stats = problem.newton(
+                predicted_w, trace.nlp_params(problem, energy), box, reuse=True
+            )
         trace.timings["solve"] += time.perf_counter() - started
         if not stats.feasible:
             return f"corrector: {stats.status}"
@@ -117,7 +122,7 @@ class Stepper:
         asks), or a failure text where M is singular on the orbit."""
         trace = self.trace
         started = time.perf_counter()
-        P = trace.P(problem, energy)
+        P = trace.nlp_params(problem, energy)
         try:
             candidate = build_mode(
                 trace.system, trace.report, problem, trace.family.mode, w, P, stats
@@ -206,7 +211,9 @@ class Stepper:
         mode = trace.family.modes[index]
         natural = not trace.family.state["arclength"]
         if natural and mode.mesh == problem.mesh and mode.kind == problem.kind:
-            self.tangents[index] = problem.tangent(mode.unknowns, trace.P(problem, mode.energy))
+            self.tangents[index] = problem.tangent(
+                mode.unknowns, trace.nlp_params(problem, mode.energy)
+            )
 
 
 def _brake_point(problem, w) -> np.ndarray:

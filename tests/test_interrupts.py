@@ -83,15 +83,20 @@ def _cli(*arguments):
 
 
 @pytest.mark.parametrize(
-    ("signum", "delay"), [(signal.SIGINT, 0.15), (signal.SIGINT, 1.4), (signal.SIGTERM, 1.4)]
+    ("signum", "delay"), [(signal.SIGINT, 0.0), (signal.SIGINT, 1.2), (signal.SIGTERM, 1.2)]
 )
 def test_signals_through_the_cli_then_resume(uninterrupted, tmp_path, signum, delay):
     """Exit code 130 (SIGINT) or 143 (SIGTERM), one line and no traceback, at start-up
-    (imports, model building) as well as during the trace; --resume then completes it."""
+    (imports, model building: right after the command took its lock) as well as during
+    the trace; --resume then completes it."""
     out = tmp_path / "family.jsonl"
     process = subprocess.Popen(
         _cli(*CLI, "--out", str(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
+    lock = tmp_path / ".family.jsonl.lock"
+    deadline = time.monotonic() + 30
+    while not lock.exists() and time.monotonic() < deadline:
+        time.sleep(0.005)  # the lock is taken once the CLI handles signals, before any work
     time.sleep(delay)
     process.send_signal(signum)
     _, err = process.communicate(timeout=120)

@@ -7,7 +7,7 @@ import scipy.integrate
 
 import lsm_ocp
 from lsm_ocp import Mesh, SolveError, analyze, solve_mode
-from lsm_ocp.mode import Mode, _finish, linear_motion, mode_problem
+from lsm_ocp.mode import Mode, linear_motion, mode_problem, solve_and_check
 
 TWO_DOF = [
     "coupled-masses-s1",
@@ -147,7 +147,7 @@ def test_triple_traversal_is_detected(systems):
     state, period = linear_motion(system, report, 1, 0.5)
     w0 = problem.seed(state, 3 * period, report.equilibrium, 0.5)
     duration = w0[problem.duration_index()][0]
-    result = _finish(system, report, problem, 1, 0.5, w0, (0.8 * duration, 1.2 * duration))
+    result = solve_and_check(system, report, problem, 1, 0.5, w0, (0.8 * duration, 1.2 * duration))
     assert any("traversed 3 times" in text for text in result.problems)
     assert result.verification.rest_points == 6
     assert not result.verified

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
+import scipy.integrate
 
 from lsm_ocp import analyze, solve_mode, verify_orbit
-from lsm_ocp.shooting import _shoot, brake_jacobian_determinant, polish_brake_point
+from lsm_ocp.shooting import brake_jacobian_determinant, polish_brake_point
 
 
 def test_polish_returns_a_perturbed_brake_point_to_the_orbit(systems):
@@ -54,13 +55,24 @@ def test_polish_of_a_quarter_period_mode(systems):
 )
 def test_brake_jacobian_determinant_matches_the_variational_equations(systems, name, mode, energy):
     """The central-difference determinant against the one from the exact sensitivities
-    S' = (df/dx) S integrated with the state (CVODES at 1e-12)."""
+    S' = (df/dx) S integrated with the state by scipy's DOP853 (independent of lsm_ocp's
+    CVODES flows)."""
     system = systems(name)
     found = solve_mode(system, mode, energy)
     params = system.param_vector()
     n, half_period = system.n, found.period / 2
-    x, S, ok = _shoot(system, found.q0, half_period, params, "cvodes", 1e-12)
-    assert ok
+
+    def variational(t, y):
+        x, S = y[: 2 * n], y[2 * n :].reshape(2 * n, n)
+        J = np.array(system.f_jacobian(x, params))
+        return np.r_[np.array(system.f(x, params)).ravel(), (J @ S).ravel()]
+
+    start = np.r_[found.q0, np.zeros(n), np.vstack([np.eye(n), np.zeros((n, n))]).ravel()]
+    solution = scipy.integrate.solve_ivp(
+        variational, (0.0, half_period), start, method="DOP853", rtol=1e-12, atol=1e-12
+    )
+    assert solution.success
+    x, S = solution.y[: 2 * n, -1], solution.y[2 * n :, -1].reshape(2 * n, n)
     exact = np.zeros((n + 1, n + 1))
     exact[:n, :n] = S[n:]
     exact[:n, n] = np.array(system.f(x, params)).ravel()[n:]
