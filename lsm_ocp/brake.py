@@ -20,6 +20,7 @@ target) belongs to the problem that holds them.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -36,6 +37,7 @@ __all__ = [
     "BrakeVariables",
     "brake_collocation",
     "brake_equations",
+    "brake_layout",
     "closest_approach",
     "decode",
     "phase_mesh",
@@ -93,7 +95,9 @@ class BrakeLayout:
             set_(self, "energy_unknown", self.kind == "through_equilibrium")
         set_(self, "phases", 2 if self.kind == "through_equilibrium" else 1)
         set_(self, "phase_mesh", phase_mesh(self.mesh, self.kind))
-        set_(self, "tau", grid_tau(self.phase_mesh))
+        tau = grid_tau(self.phase_mesh)
+        tau.setflags(write=False)  # shared by every user of this layout
+        set_(self, "tau", tau)
         set_(self, "size", int(self.tau.size))
         set_(self, "grid_length", 2 * self.n * self.size)
         set_(self, "length", self.phases * (self.grid_length + 1) + int(self.energy_unknown))
@@ -163,6 +167,13 @@ class BrakeLayout:
     def _check_two_phase(self):
         if self.phases != 2:
             raise ValueError(f"a {self.kind} layout has one phase and no junction.")
+
+
+@functools.lru_cache(maxsize=256)
+def brake_layout(n: int, mesh: Mesh, kind: str) -> BrakeLayout:
+    """`BrakeLayout(n, mesh, kind)` (the mode problem's layout), built once per arguments:
+    for readers of many stored unknowns, e.g. `Mode.sample`."""
+    return BrakeLayout(n, mesh, kind)
 
 
 @dataclass(frozen=True)
@@ -329,7 +340,7 @@ def decode(
 
     qbar = np.asarray(equilibrium, dtype=float)
     grids, durations, _ = layout.unpack(w)
-    unknowns = BrakeLayout(layout.n, layout.mesh, layout.kind).pack(grids, durations, energy)
+    unknowns = brake_layout(layout.n, layout.mesh, layout.kind).pack(grids, durations, energy)
     return Mode(
         system=system,
         mode=mode,

@@ -137,9 +137,13 @@ def _cmd_check(args):
 
 
 def _mesh(args):
+    """The Mesh of --intervals/--degree/--scheme, or None (the default mesh, refined where
+    verification needs) when none is given."""
     from .collocation import Mesh
     from .mode import DEFAULT_MESH
 
+    if not (args.intervals or args.degree or args.scheme):
+        return None
     return Mesh(
         intervals=args.intervals or DEFAULT_MESH.intervals,
         degree=args.degree or DEFAULT_MESH.degree,
@@ -157,7 +161,9 @@ def _cmd_mode(args):
         check_writable(args.save, args.force)  # before the work, not after
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        mode = solve_mode(system, args.mode, args.energy, args.rosenberg, _mesh(args))
+        mode = solve_mode(
+            system, args.mode, args.energy, args.rosenberg, _mesh(args), method=args.method
+        )
     if args.save:
         mode.save(args.save, overwrite=args.force)
     if args.out:
@@ -177,7 +183,12 @@ def _cmd_mode(args):
         print(mode.summary())
         if args.out:
             print(f"  wrote {args.out} ({samples} samples over one period)")
-    return 0 if mode.verified and not mode.problems else 1
+    if not mode.on_family:
+        print(
+            f"lsm-ocp mode: the orbit is NOT established as a member of family {args.mode}",
+            file=sys.stderr,
+        )
+    return 0 if mode.verified and not mode.problems and mode.on_family else 1
 
 
 def _trajectory_samples(args) -> int:
@@ -231,7 +242,7 @@ def _trace_family(args):
 
     system = _system(args)
     out = Path(args.out)
-    mesh = _mesh(args) if (args.intervals or args.degree or args.scheme) else None
+    mesh = _mesh(args)
     family = trace_family(
         system,
         args.mode,
@@ -374,6 +385,56 @@ def _cmd_design(args):
     return 0 if result.verified else 1
 
 
+def _cmd_sweep(args):
+    from . import interrupts
+    from .atlas import read_sweep_spec, sweep
+
+    arguments, outputs = read_sweep_spec(args.spec)
+    out = Path(args.out) if args.out else outputs["file"]
+    figure = Path(args.plot) if args.plot else outputs["figure"]
+    atlas = sweep(
+        **arguments,
+        client=args.scheduler,
+        workers=args.workers,
+        out=out,
+        resume=args.resume,
+        overwrite=args.force,
+    )
+    if atlas.interrupted:
+        status = atlas.dataset["status"].values
+        print(
+            f"lsm-ocp sweep: interrupted: {int((status != '').sum())} of {status.size} "
+            f"families in {out} (continue with --resume)",
+            file=sys.stderr,
+        )
+        return interrupts.exit_code(interrupts.received())
+    print(atlas.summary())
+    if figure:
+        from .plot import atlas_figure
+
+        atlas_figure(atlas, figure)
+    print(f"  wrote {out}" + (f", figure {figure}" if figure else ""))
+    return 0 if not atlas.failures else 1
+
+
+def _cmd_atlas(args):
+    from .atlas import load_atlas
+
+    atlas = load_atlas(args.file)
+    select = {
+        name: _numbers(value, f"--select {name}", single=True)
+        for name, value in _assignments(args.select, "--select", "rest_angle=0").items()
+    }
+    print(atlas.summary())
+    if args.plot:
+        from .plot import atlas_figure
+
+        quantities = [q.strip() for q in args.quantities.split(",")] if args.quantities else None
+        atlas_figure(atlas, args.plot, energy=args.energy, select=select, quantities=quantities)
+        print(f"  wrote {args.plot}")
+    return 0
+
+
 def _positive_float(text: str) -> float:
     """argparse type: a positive, finite number."""
     try:
@@ -485,6 +546,13 @@ def _parser():
     mode.add_argument("--mode", type=_positive_int, default=1, help="linear mode (1 = lowest)")
     mode.add_argument("--energy", type=_positive_float, default=1.0, help="J above the equilibrium")
     mode.add_argument("--rosenberg", action="store_true", help="quarter-period symmetric problem")
+    mode.add_argument(
+        "--method",
+        choices=["auto", "direct", "continuation"],
+        default="auto",
+        help="auto: by continuation from the linear limit (the family's member); direct: a "
+        "cold solve",
+    )
     _add_mesh_options(mode)
     mode.add_argument("--save", help="write the mode and its model (JSON)")
     _add_trajectory_options(mode)
@@ -548,6 +616,47 @@ def _parser():
     _add_force(design, "the design file")
     design.add_argument("--json", action="store_true", help="print JSON instead of a table")
     design.set_defaults(run=_cmd_design)
+
+    sweep = commands.add_parser(
+        "sweep", help="an atlas: families over a grid of parameters, on a dask cluster"
+    )
+    sweep.add_argument("spec", help="TOML: system, energy_max, [grid], modes, energies, [output]")
+    sweep.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        help="a running dask scheduler (tcp://host:8786); default a local cluster",
+    )
+    sweep.add_argument(
+        "--workers", type=_positive_int, help="local worker processes (default one per core)"
+    )
+    sweep.add_argument("--out", help="atlas file (.nc or .zarr); default [output] file of the spec")
+    sweep.add_argument("--plot", help="also write the atlas figure (PNG or PDF)")
+    sweep.add_argument(
+        "--resume", action="store_true", help="continue the sweep in --out (same spec)"
+    )
+    _add_force(sweep, "the atlas file")
+    sweep.set_defaults(run=_cmd_sweep)
+
+    atlas = commands.add_parser("atlas", help="summary and figure of an atlas file")
+    atlas.add_argument("file", help="atlas file (.nc or .zarr)")
+    atlas.add_argument(
+        "--plot", help="write heatmaps (or lines) over the grid, one column per mode"
+    )
+    atlas.add_argument(
+        "--energy", type=_positive_float, help="sampled energy of the period panels (J)"
+    )
+    atlas.add_argument(
+        "--select",
+        action="append",
+        metavar="NAME=VALUE",
+        help="fix a swept parameter beyond the two drawn (repeatable)",
+    )
+    atlas.add_argument(
+        "--quantities",
+        metavar="A,B,...",
+        help="variables to draw (default period,reach,first_branch_point,stable_fraction)",
+    )
+    atlas.set_defaults(run=_cmd_atlas)
     return parser
 
 

@@ -10,8 +10,10 @@ every accepted step and a killed run resumes exactly.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,14 +25,16 @@ from .errors import FileError, ModelError, SolveError
 from .events import detectors
 from .family import Family, PointKind, SpecialPoint, Stop, StopKind, load_family
 from .io import check_writable, locked
-from .mode import DEFAULT_MESH, Mode, mode_problem, solve_mode
+from .mode import DEFAULT_MESH, Mode, mode_problem, multipliers_of, solve_mode
 from .options import check_mesh, check_mode, positive, signal_name
 from .recorder import Recorder
 from .stepping import Stepper
 from .stops import BEFORE_STEP, ON_CANDIDATE
 from .system import MechanicalSystem
 
-__all__ = ["Trace", "trace_family"]
+__all__ = ["Trace", "mode_by_continuation", "trace_family"]
+
+_PATH = {"method": "continuation"}  # how the modes of a family were reached
 
 
 # -- tracing ---------------------------------------------------------------------------------
@@ -266,6 +270,7 @@ class Trace:
             energy,
             self.kind == "quarter",
             None if self.adaptive else self.mesh,
+            method="direct",
         )
         ipopt_build = problem.build_time - built  # where Newton failed and IPOPT was built
         self.timings["build"] += ipopt_build
@@ -273,7 +278,7 @@ class Trace:
         self.timings["verify"] += (
             time.perf_counter() - started - first.solver.wall_time - ipopt_build
         )
-        if not first.verified or first.problems:
+        if not first.verified or first.problems or not first.on_family:
             raise SolveError(
                 f"the first mode at E = {energy:g} J did not verify "
                 f"(closure {first.verification.closure_error:.1e}; {first.problems})."
@@ -307,9 +312,12 @@ class Trace:
         return None
 
     def accept(self, mode: Mode):
-        """Append `mode`, let the detectors see it, checkpoint and report."""
+        """Append `mode` (with its multipliers), let the detectors see it, checkpoint and
+        report."""
         family = self.family
         problem = self.problem()
+        multipliers = multipliers_of(self.system, self.report, mode)
+        mode = replace(mode, multipliers=multipliers, on_family=True, path=_PATH)
         family.modes.append(mode)
         self.stepper.keep_tangent(len(family.modes) - 1, problem)
         started = time.perf_counter()
@@ -321,3 +329,41 @@ class Trace:
         self.timings["locate"] += time.perf_counter() - started
         self.recorder.save(family)
         self.recorder.report(family)
+
+
+# -- single modes by continuation -------------------------------------------------------------
+
+# coarse paths from the linear limit, by (model identity, mode, rosenberg, mesh), most
+# recent last: `solve_mode` arrives by continuation and repeated calls reuse the path
+_PATHS: collections.OrderedDict = collections.OrderedDict()
+_PATHS_KEPT = 32
+PATH_STEPS = 8  # the path's largest step is energy / PATH_STEPS
+
+
+def mode_by_continuation(system, mode: int, energy: float, rosenberg=False, mesh=None) -> Mode:
+    """The member of Eigenmanifold `mode` at `energy` (J), reached by continuation from
+    the linear limit (`trace_family`, largest step energy / PATH_STEPS, every guard);
+    the path is cached and extended as needed. SolveError if the family ends first."""
+    key = (system.fingerprint, tuple(system.param_vector()), mode, bool(rosenberg), mesh)
+    family = _PATHS.get(key)
+    if family is None or (family.energies.max() < energy and family.stop.kind is StopKind.REACHED):
+        family = trace_family(
+            system, mode, energy, rosenberg, mesh, max_step=energy / PATH_STEPS, progress=False
+        )
+        _PATHS[key] = family
+        while len(_PATHS) > _PATHS_KEPT:
+            _PATHS.popitem(last=False)
+    _PATHS.move_to_end(key)
+    if not len(family) or family.energies.max() < energy * (1 - 1e-12):
+        reached = family.energies.max() if len(family) else 0.0
+        raise SolveError(
+            f"{system.name}: the family of mode {mode} ends at E = {reached:.6g} J, below "
+            f"{energy:g} J ({family.stop_reason}). solve_mode(..., method='direct') tries a "
+            "cold solve, which may land on another family."
+        )
+    if energy < family.energies.min():  # below where the path starts: the linear limit
+        return solve_mode(system, mode, energy, rosenberg, mesh, method="direct")
+    last = family.modes[-1]
+    found = last if last.energy == energy else family.mode_at(energy)
+    path = {"method": "continuation", "modes": len(family), "max_step": family.max_step}
+    return replace(found, path=path, on_family=True)

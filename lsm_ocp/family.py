@@ -8,15 +8,23 @@ trace starts, the serialized model among them, then one record per accepted mode
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .analysis import analyze
 from .errors import FileError, SolveError
 from .io import package_version, parse_record, read_records, stored_system, write_records
-from .mode import DEFAULT_MESH, Mode, build_mode, mode_problem
+from .mode import (
+    DEFAULT_MESH,
+    Mode,
+    build_mode,
+    mode_problem,
+    multipliers_of,
+    refine_mesh,
+)
 from .system import MechanicalSystem
+from .verify import CLOSURE_TOL
 
 __all__ = ["Family", "PointKind", "SpecialPoint", "Stop", "StopKind", "load_family", "unknowns_on"]
 
@@ -205,8 +213,9 @@ class Family:
                 )
         return self.system
 
-    def mode_at(self, energy: float, system: MechanicalSystem | None = None) -> Mode:
-        """Re-solve exactly at `energy` (J) between stored modes, seeded by interpolation."""
+    def modes_at(self, energy: float, system: MechanicalSystem | None = None) -> list[Mode]:
+        """Every member of the family at `energy` (J), in trace order (several on a folded
+        family): each re-solved between the two stored modes that bracket it."""
         energy = _energy(energy)
         energies = self.energies
         if not len(energies) or not energies.min() <= energy <= energies.max():
@@ -216,22 +225,41 @@ class Family:
                 f"{energies.max() if len(energies) else 'none'}] J."
             )
         system = self.model(system)
-        report = analyze(system)
-        index = int(np.argmin(np.abs(energies - energy)))
-        nearest = self.modes[index]
-        problem = mode_problem(system, nearest.mesh, nearest.kind)
-        neighbour = self.modes[index + 1 if index + 1 < len(self) else index - 1]
-        w0 = _interpolated(problem, report, nearest, neighbour, energy)
-        P = problem.nlp_params(
-            energy, report.equilibrium_energy, report.equilibrium, system.param_vector()
-        )
-        predicted = w0[problem.duration_index()][0]
-        w, stats = problem.correct(w0, P, (0.8 * predicted, 1.25 * predicted))
-        if not stats.feasible:
-            raise SolveError(
-                f"re-solving mode {self.mode} at E = {energy} J failed ({stats.status})."
-            )
-        return build_mode(system, report, problem, self.mode, w, P, stats)
+        found, skip = [], False
+        for k, mode in enumerate(self.modes):
+            if mode.energy == energy:  # a stored mode: itself (once, even if E turns there)
+                if not skip:
+                    found.append(replace(mode, path={"method": "family", "index": k}))
+                skip = True
+                continue
+            skip = False
+            if (
+                k + 1 < len(self)
+                and (mode.energy - energy) * (self.modes[k + 1].energy - energy) < 0
+            ):
+                found.append(_between(system, self.mode, mode, self.modes[k + 1], energy))
+        return found
+
+    def mode_at(self, energy: float, system: MechanicalSystem | None = None) -> Mode:
+        """The member of the family at `energy` (J) inside the traced range, re-solved
+        between the two stored modes that bracket it; on a folded family the first in
+        trace order (`modes_at` gives all)."""
+        return self.modes_at(energy, system)[0]
+
+    @property
+    def multipliers(self) -> np.ndarray:
+        """(N, 2n) complex Floquet multipliers of every mode (NaN where unknown)."""
+        size = 2 * self.equilibrium.size
+        rows = [
+            m.multipliers if m.multipliers is not None else np.full(size, np.nan)
+            for m in self.modes
+        ]
+        return np.array(rows, dtype=complex).reshape(len(self), size)
+
+    @property
+    def stable(self) -> np.ndarray:
+        """(N,) bool: every mode's multipliers on the unit circle (`Mode.stable`)."""
+        return np.array([bool(m.stable) for m in self.modes], dtype=bool)
 
     # -- files --------------------------------------------------------------------------
 
@@ -344,6 +372,47 @@ def unknowns_on(problem, report, mode: Mode) -> np.ndarray:
     if mode.mesh == problem.mesh and mode.kind == problem.kind:
         return mode.unknowns
     return problem.seed(mode.sample, mode.period, report.equilibrium, mode.energy)
+
+
+def _between(system, mode_number: int, a: Mode, b: Mode, energy: float) -> Mode:
+    """The mode at `energy` between the consecutive family members `a` and `b`: Newton
+    from their interpolation (on the finer of their meshes), else marching from `a` in
+    four steps; refined where the closure asks, with its multipliers. SolveError if it
+    cannot be found, `on_family` False if its period leaves the bracket of a and b."""
+    report = analyze(system)
+    mesh = a.mesh if a.mesh.intervals >= b.mesh.intervals else b.mesh
+    problem = mode_problem(system, mesh, a.kind)
+    params = system.param_vector()
+
+    def P(E):
+        return problem.nlp_params(E, report.equilibrium_energy, report.equilibrium, params)
+
+    def corrected(w0, E):
+        predicted = w0[problem.duration_index()][0]
+        return problem.correct(w0, P(E), (0.8 * predicted, 1.25 * predicted))
+
+    w, stats = corrected(_interpolated(problem, report, a, b, energy), energy)
+    if not stats.feasible:  # march from a along the chord to b
+        w_a, w_b = unknowns_on(problem, report, a), unknowns_on(problem, report, b)
+        w = w_a
+        for fraction in np.linspace(0.25, 1.0, 4):
+            E = a.energy + fraction * (energy - a.energy)
+            w, stats = corrected(w + (w_b - w_a) * (E - a.energy) / (b.energy - a.energy) / 4, E)
+            if not stats.feasible:
+                break
+    if not stats.feasible:
+        raise SolveError(
+            f"re-solving mode {mode_number} at E = {energy} J between the stored modes at "
+            f"{a.energy:.6g} and {b.energy:.6g} J failed ({stats.status})."
+        )
+    found = build_mode(system, report, problem, mode_number, w, P(energy), stats)
+    if found.verification.closure_error > CLOSURE_TOL:
+        found = refine_mesh(system, report, found)
+    low, high = sorted((a.period, b.period))
+    inside = low * (1 - 1e-3) <= found.period <= high * (1 + 1e-3)
+    path = {"method": "family", "between": [a.energy, b.energy]}
+    multipliers = multipliers_of(system, report, found)
+    return replace(found, multipliers=multipliers, on_family=inside, path=path)
 
 
 def _interpolated(problem, report, a: Mode, b: Mode, energy):

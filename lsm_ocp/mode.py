@@ -31,8 +31,17 @@ import casadi as cs
 import numpy as np
 import scipy.optimize
 
+from . import stability
 from .analysis import analyze
-from .brake import KINDS, BrakeLayout, brake_collocation, brake_equations, decode, seed
+from .brake import (
+    KINDS,
+    BrakeLayout,
+    brake_collocation,
+    brake_equations,
+    brake_layout,
+    decode,
+    seed,
+)
 from .calls import BufferedFunction
 from .collocation import Mesh, Transfer, interpolate
 from .errors import ModelError, SolveError
@@ -40,7 +49,7 @@ from .io import parse_record, read_document, stored_system, write_document
 from .options import check_mesh, check_mode, positive
 from .shooting import polish_brake_point
 from .system import MechanicalSystem
-from .verify import CLOSURE_TOL, ESCALATION, Verification, verify_orbit
+from .verify import CLOSURE_TOL, ESCALATION, Verification, floquet_multipliers, verify_orbit
 
 __all__ = [
     "KINDS",
@@ -383,6 +392,21 @@ class ModeProblem:
                 return w, stats
         return self.solve(w0, P, duration_bounds)
 
+    def half_period_transfer(self, w, P) -> np.ndarray:
+        """(2n, 2n) d x(T/2) / d x(0) at fixed duration of the solution `w`: the product
+        of the condensed interval blocks (the collocation's own variational equations, on
+        the kept Jacobian if it is at (w, P)). For the quarter kind the half period
+        follows from the quarter by the reversing symmetry K (q, p) -> (2 qbar - q, p),
+        which fixes x(T/4): A(T/2) = K A(T/4)^-1 K A(T/4)."""
+        if self.kind == "through_equilibrium":
+            raise ValueError("the two-phase problem has no single transfer matrix.")
+        jacobian = self._jacobian if self._kept_at(w, P) else self.linearized(w, P)
+        transfer = jacobian.Phi[-1]
+        if self.kind == "quarter":
+            K = np.diag(np.r_[-np.ones(self.n), np.ones(self.n)])
+            transfer = K @ np.linalg.solve(transfer, K @ transfer)
+        return transfer
+
     def jacobian_sign(self, w, P) -> tuple[int, float]:
         """(sign, log |det|) of the condensed fixed-energy Jacobian (`linearized`, or the
         kept one if it is at (w, P)): a sign change along a family marks a branch point (a
@@ -443,6 +467,17 @@ class Mode:
     problems: list = field(default_factory=list)
     rosenberg_found: bool | None = None
     polish_change: float | None = None  # |change of (q0, T/2)| when polished by shooting
+    multipliers: np.ndarray | None = None  # (2n,) complex Floquet multipliers (`stability`)
+    on_family: bool | None = None  # reached along Eigenmanifold `mode` from the linear limit
+    path: dict = field(default_factory=dict)  # how it was reached ("method" and details)
+
+    @property
+    def stable(self) -> bool | None:
+        """Every Floquet multiplier on or inside the unit circle, |mu| <= 1 +
+        `stability.STABILITY_TOL` (None where the multipliers are not known)."""
+        if self.multipliers is None:
+            return None
+        return stability.is_stable(self.multipliers)
 
     @property
     def n(self) -> int:
@@ -478,7 +513,7 @@ class Mode:
     @property
     def layout(self) -> BrakeLayout:
         """Where the numbers of `unknowns` sit (`brake.BrakeLayout` of n, mesh, kind)."""
-        return BrakeLayout(self.n, self.mesh, self.kind)
+        return brake_layout(self.n, self.mesh, self.kind)
 
     @property
     def segments(self) -> list:
@@ -564,6 +599,12 @@ class Mode:
             "problems": list(self.problems),
             "rosenberg_found": self.rosenberg_found,
             "polish_change": self.polish_change,
+            "multipliers": None
+            if self.multipliers is None
+            else np.column_stack([self.multipliers.real, self.multipliers.imag]).tolist(),
+            "stable": self.stable,
+            "on_family": self.on_family,
+            "path": self.path,
             "unknowns": self.unknowns.tolist(),
         }
 
@@ -588,6 +629,9 @@ class Mode:
             problems=list(data.get("problems", [])),
             rosenberg_found=data.get("rosenberg_found"),
             polish_change=data.get("polish_change", data.get("polish")),
+            multipliers=_complex(data.get("multipliers")),
+            on_family=data.get("on_family"),
+            path=dict(data.get("path") or {}),
         )
 
     def save(self, path, overwrite: bool = False) -> None:
@@ -621,6 +665,17 @@ class Mode:
             f"|q(T/4) - qbar| = {v.equilibrium_error:.2e}",
             f"  verified: {'yes' if self.verified else 'NO'}",
         ]
+        if self.multipliers is not None:
+            largest = float(np.max(np.abs(self.multipliers)))
+            lines.append(
+                f"  {'stable' if self.stable else 'UNSTABLE'}: largest Floquet multiplier "
+                f"|mu| = {largest:.6g}"
+            )
+        if self.path:
+            how = ", ".join(f"{k} {v}" for k, v in self.path.items() if k != "method")
+            lines.append(f"  reached by {self.path['method']}{f' ({how})' if how else ''}")
+        if self.on_family is False:
+            lines.append(f"  NOT established as a member of family {self.mode}")
         if self.rosenberg_found is not None:
             lines.append(f"  mode through the equilibrium found: {self.rosenberg_found}")
         if self.polish_change is not None:
@@ -640,6 +695,7 @@ def solve_mode(
     mesh: Mesh | None = None,
     guess: Mode | None = None,
     solver_options: dict | None = None,
+    method: str = "auto",
 ) -> Mode:
     """The brake trajectory of linear mode `mode` (1 = lowest) at `energy` J above qbar.
 
@@ -658,6 +714,13 @@ def solve_mode(
     guess : a Mode to start from (e.g. at a neighbouring energy); default the linear mode
         with amplitude from the energy and T/2 = pi / w
     solver_options : IPOPT/CasADi options merged over the defaults
+    method : "auto" (default): without a guess, arrive by continuation from the linear
+        limit (`trace_family` with large steps and all its guards; the path is cached per
+        system and mode, so repeated calls are cheap), so that the result is the member
+        of Eigenmanifold `mode` at `energy`; with a guess, solve from it. "direct": the
+        cold solve from the linear mode (or the guess) alone; its membership of the
+        family is established only near the linear limit (`Mode.on_family`).
+        "continuation": always by continuation.
 
     Guards against known traps (each reported in `Mode.problems`, or raised):
     * *zero or negative duration*: T/2 = 0 with any q0 on the energy level satisfies all
@@ -673,11 +736,28 @@ def solve_mode(
       where Newton fails; a constraint violation above 1e-9 raises `SolveError`; the
       solver's status is reported, not trusted.
 
-    Returns a `Mode` whose `verification` is an independent integration (`verify_orbit`).
+    Returns a `Mode` whose `verification` is an independent integration (`verify_orbit`),
+    with its Floquet `multipliers`, `path` (how it was reached) and `on_family`: False
+    (with a warning) where its membership of the family could not be established.
+    Raises SolveError where the family does not reach `energy` (its stop says why).
     """
     mode, energy = _check_request(system, mode, energy, mesh)
+    if method not in ("auto", "direct", "continuation"):
+        raise ValueError(f'method must be "auto", "direct" or "continuation", got {method!r}.')
     report = analyze(system)
     _warn_if_resonant(report, mode)
+    through_equilibrium = rosenberg and not report.rosenberg_predicted
+    if method == "continuation" or (method == "auto" and guess is None and not through_equilibrium):
+        from .continuation import mode_by_continuation  # continuation builds on this module
+
+        return mode_by_continuation(system, mode, energy, rosenberg, mesh)
+    result = _solve_direct(system, report, mode, energy, rosenberg, mesh, guess, solver_options)
+    result = replace(result, multipliers=multipliers_of(system, report, result))
+    return _with_membership(report, result, guess)
+
+
+def _solve_direct(system, report, mode, energy, rosenberg, mesh, guess, solver_options) -> Mode:
+    """The cold solve from the linear mode, or from `guess` (see `solve_mode`)."""
     adaptive, mesh = mesh is None, mesh or DEFAULT_MESH
     if rosenberg and not report.rosenberg_predicted:
         warnings.warn(
@@ -688,14 +768,53 @@ def solve_mode(
         base = solve_mode(
             system, mode, energy, False, None if adaptive else mesh, guess, solver_options
         )
-        return _solve_through_equilibrium(system, report, base, base.mesh, solver_options)
+        found = _solve_through_equilibrium(system, report, base, base.mesh, solver_options)
+        return replace(found, on_family=base.on_family, path={**base.path, "then": "two-phase"})
     kind = "quarter" if rosenberg else "half"
     problem = mode_problem(system, mesh, kind, solver_options)
     state, period = _seed_motion(system, report, mode, energy, guess)
     w0 = problem.seed(state, period, report.equilibrium, energy)
     bounds = _duration_box(w0[problem.duration_index()][0])
     result = solve_and_check(system, report, problem, mode, energy, w0, bounds, guess)
+    path = {"method": "direct", "guess_energy": None if guess is None else guess.energy}
+    result = replace(result, path=path)
     return refine_mesh(system, report, result, solver_options) if adaptive else result
+
+
+def multipliers_of(system, report, mode: Mode) -> np.ndarray:
+    """(2n,) complex Floquet multipliers of `mode`: from the collocation's own half-period
+    transfer matrix (`stability`), or, for the two-phase kind, by integrating the
+    variational equations."""
+    if mode.kind == "through_equilibrium":
+        return stability.ordered(floquet_multipliers(system, mode.q0, mode.period, mode.params))
+    problem = mode_problem(system, mode.mesh, mode.kind)
+    P = problem.nlp_params(mode.energy, report.equilibrium_energy, report.equilibrium, mode.params)
+    return stability.multipliers_of_transfer(problem.half_period_transfer(mode.unknowns, P))
+
+
+NEAR_LINEAR = 0.01  # |T / T_linear - 1| within which a cold solve is taken as on its family
+
+
+def _with_membership(report, result: Mode, guess: Mode | None) -> Mode:
+    """`result` with `on_family` set: from a guess, the guess's membership where the
+    guards passed; cold, only near the linear limit (period within NEAR_LINEAR of the
+    linear one and the brake point dominated by the linear mode). A warning where the
+    membership is not established."""
+    if guess is not None:
+        on_family = bool(guess.on_family) and not result.problems
+    else:
+        linear = report.linear_periods[result.mode - 1]
+        near = abs(result.period / linear - 1) <= NEAR_LINEAR
+        on_family = near and not result.problems
+    if not on_family:
+        warnings.warn(
+            f"{result.system.name} mode {result.mode} at E = {result.energy:g} J: the orbit "
+            "found is not established as a member of this Eigenmanifold (a direct solve far "
+            "from the linear limit can land on another family); use method='auto' (by "
+            "continuation) or trace_family.",
+            stacklevel=3,
+        )
+    return replace(result, on_family=on_family)
 
 
 MAX_INTERVALS = 256
@@ -1063,21 +1182,27 @@ def _solve_through_equilibrium(system, report, base, mesh, solver_options):
             system, report, problem, base.mode, base.energy, w0, bounds, base, energy_bounds
         )
     except SolveError:
-        base.rosenberg_found = False
-        base.problems.append("no mode through the equilibrium found near this energy")
-        return base
+        problems = [*base.problems, "no mode through the equilibrium found near this energy"]
+        return replace(base, rosenberg_found=False, problems=problems)
     miss = float(np.linalg.norm(result.segments[0][1][: system.n, -1] - report.equilibrium))
     on_edge = np.isclose(result.energy, energy_bounds, rtol=1e-6).any()
     result.rosenberg_found = bool(miss <= 1e-8 and not on_edge and result.verified)
     if not result.rosenberg_found:
-        base.rosenberg_found = False
-        base.problems.append(
+        found = (
             f"no mode through the equilibrium found near this energy (closest approach "
             f"{miss:.2e}{', energy at the edge of its box' if on_edge else ''}); for n > 2 such "
             "modes are generically absent"
         )
-        return base
+        return replace(base, rosenberg_found=False, problems=[*base.problems, found])
     return result
+
+
+def _complex(pairs) -> np.ndarray | None:
+    """Complex numbers stored as [[re, im], ...] (None stays None)."""
+    if pairs is None:
+        return None
+    array = np.asarray(pairs, dtype=float).reshape(-1, 2)
+    return array[:, 0] + 1j * array[:, 1]
 
 
 def _max_abs(g) -> float:

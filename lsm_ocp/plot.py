@@ -20,6 +20,7 @@ from matplotlib.lines import Line2D
 
 __all__ = [
     "BRANCH_COLOURS",
+    "atlas_figure",
     "branch_colours",
     "chain_positions",
     "design_figure",
@@ -241,4 +242,187 @@ def design_figure(result, families, path):
                 axes.axhline(point[1], color="k", ls=":", lw=1)
     figure.savefig(path, dpi=150)
     plt.close(figure)
+    return figure
+
+
+def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, title=None):
+    """Heatmaps (two swept parameters) or lines (one) of an atlas, one column per mode,
+    one row per quantity.
+
+    atlas : an `lsm_ocp.atlas.Atlas` (or its Dataset)
+    energy : the sampled energy (J) of the per-energy quantities (default the highest)
+    select : {dimension: value} fixing the swept parameters beyond the two drawn
+    quantities : dataset variables per (parameters, mode), or per energy (taken at
+        `energy`); default period, reach, first branch point and stable fraction
+
+    Marked on every panel: cells where Rosenberg manifolds are predicted (hatched, or
+    filled dots on lines), failed cells (x), cells not computed (grey dots), and where
+    the linear frequency ratio of the highest over the lowest mode drawn crosses an
+    integer (dashed contours, or vertical lines, labelled with the integer). In heatmaps
+    a blank cell is NaN: for a special point, none up to the family's reach.
+    """
+    from matplotlib.colors import LogNorm
+    from matplotlib.patches import Rectangle
+
+    dataset = getattr(atlas, "dataset", atlas)
+    quantities = list(quantities or ("period", "reach", "first_branch_point", "stable_fraction"))
+    for name in quantities:
+        if name not in dataset or "mode" not in dataset[name].dims:
+            raise ValueError(f"{name!r} is not a per-mode variable of the atlas.")
+    if select:
+        for dim, value in select.items():
+            if dim not in dataset.dims:
+                raise ValueError(f"select: {dim!r} is not a swept parameter of the atlas.")
+            grid = np.asarray(dataset[dim].values, dtype=float)
+            if not np.any(np.isclose(grid, float(value), rtol=1e-9, atol=1e-12)):
+                raise ValueError(f"select: {dim} = {value} is not a grid value ({grid.tolist()}).")
+        dataset = dataset.sel({d: float(v) for d, v in select.items()}, method="nearest")
+    energies = np.asarray(dataset["energy"].values, dtype=float)
+    energy = float(energies[-1] if energy is None else energy)
+    if not np.any(np.isclose(energies, energy, rtol=1e-9, atol=1e-12)):
+        raise ValueError(f"energy {energy} J is not a sampled energy ({energies.tolist()} J).")
+    dataset = dataset.sel(energy=energy, method="nearest")
+    dims = [d for d in dataset["rosenberg"].dims]
+    if not 1 <= len(dims) <= 2:
+        raise ValueError(
+            f"the atlas has {len(dims)} swept parameters {dims}: fix all but two with select "
+            "(CLI: --select NAME=VALUE)."
+        )
+    modes = [int(m) for m in dataset["mode"].values]
+    labels = {
+        "period": f"period at {energy:g} J (s)",
+        "reach": "reach (J)",
+        "first_branch_point": "first branch point (J)",
+        "first_fold": "first fold (J)",
+        "first_equilibrium_crossing": "first mode through $\\bar q$ (J)",
+        "stable_fraction": "stable fraction",
+        "max_potential_gap": "max potential gap (J)",
+        "potential_gap": f"potential gap at {energy:g} J (J)",
+        "max_multiplier": f"max |Floquet multiplier| at {energy:g} J",
+    }
+    logarithmic = {"max_potential_gap", "potential_gap", "max_multiplier", "closure"}
+    omega = np.asarray(dataset["omega_squared"].transpose(*dims, "mode").values, dtype=float)
+    ratio = (
+        np.sqrt(omega[..., int(np.argmax(modes))] / omega[..., int(np.argmin(modes))])
+        if len(modes) > 1
+        else None
+    )
+    ratio_name = f"$\\omega_{{{max(modes)}}}/\\omega_{{{min(modes)}}}$"
+    rosenberg = np.asarray(dataset["rosenberg"].transpose(*dims).values, dtype=float) == 1
+    figure, axes = plt.subplots(
+        len(quantities),
+        len(modes),
+        figsize=(3.3 * len(modes) + 0.4, 2.5 * len(quantities) + 0.5),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    x = np.asarray(dataset[dims[0]].values, dtype=float)
+    y = np.asarray(dataset[dims[-1]].values, dtype=float) if len(dims) == 2 else None
+
+    def cell_marks(ax, status):
+        failed, pending = status == "failed", status == ""
+        if y is None:
+            bottom = ax.get_ylim()[0]
+            ax.plot(x[failed], np.full(failed.sum(), bottom), "kx", ms=6, clip_on=False)
+            return
+        X, Y = np.meshgrid(x, y, indexing="ij")
+        ax.plot(X[failed], Y[failed], "kx", ms=6)
+        ax.plot(X[pending], Y[pending], ".", color="0.6", ms=4)
+        dx = np.diff(x).min() if x.size > 1 else 1.0
+        dy = np.diff(y).min() if y.size > 1 else 1.0
+        for i, j in zip(*np.nonzero(rosenberg), strict=True):
+            ax.add_patch(
+                Rectangle(
+                    (x[i] - dx / 2, y[j] - dy / 2),
+                    dx,
+                    dy,
+                    fill=False,
+                    hatch="////",
+                    edgecolor="0.2",
+                    lw=0,
+                )
+            )
+
+    def ratio_marks(ax):
+        if ratio is None or not np.any(np.isfinite(ratio)):
+            return
+        low, high = np.nanmin(ratio), np.nanmax(ratio)
+        levels = np.arange(np.ceil(low), np.floor(high) + 1)
+        if y is None:
+            for level in levels:
+                crossing = np.nonzero(np.diff(np.sign(ratio - level)))[0]
+                for i in crossing:
+                    x0 = x[i] + (level - ratio[i]) * (x[i + 1] - x[i]) / (ratio[i + 1] - ratio[i])
+                    ax.axvline(x0, color="k", ls="--", lw=0.8)
+                    ax.annotate(
+                        f"{int(level)}",
+                        (x0, 1.0),
+                        xycoords=("data", "axes fraction"),
+                        fontsize=7,
+                        ha="left",
+                        va="top",
+                    )
+            return
+        if levels.size and x.size > 1 and y.size > 1:
+            lines = ax.contour(
+                x, y, ratio.T, levels=levels, colors="k", linestyles="--", linewidths=0.8
+            )
+            ax.clabel(lines, fmt=lambda v: f"{ratio_name} = {v:g}", fontsize=6)
+
+    for row, name in enumerate(quantities):
+        for column, mode in enumerate(modes):
+            ax = axes[row][column]
+            values = np.asarray(dataset[name].sel(mode=mode).transpose(*dims).values, dtype=float)
+            status = np.asarray(dataset["status"].sel(mode=mode).transpose(*dims).values, dtype=str)
+            if y is None:
+                ax.plot(x, values, "-", color=branch_colours(mode)[0], lw=1.4)
+                ax.plot(
+                    x[rosenberg],
+                    values[rosenberg],
+                    "o",
+                    color=branch_colours(mode)[0],
+                    ms=4,
+                    label="Rosenberg predicted",
+                )
+                ax.plot(
+                    x[~rosenberg],
+                    values[~rosenberg],
+                    "o",
+                    mfc="white",
+                    color=branch_colours(mode)[0],
+                    ms=4,
+                    label="not predicted",
+                )
+                if name in logarithmic and np.any(values > 0):
+                    ax.set_yscale("log")
+                ax.set_ylabel(labels.get(name, name))
+                if row == 0 and column == 0:
+                    ax.legend(fontsize=6, loc="best")
+            else:
+                finite = values[np.isfinite(values)]
+                norm = None
+                if name in logarithmic and finite.size and np.all(finite > 0):
+                    norm = LogNorm(vmin=finite.min(), vmax=max(finite.max(), finite.min() * 10))
+                elif name in logarithmic and finite.size:
+                    positive = finite[finite > 0]
+                    if positive.size:
+                        norm = LogNorm(
+                            vmin=max(positive.min(), positive.max() * 1e-12), vmax=positive.max()
+                        )
+                        values = np.where(values > 0, values, norm.vmin)
+                mesh = ax.pcolormesh(x, y, values.T, shading="nearest", cmap="viridis", norm=norm)
+                figure.colorbar(mesh, ax=ax, label=labels.get(name, name), shrink=0.9)
+                ax.set_ylabel(dataset[dims[1]].attrs.get("label", dims[1]) if column == 0 else "")
+            cell_marks(ax, status)
+            ratio_marks(ax)
+            if row == 0:
+                ax.set_title(f"mode {mode}")
+            if row == len(quantities) - 1:
+                ax.set_xlabel(dataset[dims[0]].attrs.get("label", dims[0]))
+    system = dataset.attrs.get("system", "")
+    fixed = ", ".join(f"{d} = {float(v):g}" for d, v in (select or {}).items())
+    figure.suptitle(title or f"atlas of {system}" + (f" ({fixed})" if fixed else ""), fontsize=9)
+    if path is not None:
+        figure.savefig(path, dpi=150)
+        plt.close(figure)
     return figure

@@ -146,7 +146,7 @@ def test_design_saves_and_loads(recovered, tmp_path):
     with pytest.raises(lsm_ocp.FileError, match="refusing to overwrite"):
         result.save(path)
     result.save(path, overwrite=True)
-    nominal = lsm_ocp.library.get("double-pendulum-s1")  # k = 10, not the designed k
+    nominal = lsm_ocp.library.get("double-pendulum-s1").with_params(stiffness=7.0)  # not designed
     with pytest.raises(lsm_ocp.FileError, match="parameter values differ: stiffness"):
         Design.load(path, system=nominal)
 

@@ -39,10 +39,13 @@ def test_default_mesh_closes_on_the_five_link_pendulum(systems, mode):
 def test_closure_falls_at_the_order_of_the_scheme(systems):
     """Legendre of degree 2 has order 4: doubling N divides the closure by about 16."""
     system = systems("double-pendulum-s1")
-    closures = [
-        solve_mode(system, 1, 2.0, mesh=Mesh(intervals=N, degree=2)).verification.closure_error
-        for N in (6, 12, 24)
-    ]
+    with pytest.warns(UserWarning, match="not established as a member"):  # direct, at 2 J
+        closures = [
+            solve_mode(
+                system, 1, 2.0, mesh=Mesh(intervals=N, degree=2), method="direct"
+            ).verification.closure_error
+            for N in (6, 12, 24)
+        ]
     orders = np.log2(np.array(closures[:-1]) / np.array(closures[1:]))
     assert np.all((orders > 3.5) & (orders < 5.0)), (closures, orders)
 
@@ -131,12 +134,14 @@ def test_bad_requests_are_rejected(systems):
 def test_energy_above_the_separatrix_is_not_a_silent_answer():
     """A simple pendulum (2 m g l = 7.848 J to the upright position) has no brake orbit at 10 J."""
     pendulum = lsm_ocp.library.n_link_pendulum(1, stiffness=0.0)
+    with pytest.raises(SolveError, match=r"ends at E = 7.84\d* J.*separatrix"):
+        solve_mode(pendulum, 1, 10.0)  # by continuation: the family ends at its separatrix
     try:
-        result = solve_mode(pendulum, 1, 10.0)
+        result = solve_mode(pendulum, 1, 10.0, method="direct")
     except SolveError as error:
         assert "no brake trajectory" in str(error)
     else:
-        assert not result.verified or result.problems
+        assert not result.verified or result.problems or not result.on_family
 
 
 def test_triple_traversal_is_detected(systems):
