@@ -191,42 +191,15 @@ _REPORTS: collections.OrderedDict = collections.OrderedDict()
 _REPORTS_KEPT = 256
 
 
-def _analyze(system, equilibrium, resonance_tol, starts, seed):
+def _analyze(system, equilibrium, resonance_tol, starts, seed) -> Report:
+    """The `Report` of `analyze` for these arguments, computed afresh."""
     params = system.param_vector()
-    n = system.n
-    minima, rejected = _find_minima(system, params, equilibrium, starts, seed)
-    if not minima:
-        raise ModelError(_no_minimum_message(system, rejected))
-    if equilibrium is not None:
-        qbar, Vbar = minima[0]
-    else:
-        qbar, Vbar = min(minima, key=lambda m: (round(m[1], 9), np.linalg.norm(m[0])))
-    M = np.array(system.M(qbar, params))
-    K = np.array(system.V_hessian(qbar, params))
-    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(K))):
-        raise ModelError(
-            f"{system.name}: M or the Hessian of V is NaN or infinite at the equilibrium "
-            f"q = {_fmt(qbar)}. Check the model for divisions by zero or logarithms there."
-        )
-    inertia_eigenvalues = np.linalg.eigvalsh(M)
-    hessian_eigenvalues = np.linalg.eigvalsh(K)
-    if inertia_eigenvalues[0] <= 1e-12 * max(1.0, abs(inertia_eigenvalues[-1])):
-        raise ModelError(
-            f"{system.name}: the inertia matrix M is not positive definite at the equilibrium "
-            f"q = {_fmt(qbar)} (eigenvalues {_fmt(inertia_eigenvalues)}). Every configuration "
-            "must have positive kinetic energy for nonzero velocity: check the masses, "
-            "inertias and the formula of M (e.g. a sign or a factor in an entry)."
-        )
-    omega_squared, shapes = scipy.linalg.eigh(K, M)
-    shapes = shapes * np.sign(shapes[np.argmax(np.abs(shapes), axis=0), range(n)])
-    omega = np.sqrt(omega_squared)
-    ratios = omega[None, :] / omega[:, None]
-    margins = np.array(
-        [
-            min((_integer_distance(ratios[j, k]) for k in range(n) if k != j), default=np.inf)
-            for j in range(n)
-        ]
-    )
+    minima, qbar, Vbar = _equilibrium(system, params, equilibrium, starts, seed)
+    M, K = _linearisation(system, qbar, params)
+    inertia_eigenvalues, hessian_eigenvalues = np.linalg.eigvalsh(M), np.linalg.eigvalsh(K)
+    _check_inertia(system, qbar, inertia_eigenvalues)
+    omega_squared, shapes = _linear_modes(M, K)
+    ratios, margins = _resonance_margins(omega_squared)
     non_resonant = margins > resonance_tol
     inertia_violation, potential_violation, symbolic = _symmetry_violations(
         system, qbar, Vbar, params, seed
@@ -235,15 +208,9 @@ def _analyze(system, equilibrium, resonance_tol, starts, seed):
     potential_symmetric = potential_violation <= _SYMMETRY_TOL
     energy_limit = _rosenberg_energy_limit(system, qbar, Vbar, params)
     predicted, reason = _rosenberg_prediction(inertia_symmetric, potential_symmetric, energy_limit)
-    notes = []
-    if len(minima) > 1:
-        notes.append(
-            f"{len(minima)} distinct minima found; using q = {_fmt(qbar)}. Families may leave "
-            "its basin at high energy."
-        )
     return Report(
         system_info=system.describe(),
-        n=n,
+        n=system.n,
         equilibrium=qbar,
         equilibrium_energy=Vbar,
         minima=minima,
@@ -270,11 +237,34 @@ def _analyze(system, equilibrium, resonance_tol, starts, seed):
         rosenberg_energy_limit=energy_limit,
         rosenberg_reason=reason,
         euclidean=_constant_inertia(system, qbar, params, seed),
-        notes=notes,
+        notes=_minima_notes(minima, qbar),
     )
 
 
+def _minima_notes(minima, qbar) -> list[str]:
+    """The report's note on several minima found (none for one)."""
+    if len(minima) <= 1:
+        return []
+    return [
+        f"{len(minima)} distinct minima found; using q = {_fmt(qbar)}. Families may leave "
+        "its basin at high energy."
+    ]
+
+
 # -- equilibrium ---------------------------------------------------------------------------
+
+
+def _equilibrium(system, params, equilibrium, starts, seed):
+    """(minima [(q, V)], qbar (n,), V(qbar) in J): the minimum found from `equilibrium` if
+    given, else the lowest (then nearest q = 0); ModelError if there is none."""
+    minima, rejected = _find_minima(system, params, equilibrium, starts, seed)
+    if not minima:
+        raise ModelError(_no_minimum_message(system, rejected))
+    if equilibrium is not None:
+        qbar, Vbar = minima[0]
+    else:
+        qbar, Vbar = min(minima, key=lambda m: (round(m[1], 9), np.linalg.norm(m[0])))
+    return minima, qbar, Vbar
 
 
 def _potential_derivatives(system):
@@ -325,6 +315,7 @@ def _descend(derivatives, q, params, max_iter=200):
 
 
 def _starts(n, equilibrium, count, seed):
+    """The starts (n,) of the minimisation: `equilibrium` alone, else 0, axes and random."""
     if equilibrium is not None:
         return [np.asarray(equilibrium, dtype=float).reshape(n)]
     rng = np.random.default_rng(seed)
@@ -349,6 +340,7 @@ def _find_minima(system, params, equilibrium, count, seed):
 
 
 def _classify(derivatives, q, params):
+    """ "minimum" if q is a strict local minimum of V, else why not (a sentence)."""
     if not np.all(np.isfinite(q)) or np.max(np.abs(q)) > 1e6:
         return "diverged (V seems unbounded below)"
     V, gradient, hessian = derivatives(q, params)
@@ -369,6 +361,7 @@ def _classify(derivatives, q, params):
 
 
 def _no_minimum_message(system, rejected):
+    """The ModelError text for a V without a strict minimum found."""
     details = "; ".join(rejected[:4])
     return (
         f"{system.name}: V has no strict local minimum that the search could find ({details}). "
@@ -380,6 +373,7 @@ def _no_minimum_message(system, rejected):
 
 
 def _wrap(q, periodic):
+    """q with its periodic coordinates wrapped into [-pi, pi)."""
     q = q.copy()
     for i, is_angle in enumerate(periodic):
         if is_angle:
@@ -388,6 +382,7 @@ def _wrap(q, periodic):
 
 
 def _same_point(a, b, periodic, tol=1e-6):
+    """Whether a and b agree within `tol` (periodic coordinates modulo 2 pi)."""
     difference = a - b
     for i, is_angle in enumerate(periodic):
         if is_angle:
@@ -395,7 +390,57 @@ def _same_point(a, b, periodic, tol=1e-6):
     return np.max(np.abs(difference)) < tol
 
 
+# -- linear modes -------------------------------------------------------------------------
+
+
+def _linearisation(system, qbar, params):
+    """(M(qbar), Hessian of V at qbar), (n, n) each; ModelError if either is not finite."""
+    M = np.array(system.M(qbar, params))
+    K = np.array(system.V_hessian(qbar, params))
+    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(K))):
+        raise ModelError(
+            f"{system.name}: M or the Hessian of V is NaN or infinite at the equilibrium "
+            f"q = {_fmt(qbar)}. Check the model for divisions by zero or logarithms there."
+        )
+    return M, K
+
+
+def _check_inertia(system, qbar, inertia_eigenvalues) -> None:
+    """ModelError unless M(qbar), of these eigenvalues (ascending), is positive definite."""
+    if inertia_eigenvalues[0] <= 1e-12 * max(1.0, abs(inertia_eigenvalues[-1])):
+        raise ModelError(
+            f"{system.name}: the inertia matrix M is not positive definite at the equilibrium "
+            f"q = {_fmt(qbar)} (eigenvalues {_fmt(inertia_eigenvalues)}). Every configuration "
+            "must have positive kinetic energy for nonzero velocity: check the masses, "
+            "inertias and the formula of M (e.g. a sign or a factor in an entry)."
+        )
+
+
+def _linear_modes(M, K):
+    """(w^2 (n,) ascending in rad^2/s^2, shapes (n, n)): K v = w^2 M v, columns
+    M-normalised, each signed so that its largest entry is positive."""
+    omega_squared, shapes = scipy.linalg.eigh(K, M)
+    n = omega_squared.size
+    shapes = shapes * np.sign(shapes[np.argmax(np.abs(shapes), axis=0), range(n)])
+    return omega_squared, shapes
+
+
 # -- resonance and symmetry -----------------------------------------------------------------
+
+
+def _resonance_margins(omega_squared):
+    """(ratios (n, n), [j, k] = w_k / w_j; margins (n,), mode j's smallest distance of a
+    ratio w_k / w_j, k != j, from a positive integer; inf for n = 1)."""
+    n = omega_squared.size
+    omega = np.sqrt(omega_squared)
+    ratios = omega[None, :] / omega[:, None]
+    margins = np.array(
+        [
+            min((_integer_distance(ratios[j, k]) for k in range(n) if k != j), default=np.inf)
+            for j in range(n)
+        ]
+    )
+    return ratios, margins
 
 
 def _integer_distance(ratio):
@@ -404,6 +449,7 @@ def _integer_distance(ratio):
 
 
 def _symmetry_directions(n, seed):
+    """Random displacements d (n, count) at the _SYMMETRY_SCALES (rad or m)."""
     rng = np.random.default_rng(seed + 1)
     directions = rng.normal(size=(8, n))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
@@ -429,6 +475,7 @@ def _symmetry_violations(system, qbar, Vbar, params, seed):
 
 
 def _symbolic_symmetry(system, qbar, params):
+    """Whether CasADi proves M(qbar + d) = M(qbar - d) and V likewise for symbolic d."""
     q, theta = system.symbols
     d = cs.SX.sym("d", system.n)
     values = cs.vertcat(cs.vec(system.M(q, theta)), system.V(q, theta))
@@ -438,6 +485,7 @@ def _symbolic_symmetry(system, qbar, params):
 
 
 def _constant_inertia(system, qbar, params, seed):
+    """Whether M(qbar + d) equals M(qbar) (to 1e-12) for every test displacement d."""
     d = _symmetry_directions(system.n, seed)
     M0 = np.array(system.M(qbar, params))
     return all(
@@ -468,6 +516,7 @@ def _rosenberg_energy_limit(system, qbar, Vbar, params):
 
 
 def _rosenberg_prediction(inertia_symmetric, potential_symmetric, energy_limit):
+    """(predicted, reason) of the theorem "Rosenberg manifolds"."""
     if inertia_symmetric and potential_symmetric:
         if np.isfinite(energy_limit):
             return True, (
@@ -484,8 +533,10 @@ def _rosenberg_prediction(inertia_symmetric, potential_symmetric, energy_limit):
 
 
 def _finite_or_none(value):
+    """`value` as a float, or None where it is not finite (JSON)."""
     return float(value) if np.isfinite(value) else None
 
 
 def _fmt(values):
+    """Numbers as a tuple in text, 6 significant digits."""
     return "(" + ", ".join(f"{v:.6g}" for v in np.ravel(values)) + ")"

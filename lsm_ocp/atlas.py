@@ -24,10 +24,10 @@ per cell and mode (parameters, mode)
     none up to `reach`), `special_energy`, `special_kind` (…, point: every special point
     in trace order), `stable_fraction` (of the sampled energies reached), `seconds`
 at the sampled energies (parameters, mode, energy)
-    `period` (s), `potential_gap` (J), `closure`, `max_multiplier` (largest |Floquet
-    multiplier|), `stable` (1 when every |multiplier| <= 1 + 1e-6, else 0), and `q0`,
-    `q1` (…, coordinate): the brake points (rad or m). NaN where the family does not
-    reach the energy, or the cell failed.
+    `period` (s), `potential_gap` (J), `closure`, `max_multiplier` (the largest |Floquet
+    multiplier| besides the trivial pair at +1), `stable` (1 when those all have
+    |mu| <= 1 + 1e-6, else 0), and `q0`, `q1` (…, coordinate): the brake points (rad or
+    m). NaN where the family does not reach the energy, or the cell failed.
 the file
     `model` (the serialized model of the swept system, JSON, a variable since HDF5
     attributes are limited to 64 kB); optionally `family` (parameters, mode: each cell's
@@ -49,6 +49,7 @@ journal is removed once the file holds every result.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import itertools
 import json
@@ -60,6 +61,7 @@ import sys
 import time
 import tomllib
 import uuid
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -84,7 +86,7 @@ from .system import MechanicalSystem
 __all__ = ["Atlas", "load_atlas", "read_sweep_spec", "sweep"]
 
 FORMAT_VERSION = 1
-STABLE_TOL = 1e-6  # a mode is stable when every |Floquet multiplier| <= 1 + STABLE_TOL
+STABLE_TOL = 1e-6  # stable: every |nontrivial Floquet multiplier| <= 1 + STABLE_TOL
 SAMPLE_MATCH = 1e-9  # J: a stored mode this close to a sampled energy is used as it is
 SNAPSHOT_SECONDS = 60.0  # s between rewrites of `out` while a sweep runs
 _SUFFIXES = (".nc", ".zarr")
@@ -101,7 +103,7 @@ _CELL, _MODE, _ENERGY, _ENERGY_Q, _POINT, _CELL_Q = (
 VARIABLES = {
     "status": (_MODE, str, "", '"done", "failed", or "" (not computed)'),
     "error": (_MODE, str, "", "why the cell failed"),
-    "notes": (_MODE, str, "", "what went wrong at a sampled energy, if anything"),
+    "notes": (_MODE, str, "", "warnings, and what went wrong at a sampled energy"),
     "omega_squared": (_MODE, float, "1/s^2", "linear frequency squared"),
     "resonance_margin": (_MODE, float, "1", "distance of the frequency ratios from integers"),
     "reach": (_MODE, float, "J", "highest energy traced above the equilibrium"),
@@ -120,8 +122,8 @@ VARIABLES = {
     "period": (_ENERGY, float, "s", "period at the sampled energy"),
     "potential_gap": (_ENERGY, float, "J", "min_t V(q(t)) - V(qbar) at the sampled energy"),
     "closure": (_ENERGY, float, "1", "independent closure |x(T) - x(0)|"),
-    "max_multiplier": (_ENERGY, float, "1", "largest modulus of the Floquet multipliers"),
-    "stable": (_ENERGY, float, "1", f"1 if every |Floquet multiplier| <= 1 + {STABLE_TOL:g}"),
+    "max_multiplier": (_ENERGY, float, "1", "largest |nontrivial Floquet multiplier|"),
+    "stable": (_ENERGY, float, "1", f"1 if every |nontrivial multiplier| <= 1 + {STABLE_TOL:g}"),
     "q0": (_ENERGY_Q, float, "rad or m", "brake point at t = 0"),
     "q1": (_ENERGY_Q, float, "rad or m", "brake point at t = T/2"),
     "rosenberg": (_CELL, float, "1", "1 if Rosenberg manifolds are predicted (analyze)"),
@@ -250,12 +252,16 @@ def _cell_task(model_json: str, params: dict, mode: int, options: dict, stop_nam
             return None
         started = time.perf_counter()
         record = {"mode": mode, "status": "done", "error": "", "notes": ""}
-        try:
-            system = _with_cell(worker_system(model_json), params)
-            if _compute(system, mode, options, record) is None:
-                return None
-        except Exception as error:  # the cell fails, the sweep goes on
-            record.update(status="failed", error=f"{type(error).__name__}: {error}")
+        with warnings.catch_warnings(record=True) as caught:  # into the record's notes
+            warnings.simplefilter("always")
+            try:
+                system = _with_cell(worker_system(model_json), params)
+                if _compute(system, mode, options, record) is None:
+                    return None
+            except Exception as error:  # the cell fails, the sweep goes on
+                record.update(status="failed", error=f"{type(error).__name__}: {error}")
+        told = list(dict.fromkeys(f"warning: {w.message}" for w in caught))
+        record["notes"] = "; ".join([n for n in [record["notes"]] if n] + told)
         record["seconds"] = time.perf_counter() - started
         return record
 
@@ -342,13 +348,8 @@ def sample_family(family: Family, energies) -> tuple[dict, list]:
         try:
             mode = sample_mode(family, energy)
             if mode is not None:
-                largest = float(
-                    np.max(
-                        np.abs(
-                            floquet_multipliers(family.system, mode.q0, mode.period, mode.params)
-                        )
-                    )
-                )
+                multipliers = floquet_multipliers(family.system, mode.q0, mode.period, mode.params)
+                largest = float(np.max(np.abs(nontrivial_multipliers(multipliers)), initial=1.0))
                 values = {
                     "period": float(mode.period),
                     "potential_gap": float(mode.verification.potential_gap),
@@ -363,6 +364,15 @@ def sample_family(family: Family, energies) -> tuple[dict, list]:
         for key, value in values.items():
             out[key].append(value)
     return out, notes
+
+
+def nontrivial_multipliers(multipliers) -> np.ndarray:
+    """Floquet multipliers without the trivial pair at +1 (time shift and energy): the
+    two closest to +1. They form a Jordan block, which the integration error splits by
+    about its square root (|mu| = 1 + 3e-6 at tolerance 1e-11), so they say nothing
+    about stability."""
+    multipliers = np.asarray(multipliers, dtype=complex)
+    return np.delete(multipliers, np.argsort(np.abs(multipliers - 1.0))[:2])
 
 
 def family_json(family: Family) -> str:
@@ -413,14 +423,14 @@ def sweep(
         or its journal, a new sweep starts
     workers : local worker processes; 1 (without `client`) computes in this process
     families : also keep each cell's family in the atlas (`Atlas.family`)
-    progress : a line on stderr with the families done, failures and an ETA
+    progress : a line on stderr with the cells and families done, failures and an ETA
 
     Each cell and mode is one task (the serialized model, the parameter values, the mode,
-    the options) -> record. A task that fails (no equilibrium, a solver error, a worker
-    that died) is recorded with its reason (`status` "failed", `error`) and the sweep
-    goes on. SIGINT or SIGTERM stops the sweep: running traces end at their next step
-    and are dropped, every finished cell is kept (in `out`), and the Atlas returned has
-    `interrupted` set.
+    the options) -> record. A task that fails (no equilibrium, a solver error, its worker
+    dying twice: a task whose worker dies is tried once more elsewhere) is recorded with
+    its reason (`status` "failed", `error`) and the sweep goes on. SIGINT or SIGTERM
+    stops the sweep: running traces end at their next step and are dropped, every
+    finished cell is kept (in `out`), and the Atlas returned has `interrupted` set.
     """
     system = library.load(system) if isinstance(system, str) else system
     if not isinstance(system, MechanicalSystem):
@@ -442,6 +452,7 @@ def sweep(
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume keeps the file.")
     out = None if out is None else _atlas_path(out)
+    _require_for(out)  # before any work, not after
     sweep_ = _Sweep(system, axes, options)
     with io.locked(out) if out is not None else contextlib.nullcontext():
         if out is not None:
@@ -521,7 +532,7 @@ class _Sweep:
             }
         else:
             io.check_writable(out, overwrite)
-            if self.journal.exists() and not overwrite:
+            if self.journal.exists() and not overwrite and _journaled(self.journal):
                 raise FileError(
                     f"{self.journal} holds the cells of a sweep into {out} that was stopped "
                     "before it finished; resume it (resume=True, CLI --resume), or replace "
@@ -585,9 +596,10 @@ class _Sweep:
                     self._run_on_cluster(todo, client, workers or os.cpu_count() or 1, meter)
         finally:
             meter.close()
-            self.write()
-        if self.journal is not None:
-            self.journal.unlink(missing_ok=True)  # the file holds every result now
+            if self.records:
+                self.write()
+            if self.journal is not None:
+                self.journal.unlink(missing_ok=True)  # the file holds every result now
 
     def params(self, cell) -> dict:
         return cell_params(self.system, self.axes, cell)
@@ -614,8 +626,11 @@ class _Sweep:
             stop = StopRequest(dask)
             model = dask.scatter(self.model, broadcast=True)
             token = uuid.uuid4().hex[:8]
-            futures = {}
-            for number, (cell, mode) in enumerate(todo):
+            futures, tries = {}, {}
+
+            def submit(cell, mode):
+                tries[(cell, mode)] = tries.get((cell, mode), 0) + 1
+                number = len(tries) + sum(tries.values())
                 future = dask.submit(
                     _cell_task,
                     model,
@@ -627,16 +642,24 @@ class _Sweep:
                     pure=False,
                 )
                 futures[future] = (cell, mode)
+                return future
+
+            for cell, mode in todo:
+                submit(cell, mode)
             meter.started()
-            pending = distributed.as_completed(list(futures))
+            pending = distributed.as_completed(list(futures), loop=dask.loop)
             try:
                 while not pending.is_empty():
                     batch = pending.next_batch(block=False)
                     for future in batch:
                         cell, mode = futures.pop(future)
-                        record = _result(future, mode)
+                        record, died = _result(future, mode)
                         future.release()
-                        if record is not None:
+                        if died and tries[(cell, mode)] < 2:
+                            # a dying worker takes its finished results and the tasks it
+                            # held with it: once more, elsewhere
+                            pending.add(submit(cell, mode))
+                        elif record is not None:
                             self._arrived(cell, record, meter)
                     if interrupts.requested():
                         self.interrupted = True
@@ -668,23 +691,33 @@ class _Sweep:
         return Atlas(self.dataset(), self.system, self.out, self.interrupted)
 
 
-def _result(future, mode):
-    """A task's record; a failed record for a worker that died or an error outside the
-    task; None for a task stopped or cancelled."""
+def _journaled(path) -> int:
+    """How many records a journal holds (0 for a torn or foreign file)."""
+    try:
+        return len(io.read_records(path, "atlas journal")[1])
+    except (FileError, OSError, ValueError):
+        return 0
+
+
+def _result(future, mode) -> tuple[dict | None, bool]:
+    """(record, whether its worker died): the task's record, a failed record for a worker
+    that died or an error outside the task, None for a task stopped or cancelled."""
     import distributed
 
     try:
-        return future.result()
+        return future.result(), False
     except distributed.CancelledError:
-        return None
+        return None, False
     except distributed.KilledWorker:
         reason = (
-            "KilledWorker: the worker process died during the task (killed, out of memory "
-            "or crashed)"
+            "KilledWorker: the worker process died during the task, twice (killed, out of "
+            "memory or crashed)"
         )
+        died = True
     except Exception as error:
-        reason = f"{type(error).__name__}: {error}"
-    return {"mode": mode, "status": "failed", "error": reason, "notes": "", "seconds": math.nan}
+        reason, died = f"{type(error).__name__}: {error}", False
+    failed = {"mode": mode, "status": "failed", "error": reason, "notes": "", "seconds": math.nan}
+    return failed, died
 
 
 def _grid_text(grid) -> str:
@@ -698,6 +731,9 @@ class _Progress:
     def __init__(self, sweep: _Sweep, todo: int, enabled: bool):
         self.sweep, self.todo, self.enabled = sweep, todo, bool(enabled) and todo > 0
         self.count = self.failed = 0
+        self.modes = len(sweep.options["modes"])
+        self.per_cell = collections.Counter(cell for cell, _ in sweep.records)
+        self.cells_done = sum(count == self.modes for count in self.per_cell.values())
         self.begin = time.perf_counter()
         self.stream = sys.stderr
         self.tty = self.enabled and self.stream.isatty()
@@ -716,6 +752,8 @@ class _Progress:
 
     def done(self, cell, record) -> None:
         self.count += 1
+        self.per_cell[tuple(cell)] += 1
+        self.cells_done += self.per_cell[tuple(cell)] == self.modes
         failed = record["status"] == "failed"
         self.failed += failed
         if not self.enabled:
@@ -737,8 +775,8 @@ class _Progress:
         rate = elapsed / self.count if self.count else math.nan
         eta = rate * (self.todo - self.count)
         return (
-            f"sweep: {done}/{total} families, {self.failed} failed, "
-            f"{elapsed / 60:.1f} min, ETA {_duration(eta)}"
+            f"sweep: {self.cells_done}/{len(self.sweep.cells)} cells ({done}/{total} families), "
+            f"{self.failed} failed, {elapsed / 60:.1f} min, ETA {_duration(eta)}"
         )
 
     def close(self) -> None:
@@ -874,8 +912,8 @@ def write_dataset(dataset, path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.parent / f".{path.name}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}"
     try:
+        _require_for(path)
         if path.suffix == ".zarr":
-            _require("zarr", ".zarr atlases")
             dataset.to_zarr(temporary, mode="w", zarr_format=2, consolidated=True)
             previous = path.parent / f".{path.name}.{uuid.uuid4().hex[:8]}.old"
             if path.exists():
@@ -883,7 +921,6 @@ def write_dataset(dataset, path) -> None:
             os.replace(temporary, path)
             shutil.rmtree(previous, ignore_errors=True)
         else:
-            _require("h5netcdf", "netCDF atlases")
             dataset.to_netcdf(temporary, engine="h5netcdf")
             os.replace(temporary, path)
     except BaseException:
@@ -895,18 +932,17 @@ def write_dataset(dataset, path) -> None:
 
 
 def _read_dataset(path):
-    import xarray as xr
-
     path = Path(path)
     if not path.exists():
         raise FileError(f"{path} does not exist.")
+    _require_for(path)
+    import xarray as xr
+
     try:
         if path.suffix == ".zarr":
-            _require("zarr", ".zarr atlases")
             with xr.open_zarr(path, consolidated=True) as opened:
                 dataset = opened.load()
         else:
-            _require("h5netcdf", "netCDF atlases")
             with xr.open_dataset(path, engine="h5netcdf") as opened:
                 dataset = opened.load()
     except (OSError, ValueError, KeyError) as error:
@@ -922,6 +958,16 @@ def _read_dataset(path):
             f"{FORMAT_VERSION}: upgrade lsm_ocp."
         )
     return dataset
+
+
+def _require_for(path) -> None:
+    """LsmOcpError unless the packages for atlases (and for `path`'s format) import."""
+    _require("xarray", "atlases")
+    if path is not None and Path(path).suffix == ".zarr":
+        _require("zarr", ".zarr atlases")
+    elif path is not None:
+        _require("h5netcdf", "netCDF atlases")
+        _require("h5py", "netCDF atlases")
 
 
 def _require(module: str, what: str) -> None:

@@ -209,11 +209,14 @@ class Trace:
         modes = self.family.modes
         return Stop(kind, message, modes[-1].energy if modes else None)
 
-    def add_point(self, kind: PointKind, energy: float, data: dict) -> None:
-        """Record a special point found between the last two modes (or at the last)."""
+    def add_point(self, kind: PointKind, energy: float, data: dict, between=None) -> None:
+        """Record a special point found between two modes (`between`, default the last
+        two): its index is the nearer one's (one not accepted yet gets the next index)."""
         modes = self.family.modes
-        candidates = range(max(len(modes) - 2, 0), len(modes))
-        index = min(candidates, key=lambda i: abs(modes[i].energy - energy)) if modes else 0
+        if between is None:
+            between = modes[-2:]
+        indices = [_index_of(modes, m) for m in between] or [0]
+        index = min(indices, key=lambda i: abs(_energy_at(modes, between, i) - energy))
         self.family.special_points.append(SpecialPoint(kind, float(energy), index, data))
 
     # -- the loop -------------------------------------------------------------------------
@@ -329,6 +332,15 @@ class Trace:
         self.timings["locate"] += time.perf_counter() - started
         self.recorder.save(family)
         self.recorder.report(family)
+
+
+def _index_of(modes, mode) -> int:
+    """The index `mode` has in `modes`, or will have (the next) if not accepted yet."""
+    return next((i for i in range(len(modes) - 1, -1, -1) if modes[i] is mode), len(modes))
+
+
+def _energy_at(modes, between, index) -> float:
+    return modes[index].energy if index < len(modes) else between[-1].energy
 
 
 # -- single modes by continuation -------------------------------------------------------------

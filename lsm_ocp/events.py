@@ -11,19 +11,30 @@ here, listed in `detectors`.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .family import PointKind, Stop, StopKind
-from .mode import Mode
+from .errors import SolveError
+from .family import PointKind, Stop, StopKind, solution_between
+from .mode import MAX_INTERVALS, Mode
 from .shooting import brake_jacobian_determinant
+from .stability import STABILITY_TOL, multipliers_of_transfer, nontrivial
+from .verify import floquet_multipliers
 
 if TYPE_CHECKING:
     from .continuation import Trace
 
-__all__ = ["BranchPoints", "Detector", "EquilibriumCrossings", "Folds", "detectors"]
+__all__ = [
+    "BranchPoints",
+    "Detector",
+    "EquilibriumCrossings",
+    "Folds",
+    "StabilityEvents",
+    "detectors",
+]
 
 LOCATE_TOL = 1e-7  # J, bracket width when locating branch points and crossings
 
@@ -43,9 +54,10 @@ class Detector:
 
 
 def detectors(trace: Trace) -> tuple[Detector, ...]:
-    """The detectors of a trace: branch points and folds always, modes through the
-    equilibrium on 2-DoF systems without the Rosenberg symmetry."""
-    found = [BranchPoints(), Folds()]
+    """The detectors of a trace: branch points, folds and stability events always, modes
+    through the equilibrium on 2-DoF systems without the Rosenberg symmetry (the branch
+    points come first: a stability change is one without a branch point)."""
+    found = [BranchPoints(), Folds(), StabilityEvents()]
     if not trace.report.rosenberg_predicted and trace.system.n == 2:
         found.append(EquilibriumCrossings())
     return tuple(found)
@@ -62,31 +74,38 @@ def duration_box(problem, w, low=0.8, high=1.25) -> tuple[float, float]:
 
 class BranchPoints(Detector):
     """Sign changes of the condensed fixed-energy Jacobian's determinant, confirmed by the
-    shooting determinant (independent of the mesh), located in energy. Signs compare on
-    one mesh: across a refinement, on the coarser one (the candidate as first solved
-    there). Under pseudo-arclength a change next to a turn of E is a fold, not a branch
-    point, which only the next mode shows: it is decided one mode late."""
+    shooting determinant (independent of the mesh), located in energy on meshes refined
+    until the location settles. Signs compare on one mesh: across a refinement, on the
+    coarser one (the candidate as first solved there). A coarse mesh can place its sign
+    change one step away from the shooting determinant's: the step before is checked
+    at once, the step after when its mode arrives. Under pseudo-arclength a change next
+    to a turn of E is a fold, not a branch point, which only the next mode shows: it is
+    decided one mode late."""
 
     def before_accept(self, trace, candidate):
-        state = trace.family.state
+        state, modes = trace.family.state, trace.family.modes
         if candidate.mesh == trace.mesh:
             return
         right, sign = trace.stepper.unrefined  # the candidate on the continuation's mesh
-        self._check(trace, trace.problem(), trace.family.modes[-1], candidate, right, sign)
+        before = modes[-2] if len(modes) >= 2 else None
+        self._check(trace, trace.problem(), before, modes[-1], candidate, right, sign)
         state["mesh"] = candidate.mesh.to_dict()
         state["signs"] = []
 
     def accepted(self, trace, mode, sign):
         family, state = trace.family, trace.family.state
-        if len(family.modes) >= 2 and state["arclength"]:
+        modes = family.modes
+        if len(modes) >= 2 and state["arclength"]:
             pending, state["sign_change"] = state.get("sign_change"), None
             if state["signs"] and sign != state["signs"][-1]:
-                state["sign_change"] = [len(family.modes) - 1, state["signs"][-1]]
+                state["sign_change"] = [len(modes) - 1, state["signs"][-1]]
             if pending is not None:
                 self._decide(trace, *pending)
-        elif len(family.modes) >= 2:
+        elif len(modes) >= 2:
+            self._look_after(trace, modes[-2], mode)
             right = (mode.energy, mode.unknowns)
-            self._check(trace, trace.problem(), family.modes[-2], mode, right, sign)
+            before = modes[-3] if len(modes) >= 3 else None
+            self._check(trace, trace.problem(), before, modes[-2], mode, right, sign)
         state["signs"].append(sign)
 
     def finish(self, trace, stop):
@@ -94,17 +113,47 @@ class BranchPoints(Detector):
         if pending is not None and stop.kind is not StopKind.INTERRUPTED:
             self._decide(trace, *pending)  # a change between the trace's last two modes
 
-    def _check(self, trace, problem, previous: Mode, mode: Mode, right, sign):
-        """Locate a branch point between the accepted `previous` and `mode` if the
+    def _check(self, trace, problem, before, previous: Mode, mode: Mode, right, sign):
+        """Locate a branch point near the accepted `previous` and `mode` if the
         determinant on `problem`'s mesh changed sign from `previous` to `right` = (energy,
-        w), `mode` as solved on that mesh, and the shooting determinant did too."""
+        w), `mode` as solved on that mesh, and the shooting determinant did too: in this
+        step, in the one `before` it, or (decided with the next mode) in the next."""
         state = trace.family.state
         if state["arclength"] or not state["signs"] or sign == state["signs"][-1]:
             return
         if _shooting_sign_changed(trace, previous, mode):
             left = (previous.energy, previous.unknowns)
             energy, data = _regula_falsi(trace, problem, left, right, state["signs"][-1])
-            trace.add_point(PointKind.BRANCH_POINT, energy, data)
+            energy, data = _refined_branch_point(trace, previous, mode, problem.mesh, energy, data)
+            trace.add_point(PointKind.BRANCH_POINT, energy, data, (previous, mode))
+        elif before is not None and _shooting_sign_changed(trace, before, previous):
+            self._locate_finer(trace, before, previous, problem.mesh)
+        else:
+            state["shooting_pending"] = mode.energy  # the shooting change may come next
+
+    def _look_after(self, trace, previous: Mode, mode: Mode):
+        """The step after a collocation sign change the shooting determinant did not
+        confirm: where it changes here, the branch point is in this step."""
+        state = trace.family.state
+        pending, state["shooting_pending"] = state.get("shooting_pending"), None
+        if pending == previous.energy and _shooting_sign_changed(trace, previous, mode):
+            self._locate_finer(trace, previous, mode, previous.mesh)
+
+    def _locate_finer(self, trace, left: Mode, right: Mode, mesh):
+        """A branch point in the step from `left` to `right` where `mesh` shows none:
+        located on the first finer mesh whose determinant changes sign across the step."""
+        while 2 * mesh.intervals <= MAX_INTERVALS:
+            mesh = mesh.with_intervals(2 * mesh.intervals)
+            try:
+                found = _sign_bracket(trace, left, right, left.energy, right.energy, mesh)
+            except SolveError:
+                return
+            if found is not None:
+                problem, ends, sign = found
+                energy, data = _regula_falsi(trace, problem, ends[0], ends[1], sign)
+                energy, data = _refined_branch_point(trace, left, right, mesh, energy, data)
+                trace.add_point(PointKind.BRANCH_POINT, energy, data, (left, right))
+                return
 
     def _decide(self, trace, later, left_sign):
         """The sign change between modes `later` - 1 and `later` under arclength: a fold if
@@ -116,7 +165,19 @@ class BranchPoints(Detector):
             return  # E turns: a fold
         if _shooting_sign_changed(trace, left, right):
             energy, data = _bisect_segment(trace, trace.problem(right.mesh), left, right, left_sign)
-            trace.add_point(PointKind.BRANCH_POINT, energy, data)
+            trace.add_point(PointKind.BRANCH_POINT, energy, data, (left, right))
+
+
+def _sign_bracket(trace, left: Mode, right: Mode, start, end, mesh):
+    """(problem, ends ((E, w), twice), sign at start) on `mesh` for solutions at `start`
+    and `end` (J) between the stored modes `left` and `right`, or None where the
+    determinant has the same sign at both ends."""
+    ends = []
+    for energy in (start, end):
+        problem, w, _, _ = solution_between(trace.system, left, right, energy, mesh)
+        ends.append((energy, w))
+    signs = [problem.jacobian_sign(w, trace.nlp_params(problem, E))[0] for E, w in ends]
+    return (problem, ends, signs[0]) if signs[0] != signs[1] else None
 
 
 def _shooting_sign_changed(trace, left: Mode, right: Mode) -> bool:
@@ -127,6 +188,31 @@ def _shooting_sign_changed(trace, left: Mode, right: Mode) -> bool:
         for m in (left, right)
     ]
     return bool(np.sign(determinants[0]) * np.sign(determinants[1]) < 0)
+
+
+def _refined_branch_point(trace, left: Mode, right: Mode, mesh, energy, data):
+    """(energy, data) of a branch point located at `energy` on `mesh`, located again on
+    meshes of twice the intervals (from a bracket of +-1e-3 J around the last location,
+    else the whole step) until it moves less than STABILITY_LOCATE_TOL J; where a finer
+    mesh shows no sign change, the last location stands."""
+    locations = [{"mesh": mesh.intervals, "energy": energy}]
+    low, high = sorted((left.energy, right.energy))
+    while 2 * mesh.intervals <= MAX_INTERVALS:
+        mesh = mesh.with_intervals(2 * mesh.intervals)
+        narrow = (max(energy - 1e-3, low), min(energy + 1e-3, high))
+        try:
+            found = _sign_bracket(trace, left, right, *narrow, mesh)
+            found = found or _sign_bracket(trace, left, right, low, high, mesh)
+        except SolveError:  # not solved on the finer mesh: the last location stands
+            found = None
+        if found is None:
+            break
+        problem, ends, sign = found
+        energy, _ = _regula_falsi(trace, problem, ends[0], ends[1], sign)
+        locations.append({"mesh": mesh.intervals, "energy": energy})
+        if abs(locations[-1]["energy"] - locations[-2]["energy"]) <= STABILITY_LOCATE_TOL:
+            break
+    return locations[-1]["energy"], {**data, "mesh": mesh.to_dict(), "locations": locations}
 
 
 def _bisect_segment(trace, problem, left: Mode, right: Mode, left_sign):
@@ -290,3 +376,168 @@ def _equilibrium_side(mode: Mode, qbar) -> float:
     tangent = q[index + 1] - q[index - 1]
     offset = qbar - q[index]
     return float(tangent[0] * offset[1] - tangent[1] * offset[0])
+
+
+# -- stability events ----------------------------------------------------------------------
+
+STABILITY_LOCATE_TOL = 1e-6  # J, bracket width of a located stability event
+
+
+def stability_signature(multipliers) -> dict:
+    """How many nontrivial multipliers lie off the unit circle (|mu| > 1 + tol) and where:
+    real positive (a pair left through +1), real negative (through -1), complex (a
+    quadruplet, after a Krein collision)."""
+    off = [mu for mu in nontrivial(multipliers) if abs(mu) > 1.0 + STABILITY_TOL]
+    real = [mu for mu in off if abs(mu.imag) <= 1e-9 * abs(mu)]
+    return {
+        PointKind.STABILITY_CHANGE: sum(mu.real > 0 for mu in real),
+        PointKind.PERIOD_DOUBLING: sum(mu.real < 0 for mu in real),
+        PointKind.KREIN_COLLISION: len(off) - len(real),
+    }
+
+
+NEAR_CRITICAL = 0.1  # a multiplier this close to +-1 or to another pair: watch the step
+SUBSTEPS = 8  # samples of a watched step
+
+
+class StabilityEvents(Detector):
+    """Changes of the Floquet multipliers between consecutive modes: a pair through +1
+    that the brake determinant did not see (STABILITY_CHANGE: orbits that are not brake
+    orbits bifurcate there), a pair through -1 (PERIOD_DOUBLING), a complex quadruplet
+    leaving or joining the unit circle (KREIN_COLLISION, n >= 3). A step whose ends have
+    a multiplier within NEAR_CRITICAL of +-1 or of another pair is sampled at SUBSTEPS
+    energies, so that an excursion off the circle and back within one step is seen. Each
+    change is located by bisection in energy to STABILITY_LOCATE_TOL, on meshes doubled
+    until the location moves less than that, and kept only if the variational
+    integration (independent of the collocation) sees the change across the final
+    bracket."""
+
+    def accepted(self, trace, mode, sign):
+        modes = trace.family.modes
+        if len(modes) < 2 or mode.multipliers is None or modes[-2].multipliers is None:
+            return
+        left = modes[-2]
+        for start, end, kind in _changes(trace, left, mode):
+            low, high = sorted((start, end))
+            if kind is PointKind.STABILITY_CHANGE and _branch_point_within(trace, low, high):
+                continue  # a pair through +1 with the determinant's sign change: a branch
+            try:
+                located = _locate_stability_change(trace, left, mode, start, end, kind)
+            except (SolveError, ValueError):  # not resolved between the two modes: not kept
+                located = None
+            if located is not None:
+                trace.add_point(kind, *located, (left, mode))
+
+
+def _changes(trace, left: Mode, right: Mode) -> list[tuple[float, float, PointKind]]:
+    """(start, end, kind) of every change of the multipliers' signature in the step from
+    `left` to `right`: between the two modes, or between samples of a watched step."""
+    watched = _near_critical(left.multipliers) or _near_critical(right.multipliers)
+    samples = [(left.energy, left.multipliers)]
+    if watched:
+        mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
+        for energy in np.linspace(left.energy, right.energy, SUBSTEPS + 1)[1:-1]:
+            try:
+                problem, w, P, _ = solution_between(trace.system, left, right, energy, mesh)
+            except SolveError:
+                continue
+            samples.append((energy, multipliers_of_transfer(problem.half_period_transfer(w, P))))
+    samples.append((right.energy, right.multipliers))
+    found = []
+    for (a, mu_a), (b, mu_b) in itertools.pairwise(samples):
+        before, after = stability_signature(mu_a), stability_signature(mu_b)
+        found += [(a, b, kind) for kind in before if before[kind] != after[kind]]
+    return found
+
+
+def _near_critical(multipliers) -> bool:
+    """A nontrivial multiplier within NEAR_CRITICAL of +1, of -1, or of a multiplier of
+    another pair (where a collision can come and go within one step)."""
+    mu = nontrivial(multipliers)
+    if np.any(np.abs(mu - 1.0) < NEAR_CRITICAL) or np.any(np.abs(mu + 1.0) < NEAR_CRITICAL):
+        return True
+    distances = np.abs(mu[:, None] - mu[None, :])
+    others = ~np.isclose(mu[:, None], np.conj(mu)[None, :]) & ~np.eye(mu.size, dtype=bool)
+    return bool(np.any(distances[others] < NEAR_CRITICAL))
+
+
+def _branch_point_within(trace, low: float, high: float) -> bool:
+    return any(
+        point.kind is PointKind.BRANCH_POINT
+        and low - LOCATE_TOL <= point.energy <= high + LOCATE_TOL
+        for point in trace.family.special_points
+    )
+
+
+def _locate_stability_change(trace, left: Mode, right: Mode, start, end, kind):
+    """(energy, data) of the change of `kind` in [start, end] (J) between two modes, or
+    None if the independent integration does not confirm it. On each finer mesh the
+    search starts from a bracket of +-1e-3 J around the last location ([start, end] if
+    the change is not inside it)."""
+    mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
+    ends = _bisect_stability(trace, left, right, start, end, kind, mesh)
+    locations = [{"mesh": mesh.intervals, "energy": 0.5 * (ends[0][0] + ends[1][0])}]
+    while 2 * mesh.intervals <= MAX_INTERVALS:
+        mesh, estimate = mesh.with_intervals(2 * mesh.intervals), locations[-1]["energy"]
+        low, high = sorted((start, end))
+        narrow = (max(estimate - 1e-3, low), min(estimate + 1e-3, high))
+        try:
+            ends = _bisect_stability(trace, left, right, *narrow, kind, mesh)
+        except ValueError:  # not inside the narrow bracket on this mesh: the whole bracket
+            ends = _bisect_stability(trace, left, right, start, end, kind, mesh)
+        locations.append({"mesh": mesh.intervals, "energy": 0.5 * (ends[0][0] + ends[1][0])})
+        if abs(locations[-1]["energy"] - locations[-2]["energy"]) <= STABILITY_LOCATE_TOL:
+            break
+    confirmed = [
+        stability_signature(floquet_multipliers(trace.system, q0, period, trace.params))[kind]
+        for _, _, q0, period in ends
+    ]
+    if confirmed[0] == confirmed[1]:
+        return None
+    data = {
+        "method": "bisection on the multipliers, mesh doubled until the location settles",
+        "locations": locations,
+        "bracket": [ends[0][0], ends[1][0]],
+        "largest_multipliers": [float(np.max(np.abs(nontrivial(e[1])))) for e in ends],
+        "confirmed_by": "variational integration (CVODES)",
+    }
+    return locations[-1]["energy"], data
+
+
+def _bisect_stability(trace, left: Mode, right: Mode, start, end, kind, mesh):
+    """The ends ((E, multipliers, q0, T), twice) of a bracket narrower than
+    STABILITY_LOCATE_TOL J, on `mesh` and between the stored modes `left` and `right`,
+    across which the count of multipliers of `kind` off the unit circle changes, searched
+    in [start, end] (J); ValueError if the count is the same at both ends. Each midpoint
+    is solved by Newton from the average of the bracket's ends."""
+    problem = None
+    ends = []
+    for energy in (start, end):
+        problem, w, _, _ = solution_between(trace.system, left, right, energy, mesh)
+        ends.append((energy, w))
+    (a, w_a), (b, w_b) = ends
+
+    def signature(energy, w):
+        P = trace.nlp_params(problem, energy)
+        multipliers = multipliers_of_transfer(problem.half_period_transfer(w, P))
+        return stability_signature(multipliers)[kind], multipliers
+
+    (count, mu_a), (other, mu_b) = signature(a, w_a), signature(b, w_b)
+    if other == count:
+        raise ValueError("no change of the multipliers inside the bracket")
+    while abs(b - a) > STABILITY_LOCATE_TOL:
+        middle, seed = 0.5 * (a + b), 0.5 * (w_a + w_b)
+        P = trace.nlp_params(problem, middle)  # chord steps on the last midpoint's Jacobian
+        w, stats = problem.newton(seed, P, duration_box(problem, seed), reuse=True)
+        if not stats.feasible:  # the average is too far: solve between the stored modes
+            _, w, _, _ = solution_between(trace.system, left, right, middle, mesh)
+        here, multipliers = signature(middle, w)
+        if here == count:
+            a, w_a, mu_a = middle, w, multipliers
+        else:
+            b, w_b, mu_b = middle, w, multipliers
+    layout = problem.layout
+    return (
+        (a, mu_a, layout.q0(w_a), layout.period(w_a)),
+        (b, mu_b, layout.q0(w_b), layout.period(w_b)),
+    )

@@ -26,7 +26,17 @@ from .mode import (
 from .system import MechanicalSystem
 from .verify import CLOSURE_TOL
 
-__all__ = ["Family", "PointKind", "SpecialPoint", "Stop", "StopKind", "load_family", "unknowns_on"]
+__all__ = [
+    "Family",
+    "PointKind",
+    "SpecialPoint",
+    "Stop",
+    "StopKind",
+    "load_family",
+    "mode_between",
+    "solution_between",
+    "unknowns_on",
+]
 
 
 class StopKind(enum.Enum):
@@ -68,6 +78,9 @@ class PointKind(enum.Enum):
     BRANCH_POINT = "branch point"  # the fixed-energy brake Jacobian is singular
     FOLD = "fold"  # the energy turns along the family
     EQUILIBRIUM_CROSSING = "equilibrium crossing"  # a mode passes through qbar
+    STABILITY_CHANGE = "stability change"  # a pair through +1, no brake-determinant change
+    PERIOD_DOUBLING = "period doubling"  # a pair through -1
+    KREIN_COLLISION = "Krein collision"  # a complex quadruplet leaves the unit circle
 
 
 @dataclass(frozen=True)
@@ -237,7 +250,7 @@ class Family:
                 k + 1 < len(self)
                 and (mode.energy - energy) * (self.modes[k + 1].energy - energy) < 0
             ):
-                found.append(_between(system, self.mode, mode, self.modes[k + 1], energy))
+                found.append(mode_between(system, self.mode, mode, self.modes[k + 1], energy))
         return found
 
     def mode_at(self, energy: float, system: MechanicalSystem | None = None) -> Mode:
@@ -374,13 +387,12 @@ def unknowns_on(problem, report, mode: Mode) -> np.ndarray:
     return problem.seed(mode.sample, mode.period, report.equilibrium, mode.energy)
 
 
-def _between(system, mode_number: int, a: Mode, b: Mode, energy: float) -> Mode:
-    """The mode at `energy` between the consecutive family members `a` and `b`: Newton
-    from their interpolation (on the finer of their meshes), else marching from `a` in
-    four steps; refined where the closure asks, with its multipliers. SolveError if it
-    cannot be found, `on_family` False if its period leaves the bracket of a and b."""
+def solution_between(system, a: Mode, b: Mode, energy: float, mesh=None):
+    """(problem, w, P) of the solution at `energy` between the consecutive family members
+    `a` and `b` on `mesh` (default the finer of theirs): Newton from their interpolation,
+    else marching from `a` in four steps. SolveError if it cannot be found."""
     report = analyze(system)
-    mesh = a.mesh if a.mesh.intervals >= b.mesh.intervals else b.mesh
+    mesh = mesh or (a.mesh if a.mesh.intervals >= b.mesh.intervals else b.mesh)
     problem = mode_problem(system, mesh, a.kind)
     params = system.param_vector()
 
@@ -402,10 +414,19 @@ def _between(system, mode_number: int, a: Mode, b: Mode, energy: float) -> Mode:
                 break
     if not stats.feasible:
         raise SolveError(
-            f"re-solving mode {mode_number} at E = {energy} J between the stored modes at "
+            f"re-solving mode {a.mode} at E = {energy} J between the stored modes at "
             f"{a.energy:.6g} and {b.energy:.6g} J failed ({stats.status})."
         )
-    found = build_mode(system, report, problem, mode_number, w, P(energy), stats)
+    return problem, w, P(energy), stats
+
+
+def mode_between(system, mode_number: int, a: Mode, b: Mode, energy: float) -> Mode:
+    """The Mode at `energy` between the consecutive family members `a` and `b`
+    (`solution_between`), verified (the mesh refined where the closure asks), with its
+    multipliers; `on_family` False if its period leaves the bracket of a's and b's."""
+    report = analyze(system)
+    problem, w, P, stats = solution_between(system, a, b, energy)
+    found = build_mode(system, report, problem, mode_number, w, P, stats)
     if found.verification.closure_error > CLOSURE_TOL:
         found = refine_mesh(system, report, found)
     low, high = sorted((a.period, b.period))

@@ -1041,18 +1041,22 @@ def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
 def check_inertia(system, configurations, params, mode: int, energy: float) -> None:
     """ModelError unless M(q) is positive definite at every row of `configurations`
     ((K, n), on an orbit): where it is singular the equations of motion break down."""
-    for q in configurations:
-        M = np.array(system.M(q, params))
-        try:
-            np.linalg.cholesky(M)
-        except np.linalg.LinAlgError:
-            eigenvalues = np.linalg.eigvalsh(0.5 * (M + M.T))
-            raise ModelError(
-                f"{system.name}: M(q) is singular or not positive definite on the orbit of "
-                f"mode {mode} at E = {energy:.6g} J, at q = {_fmt(q)} (smallest eigenvalue "
-                f"{eigenvalues[0]:.3g}): the equations of motion break down there. Check M, "
-                "or stay at lower energies."
-            ) from None
+    count, n = len(configurations), system.n
+
+    def build():
+        return BufferedFunction(system.M.map("M", "serial", count, [1], []))
+
+    stacked = np.asarray(system.cached(__name__, ("M_map", count), build)(configurations.T, params))
+    matrices = np.transpose(stacked.reshape(n, count, n), (1, 0, 2))  # (K, n, n)
+    smallest = np.linalg.eigvalsh(0.5 * (matrices + np.transpose(matrices, (0, 2, 1))))[:, 0]
+    worst = int(np.argmin(smallest))
+    if not smallest[worst] > 0:
+        raise ModelError(
+            f"{system.name}: M(q) is singular or not positive definite on the orbit of "
+            f"mode {mode} at E = {energy:.6g} J, at q = {_fmt(configurations[worst])} "
+            f"(smallest eigenvalue {smallest[worst]:.3g}): the equations of motion break "
+            "down there. Check M, or stay at lower energies."
+        )
 
 
 def _check_request(system, mode, energy, mesh):

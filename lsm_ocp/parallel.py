@@ -146,7 +146,9 @@ def completed(futures, stop: StopRequest | None = None):
     their next step)."""
     import distributed
 
-    pending = distributed.as_completed(list(futures))
+    futures = list(futures)
+    loop = futures[0].client.loop if futures else None  # not the default client's
+    pending = distributed.as_completed(futures, loop=loop)
     while not pending.is_empty():
         batch = pending.next_batch(block=False)
         yield from batch

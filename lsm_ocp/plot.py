@@ -410,7 +410,10 @@ def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, ti
                             vmin=max(positive.min(), positive.max() * 1e-12), vmax=positive.max()
                         )
                         values = np.where(values > 0, values, norm.vmin)
-                mesh = ax.pcolormesh(x, y, values.T, shading="nearest", cmap="viridis", norm=norm)
+                limits = {"vmin": 0.0, "vmax": 1.0} if name == "stable_fraction" else {}
+                mesh = ax.pcolormesh(
+                    x, y, values.T, shading="nearest", cmap="viridis", norm=norm, **limits
+                )
                 figure.colorbar(mesh, ax=ax, label=labels.get(name, name), shrink=0.9)
                 ax.set_ylabel(dataset[dims[1]].attrs.get("label", dims[1]) if column == 0 else "")
             cell_marks(ax, status)

@@ -94,7 +94,7 @@ def polish_brake_point(
     right-hand side) or "dop853" (scipy, tighter but slower).
     """
     n = system.n
-    rows = slice(0, n) if quarter else slice(n, 2 * n)
+    rows = _brake_rows(n, quarter)
     q0 = np.asarray(q0, dtype=float).copy()
     duration = half_period / 2 if quarter else half_period
     start, best = np.r_[q0, duration], None
@@ -144,7 +144,7 @@ def brake_jacobian_determinant(system, q0, half_period, params, quarter=False) -
     flow = system.cached(__name__, ("state_flow", 1e-12), build)
     q0 = np.asarray(q0, dtype=float)
     x0, p = np.concatenate([q0, np.zeros(n)]), np.concatenate([[duration], params])
-    rows = slice(0, n) if quarter else slice(n, 2 * n)
+    rows = _brake_rows(n, quarter)
     try:
         end = flow(x0=x0, p=p)[0]
         columns = []
@@ -156,6 +156,12 @@ def brake_jacobian_determinant(system, q0, half_period, params, quarter=False) -
     sensitivity = np.zeros((2 * n, n))
     sensitivity[rows] = np.array(columns).T
     return float(np.linalg.det(_brake_jacobian(system, q0, end, sensitivity, params, rows)))
+
+
+def _brake_rows(n, quarter) -> slice:
+    """The rows of the state (2n,) a brake condition zeroes: q (quarter: q(T/4) = qbar)
+    or p (half: p(T/2) = 0)."""
+    return slice(0, n) if quarter else slice(n, 2 * n)
 
 
 def _brake_jacobian(system, q0, end, sensitivity, params, rows) -> np.ndarray:
@@ -200,46 +206,18 @@ def polish_segments(
     starts (2n, m), the state at the end of the last segment (2n,), the duration and
     that residual.
     """
-    n, nx = system.n, 2 * system.n
+    n = system.n
     X = np.array(starts, dtype=float, copy=True)
     m = X.shape[1]
     X[n:, 0] = 0.0
     flow = variational_flow(system, tol)
-    field = buffered(system, "f", system.f)
-    rows = slice(0, n) if quarter else slice(n, nx)
-    target = np.asarray(qbar, dtype=float) if quarter else np.zeros(n)
-    size = n + nx * (m - 1) + 1
+    brake = (qbar, energy, Vbar, quarter)
     best = None
     for _ in range(iterations):
-        h = duration / m
-        residual, jacobian = np.zeros(size), np.zeros((size, size))
-        try:
-            ends = []
-            for k in range(m):
-                y = flow(x0=np.r_[X[:, k], np.eye(nx).ravel()], p=np.r_[h, params])[0]
-                ends.append((y[:nx], y[nx:].reshape(nx, nx, order="F")))
-        except RuntimeError:  # CVODES gave up
+        ends = _shoot_segments(flow, X, duration / m, params)
+        if ends is None:
             break
-        if not all(np.all(np.isfinite(end)) for end, _ in ends):
-            break
-        for k, (end, Phi) in enumerate(ends):
-            block = Phi[:, :n] if k == 0 else Phi  # derivative in the segment's own start
-            column = 0 if k == 0 else n + nx * (k - 1)
-            width = block.shape[1]
-            slope = field(end, params) / m  # d end / d duration
-            if k < m - 1:
-                span = slice(nx * k, nx * (k + 1))
-                residual[span] = end - X[:, k + 1]
-                jacobian[span, column : column + width] = block
-                jacobian[span, n + nx * k : n + nx * (k + 1)] = -np.eye(nx)
-                jacobian[span, -1] = slope
-            else:
-                span = slice(nx * k, nx * k + n)
-                residual[span] = end[rows] - target
-                jacobian[span, column : column + width] = block[rows]
-                jacobian[span, -1] = slope[rows]
-        residual[-1] = float(system.V(X[:n, 0], params)) - Vbar - energy
-        jacobian[-1, :n] = np.array(system.V_gradient(X[:n, 0], params)).ravel()
+        residual, jacobian = _segment_equations(system, X, ends, brake, params)
         error = float(np.max(np.abs(residual)))
         if best is not None and error >= best[3]:
             break
@@ -249,6 +227,55 @@ def polish_segments(
         except np.linalg.LinAlgError:
             break
         X[:n, 0] += step[:n]
-        X[:, 1:] += step[n:-1].reshape(m - 1, nx).T
+        X[:, 1:] += step[n:-1].reshape(m - 1, 2 * n).T
         duration += step[-1]
     return best
+
+
+def _shoot_segments(flow, X, h, params):
+    """[(x(h), Phi(h))] of each segment started from a column of X (2n, m) with Phi(0) = I,
+    by the variational `flow` over h (s): m pairs ((2n,), (2n, 2n)); None if CVODES gave
+    up or an end is not finite."""
+    nx = X.shape[0]
+    try:
+        ends = []
+        for k in range(X.shape[1]):
+            y = flow(x0=np.r_[X[:, k], np.eye(nx).ravel()], p=np.r_[h, params])[0]
+            ends.append((y[:nx], y[nx:].reshape(nx, nx, order="F")))
+    except RuntimeError:  # CVODES gave up
+        return None
+    if not all(np.all(np.isfinite(end)) for end, _ in ends):
+        return None
+    return ends
+
+
+def _segment_equations(system, X, ends, brake, params):
+    """Residual (N,) and Jacobian (N, N), N = n + 2n (m - 1) + 1, of `polish_segments` at
+    the segment starts X (2n, m) from their `ends`; brake: (qbar (n,), energy E (J),
+    V(qbar) (J), quarter). Columns: q0, x_1..x_{m-1}, the duration."""
+    n, nx, m = system.n, 2 * system.n, X.shape[1]
+    qbar, energy, Vbar, quarter = brake
+    rows = _brake_rows(n, quarter)
+    target = np.asarray(qbar, dtype=float) if quarter else np.zeros(n)
+    field = buffered(system, "f", system.f)
+    size = n + nx * (m - 1) + 1
+    residual, jacobian = np.zeros(size), np.zeros((size, size))
+    for k, (end, Phi) in enumerate(ends):
+        block = Phi[:, :n] if k == 0 else Phi  # derivative in the segment's own start
+        column = 0 if k == 0 else n + nx * (k - 1)
+        width = block.shape[1]
+        slope = field(end, params) / m  # d end / d duration
+        if k < m - 1:
+            span = slice(nx * k, nx * (k + 1))
+            residual[span] = end - X[:, k + 1]
+            jacobian[span, column : column + width] = block
+            jacobian[span, n + nx * k : n + nx * (k + 1)] = -np.eye(nx)
+            jacobian[span, -1] = slope
+        else:
+            span = slice(nx * k, nx * k + n)
+            residual[span] = end[rows] - target
+            jacobian[span, column : column + width] = block[rows]
+            jacobian[span, -1] = slope[rows]
+    residual[-1] = float(system.V(X[:n, 0], params)) - Vbar - energy
+    jacobian[-1, :n] = np.array(system.V_gradient(X[:n, 0], params)).ravel()
+    return residual, jacobian

@@ -222,99 +222,29 @@ class MechanicalSystem:
         names and sizes, the coordinate names and `periodic`; not of the parameter values,
         so caches keyed on it survive `with_params`. Identity of two models: the same
         fingerprint and the same parameter values (`differences`)."""
-        if "fingerprint" not in self._core.functions:
-            digest = hashlib.sha256(self._core.functions["model"].serialize().encode())
-            for part in (self.param_names, self.param_sizes, self.coordinates, self.periodic):
-                digest.update(repr(part).encode())
-            self._core.functions["fingerprint"] = digest.hexdigest()
-        return self._core.functions["fingerprint"]
+        return self.cached(__name__, "fingerprint", lambda: _fingerprint(self))
 
     def differences(self, other: MechanicalSystem) -> list[str]:
         """What makes `other` a different model from this one (empty if the same): the
         expressions, parameter names, coordinates, or parameter values (rel. 1e-12)."""
-        found = []
         if other.fingerprint != self.fingerprint:
-            what = [
-                label
-                for label, mine, theirs in (
-                    ("coordinates", self.coordinates, other.coordinates),
-                    ("periodic", self.periodic, other.periodic),
-                    ("parameter names", self.param_names, other.param_names),
-                )
-                if mine != theirs
-            ]
-            found.append(
-                f"the model differs ({', '.join(what) or 'the expressions of M(q) or V(q)'}: "
-                f"{other.name} {other.fingerprint[:12]} against {self.name} "
-                f"{self.fingerprint[:12]})"
-            )
-        else:
-            mine, theirs = self.param_vector(), other.param_vector()
-            if not np.allclose(mine, theirs, rtol=1e-12, atol=0.0):
-                changed = [
-                    f"{key} = {_short(other.params[key])} instead of {_short(value)}"
-                    for key, value in self.params.items()
-                    if not np.allclose(value, other.params[key], rtol=1e-12, atol=0.0)
-                ]
-                found.append("parameter values differ: " + "; ".join(changed))
-        return found
+            return [_model_difference(self, other)]
+        return _value_differences(self, other)
 
     def serialize(self) -> dict:
         """JSON-ready model: M and V as one CasADi Function in CasADi's serialized form,
         parameter names, sizes and values, coordinates, periodic, limits, name and
         description. `MechanicalSystem.deserialize` gives the model back exactly."""
-        return {
-            "name": self.name,
-            "description": self.description,
-            "n": self.n,
-            "coordinates": list(self.coordinates),
-            "periodic": list(self.periodic),
-            "limits": [[_bound(b) for b in row] for row in self.limits.tolist()],
-            "param_names": list(self.param_names),
-            "param_sizes": list(self.param_sizes),
-            "params": self.describe()["params"],
-            "casadi_version": cs.__version__,
-            "model": self._core.functions["model"].serialize(),
-            "fingerprint": self.fingerprint,
-        }
+        return _serialized(self)
 
     @classmethod
     def deserialize(cls, data: Mapping) -> MechanicalSystem:
         """The model of a `serialize()` record; ValueError naming what is wrong."""
         try:
-            model = cs.Function.deserialize(data["model"])
-            n, sizes = int(data["n"]), [int(k) for k in data["param_sizes"]]
-            names = list(data["param_names"])
-            q = cs.SX.sym("q", n)
-            symbols = [cs.SX.sym(name, size) for name, size in zip(names, sizes, strict=True)]
-            theta = cs.vertcat(*symbols) if symbols else cs.SX(0, 1)
-            M, V = model(q, theta)
-            params = {
-                name: (symbol, data["params"][name])
-                for name, symbol in zip(names, symbols, strict=True)
-            }
-            limits = data.get("limits")
-            system = cls(
-                q,
-                M,
-                V,
-                params,
-                name=data["name"],
-                description=data.get("description", ""),
-                periodic=data["periodic"],
-                coordinates=data.get("coordinates"),
-                limits=None if limits is None else [[float(b) for b in r] for r in limits],
-            )
+            system = _from_record(cls, data)
         except (KeyError, TypeError, ValueError, RuntimeError) as exc:
             raise ValueError(f"the stored model cannot be read back: {exc!r}") from None
-        stored = data.get("fingerprint")
-        if stored is not None and stored != system.fingerprint:
-            raise ValueError(
-                f"the stored model {data['name']!r} does not match its fingerprint "
-                f"({system.fingerprint[:12]} against {str(stored)[:12]}): the file was "
-                f"changed, or written with CasADi {data.get('casadi_version')} (here "
-                f"{cs.__version__})."
-            )
+        _check_stored_fingerprint(system, data)
         return system
 
     def __reduce__(self):
@@ -325,10 +255,110 @@ class MechanicalSystem:
         return f"MechanicalSystem(name={self.name!r}, n={self.n}, params={list(self.param_names)})"
 
 
+# -- identity and the serialized form ---------------------------------------------------
+
+
+def _fingerprint(system) -> str:
+    """`MechanicalSystem.fingerprint`, computed: SHA-256 (hex) of the serialized model
+    Function, then the parameter names and sizes, the coordinates and `periodic`."""
+    digest = hashlib.sha256(system._core.functions["model"].serialize().encode())
+    for part in (system.param_names, system.param_sizes, system.coordinates, system.periodic):
+        digest.update(repr(part).encode())
+    return digest.hexdigest()
+
+
+def _model_difference(system, other) -> str:
+    """How the models of two systems of different fingerprints differ, in one sentence."""
+    what = [
+        label
+        for label, mine, theirs in (
+            ("coordinates", system.coordinates, other.coordinates),
+            ("periodic", system.periodic, other.periodic),
+            ("parameter names", system.param_names, other.param_names),
+        )
+        if mine != theirs
+    ]
+    return (
+        f"the model differs ({', '.join(what) or 'the expressions of M(q) or V(q)'}: "
+        f"{other.name} {other.fingerprint[:12]} against {system.name} "
+        f"{system.fingerprint[:12]})"
+    )
+
+
+def _value_differences(system, other) -> list[str]:
+    """The parameter values of `other` that differ from those of `system` (same model) by
+    more than 1e-12 relative, as one sentence in a list; empty if none."""
+    if np.allclose(system.param_vector(), other.param_vector(), rtol=1e-12, atol=0.0):
+        return []
+    changed = [
+        f"{key} = {_short(other.params[key])} instead of {_short(value)}"
+        for key, value in system.params.items()
+        if not np.allclose(value, other.params[key], rtol=1e-12, atol=0.0)
+    ]
+    return ["parameter values differ: " + "; ".join(changed)]
+
+
+def _serialized(system) -> dict:
+    """`MechanicalSystem.serialize`'s record of `system`."""
+    return {
+        "name": system.name,
+        "description": system.description,
+        "n": system.n,
+        "coordinates": list(system.coordinates),
+        "periodic": list(system.periodic),
+        "limits": [[_bound(b) for b in row] for row in system.limits.tolist()],
+        "param_names": list(system.param_names),
+        "param_sizes": list(system.param_sizes),
+        "params": system.describe()["params"],
+        "casadi_version": cs.__version__,
+        "model": system._core.functions["model"].serialize(),
+        "fingerprint": system.fingerprint,
+    }
+
+
+def _from_record(cls, data):
+    """The `cls` instance of a `serialize()` record, its fingerprint not yet checked."""
+    model = cs.Function.deserialize(data["model"])
+    n, sizes = int(data["n"]), [int(k) for k in data["param_sizes"]]
+    names = list(data["param_names"])
+    q = cs.SX.sym("q", n)
+    symbols = [cs.SX.sym(name, size) for name, size in zip(names, sizes, strict=True)]
+    theta = cs.vertcat(*symbols) if symbols else cs.SX(0, 1)
+    M, V = model(q, theta)
+    params = {
+        name: (symbol, data["params"][name]) for name, symbol in zip(names, symbols, strict=True)
+    }
+    limits = data.get("limits")
+    return cls(
+        q,
+        M,
+        V,
+        params,
+        name=data["name"],
+        description=data.get("description", ""),
+        periodic=data["periodic"],
+        coordinates=data.get("coordinates"),
+        limits=None if limits is None else [[float(b) for b in r] for r in limits],
+    )
+
+
+def _check_stored_fingerprint(system, data) -> None:
+    """ValueError if the record `data` stores a fingerprint other than that of `system`."""
+    stored = data.get("fingerprint")
+    if stored is not None and stored != system.fingerprint:
+        raise ValueError(
+            f"the stored model {data['name']!r} does not match its fingerprint "
+            f"({system.fingerprint[:12]} against {str(stored)[:12]}): the file was "
+            f"changed, or written with CasADi {data.get('casadi_version')} (here "
+            f"{cs.__version__})."
+        )
+
+
 # -- helpers ------------------------------------------------------------------------------
 
 
 def _as_sx(value, label):
+    """`value` as casadi.SX; ValueError naming `label` for MX or what SX cannot read."""
     if isinstance(value, cs.MX):
         raise ValueError(f"{label} is a CasADi MX expression; build the model with casadi.SX.")
     try:
@@ -338,6 +368,7 @@ def _as_sx(value, label):
 
 
 def _split_params(params):
+    """(names, symbols, checked defaults) of a params mapping name -> (symbol, default)."""
     names, symbols, defaults = [], [], []
     for key, entry in params.items():
         if not isinstance(entry, (tuple, list)) or len(entry) != 2:
@@ -357,6 +388,7 @@ def _split_params(params):
 
 
 def _check_default(key, value, size, as_array):
+    """A parameter value checked finite and of `size` entries: (size,) array or float."""
     array = np.asarray(value, dtype=float)
     if array.ndim == 0 and as_array:
         array = np.full(size, float(array))
@@ -368,6 +400,15 @@ def _check_default(key, value, size, as_array):
 
 
 def _check_model(q, M, V, symbols):
+    """n, after checking the shapes of q, M and V, M's symmetry and the symbols used."""
+    n = _check_shapes(q, M, V)
+    _check_symmetric(M)
+    _check_symbols(q, M, V, symbols)
+    return n
+
+
+def _check_shapes(q, M, V):
+    """n: q a column of n pure symbols, M (n, n), V scalar; else ValueError."""
     if q.size2() != 1 or q.numel() == 0 or not q.is_valid_input():
         raise ValueError(
             f"q must be a column of pure CasADi SX symbols (got shape {q.shape}); "
@@ -378,12 +419,22 @@ def _check_model(q, M, V, symbols):
         raise ValueError(f"M must be {n} x {n} for {n} coordinates, got shape {M.shape}.")
     if V.shape != (1, 1):
         raise ValueError(f"V must be a scalar expression, got shape {V.shape}.")
+    return n
+
+
+def _check_symmetric(M):
+    """ValueError unless M[i, j] and M[j, i] are the same expression (or simplify alike)."""
+    n = M.shape[0]
     for i in range(n):
         for j in range(i + 1, n):
             if not cs.is_equal(M[i, j], M[j, i], 20) and _differs(M[i, j], M[j, i]):
                 raise ValueError(
                     f"M is not symmetric: M[{i},{j}] = {M[i, j]} but M[{j},{i}] = {M[j, i]}."
                 )
+
+
+def _check_symbols(q, M, V, symbols):
+    """ValueError if M or V uses a symbol that is neither in q nor a declared parameter."""
     allowed = {s.name() for s in cs.symvar(q)}
     for symbol in symbols:
         allowed |= {s.name() for s in cs.symvar(symbol)}
@@ -394,7 +445,6 @@ def _check_model(q, M, V, symbols):
             f"M or V contains symbol(s) {stray} that are neither coordinates q nor declared "
             "params; declare them in params={name: (symbol, default)}."
         )
-    return n
 
 
 def _differs(a, b):
@@ -404,13 +454,14 @@ def _differs(a, b):
 
 
 def _check_periodic(periodic, n):
+    """`periodic` as a tuple of n bools (all False by default)."""
     if periodic is None:
         return (False,) * n
-    periodic = tuple(bool(v) for v in np.broadcast_to(np.asarray(periodic, dtype=bool), (n,)))
-    return periodic
+    return tuple(bool(v) for v in np.broadcast_to(np.asarray(periodic, dtype=bool), (n,)))
 
 
 def _check_coordinates(coordinates, n):
+    """The n coordinate names, distinct and non-empty (q1 .. qn by default)."""
     if coordinates is None:
         return tuple(f"q{i + 1}" for i in range(n))
     names = tuple(str(c) for c in coordinates)
@@ -420,6 +471,7 @@ def _check_coordinates(coordinates, n):
 
 
 def _check_limits(limits, n):
+    """The (n, 2) array of (lower, upper) limits, lower < upper (+-inf by default)."""
     if limits is None:
         return np.tile([-np.inf, np.inf], (n, 1))
     array = np.asarray(limits, dtype=float)
@@ -432,10 +484,12 @@ def _check_limits(limits, n):
 
 
 def _bound(value):
+    """A limit for JSON: the float, or "inf" / "-inf"."""
     return value if np.isfinite(value) else ("inf" if value > 0 else "-inf")
 
 
 def _short(value):
+    """A parameter value in a short text (6 significant digits)."""
     return np.array2string(np.asarray(value), precision=6) if np.ndim(value) else f"{value:.6g}"
 
 
@@ -453,44 +507,19 @@ def _check_numeric_symmetry(system):
 
 
 def _build_functions(q, M, V, theta):
+    """The model's CasADi Functions by name (listed in `MechanicalSystem`'s docstring), on
+    the coordinates q (n, 1) and the stacked parameters theta (n_params, 1)."""
     n = q.numel()
-    p = cs.SX.sym("p", n)
-    v = cs.SX.sym("v", n)
-    # qdot = M(q)^-1 p through the Cholesky factor M = R^T R (M is positive definite): a
-    # third of the expression of a general symbolic solve and ten times more accurate
-    # on the 12-link pendulum (relative error 3e-13 against 3e-12)
-    cholesky = cs.chol(M)
-    velocity = cs.solve(cholesky, cs.solve(cholesky.T, p))
-    # dH/dq = -1/2 v^T dM/dq v + dV/dq with v = M^-1 p (from d(M^-1) = -M^-1 dM M^-1)
-    kinetic_in_velocity = 0.5 * cs.dot(v, cs.mtimes(M, v))
-    grad_kinetic = cs.substitute(cs.gradient(kinetic_in_velocity, q), v, velocity)
-    grad_V = cs.gradient(V, q)
+    p, xdot_symbol = cs.SX.sym("p", n), cs.SX.sym("xdot", 2 * n)
     x = cs.vertcat(q, p)
-    xdot = cs.vertcat(velocity, grad_kinetic - grad_V)
-    kinetic = 0.5 * cs.dot(p, velocity)
-    H = kinetic + V
-    # implicit form, free of M^-1: 0 = (M(q) qdot - p, pdot - d/dq (1/2 qdot^T M(q) qdot) + dV/dq)
-    xdot_symbol = cs.SX.sym("xdot", 2 * n)
-    qdot, pdot = xdot_symbol[:n], xdot_symbol[n:]
-    implicit = cs.vertcat(
-        cs.mtimes(M, qdot) - p,
-        pdot - cs.substitute(cs.gradient(kinetic_in_velocity, q), v, qdot) + grad_V,
-    )
-    canonical_q, canonical_theta = cs.SX.sym("q", n), cs.SX.sym("params", theta.numel())
-    model = cs.Function("model", [q, theta], [M, V])
+    xdot, kinetic = _explicit_dynamics(q, p, M, V)
+    implicit = _implicit_dynamics(q, p, M, V, xdot_symbol)
+    grad_V = cs.gradient(V, q)
     return {
-        # the model on fresh, canonically named symbols: its serialized form is the same
-        # for the same expressions however they were built (the basis of the fingerprint)
-        "model": cs.Function(
-            "model",
-            [canonical_q, canonical_theta],
-            model(canonical_q, canonical_theta),
-            ["q", "params"],
-            ["M", "V"],
-        ),
+        "model": _canonical_model(q, M, V, theta),
         "M": cs.Function("M", [q, theta], [M], ["q", "params"], ["M"]),
         "V": cs.Function("V", [q, theta], [V], ["q", "params"], ["V"]),
-        "H": cs.Function("H", [q, p, theta], [H], ["q", "p", "params"], ["H"]),
+        "H": cs.Function("H", [q, p, theta], [kinetic + V], ["q", "p", "params"], ["H"]),
         "kinetic_energy": cs.Function(
             "kinetic_energy", [q, p, theta], [kinetic], ["q", "p", "params"], ["T"]
         ),
@@ -513,3 +542,49 @@ def _build_functions(q, M, V, theta):
             "M_jacobian", [q, theta], [cs.jacobian(cs.vec(M), q)], ["q", "params"], ["dM_dq"]
         ),
     }
+
+
+def _explicit_dynamics(q, p, M, V):
+    """(xdot = (dH/dp, -dH/dq), (2n,); the kinetic energy 1/2 p^T M(q)^-1 p in J), SX in
+    q and p (n, 1) each."""
+    # qdot = M(q)^-1 p through the Cholesky factor M = R^T R (M is positive definite): a
+    # third of the expression of a general symbolic solve and ten times more accurate
+    # on the 12-link pendulum (relative error 3e-13 against 3e-12)
+    cholesky = cs.chol(M)
+    velocity = cs.solve(cholesky, cs.solve(cholesky.T, p))
+    # dH/dq = -1/2 v^T dM/dq v + dV/dq with v = M^-1 p (from d(M^-1) = -M^-1 dM M^-1)
+    grad_kinetic = _kinetic_gradient(q, M, velocity)
+    xdot = cs.vertcat(velocity, grad_kinetic - cs.gradient(V, q))
+    return xdot, 0.5 * cs.dot(p, velocity)
+
+
+def _implicit_dynamics(q, p, M, V, xdot):
+    """The equations of motion multiplied through by M(q), free of M^-1, zero exactly on
+    solutions: (M(q) qdot - p, pdot - d/dq (1/2 qdot^T M(q) qdot) + dV/dq), (2n,) SX, for
+    xdot = (qdot, pdot) (2n, 1)."""
+    n = q.numel()
+    qdot, pdot = xdot[:n], xdot[n:]
+    return cs.vertcat(
+        cs.mtimes(M, qdot) - p, pdot - _kinetic_gradient(q, M, qdot) + cs.gradient(V, q)
+    )
+
+
+def _kinetic_gradient(q, M, velocity):
+    """d/dq (1/2 v^T M(q) v) at v = `velocity` held fixed, (n, 1) SX."""
+    v = cs.SX.sym("v", q.numel())
+    return cs.substitute(cs.gradient(0.5 * cs.dot(v, cs.mtimes(M, v)), q), v, velocity)
+
+
+def _canonical_model(q, M, V, theta):
+    """M and V as one Function `model` on fresh, canonically named symbols: its serialized
+    form is the same for the same expressions however they were built (the basis of the
+    fingerprint)."""
+    canonical_q, canonical_theta = cs.SX.sym("q", q.numel()), cs.SX.sym("params", theta.numel())
+    model = cs.Function("model", [q, theta], [M, V])
+    return cs.Function(
+        "model",
+        [canonical_q, canonical_theta],
+        model(canonical_q, canonical_theta),
+        ["q", "params"],
+        ["M", "V"],
+    )

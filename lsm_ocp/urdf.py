@@ -43,104 +43,71 @@ def from_urdf(
     """The `MechanicalSystem` of a fixed-base robot described by a URDF file.
 
     The coordinates q are the robot's revolute, continuous and prismatic joints (rad or
-    m), named after them; M(q) is the joint-space inertia matrix of the URDF's links
-    (the root link fixed in the world, its frame the world frame); V(q) is the gravity
+    m), named after them; M(q) is the joint-space inertia matrix of the URDF's links (the
+    root link fixed in the world, its frame the world frame); V(q) is the gravity
     potential (total mass * `gravity` * height of the centre of mass, gravity along -z)
     plus a spring in every joint, 1/2 sum_i k_i (q_i - r_i)^2.
 
-    Parameters
-    ----------
-    path : str or Path
-        The URDF file (plain URDF; run xacro first on a .xacro file).
-    stiffness : float, sequence or mapping
-        Joint stiffness k (N m / rad, N / m for a prismatic joint): one value for every
-        joint, one per joint in the order of the coordinates, or a mapping joint name ->
-        value covering every joint. Required: a robot without springs has, in general,
-        no strict minimum of V (a joint on a vertical axis is not moved by gravity).
-        A joint may have k = 0 if gravity moves it (it is a revolute joint whose axis
-        is not vertical). Becomes the vector parameter ``stiffness``.
-    joints : sequence of str, optional
-        The joints that move, in this order; default every movable joint of the URDF in
-        file order, less those in `locked`. Movable joints left out are held at 0.
-    rest_angle : float, sequence or mapping, optional
-        Spring rest positions r (rad or m), given as `stiffness`; default 0. Becomes the
-        vector parameter ``rest_angle``.
-    gravity : float
-        Gravitational acceleration in m / s^2 along -z (0 for none).
-    locked : mapping joint name -> value, optional
-        Joints held at the given positions (rad or m).
-    name : str, optional
-        Name of the system; default the URDF's robot name.
+    path : str or Path, the URDF file (plain URDF; run xacro first on a .xacro file)
+    stiffness : float, sequence or mapping: the joint stiffness k (N m / rad, N / m for a
+        prismatic joint), one value for every joint, one per joint in the order of the
+        coordinates, or a mapping joint name -> value covering every joint. Required: a
+        robot without springs has, in general, no strict minimum of V (a joint on a
+        vertical axis is not moved by gravity); k = 0 only where gravity moves the joint
+        (a revolute joint whose axis is not vertical).
+    joints : sequence of str, the joints that move, in this order; default every movable
+        joint of the URDF in file order, less those in `locked`. Others are held at 0.
+    rest_angle : the spring rest positions r (rad or m), given as `stiffness`; default 0
+    gravity : gravitational acceleration in m / s^2 along -z (0 for none)
+    locked : mapping joint name -> value, joints held at these positions (rad or m)
+    name : the system's name; default the URDF's robot name
 
-    Returns
-    -------
-    MechanicalSystem
-        With `coordinates` the joint names, `limits` the URDF's joint limits (+-inf for
-        continuous joints), `periodic` True for continuous joints, and parameters
-        ``stiffness`` and ``rest_angle`` (one entry per joint). Its description says
-        which joints are held and where.
-
-    Raises
-    ------
-    ModelError
-        adam-robotics or liecasadi is missing, the file is missing or not a URDF, the
-        robot has a floating or planar joint or a mimic joint among the coordinates, a
-        joint moves no mass, or V cannot have a strict minimum (a joint with zero
-        stiffness that gravity does not move; a negative stiffness).
-    ValueError
-        Unknown joint names in `joints` or `locked`, or `stiffness` / `rest_angle` with
-        the wrong number of values.
+    Returns the system with `coordinates` the joint names, `limits` the URDF's joint
+    limits (+-inf for continuous joints), `periodic` True for continuous joints, the
+    vector parameters ``stiffness`` and ``rest_angle``, and a description of which joints
+    are held and where. Raises ModelError if adam-robotics or liecasadi is missing, the
+    file is missing or not a URDF, the robot has a floating or planar joint or a mimic
+    joint among the coordinates, a joint moves no mass, or V cannot have a strict minimum
+    (a joint with zero stiffness that gravity does not move; a negative stiffness);
+    ValueError for unknown joint names in `joints` or `locked`, or `stiffness` /
+    `rest_angle` with the wrong number of values.
     """
     path = Path(path)
     root = _read_urdf(path)
     urdf_joints = _movable_joints(root, path)
-    movable = list(urdf_joints)
     locked = dict(locked or {})
     free = _free_joints(path, urdf_joints, joints, locked)
-    held = _held_joints(movable, free, locked)
-    n = len(free)
+    held = _held_joints(urdf_joints, free, locked)
     k_values = _per_joint("stiffness", stiffness, free, required=True)
     r_values = _per_joint("rest_angle", 0.0 if rest_angle is None else rest_angle, free)
     gravity = _finite("gravity", gravity)
-    for joint in free:
-        if urdf_joints[joint]["mimic"]:
-            raise ModelError(
-                f"{path.name}: joint {joint!r} mimics joint "
-                f"{urdf_joints[joint]['mimic']!r}, which from_urdf does not model (it "
-                f"would move independently). Hold it instead: locked={{{joint!r}: 0.0}}."
-            )
-
-    kindyn = _kindyn(path, root, movable)
-    q = cs.SX.sym("q", n)
-    positions = cs.vertcat(*[q[free.index(j)] if j in free else cs.SX(held[j][0]) for j in movable])
-    M_full = _sx(path, kindyn, "mass_matrix", positions)
-    com = _sx(path, kindyn, "CoM_position", positions)
-    total_mass = float(kindyn.get_total_mass())
-    columns = [6 + movable.index(j) for j in free]
-    M = cs.SX(n, n)
-    for a in range(n):
-        for b in range(a, n):
-            M[a, b] = M[b, a] = M_full[columns[a], columns[b]]
-    # m g z_com = g sum_i m_i z_i (adam's CoM divides by the total mass)
-    V_gravity = total_mass * gravity * com[2] if total_mass > 0 else cs.SX(0)
-
+    _reject_mimic_joints(path, urdf_joints, free)
+    q, M, V_gravity = _gravity_model(path, root, urdf_joints, free, held, gravity)
     _check_inertia(path, q, M, free, urdf_joints)
     _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity)
-
-    k, rest = cs.SX.sym("stiffness", n), cs.SX.sym("rest_angle", n)
-    V = V_gravity + 0.5 * cs.dot(k, (q - rest) ** 2)
     robot = root.get("name") or path.stem
-    limits = [urdf_joints[j]["limits"] for j in free]
+    description = _description(robot, path, free, held, gravity)
+    return _elastic_system(
+        q, M, V_gravity, free, urdf_joints, k_values, r_values, name or robot, description
+    )
+
+
+def _elastic_system(q, M, V_gravity, free, urdf_joints, k_values, r_values, name, description):
+    """The MechanicalSystem of M(q) and V = V_gravity + 1/2 sum_i k_i (q_i - r_i)^2 (J),
+    its vector parameters ``stiffness`` k and ``rest_angle`` r defaulting to k_values and
+    r_values, (n,) each; coordinates, limits and periodic from the `free` joints."""
+    n = len(free)
+    k, rest = cs.SX.sym("stiffness", n), cs.SX.sym("rest_angle", n)
     return MechanicalSystem(
         q,
         M,
-        V,
+        V_gravity + 0.5 * cs.dot(k, (q - rest) ** 2),
         params={"stiffness": (k, k_values), "rest_angle": (rest, r_values)},
-        name=name or robot,
-        description=_description(robot, path, free, held, gravity),
+        name=name,
+        description=description,
         periodic=[urdf_joints[j]["type"] == "continuous" for j in free],
         coordinates=free,
-        limits=limits,
+        limits=[urdf_joints[j]["limits"] for j in free],
     )
 
 
@@ -148,6 +115,7 @@ def from_urdf(
 
 
 def _read_urdf(path: Path) -> ET.Element:
+    """The <robot> element of the URDF file at `path`; ModelError if it is not one."""
     if not path.is_file():
         where = "is a directory" if path.is_dir() else "does not exist"
         raise ModelError(
@@ -215,6 +183,8 @@ def _movable_joints(root: ET.Element, path: Path) -> dict:
 
 
 def _free_joints(path, urdf_joints, joints, locked):
+    """The joints of q, in order, from `joints` and `locked`; ValueError for unknown,
+    repeated, both moving and held, or no joints left."""
     movable = list(urdf_joints)
     for label, names in (("joints", [] if joints is None else list(joints)), ("locked", locked)):
         unknown = [j for j in names if j not in urdf_joints]
@@ -244,10 +214,10 @@ def _free_joints(path, urdf_joints, joints, locked):
     return free
 
 
-def _held_joints(movable, free, locked):
-    """Joints not in q: name -> (value, why)."""
+def _held_joints(urdf_joints, free, locked):
+    """Joints not in q: name -> (value (rad or m), why)."""
     held = {}
-    for joint in movable:
+    for joint in urdf_joints:
         if joint in free:
             continue
         if joint in locked:
@@ -257,7 +227,19 @@ def _held_joints(movable, free, locked):
     return held
 
 
+def _reject_mimic_joints(path, urdf_joints, free) -> None:
+    """ModelError if a joint of q mimics another (from_urdf does not model the coupling)."""
+    for joint in free:
+        if urdf_joints[joint]["mimic"]:
+            raise ModelError(
+                f"{path.name}: joint {joint!r} mimics joint "
+                f"{urdf_joints[joint]['mimic']!r}, which from_urdf does not model (it "
+                f"would move independently). Hold it instead: locked={{{joint!r}: 0.0}}."
+            )
+
+
 def _per_joint(label, value, free, required=False):
+    """`value` (number, sequence or mapping joint -> number) as a finite (n,) array."""
     n = len(free)
     if value is None and required:
         raise ValueError(
@@ -297,6 +279,7 @@ def _per_joint(label, value, free, required=False):
 
 
 def _finite(label, value):
+    """`value` as a finite float; ValueError naming `label`."""
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -309,7 +292,30 @@ def _finite(label, value):
 # -- the rigid-body model through adam --------------------------------------------------
 
 
+def _gravity_model(path, root, urdf_joints, free, held, gravity):
+    """(q, M(q), m g z_com(q)): the SX symbols q (n, 1) of the `free` joints, the inertia
+    matrix (n, n; kg m^2 or kg) and the gravity potential (J) by adam-robotics, with the
+    `held` joints at their values and gravity g (m / s^2) along -z."""
+    movable = list(urdf_joints)
+    kindyn = _kindyn(path, root, movable)
+    n = len(free)
+    q = cs.SX.sym("q", n)
+    positions = cs.vertcat(*[q[free.index(j)] if j in free else cs.SX(held[j][0]) for j in movable])
+    M_full = _sx(path, kindyn, "mass_matrix", positions)
+    com = _sx(path, kindyn, "CoM_position", positions)
+    total_mass = float(kindyn.get_total_mass())
+    columns = [6 + movable.index(j) for j in free]  # after the base's 6 coordinates
+    M = cs.SX(n, n)
+    for a in range(n):
+        for b in range(a, n):
+            M[a, b] = M[b, a] = M_full[columns[a], columns[b]]
+    # m g z_com = g sum_i m_i z_i (adam's CoM divides by the total mass)
+    V_gravity = total_mass * gravity * com[2] if total_mass > 0 else cs.SX(0)
+    return q, M, V_gravity
+
+
 def _kindyn(path, root, movable):
+    """adam-robotics' KinDynComputations of the normalised URDF with the `movable` joints."""
     try:
         from adam.casadi import KinDynComputations
     except ImportError as exc:
@@ -339,10 +345,7 @@ def _normalised(root, path):
     Only links, joints and materials are kept (transmissions, gazebo and sensor tags make
     urdf_parser_py print warnings); URDF's defaults are written out where adam needs
     them (a zero `<origin>`, the axis (1, 0, 0)); axes are made unit vectors; and every
-    prismatic joint gets a zero origin rotation, its origin moved to a fixed joint before
-    it (into a new massless link): adam 0.5 translates a prismatic joint by q * axis in
-    its parent's frame, not in the joint frame as URDF defines, and without a rotation in
-    the origin the two agree."""
+    prismatic joint gets a zero origin rotation (`_move_origin_before`)."""
     root = copy.deepcopy(root)
     for child in list(root):
         if child.tag not in ("link", "joint", "material"):
@@ -358,34 +361,49 @@ def _normalised(root, path):
             origin = ET.SubElement(joint, "origin", {"xyz": "0 0 0", "rpy": "0 0 0"})
         if kind not in _MOVABLE:
             continue
-        axis = joint.find("axis")
-        if axis is None:
-            axis = ET.SubElement(joint, "axis", {"xyz": "1 0 0"})
-        direction = _numbers(path, name, "axis xyz", axis.get("xyz", "1 0 0"))
-        length = float(np.linalg.norm(direction))
-        if not length > 0:
-            raise ModelError(
-                f"{path.name}: joint {name!r} has the axis (0, 0, 0); give it a direction."
-            )
-        axis.set("xyz", " ".join(repr(float(v)) for v in direction / length))
-        if kind != "prismatic" or not np.any(
+        _make_unit_axis(path, joint)
+        if kind == "prismatic" and np.any(
             _numbers(path, name, "origin rpy", origin.get("rpy", "0 0 0"))
         ):
-            continue
-        parent = joint.find("parent")
-        frame = f"{name}__lsm_ocp_frame"
-        ET.SubElement(root, "link", {"name": frame})
-        fixed = ET.SubElement(root, "joint", {"name": f"{name}__lsm_ocp_origin", "type": "fixed"})
-        ET.SubElement(fixed, "parent", {"link": parent.get("link")})
-        ET.SubElement(fixed, "child", {"link": frame})
-        fixed.append(copy.deepcopy(origin))
-        parent.set("link", frame)
-        origin.set("xyz", "0 0 0")
-        origin.set("rpy", "0 0 0")
+            _move_origin_before(root, joint, origin)
     return root
 
 
+def _make_unit_axis(path, joint) -> None:
+    """Write out a movable joint's axis (default (1, 0, 0)) as a unit vector, in place."""
+    name = joint.get("name")
+    axis = joint.find("axis")
+    if axis is None:
+        axis = ET.SubElement(joint, "axis", {"xyz": "1 0 0"})
+    direction = _numbers(path, name, "axis xyz", axis.get("xyz", "1 0 0"))
+    length = float(np.linalg.norm(direction))
+    if not length > 0:
+        raise ModelError(
+            f"{path.name}: joint {name!r} has the axis (0, 0, 0); give it a direction."
+        )
+    axis.set("xyz", " ".join(repr(float(v)) for v in direction / length))
+
+
+def _move_origin_before(root, joint, origin) -> None:
+    """Move a prismatic joint's `origin` to a new fixed joint before it (into a new
+    massless link), leaving it a zero origin, in place: adam 0.5 translates a prismatic
+    joint by q * axis in its parent's frame, not in the joint frame as URDF defines, and
+    without a rotation in the origin the two agree."""
+    name = joint.get("name")
+    parent = joint.find("parent")
+    frame = f"{name}__lsm_ocp_frame"
+    ET.SubElement(root, "link", {"name": frame})
+    fixed = ET.SubElement(root, "joint", {"name": f"{name}__lsm_ocp_origin", "type": "fixed"})
+    ET.SubElement(fixed, "parent", {"link": parent.get("link")})
+    ET.SubElement(fixed, "child", {"link": frame})
+    fixed.append(copy.deepcopy(origin))
+    parent.set("link", frame)
+    origin.set("xyz", "0 0 0")
+    origin.set("rpy", "0 0 0")
+
+
 def _numbers(path, joint, label, text):
+    """The three finite numbers of a URDF attribute `text`; ModelError naming the joint."""
     try:
         values = np.array(text.split(), dtype=float)
     except ValueError:
@@ -431,6 +449,7 @@ def _repair_prismatic_subspaces(path, kindyn):
 
 
 def _shape(value):
+    """The shape of an adam (or CasADi) array, as a tuple."""
     return tuple(getattr(value, "array", value).shape)
 
 
@@ -463,6 +482,7 @@ def _sx(path, kindyn, method, positions):
 
 
 def _samples(free, urdf_joints, count=8, seed=0):
+    """`count` random configurations (n,) within the joint limits, clipped to +-pi."""
     rng = np.random.default_rng(seed)
     low = np.array([max(urdf_joints[j]["limits"][0], -math.pi) for j in free])
     high = np.array([min(urdf_joints[j]["limits"][1], math.pi) for j in free])
@@ -470,6 +490,7 @@ def _samples(free, urdf_joints, count=8, seed=0):
 
 
 def _check_inertia(path, q, M, free, urdf_joints):
+    """ModelError unless M(q) is finite and positive definite at sample configurations."""
     function = cs.Function("M", [q], [M])
     for sample in _samples(free, urdf_joints, count=4, seed=1):
         matrix = np.array(function(sample))
@@ -497,6 +518,8 @@ def _check_inertia(path, q, M, free, urdf_joints):
 
 
 def _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity):
+    """ModelError unless V can have a strict minimum: no negative stiffness, and a spring
+    on every prismatic joint and every joint that gravity does not move."""
     negative = [f"{j} = {k:g}" for j, k in zip(free, k_values, strict=True) if k < 0]
     if negative:
         raise ModelError(
@@ -530,6 +553,7 @@ def _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity):
 
 
 def _description(robot, path, free, held, gravity):
+    """The system's one-line description: robot, file, joints, gravity, held joints."""
     text = (
         f"{robot} from {path.name}: {len(free)} elastic joints ({', '.join(free)}), "
         f"gravity {gravity:g} m/s^2 along -z"

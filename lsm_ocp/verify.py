@@ -166,11 +166,9 @@ def verify_orbit(
     q0, qbar = np.asarray(q0, dtype=float), np.asarray(qbar, dtype=float)
     x0 = np.concatenate([q0, np.zeros(n)])
     states = _integrate(system, x0, period, params, rtol, atol, method)  # (2n, S + 1)
-    if states is None or not np.all(np.isfinite(states)):
-        nan = float("nan")
-        return Verification(nan, nan, 0, nan, nan, nan, method, rtol, atol)
+    failed = states is None or not np.all(np.isfinite(states))
     return Verification(
-        closure_error=float(np.linalg.norm(states[:, -1] - x0)),
+        closure_error=float("nan") if failed else float(np.linalg.norm(states[:, -1] - x0)),
         **_measures(system, states, period, qbar, params),
         method=method,
         rtol=rtol,
@@ -178,16 +176,27 @@ def verify_orbit(
     )
 
 
+_NO_MEASURES = {  # of an integration that failed
+    "energy_drift": float("nan"),
+    "rest_points": 0,
+    "potential_gap": float("nan"),
+    "symmetry_error": float("nan"),
+    "equilibrium_error": float("nan"),
+}
+
+
 def _measures(system, states, period, qbar, params) -> dict:
     """energy_drift, rest_points, potential_gap, symmetry_error and equilibrium_error of
     one period sampled at the S + 1 times k T / S (states (2n, S + 1), column 0 the brake
-    point (q0, 0))."""
+    point (q0, 0)); `_NO_MEASURES` if states is None or not finite."""
+    if states is None or not np.all(np.isfinite(states)):
+        return dict(_NO_MEASURES)
     n = system.n
     q0 = states[:n, 0]
     functions = _sample_functions(system)
     kinetic, V = _energies(functions["samples"], states[:, :_SAMPLES:_STRIDE], params)
     H = kinetic + V
-    Vbar = float(buffered(system, "V", system.V)(qbar, params)[0])
+    Vbar = _potential(system, qbar, params)
     energy = max(abs(H[0] - Vbar), 1e-300)
     orbit = _Orbit(states, period, functions, params, n)
     candidates = [i for i in _local_minima(kinetic) if kinetic[i] <= 1e-2 * np.max(kinetic)]
@@ -226,9 +235,8 @@ def integrated_motion(system, q0, period: float, params=None, tol: float = 1e-12
     of (q0, 0), independent of any collocation (for distances along an orbit)."""
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
     n = system.n
-    solution = _dop853(
-        system, np.r_[np.asarray(q0, dtype=float), np.zeros(n)], period, params, tol, tol
-    )
+    x0 = np.r_[np.asarray(q0, dtype=float), np.zeros(n)]
+    solution = _dop853(system, x0, period, params, tol, tol, dense_output=True)
 
     def state(times):
         x = solution.sol(np.asarray(times, dtype=float))
@@ -310,31 +318,55 @@ def segment_check(
     method, rtol, atol : the segments' integrator, "cvodes" (Adams) or "dop853" (scipy),
         on the explicit vector field f only
 
-    The states at t_k = k T / K are taken from `sample`; each segment is integrated
-    independently from its start and its end compared with the next start (relative to
-    the state scale max(1, max_k |x_k|)): the collocation's defects. Then the starts of
-    [0, T/2] (of [0, T/4] for "quarter") are polished by multiple shooting
-    (`shooting.polish_segments`: brake condition, energy, continuity; CVODES at 1e-13),
-    extended to the period by the time reversal x(T - t) = (q(t), -p(t)) (and for
-    "quarter" the mirror x(T/2 - t) = (2 qbar - q(t), p(t))), and the polished segments
-    are integrated again: their defects, energy drift, rest points, potential gap and
-    symmetry errors (from the segment ends, i.e. integrated values) go into the
-    Verification with decided_by = "segments".
+    The segments started from `sample` at t_k = k T / K give the collocation's defects;
+    those of the orbit polished by multiple shooting (`_polished_orbit`), and its energy
+    drift, rest points, potential gap and symmetry errors (integrated values), go into
+    the Verification with decided_by = "segments".
     """
+    _check_segment_options(kind, method)
+    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
+    qbar = np.asarray(qbar, dtype=float)
+    q_first = np.asarray(sample(np.zeros(1))[0], dtype=float)[0]
+    K, multiplier = _segment_plan(system, q_first, period, params, segments, multiplier)
+    times = np.arange(K) * (period / K)
+    starts = _states_at(sample, times)
+    ends, run = _segments(system, starts, period, params, method, rtol, atol)
+    defects = _defects(starts, ends, _state_scale(starts))
+    Vbar = _potential(system, qbar, params)
+    energy = _potential(system, q_first, params) - Vbar if energy is None else float(energy)
+    brake = (qbar, energy, Vbar, kind == "quarter")
+    polish = _polished_orbit(system, starts, period, brake, params, method, rtol, atol)
+    if closure is None:
+        q0 = q_first if polish.states is None else polish.states[: system.n, 0]
+        closure = verify_orbit(system, q0, polish.period, qbar, params, rtol, atol, method)
+    run = run if polish.run is None else polish.run
+    measures = _measures(system, run, polish.period, qbar, params)
+    verification = _segment_verification(closure, measures, K, defects, polish, multiplier)
+    return SegmentCheck(
+        verification, times, starts, polish.states, polish.period, defects, polish.defects
+    )
+
+
+def verify_segments(system, sample, period: float, qbar, **options) -> Verification:
+    """`segment_check(system, sample, period, qbar, **options).verification`."""
+    return segment_check(system, sample, period, qbar, **options).verification
+
+
+def _check_segment_options(kind, method) -> None:
+    """ValueError unless kind is "half" or "quarter" and method "cvodes" or "dop853"."""
     if kind not in ("half", "quarter"):
         raise ValueError(f"kind must be 'half' or 'quarter', got {kind!r}.")
     if method not in ("cvodes", "dop853"):
         raise ValueError(f"method must be 'cvodes' or 'dop853', got {method!r}.")
-    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
-    n = system.n
-    qbar = np.asarray(qbar, dtype=float)
-    q_first = np.asarray(sample(np.zeros(1))[0], dtype=float)[0]
+
+
+def _segment_plan(system, q0, period, params, segments, multiplier):
+    """(K, the largest multiplier's modulus or None): K as given, else from the multiplier
+    (computed at (q0, 0) if not given; _FALLBACK_SEGMENTS where it is not finite)."""
     if segments is None:
         if multiplier is None:
             try:
-                multiplier = float(
-                    np.max(np.abs(floquet_multipliers(system, q_first, period, params)))
-                )
+                multiplier = float(np.max(np.abs(floquet_multipliers(system, q0, period, params))))
             except RuntimeError:  # CVODES gave up on the variational equations
                 multiplier = float("nan")
         finite = np.isfinite(multiplier)
@@ -343,59 +375,70 @@ def segment_check(
     K = int(segments)
     if K < MIN_SEGMENTS or K > _SAMPLES or K & (K - 1):
         raise ValueError(f"segments must be a power of 2 from {MIN_SEGMENTS} to {_SAMPLES}.")
-    times = np.arange(K) * (period / K)
-    q, p = sample(times)
-    starts = np.vstack([np.asarray(q, dtype=float).T, np.asarray(p, dtype=float).T])
-    scale = max(1.0, float(np.max(np.linalg.norm(starts, axis=0))))
-    ends, run = _segments(system, starts, period, params, method, rtol, atol)
-    defects = _defects(starts, ends, scale)
+    return K, multiplier
 
-    V = buffered(system, "V", system.V)
-    Vbar = float(V(qbar, params)[0])
-    energy = float(V(q_first, params)[0]) - Vbar if energy is None else float(energy)
-    quarter = kind == "quarter"
-    m = K // 4 if quarter else K // 2
+
+def _states_at(sample, times) -> np.ndarray:
+    """The states (q, p) of `sample` at `times` as columns, (2n, len(times))."""
+    q, p = sample(times)
+    return np.vstack([np.asarray(q, dtype=float).T, np.asarray(p, dtype=float).T])
+
+
+def _state_scale(starts) -> float:
+    """max(1, max_k |x_k|) over the columns of `starts`, the scale of relative defects."""
+    return max(1.0, float(np.max(np.linalg.norm(starts, axis=0))))
+
+
+def _potential(system, q, params) -> float:
+    """V(q) in J, by the buffered potential."""
+    return float(buffered(system, "V", system.V)(q, params)[0])
+
+
+@dataclass
+class _Polish:
+    """The orbit polished by `_polished_orbit`: its K segment `states` (2n, K), `period`
+    (s), relative `defects` (K,), `distance` to the given orbit, and `run`, the states
+    (2n, S + 1) of its segments; all None but the period (the given T) if the polish
+    failed, and `run` None if the polished segments could not be integrated."""
+
+    states: np.ndarray | None
+    period: float
+    defects: np.ndarray | None
+    distance: float | None
+    run: np.ndarray | None
+
+
+def _polished_orbit(system, starts, period, brake, params, method, rtol, atol) -> _Polish:
+    """The starts of [0, T/2] (of [0, T/4] for a quarter brake) polished by multiple
+    shooting (`shooting.polish_segments`: brake condition, energy, continuity), extended to
+    the period by the symmetries (`_whole_period`) and integrated again segment by segment.
+
+    starts : (2n, K) on the given orbit of period T (s); brake : (qbar, energy (J),
+    V(qbar) (J), quarter); the defects and distance are relative to `_state_scale(starts)`.
+    """
+    qbar, energy, Vbar, quarter = brake
+    K, fraction = starts.shape[1], 4 if quarter else 2
     outcome = polish_segments(
-        system, starts[:, :m], period / (4 if quarter else 2), energy, qbar, Vbar, params, quarter
+        system, starts[:, : K // fraction], period / fraction, energy, qbar, Vbar, params, quarter
     )
-    polished, polished_period, polished_defects, distance = None, period, None, None
-    if outcome is not None:
-        X, end, duration, _ = outcome
-        polished_period = (4 if quarter else 2) * duration
-        polished = _whole_period(X, end, K, qbar, quarter)
-        polished_ends, polished_run = _segments(
-            system, polished, polished_period, params, method, rtol, atol
-        )
-        polished_defects = _defects(polished, polished_ends, scale)
-        distance = max(
-            float(np.max(np.linalg.norm(polished - starts, axis=0))) / scale,
-            abs(polished_period - period) / period,
-        )
-        if polished_run is not None:
-            run = polished_run
-    if closure is None:
-        closure = verify_orbit(
-            system,
-            polished[:n, 0] if polished is not None else q_first,
-            polished_period,
-            qbar,
-            params,
-            rtol,
-            atol,
-            method,
-        )
-    if run is None or not np.all(np.isfinite(run)):
-        nan = float("nan")
-        measures = {
-            "energy_drift": nan,
-            "rest_points": 0,
-            "potential_gap": nan,
-            "symmetry_error": nan,
-            "equilibrium_error": nan,
-        }
-    else:
-        measures = _measures(system, run, polished_period, qbar, params)
-    verification = Verification(
+    if outcome is None:
+        return _Polish(None, period, None, None, None)
+    X, end, duration, _ = outcome
+    polished_period = fraction * duration
+    polished = _whole_period(X, end, K, qbar, quarter)
+    ends, run = _segments(system, polished, polished_period, params, method, rtol, atol)
+    scale = _state_scale(starts)
+    distance = max(
+        float(np.max(np.linalg.norm(polished - starts, axis=0))) / scale,
+        abs(polished_period - period) / period,
+    )
+    return _Polish(polished, polished_period, _defects(polished, ends, scale), distance, run)
+
+
+def _segment_verification(closure, measures, K, defects, polish, multiplier) -> Verification:
+    """The segment test's Verification: `closure`'s full-period closure, method and
+    tolerances, the `measures` of the segments' run, the K given and polished defects."""
+    return Verification(
         closure_error=closure.closure_error,
         **measures,
         method=closure.method,
@@ -403,19 +446,11 @@ def segment_check(
         atol=closure.atol,
         segments=K,
         segment_defect=float(np.max(defects)),
-        polished_defect=None if polished_defects is None else float(np.max(polished_defects)),
-        polish_distance=distance,
+        polished_defect=None if polish.defects is None else float(np.max(polish.defects)),
+        polish_distance=polish.distance,
         max_multiplier=None if multiplier is None else float(multiplier),
         decided_by="segments",
     )
-    return SegmentCheck(
-        verification, times, starts, polished, polished_period, defects, polished_defects
-    )
-
-
-def verify_segments(system, sample, period: float, qbar, **options) -> Verification:
-    """`segment_check(system, sample, period, qbar, **options).verification`."""
-    return segment_check(system, sample, period, qbar, **options).verification
 
 
 def _defects(starts, ends, scale) -> np.ndarray:
@@ -451,53 +486,31 @@ def _segments(system, starts, period, params, method, rtol, atol):
     (ends (2n, K), states (2n, S + 1) at the S + 1 times k T / S), the states at segment
     joins being the ends of the segments before; (None, None) if an integration failed."""
     nx, K = starts.shape
-    per, h = _SAMPLES // K, period / K
+    per = _SAMPLES // K
     run, ends = np.zeros((nx, _SAMPLES + 1)), np.zeros((nx, K))
     run[:, 0] = starts[:, 0]
-    field = buffered(system, "f", system.f)
     for k in range(K):
-        if method == "cvodes":
-            try:
-                out = _segment_cvodes(system, per, rtol, atol)(x0=starts[:, k], p=np.r_[h, params])
-            except RuntimeError:
-                return None, None
-            out = np.reshape(out[0], (nx, per), order="F")
-        else:
-            solution = scipy.integrate.solve_ivp(
-                lambda t, x: field(x, params),
-                (0.0, h),
-                starts[:, k],
-                method="DOP853",
-                rtol=rtol,
-                atol=atol,
-                t_eval=np.linspace(0.0, h, per + 1)[1:],
-            )
-            if solution.status != 0:
-                return None, None
-            out = solution.y
+        out = _segment_samples(system, starts[:, k], period / K, per, params, method, rtol, atol)
+        if out is None:
+            return None, None
         run[:, k * per + 1 : (k + 1) * per + 1] = out
         ends[:, k] = out[:, -1]
     return ends, run
 
 
-def _segment_cvodes(system, per, rtol, atol):
-    """CVODES (Adams) over one segment in scaled time, output at its `per` samples."""
-
-    def build():
-        _, theta = system.symbols
-        x, duration = cs.SX.sym("x", 2 * system.n), cs.SX.sym("h")
-        return adams_flow(
-            "verify_segment",
-            x,
-            system.f(x, theta),
-            duration,
-            theta,
-            rtol,
-            atol,
-            outputs=np.linspace(0.0, 1.0, per + 1)[1:],
-        )
-
-    return system.cached(__name__, ("segment", per, rtol, atol), build)
+def _segment_samples(system, start, h, per, params, method, rtol, atol):
+    """States (2n, per) at the `per` equally spaced times of (0, h] (s) from `start`
+    (2n,), by CVODES or DOP853; None if the integration failed."""
+    if method == "cvodes":
+        flow = _sampled_flow(system, "verify_segment", per, rtol, atol)
+        try:
+            out = flow(x0=start, p=np.r_[h, params])
+        except RuntimeError:
+            return None
+        return np.reshape(out[0], (start.size, per), order="F")
+    times = np.linspace(0.0, h, per + 1)[1:]
+    solution = _dop853(system, start, h, params, rtol, atol, t_eval=times)
+    return solution.y if solution.status == 0 else None
 
 
 # -- integration ---------------------------------------------------------------------------
@@ -506,13 +519,14 @@ def _segment_cvodes(system, per, rtol, atol):
 def _integrate(system, x0, period, params, rtol, atol, method):
     """States at the S + 1 sample times k T / S, shape (2n, S + 1), or None on failure."""
     if method == "cvodes":
-        integrator = _cvodes(system, rtol, atol)
+        # reltol = abstol = atol over the full period (rtol is not read), as it always was
+        integrator = _sampled_flow(system, "verify", _SAMPLES, atol, atol)
         try:
             states = integrator(x0=x0, p=np.concatenate([[period], params]))[0]
         except RuntimeError:
             return None
         return np.hstack([x0[:, None], states])
-    solution = _dop853(system, x0, period, params, rtol, atol)
+    solution = _dop853(system, x0, period, params, rtol, atol, dense_output=True)
     if solution.status != 0:
         return None
     states = solution.sol(np.linspace(0.0, period, _SAMPLES + 1))
@@ -520,37 +534,40 @@ def _integrate(system, x0, period, params, rtol, atol, method):
     return states
 
 
-def _dop853(system, x0, period, params, rtol, atol):
-    """scipy's DOP853 with dense output on the buffered vector field, over [0, period]."""
+def _dop853(system, x0, duration, params, rtol, atol, **output):
+    """scipy's DOP853 on the buffered vector field over [0, duration] (s) from x0 (2n,);
+    `output`: solve_ivp's dense_output or t_eval."""
     field = buffered(system, "f", system.f)
     return scipy.integrate.solve_ivp(
         lambda t, x: field(x, params),
-        (0.0, period),
+        (0.0, duration),
         x0,
         method="DOP853",
         rtol=rtol,
         atol=atol,
-        dense_output=True,
+        **output,
     )
 
 
-def _cvodes(system, rtol, atol):
-    """CVODES (Adams) over one period in scaled time s = t / T, output at every sample."""
+def _sampled_flow(system, name, samples, rtol, atol):
+    """CVODES (Adams) for x' = f(x) over a duration (s, a parameter before the system's)
+    in scaled time, reporting the state (2n,) at `samples` equal steps: (2n, samples)."""
 
     def build():
         _, theta = system.symbols
-        x, period = cs.SX.sym("x", 2 * system.n), cs.SX.sym("T")
+        x, duration = cs.SX.sym("x", 2 * system.n), cs.SX.sym("h")
         return adams_flow(
-            "verify",
+            name,
             x,
             system.f(x, theta),
-            period,
+            duration,
             theta,
+            rtol,
             atol,
-            outputs=np.linspace(0.0, 1.0, _SAMPLES + 1)[1:],
+            outputs=np.linspace(0.0, 1.0, samples + 1)[1:],
         )
 
-    return system.cached(__name__, ("cvodes", rtol, atol), build)
+    return system.cached(__name__, (name, samples, rtol, atol), build)
 
 
 # -- sampling and refinement ---------------------------------------------------------------
