@@ -307,13 +307,14 @@ def _cmd_export(args):
 
 
 def _cmd_verify(args):
-    from .verify import verify_orbit
+    from .verify import verify_orbit, verify_segments
 
     family = _loaded_family(args.file, args.system)
     system = family.model()
     print(
         f"{system.name} family {family.mode}: re-verifying {len(family)} modes "
-        f"with {args.method} (rtol = atol = {args.tol:g})"
+        f"with {args.method} (rtol = atol = {args.tol:g}; the segment test where the "
+        "full-period closure fails)"
     )
     print(
         f"{'E (J)':>12} {'T (s)':>12} {'closure':>9} {'drift':>9} {'rests':>5} {'gap (J)':>10}  ok"
@@ -330,11 +331,28 @@ def _cmd_verify(args):
             args.tol,
             args.method,
         )
+        decided = ""
+        if not check.passed and mode.kind != "through_equilibrium":
+            check = verify_segments(
+                system,
+                mode.sample,
+                mode.period,
+                mode.equilibrium,
+                energy=mode.energy,
+                params=mode.params,
+                kind=mode.kind,
+                closure=check,
+                method=args.method,
+                rtol=args.tol,
+                atol=args.tol,
+            )
+            defect = float("nan") if check.polished_defect is None else check.polished_defect
+            decided = f" (by {check.segments} segments, polished defect {defect:.1e})"
         failures += not check.passed
         print(
             f"{mode.energy:>12.6g} {mode.period:>12.8g} {check.closure_error:>9.1e} "
             f"{check.energy_drift:>9.1e} {check.rest_points:>5d} {check.potential_gap:>10.2e}"
-            f"  {'yes' if check.passed else 'NO'}"
+            f"  {'yes' if check.passed else 'NO'}{decided}"
         )
     print(f"{len(family) - failures} of {len(family)} modes verified")
     return 0 if failures == 0 else 1

@@ -13,6 +13,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -263,18 +264,26 @@ class Trace:
         )
 
     def start(self):
-        """The first mode, near the linear limit, by `solve_mode` from the linear mode."""
+        """The first mode, near the linear limit, by a direct `solve_mode` from the linear
+        mode: at 1e-3 energy_max (or a tenth of the largest step), lowered tenfold (up to
+        three times) while the period is not within NEAR_LINEAR of the linear one."""
         energy = min(1e-3 * self.family.energy_max, 0.1 * self.max_step)
         problem = self.problem()  # the one solve_mode uses; its build is billed to "build"
         built, started = problem.build_time, time.perf_counter()
-        first = solve_mode(
-            self.system,
-            self.family.mode,
-            energy,
-            self.kind == "quarter",
-            None if self.adaptive else self.mesh,
-            method="direct",
-        )
+        for attempt in range(4):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore" if attempt < 3 else "default")
+                first = solve_mode(
+                    self.system,
+                    self.family.mode,
+                    energy,
+                    self.kind == "quarter",
+                    None if self.adaptive else self.mesh,
+                    method="direct",
+                )
+            if first.on_family or first.problems or not first.verified:
+                break
+            energy /= 10
         ipopt_build = problem.build_time - built  # where Newton failed and IPOPT was built
         self.timings["build"] += ipopt_build
         self.timings["solve"] += first.solver.wall_time
@@ -283,8 +292,10 @@ class Trace:
         )
         if not first.verified or first.problems or not first.on_family:
             raise SolveError(
-                f"the first mode at E = {energy:g} J did not verify "
-                f"(closure {first.verification.closure_error:.1e}; {first.problems})."
+                f"the first mode at E = {energy:g} J did not verify or is not near the linear "
+                f"limit (closure {first.verification.closure_error:.1e}, period "
+                f"{first.period:.6g} s against {self.family.linear_period:.6g} s; "
+                f"{first.problems})."
             )
         self.accept(first)
 

@@ -1025,7 +1025,7 @@ def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
     params = np.asarray(P[2 + n :])
     check_inertia(system, np.hstack([X[:n] for X in grids]).T, params, mode, energy)
     verification = verify_orbit(system, q0, period, qbar, params)
-    return decode(
+    decoded = decode(
         problem.layout,
         w,
         system=system,
@@ -1036,6 +1036,23 @@ def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
         solver=stats,
         verification=verification,
     )
+    return replace(decoded, problems=limit_problems(system, decoded.q0, decoded.q1))
+
+
+def limit_problems(system, q0, q1) -> list[str]:
+    """Where the brake points leave the coordinates' limits (`MechanicalSystem.limits`,
+    e.g. a URDF's joint limits): the orbit reaches at least that far."""
+    problems = []
+    for name, point in (("q0", q0), ("q1", q1)):
+        low, high = system.limits[:, 0], system.limits[:, 1]
+        outside = np.flatnonzero((point < low) | (point > high))
+        if outside.size:
+            joints = ", ".join(
+                f"{system.coordinates[i]} = {point[i]:.4g} (limits {low[i]:.4g} .. {high[i]:.4g})"
+                for i in outside
+            )
+            problems.append(f"brake point {name} leaves the joint limits: {joints}")
+    return problems
 
 
 def check_inertia(system, configurations, params, mode: int, energy: float) -> None:

@@ -1,0 +1,384 @@
+"""Atlases: `lsm_ocp.atlas.sweep` on dask.distributed, its file, the CLI `sweep`/`atlas`."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import lsm_ocp
+from lsm_ocp import FileError
+from lsm_ocp.atlas import grid_axes, journal_path, load_atlas, sample_mode, sweep
+from lsm_ocp.cli import main
+from lsm_ocp.verify import floquet_multipliers
+
+xr = pytest.importorskip("xarray")
+distributed = pytest.importorskip("distributed")
+
+SYSTEM = "double-pendulum-s1"
+GRID = {"stiffness": [-100.0, 8.0, 12.0], "rest_angle": [0.0, 0.1]}  # -100: no minimum
+ENERGY_MAX, ENERGIES = 0.5, [0.3, 0.5]  # J; 0.3 J is re-solved, 0.5 J a traced mode
+TOL = 1e-10
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A LocalCluster started by the test, reached through its address (a stand-in for a
+    remote scheduler)."""
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as running:
+        yield running.scheduler_address
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """The module's sweep on lsm_ocp's own local cluster (2 worker processes), in a file."""
+    path = tmp_path_factory.mktemp("atlas") / "atlas.nc"
+    atlas = sweep(
+        SYSTEM,
+        GRID,
+        modes=[1, 2],
+        energy_max=ENERGY_MAX,
+        energies=ENERGIES,
+        workers=2,
+        out=path,
+        families=True,
+        progress=False,
+    )
+    return atlas, path
+
+
+def test_a_sweep_equals_direct_calls_cell_by_cell(swept):
+    atlas, _ = swept
+    ds = atlas.dataset
+    base = lsm_ocp.library.get(SYSTEM)
+    for k in GRID["stiffness"][1:]:
+        for r in GRID["rest_angle"]:
+            system = base.with_params(stiffness=k, rest_angle=r)
+            report = lsm_ocp.analyze(system)
+            cell = ds.sel(stiffness=k, rest_angle=r)
+            assert cell["rosenberg"].item() == float(report.rosenberg_predicted)
+            assert np.allclose(cell["equilibrium"], report.equilibrium, rtol=0, atol=TOL)
+            for mode in (1, 2):
+                at = cell.sel(mode=mode)
+                family = lsm_ocp.trace_family(system, mode, ENERGY_MAX, progress=False)
+                assert at["status"].item() == "done"
+                assert abs(at["omega_squared"] - report.omega_squared[mode - 1]) <= TOL
+                assert abs(at["resonance_margin"] - report.resonance_margins[mode - 1]) <= TOL
+                assert abs(at["reach"] - family.energies.max()) <= TOL
+                assert at["stop_kind"].item() == family.stop.kind.name
+                assert at["modes_traced"].item() == len(family)
+                points = [p.energy for p in family.special_points]
+                assert np.allclose(at["special_energy"][: len(points)], points, atol=TOL)
+                for E in ENERGIES:
+                    # the traced mode where one lies at E, else re-solved there
+                    mode_E = next((m for m in family.modes if abs(m.energy - E) <= 1e-9), None)
+                    mode_E = mode_E or family.mode_at(E)
+                    sampled = at.sel(energy=E)
+                    assert abs(sampled["period"] - mode_E.period) <= TOL
+                    assert np.allclose(sampled["q0"], mode_E.q0, rtol=0, atol=TOL)
+                    assert np.allclose(sampled["q1"], mode_E.q1, rtol=0, atol=TOL)
+                    gap = mode_E.verification.potential_gap
+                    assert abs(sampled["potential_gap"] - gap) <= TOL
+                    mu = floquet_multipliers(system, mode_E.q0, mode_E.period, mode_E.params)
+                    mu = np.delete(mu, np.argsort(np.abs(mu - 1))[:2])  # the trivial pair
+                    assert sampled["stable"].item() == float(np.all(np.abs(mu) <= 1 + 1e-6))
+                kept = atlas.family(mode, stiffness=k, rest_angle=r)
+                assert np.allclose(kept.energies, family.energies, rtol=0, atol=TOL)
+                assert np.allclose(kept.brake_points, family.brake_points, rtol=0, atol=TOL)
+
+
+def test_a_failing_cell_is_recorded_and_the_sweep_goes_on(swept):
+    atlas, _ = swept
+    status = atlas.dataset["status"]
+    assert (status.sel(stiffness=-100.0) == "failed").all()
+    assert (status.sel(stiffness=[8.0, 12.0]) == "done").all()
+    assert len(atlas.failures) == 4  # two rest angles x two modes
+    for failure in atlas.failures:
+        assert failure["params"]["stiffness"] == -100.0
+        assert (
+            failure["error"].startswith("ModelError")
+            and "no strict local minimum" in (failure["error"])
+        )
+    assert np.isnan(atlas.dataset["period"].sel(stiffness=-100.0)).all()
+    assert atlas.complete and not atlas.interrupted
+
+
+def test_the_file_is_read_back_with_xarray(swept, tmp_path):
+    atlas, path = swept
+    assert not journal_path(path).exists()  # the file holds everything
+    with xr.open_dataset(path, engine="h5netcdf") as opened:
+        ds = opened.load()
+    sizes = {"stiffness": 3, "rest_angle": 2, "mode": 2, "energy": 2, "coordinate": 2}
+    assert {d: ds.sizes[d] for d in sizes} == sizes
+    assert ds["period"].dims == ("stiffness", "rest_angle", "mode", "energy")
+    assert ds["q0"].dims[-1] == "coordinate" and ds["rosenberg"].dims == ("stiffness", "rest_angle")
+    for name in ("period", "q0", "q1", "potential_gap", "stable", "omega_squared", "reach"):
+        assert np.array_equal(ds[name].values, atlas.dataset[name].values, equal_nan=True), name
+    assert [str(s) for s in ds["stop_kind"].values.ravel()] == [
+        str(s) for s in atlas.dataset["stop_kind"].values.ravel()
+    ]
+    assert json.loads(ds.attrs["grid"]) == [{"label": k, "values": v} for k, v in GRID.items()]
+    model = json.loads(str(ds["model"].values.item()))
+    assert model["fingerprint"] == lsm_ocp.library.get(SYSTEM).fingerprint
+    loaded = load_atlas(path)
+    assert not loaded.system.differences(lsm_ocp.library.get(SYSTEM))
+    assert not loaded.system_at(stiffness=8.0, rest_angle=0.1).differences(
+        lsm_ocp.library.get(SYSTEM).with_params(stiffness=8.0, rest_angle=0.1)
+    )
+    if pytest.importorskip("zarr"):
+        loaded.save(tmp_path / "atlas.zarr")
+        again = load_atlas(tmp_path / "atlas.zarr")
+        assert np.array_equal(again.dataset["q1"], ds["q1"], equal_nan=True)
+        with pytest.raises(FileError, match="refusing to overwrite"):
+            loaded.save(tmp_path / "atlas.zarr")
+
+
+def test_grid_keys_name_parameters_and_entries_as_design_does():
+    pendulum = lsm_ocp.library.n_link_pendulum(3)
+    axes = grid_axes(pendulum, {"stiffness[2]": [10, 20], "rest_angle": [0.0]})
+    assert [(a.dim, a.name, a.entry) for a in axes] == [
+        ("stiffness_2", "stiffness", 1),
+        ("rest_angle", "rest_angle", None),
+    ]
+    from lsm_ocp.atlas import cell_params
+
+    values = cell_params(pendulum, axes, (1, 0))
+    assert values == {"stiffness": [20.0, 20.0, 20.0], "rest_angle": [0.0, 0.0, 0.0]}
+    values = cell_params(pendulum, axes, (0, 0))
+    assert values["stiffness"] == [20.0, 10.0, 20.0]
+    double = lsm_ocp.library.get(SYSTEM)
+    for grid, message in (
+        ({"stiffness[1]": [1.0]}, "scalar parameter"),
+        ({"mass": [1.0]}, "not a parameter"),
+        ({"stiffness": []}, "non-empty"),
+        ({"stiffness": [1.0, 1.0]}, "repeated"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            grid_axes(double, grid)
+    with pytest.raises(ValueError, match=r"stiffness\[4\]"):
+        grid_axes(pendulum, {"stiffness[4]": [1.0]})
+
+
+KILLED = """
+import sys
+from lsm_ocp.atlas import sweep
+
+if __name__ == "__main__":
+    sweep("double-pendulum-s1", {"stiffness": [8.0, 10.0, 12.0]}, modes=[1, 2],
+          energy_max=0.5, max_step=0.02, energies=[0.5], workers=1, out=sys.argv[1],
+          progress=False)
+"""
+
+
+def _wait_for_records(journal, count, process, timeout=60):
+    """Wait until `journal` holds `count` records (or the process ended)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
+        if journal.exists() and len(journal.read_text().splitlines()) > count:
+            return
+        time.sleep(0.02)
+
+
+def test_a_killed_sweep_resumes_without_recomputing_finished_cells(tmp_path, cluster):
+    script, out = tmp_path / "killed.py", tmp_path / "killed.nc"
+    script.write_text(KILLED)
+    process = subprocess.Popen([sys.executable, str(script), str(out)])
+    journal = journal_path(out)
+    _wait_for_records(journal, 1, process)
+    process.kill()  # SIGKILL: no chance to write the file
+    process.wait(timeout=30)
+    lines = journal.read_text().splitlines()
+    finished = [json.loads(line) for line in lines[1:] if line.endswith("}")]
+    assert 1 <= len(finished) < 6, "the sweep ended before it was killed: make it longer"
+    with pytest.raises(FileError, match="stopped before it finished"):
+        sweep(
+            SYSTEM,
+            {"stiffness": [8.0, 10.0, 12.0]},
+            modes=[1, 2],
+            energy_max=0.5,
+            max_step=0.02,
+            energies=[0.5],
+            workers=1,
+            out=out,
+            progress=False,
+        )
+    atlas = sweep(
+        SYSTEM,
+        {"stiffness": [8.0, 10.0, 12.0]},
+        modes=[1, 2],
+        energy_max=0.5,
+        max_step=0.02,
+        energies=[0.5],
+        client=cluster,
+        out=out,
+        resume=True,
+        progress=False,
+    )
+    assert atlas.complete and not atlas.failures and not journal.exists()
+    for record in finished:  # kept as they were: the wall time of the first run
+        cell = atlas.dataset.isel(stiffness=record["cell"][0]).sel(mode=record["mode"])
+        assert cell["seconds"].item() == record["seconds"]
+    direct = lsm_ocp.trace_family(
+        lsm_ocp.library.get(SYSTEM).with_params(stiffness=10.0),
+        2,
+        0.5,
+        max_step=0.02,
+        progress=False,
+    )
+    assert (
+        abs(
+            atlas.dataset["period"].sel(stiffness=10.0, mode=2, energy=0.5)
+            - sample_mode(direct, 0.5).period
+        )
+        <= TOL
+    )
+
+
+SPEC = """
+system = "double-pendulum-s1"
+modes = [1, 2]
+energy_max = 0.5
+max_step = 0.02
+energies = [0.25, 0.5]
+[grid]
+stiffness = {start = 8.0, stop = 12.0, num = 3}
+rest_angle = [0.0, 0.1]
+[output]
+file = "spec.nc"
+"""
+
+
+def test_sigint_stops_the_cli_sweep_keeping_finished_cells_and_resume_completes_it(
+    tmp_path, cluster, capsys
+):
+    """Ctrl-C reaches the whole process group (the local workers too): the sweep stops,
+    exits 130 and keeps its finished cells; --resume on a running scheduler completes it."""
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC)
+    out = tmp_path / "spec.nc"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "lsm_ocp", "sweep", str(spec), "--workers", "2"],
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    _wait_for_records(journal_path(out), 1, process)
+    os.killpg(process.pid, signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    status = load_atlas(out).dataset["status"].values
+    assert 1 <= (status == "done").sum() < status.size
+    assert main(["sweep", str(spec)]) == 2
+    assert "refusing to overwrite" in capsys.readouterr().err
+    assert main(["sweep", str(spec), "--resume", "--scheduler", cluster]) == 0
+    assert (load_atlas(out).dataset["status"].values == "done").all()
+    assert main(["atlas", str(out), "--plot", str(tmp_path / "atlas.png")]) == 0
+    assert (tmp_path / "atlas.png").stat().st_size > 0
+    other = tmp_path / "other.toml"
+    other.write_text(SPEC.replace("num = 3", "num = 2"))
+    assert main(["sweep", str(other), "--resume", "--out", str(out)]) == 2
+    assert "another sweep" in capsys.readouterr().err
+
+
+def test_a_worker_that_dies_does_not_stop_the_sweep(tmp_path, monkeypatch):
+    """A worker killed while the sweep runs (its task and the results it held are lost,
+    a cluster that does not retry them itself): the tasks run again elsewhere."""
+    import dask
+
+    import lsm_ocp.atlas
+
+    died, result = [], lsm_ocp.atlas._result
+
+    def watched(future, mode):
+        record, lost = result(future, mode)
+        died.append(lost)
+        return record, lost
+
+    monkeypatch.setattr(lsm_ocp.atlas, "_result", watched)
+
+    with (
+        dask.config.set({"distributed.scheduler.allowed-failures": 0}),
+        distributed.LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as fragile,
+        distributed.Client(fragile) as client,
+    ):
+        pids = client.run(os.getpid)  # worker address -> process id
+        out = tmp_path / "killed-worker.nc"
+        killed = []
+
+        def kill_one():
+            """Once a record is in, kill a worker that is running a task."""
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not killed:
+                path = journal_path(out)
+                if path.exists() and len(path.read_text().splitlines()) > 1:
+                    busy = [w for w, keys in client.processing().items() if keys and w in pids]
+                    if busy:
+                        os.kill(pids[busy[0]], signal.SIGKILL)
+                        killed.append(pids[busy[0]])
+                time.sleep(0.02)
+
+        killer = threading.Thread(target=kill_one)
+        killer.start()
+        atlas = sweep(
+            SYSTEM,
+            {"stiffness": [8.0, 9.0, 10.0, 11.0]},
+            modes=[1, 2],
+            energy_max=0.5,
+            max_step=0.02,
+            energies=[0.5],
+            client=fragile.scheduler_address,
+            out=out,
+            progress=False,
+        )
+        killer.join()
+        assert killed and killed[0] not in client.run(os.getpid).values()  # replaced
+    assert any(died), "the worker was killed between tasks: nothing to run again"
+    assert atlas.complete and not atlas.failures
+
+
+def test_trace_families_runs_on_a_running_cluster(cluster):
+    system = lsm_ocp.library.double_pendulum("s1", mass=0.5)
+    families = lsm_ocp.trace_families(
+        system, modes=(2, 1), client=cluster, energy_max=0.3, progress=False
+    )
+    assert [f.mode for f in families] == [2, 1]
+    for family in families:
+        direct = lsm_ocp.trace_family(system, family.mode, 0.3, progress=False)
+        assert np.allclose(family.brake_points, direct.brake_points, rtol=0, atol=1e-12)
+        assert family.system is system
+
+
+def test_sweep_options_are_checked_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="energies must lie"):
+        sweep(SYSTEM, {"stiffness": [10.0]}, energy_max=1.0, energies=[2.0])
+    with pytest.raises(ValueError, match=r"not 'a\.csv'"):
+        sweep(SYSTEM, {"stiffness": [10.0]}, energy_max=1.0, out=tmp_path / "a.csv")
+    with pytest.raises(ValueError, match="exclude each other"):
+        sweep(
+            SYSTEM,
+            {"stiffness": [10.0]},
+            energy_max=1.0,
+            out=tmp_path / "a.nc",
+            resume=True,
+            overwrite=True,
+        )
+    with pytest.raises(ValueError, match="workers must be"):
+        sweep(SYSTEM, {"stiffness": [10.0]}, energy_max=1.0, workers=0)

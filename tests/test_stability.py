@@ -1,0 +1,159 @@
+"""Multipliers, stability and special points, against numbers from outside the code: exact
+periods, monodromy matrices of our own scipy integration, other steps and meshes."""
+
+import math
+
+import casadi as cs
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.special
+
+import lsm_ocp
+from lsm_ocp import PointKind, solve_mode, trace_family
+from lsm_ocp.stability import nontrivial
+
+
+def own_multipliers(system, q0, period):
+    """Floquet multipliers by scipy's DOP853 on the variational equations (numpy only)."""
+    params, n = system.param_vector(), system.n
+
+    def rhs(t, y):
+        x, Phi = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
+        J = np.array(system.f_jacobian(x, params))
+        return np.r_[np.array(system.f(x, params)).ravel(), (J @ Phi).ravel()]
+
+    start = np.r_[q0, np.zeros(n), np.eye(2 * n).ravel()]
+    solution = scipy.integrate.solve_ivp(
+        rhs, (0.0, period), start, method="DOP853", rtol=1e-12, atol=1e-12
+    )
+    return np.linalg.eigvals(solution.y[2 * n :, -1].reshape(2 * n, 2 * n))
+
+
+def test_multipliers_match_an_independent_monodromy(systems):
+    """The collocation's multipliers (R A^-1 R A from the half-period transfer) against a
+    monodromy of our own integration, on a stable and an unstable orbit."""
+    for name, mode, energy in (("double-pendulum-s1", 1, 5.0), ("double-pendulum-a", 2, 6.0)):
+        system = systems(name)
+        found = solve_mode(system, mode, energy)
+        own = own_multipliers(system, found.q0, found.period)
+        mine, theirs = nontrivial(found.multipliers), nontrivial(own)
+        for mu in theirs:
+            assert np.min(np.abs(mine - mu)) <= 1e-6 * max(1.0, abs(mu))
+        assert found.stable == bool(np.all(np.abs(theirs) <= 1 + 1e-6))
+    assert not found.stable  # double-pendulum-a family 2 at 6 J: past its period doubling
+
+
+def test_period_doubling_of_double_pendulum_a_is_located_and_real(systems):
+    """double-pendulum-a family 2 has a pair through -1 near 4.1665 J: located to 1e-6 J
+    (the same on 10, 20 and 40 intervals), and our own monodromy shows a real multiplier
+    below -1 just above it and none just below."""
+    system = systems("double-pendulum-a")
+    located = []
+    for intervals in (10, 20, 40):
+        family = trace_family(
+            system, 2, 5.0, mesh=lsm_ocp.Mesh(intervals=intervals), progress=False
+        )
+        points = [p for p in family.special_points if p.kind is PointKind.PERIOD_DOUBLING]
+        assert len(points) == 1
+        located.append(points[0].energy)
+    assert max(located) - min(located) <= 1e-6
+    energy = located[0]
+    below, above = family.mode_at(energy - 1e-3), family.mode_at(energy + 1e-3)
+    assert below.stable and not above.stable
+    for mode, expected in ((below, False), (above, True)):
+        own = nontrivial(own_multipliers(system, mode.q0, mode.period))
+        doubling = (np.abs(own.imag) < 1e-8) & (own.real < -1 - 1e-6)
+        assert bool(np.any(doubling)) is expected
+
+
+def test_branch_point_does_not_depend_on_the_step(systems):
+    """pendulum-5 family 1's branch point: the same energy (to 1e-6 J) whatever the step
+    (a coarse mesh puts its determinant's sign change one step away from the shooting
+    determinant's; at max_step 0.1 it used to be missed)."""
+    system = systems("pendulum-5")
+    found = []
+    for max_step in (0.1, 0.4):
+        family = trace_family(system, 1, 6.5, max_step=max_step, progress=False)
+        found.append(family.branch_points)
+    assert len(found[0]) == len(found[1]) == 1
+    assert abs(found[0][0] - found[1][0]) <= 1e-6
+
+
+def duffing(beta=1.0):
+    q = cs.SX.sym("q", 1)
+    return lsm_ocp.MechanicalSystem(
+        q, cs.SX(1.0), 0.5 * q[0] ** 2 + 0.25 * beta * q[0] ** 4, name="duffing"
+    )
+
+
+def duffing_period(energy, beta=1.0):
+    """Exact period of x'' = -x - beta x^3 at energy E: 4 int_0^A dq / sqrt(2 (E - V))."""
+    amplitude = math.sqrt((-1 + math.sqrt(1 + 4 * beta * energy)) / beta)
+
+    def potential(q):
+        return 0.5 * q**2 + 0.25 * beta * q**4
+
+    def integrand(theta):  # q = A sin(theta): the endpoint singularity removed
+        q = amplitude * math.sin(theta)
+        return amplitude * math.cos(theta) / math.sqrt(2 * (potential(amplitude) - potential(q)))
+
+    return 4 * scipy.integrate.quad(integrand, 0.0, math.pi / 2, epsabs=1e-13, epsrel=1e-13)[0]
+
+
+def test_a_strongly_stiffening_family_is_followed_below_half_its_linear_period():
+    """The duration box of a cold solve ([0.5, 1.9] x the linear period) no longer limits
+    solve_mode: at 40 J the Duffing period is 0.42 x the linear one."""
+    system = duffing()
+    found = solve_mode(system, 1, 40.0)
+    exact = duffing_period(40.0)
+    assert exact / (2 * math.pi) < 0.5
+    assert found.period == pytest.approx(exact, rel=1e-8)
+    assert found.on_family and found.verified
+
+
+def test_the_pendulum_near_its_separatrix_has_its_elliptic_period():
+    """The simple pendulum (M = m l^2, V = m g l (1 - cos q)) at 99 % of the energy of its
+    separatrix 2 m g l: T = 4 sqrt(m l^2 / (m g l)) K(sin^2(q0 / 2)), cos q0 = 1 - E / mgl."""
+    pendulum = lsm_ocp.library.n_link_pendulum(1, stiffness=0.0)
+    params = pendulum.param_vector()
+    inertia = float(pendulum.M([0.0], params))  # m l^2
+    weight = float(pendulum.V_hessian([0.0], params))  # m g l
+    energy = 0.99 * 2 * weight
+    q0 = math.acos(1 - energy / weight)
+    exact = 4 * math.sqrt(inertia / weight) * scipy.special.ellipk(math.sin(q0 / 2) ** 2)
+    found = solve_mode(pendulum, 1, energy)
+    assert found.period == pytest.approx(exact, rel=1e-8)
+    assert abs(found.q0[0]) == pytest.approx(q0, abs=1e-9)
+    assert found.period > 2.3 * 2 * math.pi * math.sqrt(inertia / weight)  # far from linear
+
+
+@pytest.mark.parametrize(
+    "name", ["coupled-masses-s1", "double-pendulum-s1", "double-pendulum-s2", "double-pendulum-a"]
+)
+def test_cold_solves_are_the_traced_family(systems, name):
+    """solve_mode without a guess (by continuation) gives the traced family's member at 1,
+    5 and 10 J (the direct cold solve returned other families' orbits here)."""
+    system = systems(name)
+    for mode in (1, 2):
+        family = trace_family(system, mode, 10.0, progress=False)
+        for energy in (1.0, 5.0, 10.0):
+            if energy > family.energies.max():
+                continue
+            cold, traced = solve_mode(system, mode, energy), family.mode_at(energy)
+            assert cold.on_family and cold.path["method"] == "continuation"
+            assert cold.period == pytest.approx(traced.period, rel=1e-8)
+            np.testing.assert_allclose(cold.q0, traced.q0, atol=1e-7)
+
+
+@pytest.mark.slow
+def test_pendulum_5_family_2_is_the_same_at_every_step(systems):
+    """pendulum-5 family 2 to 20 J at max_step 0.5, 0.1 and 0.02: mode_at agrees to 1e-7 in
+    the brake point and the relative period on a grid of energies."""
+    system = systems("pendulum-5")
+    families = [trace_family(system, 2, 20.0, max_step=s, progress=False) for s in (0.5, 0.1, 0.02)]
+    for energy in np.linspace(1.0, 19.0, 7):
+        modes = [f.mode_at(energy) for f in families]
+        for other in modes[1:]:
+            np.testing.assert_allclose(other.q0, modes[0].q0, atol=1e-7)
+            assert other.period == pytest.approx(modes[0].period, rel=1e-7)
