@@ -11,6 +11,7 @@ import types
 __version__ = "0.2.0"
 
 _EXPORTS = {
+    "Atlas": "atlas",
     "Design": "design",
     "Family": "family",
     "FileError": "errors",
@@ -30,8 +31,10 @@ _EXPORTS = {
     "analyze": "analysis",
     "design": "design",
     "from_urdf": "urdf",
+    "load_atlas": "atlas",
     "load_family": "family",
     "solve_mode": "mode",
+    "sweep": "atlas",
     "trace_families": "parallel",
     "trace_family": "continuation",
     "verify_orbit": "verify",

@@ -13,15 +13,16 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import SolveError
 from .family import PointKind, Stop, StopKind, solution_between
-from .mode import MAX_INTERVALS, Mode
+from .mode import Mode
 from .shooting import brake_jacobian_determinant
-from .stability import STABILITY_TOL, multipliers_of_transfer, nontrivial
+from .stability import multipliers_of_transfer, nontrivial
 from .verify import floquet_multipliers
 
 if TYPE_CHECKING:
@@ -37,6 +38,7 @@ __all__ = [
 ]
 
 LOCATE_TOL = 1e-7  # J, bracket width when locating branch points and crossings
+LOCATE_MAX_INTERVALS = 80  # finest mesh a location is refined to (cost grows as N per solve)
 
 
 class Detector:
@@ -142,7 +144,7 @@ class BranchPoints(Detector):
     def _locate_finer(self, trace, left: Mode, right: Mode, mesh):
         """A branch point in the step from `left` to `right` where `mesh` shows none:
         located on the first finer mesh whose determinant changes sign across the step."""
-        while 2 * mesh.intervals <= MAX_INTERVALS:
+        while 2 * mesh.intervals <= LOCATE_MAX_INTERVALS:
             mesh = mesh.with_intervals(2 * mesh.intervals)
             try:
                 found = _sign_bracket(trace, left, right, left.energy, right.energy, mesh)
@@ -197,7 +199,7 @@ def _refined_branch_point(trace, left: Mode, right: Mode, mesh, energy, data):
     mesh shows no sign change, the last location stands."""
     locations = [{"mesh": mesh.intervals, "energy": energy}]
     low, high = sorted((left.energy, right.energy))
-    while 2 * mesh.intervals <= MAX_INTERVALS:
+    while 2 * mesh.intervals <= LOCATE_MAX_INTERVALS:
         mesh = mesh.with_intervals(2 * mesh.intervals)
         narrow = (max(energy - 1e-3, low), min(energy + 1e-3, high))
         try:
@@ -383,11 +385,15 @@ def _equilibrium_side(mode: Mode, qbar) -> float:
 STABILITY_LOCATE_TOL = 1e-6  # J, bracket width of a located stability event
 
 
+EVENT_TOL = 1e-4  # |mu| > 1 + EVENT_TOL: off the circle for events (above the rounding
+# with which a pair at a double +1 or -1 splits; the event moves by ~EVENT_TOL^2 in E)
+
+
 def stability_signature(multipliers) -> dict:
-    """How many nontrivial multipliers lie off the unit circle (|mu| > 1 + tol) and where:
-    real positive (a pair left through +1), real negative (through -1), complex (a
-    quadruplet, after a Krein collision)."""
-    off = [mu for mu in nontrivial(multipliers) if abs(mu) > 1.0 + STABILITY_TOL]
+    """How many nontrivial multipliers lie off the unit circle (|mu| > 1 + EVENT_TOL) and
+    where: real positive (a pair left through +1), real negative (through -1), complex
+    (a quadruplet, after a Krein collision)."""
+    off = [mu for mu in nontrivial(multipliers) if abs(mu) > 1.0 + EVENT_TOL]
     real = [mu for mu in off if abs(mu.imag) <= 1e-9 * abs(mu)]
     return {
         PointKind.STABILITY_CHANGE: sum(mu.real > 0 for mu in real),
@@ -398,6 +404,8 @@ def stability_signature(multipliers) -> dict:
 
 NEAR_CRITICAL = 0.1  # a multiplier this close to +-1 or to another pair: watch the step
 SUBSTEPS = 8  # samples of a watched step
+LOCATE_BUDGET = 10.0  # s of stability-event location per trace, beyond its solve + verify
+WATCH_MAX_INTERVALS = 20  # steps on finer meshes (strongly unstable orbits) are not sampled
 
 
 class StabilityEvents(Detector):
@@ -410,21 +418,39 @@ class StabilityEvents(Detector):
     change is located by bisection in energy to STABILITY_LOCATE_TOL, on meshes doubled
     until the location moves less than that, and kept only if the variational
     integration (independent of the collocation) sees the change across the final
-    bracket."""
+    bracket. Locating costs solves on fine meshes: once the time spent exceeds
+    LOCATE_BUDGET plus the trace's own solve and verify time, further events are
+    recorded at their bracket, marked as not located."""
+
+    def __init__(self):
+        self.spent = 0.0  # s spent locating in this run
 
     def accepted(self, trace, mode, sign):
         modes = trace.family.modes
         if len(modes) < 2 or mode.multipliers is None or modes[-2].multipliers is None:
             return
+        if trace.family.state["arclength"]:
+            return  # near a fold E is no coordinate along the family: not located there
         left = modes[-2]
         for start, end, kind in _changes(trace, left, mode):
             low, high = sorted((start, end))
             if kind is PointKind.STABILITY_CHANGE and _branch_point_within(trace, low, high):
                 continue  # a pair through +1 with the determinant's sign change: a branch
+            if _recorded_within(trace, kind, low, high):
+                continue  # one event of a kind per bracket
+            if self.spent > LOCATE_BUDGET + trace.timings["solve"] + trace.timings["verify"]:
+                data = {
+                    "method": "not located (the trace's location budget is spent)",
+                    "bracket": [start, end],
+                }
+                trace.add_point(kind, 0.5 * (start + end), data, (left, mode))
+                continue
+            started = time.perf_counter()
             try:
                 located = _locate_stability_change(trace, left, mode, start, end, kind)
             except (SolveError, ValueError):  # not resolved between the two modes: not kept
                 located = None
+            self.spent += time.perf_counter() - started
             if located is not None:
                 trace.add_point(kind, *located, (left, mode))
 
@@ -432,7 +458,8 @@ class StabilityEvents(Detector):
 def _changes(trace, left: Mode, right: Mode) -> list[tuple[float, float, PointKind]]:
     """(start, end, kind) of every change of the multipliers' signature in the step from
     `left` to `right`: between the two modes, or between samples of a watched step."""
-    watched = _near_critical(left.multipliers) or _near_critical(right.multipliers)
+    coarse = max(left.mesh.intervals, right.mesh.intervals) <= WATCH_MAX_INTERVALS
+    watched = coarse and (_near_critical(left.multipliers) or _near_critical(right.multipliers))
     samples = [(left.energy, left.multipliers)]
     if watched:
         mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
@@ -461,6 +488,13 @@ def _near_critical(multipliers) -> bool:
     return bool(np.any(distances[others] < NEAR_CRITICAL))
 
 
+def _recorded_within(trace, kind, low: float, high: float) -> bool:
+    return any(
+        point.kind is kind and low - LOCATE_TOL <= point.energy <= high + LOCATE_TOL
+        for point in trace.family.special_points
+    )
+
+
 def _branch_point_within(trace, low: float, high: float) -> bool:
     return any(
         point.kind is PointKind.BRANCH_POINT
@@ -477,7 +511,7 @@ def _locate_stability_change(trace, left: Mode, right: Mode, start, end, kind):
     mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
     ends = _bisect_stability(trace, left, right, start, end, kind, mesh)
     locations = [{"mesh": mesh.intervals, "energy": 0.5 * (ends[0][0] + ends[1][0])}]
-    while 2 * mesh.intervals <= MAX_INTERVALS:
+    while 2 * mesh.intervals <= LOCATE_MAX_INTERVALS:
         mesh, estimate = mesh.with_intervals(2 * mesh.intervals), locations[-1]["energy"]
         low, high = sorted((start, end))
         narrow = (max(estimate - 1e-3, low), min(estimate + 1e-3, high))

@@ -57,16 +57,38 @@ def _generator_curves(family, i, j):
     return np.vstack([start, points[:, 0]]), np.vstack([start, points[:, 1]])
 
 
+def _stability_runs(ax, x, y, stable, colour, label):
+    """A curve through (x, y), solid where `stable` and dashed where not (each run
+    joined to the next at their common point); one legend entry."""
+    start = 0
+    for end in range(1, len(x) + 1):
+        if end == len(x) or stable[end] != stable[start]:
+            stop = min(end + 1, len(x))
+            ax.plot(
+                x[start:stop],
+                y[start:stop],
+                "-" if stable[start] else "--",
+                color=colour,
+                lw=1.6,
+                label=label,
+            )
+            label, start = None, end
+
+
 def plot_generator(family, ax=None, coordinates=(0, 1), label=True):
-    """The generator's two branches in the (q_i, q_j) plane and the equilibrium."""
+    """The generator's two branches in the (q_i, q_j) plane and the equilibrium; stretches
+    of unstable modes (a Floquet multiplier off the unit circle) dashed."""
     ax = ax or plt.gca()
     i, j = coordinates
     first, second = _generator_curves(family, i, j)
     colour_q0, colour_q1 = branch_colours(family.mode)
     name = f"family {family.mode}"
-    ax.plot(*first.T, "-", color=colour_q0, lw=1.6, label=f"{name}, $q_0$ side" if label else None)
-    ax.plot(*second.T, "-", color=colour_q1, lw=1.6, label=f"{name}, $q_1$ side" if label else None)
-    ax.plot(*family.equilibrium[[i, j]], "k+", ms=9, mew=1.5, label=r"$\bar q$" if label else None)
+    stable = np.r_[True, family.stable]  # the linear limit first
+    _stability_runs(ax, *first.T, stable, colour_q0, f"{name}, $q_0$ side" if label else None)
+    _stability_runs(ax, *second.T, stable, colour_q1, f"{name}, $q_1$ side" if label else None)
+    shown = r"$\bar q$" in ax.get_legend_handles_labels()[1]  # one entry for several families
+    qbar_label = r"$\bar q$" if label and not shown else None
+    ax.plot(*family.equilibrium[[i, j]], "k+", ms=9, mew=1.5, label=qbar_label)
     ax.set_xlabel(f"$q_{i + 1}$ (rad)")
     ax.set_ylabel(f"$q_{j + 1}$ (rad)")
     return ax
@@ -83,17 +105,13 @@ def plot_oscillation(mode, ax=None, coordinates=(0, 1), colour=None, label=None,
 
 
 def plot_backbone(family, ax=None, label=True):
-    """Frequency-energy (backbone) curve: f = 1/T (Hz) against E (J, log scale)."""
+    """Frequency-energy (backbone) curve: f = 1/T (Hz) against E (J, log scale), dashed
+    where the modes are unstable."""
     ax = ax or plt.gca()
     colour = branch_colours(family.mode)[0]
-    ax.semilogx(
-        family.energies,
-        1.0 / family.periods,
-        "-",
-        color=colour,
-        lw=1.6,
-        label=f"family {family.mode}" if label else None,
-    )
+    ax.set_xscale("log")
+    label = f"family {family.mode}" if label else None
+    _stability_runs(ax, family.energies, 1.0 / family.periods, family.stable, colour, label)
     ax.axhline(1.0 / family.linear_period, color=colour, lw=0.8, ls=":")
     ax.set_xlabel("energy above equilibrium $E$ (J)")
     ax.set_ylabel("frequency $1/T$ (Hz)")
