@@ -74,9 +74,10 @@ def test_branch_point_between_modes_on_two_meshes_is_located():
     family = trace_family(system, 2, 3.0, max_step=0.5, progress=False)
     assert len(family.branch_points) == 1
     energy = family.branch_points[0]
-    left = max((m for m in family.modes if m.energy < energy), key=lambda m: m.energy)
-    right = min((m for m in family.modes if m.energy > energy), key=lambda m: m.energy)
-    assert left.mesh.intervals < right.mesh.intervals  # the case under test
+    # (the step schedule now refines the mesh after this bracket: the branch point is
+    # located on finer meshes by the events' refinement, `data["locations"]`)
+    (point,) = [p for p in family.special_points if p.kind is lsm_ocp.PointKind.BRANCH_POINT]
+    assert [loc["mesh"] for loc in point.data["locations"]][-1] >= 20
     below, above = family.mode_at(energy - 0.005), family.mode_at(energy + 0.005)
     signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)]
     assert signs[0] == -signs[1]
