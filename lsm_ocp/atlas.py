@@ -81,6 +81,7 @@ from .parallel import (
     task_stop,
     worker_system,
 )
+from .specs import spec_outputs, spec_system, spec_value
 from .system import MechanicalSystem
 
 __all__ = ["Atlas", "load_atlas", "read_sweep_spec", "sweep"]
@@ -1157,7 +1158,6 @@ def read_sweep_spec(path) -> tuple[dict, dict]:
     .zarr, default the spec's name with .nc) and ``figure`` (optional), paths relative to
     the spec's folder. Outputs: {"file": Path, "figure": Path or None}.
     """
-    from .design import _relative_spec, _typed
 
     path = Path(path)
     try:
@@ -1182,11 +1182,9 @@ def read_sweep_spec(path) -> tuple[dict, dict]:
             "energies, max_step, families, [nominal], [output]); unknown keys: "
             f"{sorted(unknown) or 'none'}."
         )
-    system = library.load(_relative_spec(path, _typed(path, spec, "system", str)))
-    if spec.get("nominal"):
-        system = system.with_params(**_typed(path, spec, "nominal", dict))
+    system = spec_system(path, spec)
     grid = {}
-    for label, values in _typed(path, spec, "grid", dict).items():
+    for label, values in spec_value(path, spec, "grid", dict).items():
         if isinstance(values, dict):
             if set(values) != {"start", "stop", "num"}:
                 raise ValueError(
@@ -1202,28 +1200,17 @@ def read_sweep_spec(path) -> tuple[dict, dict]:
     arguments = {
         "system": system,
         "grid": grid,
-        "energy_max": float(_typed(path, spec, "energy_max", (int, float))),
+        "energy_max": float(spec_value(path, spec, "energy_max", (int, float))),
     }
     if "modes" in spec:
-        arguments["modes"] = list(_typed(path, spec, "modes", list))
+        arguments["modes"] = list(spec_value(path, spec, "modes", list))
     if "energies" in spec:
-        arguments["energies"] = list(_typed(path, spec, "energies", list))
+        arguments["energies"] = list(spec_value(path, spec, "energies", list))
     if "max_step" in spec:
-        arguments["max_step"] = float(_typed(path, spec, "max_step", (int, float)))
+        arguments["max_step"] = float(spec_value(path, spec, "max_step", (int, float)))
     if "families" in spec:
         if not isinstance(spec["families"], bool):
             raise ValueError(f"{path}: families must be true or false.")
         arguments["families"] = spec["families"]
-    output = _typed(path, spec, "output", dict) if "output" in spec else {}
-    extra = set(output) - {"file", "figure"}
-    if extra:
-        raise ValueError(f"{path}: [output] takes file and figure, not {sorted(extra)}.")
-    outputs = {
-        "file": path.parent / _typed(path, output, "file", str, "[output] ")
-        if "file" in output
-        else path.parent / f"{path.stem}.nc",
-        "figure": path.parent / _typed(path, output, "figure", str, "[output] ")
-        if "figure" in output
-        else None,
-    }
+    outputs = spec_outputs(path, spec, {"file": ".nc", "figure": None})
     return arguments, outputs

@@ -38,7 +38,6 @@ from pathlib import Path
 import casadi as cs
 import numpy as np
 
-from . import library
 from .analysis import analyze
 from .brake import BrakeLayout, brake_collocation, brake_equations, closest_approach, decode, seed
 from .collocation import Mesh
@@ -46,6 +45,7 @@ from .continuation import trace_family
 from .errors import LsmOcpError, ModelError, SolveError
 from .io import parse_record, read_document, stored_system, write_document
 from .mode import DEFAULT_MESH, IPOPT_OPTIONS, Mode, SolverStats, run_ipopt, solve_mode
+from .specs import spec_outputs, spec_system, spec_value
 from .system import MechanicalSystem
 from .verify import CLOSURE_TOL, integrated_motion, verify_orbit
 
@@ -1100,26 +1100,24 @@ def read_design_spec(path) -> tuple[dict, dict]:
             f"regularization, [nominal], [bounds], [mesh], [output]); unknown keys: "
             f"{sorted(unknown) or 'none'}."
         )
-    system = library.load(_relative_spec(path, _typed(path, spec, "system", str)))
-    if spec.get("nominal"):
-        system = system.with_params(**_typed(path, spec, "nominal", dict))
+    system = spec_system(path, spec)
     targets, mesh = _spec_targets(path, spec), _spec_mesh(path, spec)  # errors in this order
     arguments = {
         "system": system,
-        "parameters": list(_typed(path, spec, "parameters", list)),
+        "parameters": list(spec_value(path, spec, "parameters", list)),
         "targets": targets,
-        "bounds": _typed(path, spec, "bounds", dict) if "bounds" in spec else None,
+        "bounds": spec_value(path, spec, "bounds", dict) if "bounds" in spec else None,
         "mesh": mesh,
     }
     if "regularization" in spec:
-        arguments["regularization"] = float(_typed(path, spec, "regularization", (int, float)))
+        arguments["regularization"] = float(spec_value(path, spec, "regularization", (int, float)))
     return arguments, _spec_outputs(path, spec)
 
 
 def _spec_targets(path, spec) -> list[ModeTarget]:
     """The ModeTargets of a spec's [[targets]], ValueError naming the entry at fault."""
     targets = []
-    for number, entry in enumerate(_typed(path, spec, "targets", list), start=1):
+    for number, entry in enumerate(spec_value(path, spec, "targets", list), start=1):
         if not isinstance(entry, dict) or "energy" not in entry:
             raise ValueError(
                 f"{path}: [[targets]] entry {number} needs an energy (J above the equilibrium)."
@@ -1142,7 +1140,7 @@ def _spec_mesh(path, spec) -> Mesh | None:
     if "mesh" not in spec:
         return None
     try:
-        return Mesh(**_typed(path, spec, "mesh", dict))
+        return Mesh(**spec_value(path, spec, "mesh", dict))
     except TypeError:
         fields = ", ".join(Mesh.__dataclass_fields__)
         raise ValueError(
@@ -1152,38 +1150,7 @@ def _spec_mesh(path, spec) -> Mesh | None:
 
 def _spec_outputs(path, spec) -> dict:
     """{"figure": Path, "file": Path or None} from the spec's [output]."""
-    output = _typed(path, spec, "output", dict) if "output" in spec else {}
-    unknown = set(output) - {"figure", "file"}
-    if unknown:
-        raise ValueError(f"{path}: [output] takes figure and file, not {sorted(unknown)}.")
-    outputs = {
-        "figure": path.parent / _typed(path, output, "figure", str, "[output] ")
-        if "figure" in output
-        else path.parent / f"{path.stem}.png",
-        "file": path.parent / _typed(path, output, "file", str, "[output] ")
-        if "file" in output
-        else None,
-    }
-    return outputs
-
-
-def _typed(path, table: dict, key: str, kind, where: str = ""):
-    """table[key], ValueError naming the spec file and key if it is not of `kind`."""
-    value = table[key]
-    if not isinstance(value, kind) or isinstance(value, bool):
-        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
-        raise ValueError(
-            f"{path}: {where}{key} must be a {names}, got {value!r} ({type(value).__name__})."
-        )
-    return value
-
-
-def _relative_spec(path: Path, system: str) -> str:
-    """A system file spec "file.py:function" relative to the design spec's folder."""
-    if ":" not in system or system in library.names():
-        return system
-    file, _, function = system.rpartition(":")
-    return f"{(path.parent / file) if not Path(file).is_absolute() else file}:{function}"
+    return spec_outputs(path, spec, {"figure": ".png", "file": None})
 
 
 def designed_families(result: Design, max_step: float | None = None) -> list:

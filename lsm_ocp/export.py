@@ -22,13 +22,12 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import FileError
+from .io import write_atomically
 
 __all__ = ["SUFFIXES", "trajectory", "write_trajectory"]
 
@@ -75,7 +74,7 @@ def write_trajectory(mode, path, samples: int = 1001, overwrite: bool = False) -
         buffer = io.BytesIO()
         np.savez(buffer, **data)
         payload = buffer.getvalue()
-    _write_atomically(path, payload)
+    write_atomically(path, payload)
     return path
 
 
@@ -123,20 +122,3 @@ def _csv(data) -> str:
     csv.writer(text, lineterminator="\n").writerow(header)  # quotes a name with a comma
     text.writelines(",".join(f"{value:.17g}" for value in row) + "\n" for row in table.tolist())
     return text.getvalue()
-
-
-def _write_atomically(path: Path, payload: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(payload)
-            stream.flush()
-            os.fsync(stream.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise

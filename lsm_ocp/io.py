@@ -39,6 +39,7 @@ __all__ = [
     "read_document",
     "read_records",
     "stored_system",
+    "write_atomically",
     "write_document",
     "write_records",
 ]
@@ -87,13 +88,15 @@ def _line(value) -> str:
     return json.dumps(_finite(value), allow_nan=False) + "\n"
 
 
-def _write_atomically(path, text: str) -> None:
+def write_atomically(path, data: str | bytes) -> None:
+    """Write `data` (text or bytes) to a temporary file beside `path`, then rename it
+    over `path`: a reader sees the old file or the new one, never half of one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
+        with os.fdopen(handle, "wb" if isinstance(data, bytes) else "w") as stream:
+            stream.write(data)
             stream.flush()
             os.fsync(stream.fileno())
         umask = os.umask(0)
@@ -108,7 +111,7 @@ def _write_atomically(path, text: str) -> None:
 def write_document(path, kind: str, data: dict, overwrite: bool = False) -> None:
     """Write `data` as a document of `kind` to `path`, atomically (see `check_writable`)."""
     check_writable(path, overwrite)
-    _write_atomically(path, _line({**_identity(kind), "data": data}))
+    write_atomically(path, _line({**_identity(kind), "data": data}))
 
 
 def write_records(path, kind: str, header: dict, records: list, overwrite: bool = False) -> None:
@@ -117,7 +120,7 @@ def write_records(path, kind: str, header: dict, records: list, overwrite: bool 
     check_writable(path, overwrite)
     lines = [_line({**_identity(kind), "header": header})]
     lines += [_line(record) for record in records]
-    _write_atomically(path, "".join(lines))
+    write_atomically(path, "".join(lines))
 
 
 def append_records(path, records: list) -> None:
