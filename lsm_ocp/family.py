@@ -357,22 +357,8 @@ class Family:
         return cls.from_records(*read_records(path, "family"), path=path, system=system)
 
     def summary(self) -> str:
-        energies = self.energies
-        span = f"{energies.min():.4g} .. {energies.max():.4g} J" if len(self) else "none"
-        lines = [
-            f"{self.system_info['name']} family {self.mode}"
-            f"{' (Rosenberg, quarter period)' if self.rosenberg else ''}: {len(self)} modes, "
-            f"E = {span}",
-            f"  stop: {self.stop_reason}",
-            f"  worst closure {np.max(self.closures) if len(self) else float('nan'):.2e}, "
-            f"all verified: {self.all_verified}",
-            f"  period {self.linear_period:.6g} s (linear) -> "
-            f"{self.periods[-1] if len(self) else float('nan'):.6g} s",
-            f"  folds: {_list(self.folds)}; branch points: {_list(self.branch_points)}; "
-            f"modes through qbar: {_list(self.equilibrium_crossings)}",
-            "  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
-        ]
-        return "\n".join(lines)
+        """A few lines for people: span, stop, verification, period, special points, time."""
+        return _summary(self)
 
 
 def load_family(path, system: MechanicalSystem | None = None) -> Family:
@@ -464,6 +450,26 @@ def _energy(value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise TypeError(f"energy must be a number of joules, got {value!r}.")
     return float(value)
+
+
+def _summary(family: Family) -> str:
+    """The lines of `Family.summary`."""
+    energies = family.energies
+    span = f"{energies.min():.4g} .. {energies.max():.4g} J" if len(family) else "none"
+    lines = [
+        f"{family.system_info['name']} family {family.mode}"
+        f"{' (Rosenberg, quarter period)' if family.rosenberg else ''}: {len(family)} modes, "
+        f"E = {span}",
+        f"  stop: {family.stop_reason}",
+        f"  worst closure {np.max(family.closures) if len(family) else float('nan'):.2e}, "
+        f"all verified: {family.all_verified}",
+        f"  period {family.linear_period:.6g} s (linear) -> "
+        f"{family.periods[-1] if len(family) else float('nan'):.6g} s",
+        f"  folds: {_list(family.folds)}; branch points: {_list(family.branch_points)}; "
+        f"modes through qbar: {_list(family.equilibrium_crossings)}",
+        "  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in family.timings.items()),
+    ]
+    return "\n".join(lines)
 
 
 def _list(values):
