@@ -59,7 +59,6 @@ import re
 import shutil
 import sys
 import time
-import tomllib
 import uuid
 import warnings
 from dataclasses import dataclass
@@ -81,7 +80,7 @@ from .parallel import (
     task_stop,
     worker_system,
 )
-from .specs import spec_outputs, spec_system, spec_value
+from .specs import read_spec, spec_outputs, spec_system, spec_value
 from .system import MechanicalSystem
 
 __all__ = ["Atlas", "load_atlas", "read_sweep_spec", "sweep"]
@@ -1160,28 +1159,19 @@ def read_sweep_spec(path) -> tuple[dict, dict]:
     """
 
     path = Path(path)
-    try:
-        spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{path} is not valid TOML: {error}") from None
-    known = {
-        "system",
-        "modes",
-        "energy_max",
-        "energies",
-        "max_step",
-        "families",
-        "nominal",
-        "grid",
-        "output",
-    }
-    unknown = set(spec) - known
-    if unknown or not {"system", "energy_max", "grid"} <= set(spec):
-        raise ValueError(
-            f"{path}: a sweep spec needs system, energy_max and [grid] (and may have modes, "
-            "energies, max_step, families, [nominal], [output]); unknown keys: "
-            f"{sorted(unknown) or 'none'}."
-        )
+    spec = read_spec(
+        path,
+        "sweep",
+        {"system": "system", "energy_max": "energy_max", "grid": "[grid]"},
+        {
+            "modes": "modes",
+            "energies": "energies",
+            "max_step": "max_step",
+            "families": "families",
+            "nominal": "[nominal]",
+            "output": "[output]",
+        },
+    )
     system = spec_system(path, spec)
     grid = {}
     for label, values in spec_value(path, spec, "grid", dict).items():

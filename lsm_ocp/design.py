@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -45,7 +44,7 @@ from .continuation import trace_family
 from .errors import LsmOcpError, ModelError, SolveError
 from .io import parse_record, read_document, stored_system, write_document
 from .mode import DEFAULT_MESH, IPOPT_OPTIONS, Mode, SolverStats, run_ipopt, solve_mode
-from .specs import spec_outputs, spec_system, spec_value
+from .specs import read_spec, spec_outputs, spec_system, spec_value
 from .system import MechanicalSystem
 from .verify import CLOSURE_TOL, integrated_motion, verify_orbit
 
@@ -1079,27 +1078,18 @@ def read_design_spec(path) -> tuple[dict, dict]:
     spec's name with .png), "file": Path or None}.
     """
     path = Path(path)
-    try:
-        spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{path} is not valid TOML: {error}") from None
-    known = {
-        "system",
-        "parameters",
-        "regularization",
-        "nominal",
-        "bounds",
-        "mesh",
-        "targets",
-        "output",
-    }
-    unknown = set(spec) - known
-    if unknown or "system" not in spec or "parameters" not in spec or not spec.get("targets"):
-        raise ValueError(
-            f"{path}: a design spec needs system, parameters and [[targets]] (and may have "
-            f"regularization, [nominal], [bounds], [mesh], [output]); unknown keys: "
-            f"{sorted(unknown) or 'none'}."
-        )
+    spec = read_spec(
+        path,
+        "design",
+        {"system": "system", "parameters": "parameters", "targets": "[[targets]]"},
+        {
+            "regularization": "regularization",
+            "nominal": "[nominal]",
+            "bounds": "[bounds]",
+            "mesh": "[mesh]",
+            "output": "[output]",
+        },
+    )
     system = spec_system(path, spec)
     targets, mesh = _spec_targets(path, spec), _spec_mesh(path, spec)  # errors in this order
     arguments = {

@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
 
 __all__ = [
     "BRANCH_COLOURS",
@@ -26,6 +27,7 @@ __all__ = [
     "design_figure",
     "family_figure",
     "generator_legend_handles",
+    "hatch_cells",
     "plot_backbone",
     "plot_chain",
     "plot_chain_generator",
@@ -263,6 +265,16 @@ def design_figure(result, families, path):
     return figure
 
 
+def hatch_cells(ax, x, y, mask, edgecolor="0.2"):
+    """Hatch the cells (i, j) of a grid with centres x (nx,) and y (ny,) where `mask`
+    (nx, ny) is True (e.g. the Rosenberg cells of an atlas heatmap)."""
+    dx = np.diff(x).min() if np.size(x) > 1 else 1.0
+    dy = np.diff(y).min() if np.size(y) > 1 else 1.0
+    for i, j in zip(*np.nonzero(mask), strict=True):
+        corner = (x[i] - dx / 2, y[j] - dy / 2)
+        ax.add_patch(Rectangle(corner, dx, dy, fill=False, hatch="////", edgecolor=edgecolor, lw=0))
+
+
 def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, title=None):
     """Heatmaps (two swept parameters) or lines (one) of an atlas, one column per mode,
     one row per quantity.
@@ -280,7 +292,6 @@ def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, ti
     a blank cell is NaN: for a special point, none up to the family's reach.
     """
     from matplotlib.colors import LogNorm
-    from matplotlib.patches import Rectangle
 
     dataset = getattr(atlas, "dataset", atlas)
     quantities = list(quantities or ("period", "reach", "first_branch_point", "stable_fraction"))
@@ -346,20 +357,7 @@ def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, ti
         X, Y = np.meshgrid(x, y, indexing="ij")
         ax.plot(X[failed], Y[failed], "kx", ms=6)
         ax.plot(X[pending], Y[pending], ".", color="0.6", ms=4)
-        dx = np.diff(x).min() if x.size > 1 else 1.0
-        dy = np.diff(y).min() if y.size > 1 else 1.0
-        for i, j in zip(*np.nonzero(rosenberg), strict=True):
-            ax.add_patch(
-                Rectangle(
-                    (x[i] - dx / 2, y[j] - dy / 2),
-                    dx,
-                    dy,
-                    fill=False,
-                    hatch="////",
-                    edgecolor="0.2",
-                    lw=0,
-                )
-            )
+        hatch_cells(ax, x, y, rosenberg, edgecolor="0.2")
 
     def ratio_marks(ax):
         if ratio is None or not np.any(np.isfinite(ratio)):

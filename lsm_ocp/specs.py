@@ -3,11 +3,32 @@ the [output] table; every error names the spec file and the key."""
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 from . import library
 
-__all__ = ["spec_outputs", "spec_system", "spec_value"]
+__all__ = ["read_spec", "spec_outputs", "spec_system", "spec_value"]
+
+
+def read_spec(path, kind: str, required: dict, optional: dict) -> dict:
+    """The TOML table of a `kind` spec file; ValueError unless it parses, has every key of
+    `required` (non-empty) and no key outside `required` and `optional` (both map a key
+    to how the message names it, e.g. "targets" -> "[[targets]]")."""
+    path = Path(path)
+    try:
+        spec = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise ValueError(f"{path} is not valid TOML: {error}") from None
+    unknown = set(spec) - set(required) - set(optional)
+    if unknown or not all(spec.get(key) for key in required):
+        *first, last = required.values()
+        needs = f"{', '.join(first)} and {last}" if first else last
+        raise ValueError(
+            f"{path}: a {kind} spec needs {needs} (and may have "
+            f"{', '.join(optional.values())}); unknown keys: {sorted(unknown) or 'none'}."
+        )
+    return spec
 
 
 def spec_value(path, table: dict, key: str, kind, where: str = ""):

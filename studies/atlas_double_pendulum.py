@@ -34,11 +34,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 from _common import GAP_FLOOR, GAP_TOL, Study, paper_style, study_parser
 from matplotlib.colors import LogNorm
-from matplotlib.patches import Rectangle
 
 import lsm_ocp
 from lsm_ocp.atlas import journal_path, load_atlas, sample_mode, sweep
-from lsm_ocp.plot import branch_colours
+from lsm_ocp.plot import branch_colours, hatch_cells
 
 SYSTEM = "double-pendulum-s1"
 FULL = {
@@ -117,19 +116,7 @@ def heatmap(figure, ax, ds, name, mode, label, log=False, rosenberg=None):
     mesh = ax.pcolormesh(k, r, values.T, shading="nearest", cmap="viridis", norm=norm, **limits)
     figure.colorbar(mesh, ax=ax, label=label, shrink=0.95, pad=0.02)
     if rosenberg is not None:
-        dk, dr = np.diff(k).min(), np.diff(r).min()
-        for i, j in zip(*np.nonzero(rosenberg), strict=True):
-            ax.add_patch(
-                Rectangle(
-                    (k[i] - dk / 2, r[j] - dr / 2),
-                    dk,
-                    dr,
-                    fill=False,
-                    hatch="////",
-                    edgecolor="0.25",
-                    lw=0,
-                )
-            )
+        hatch_cells(ax, k, r, rosenberg, edgecolor="0.25")
     ratio = np.sqrt(ds["omega_squared"].sel(mode=2) / ds["omega_squared"].sel(mode=1)).values
     levels = np.arange(np.ceil(np.nanmin(ratio)), np.floor(np.nanmax(ratio)) + 1)
     if levels.size and k.size > 1 and r.size > 1:

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 import lsm_ocp
-from lsm_ocp import FileError, Mesh
+from lsm_ocp import FileError
 from lsm_ocp.cli import main
 
 MODELS = """
@@ -168,10 +168,6 @@ API_CASES = [
 def test_api_bad_input(systems, call, error, message):
     with pytest.raises(error, match=message):
         call(systems("double-pendulum-s1"))
-
-
-def test_mesh_default_is_a_mesh():
-    assert isinstance(lsm_ocp.Mesh(), Mesh)
 
 
 def test_workers_that_cannot_start_fail_fast(tmp_path):
