@@ -183,3 +183,29 @@ def test_workers_that_cannot_start_fail_fast(tmp_path):
     assert run.returncode != 0
     assert "a worker process of trace_families died" in run.stderr
     assert "workers=1" in run.stderr
+
+
+def test_design_spec_paths_are_relative_to_the_spec(tmp_path, monkeypatch):
+    """`system = "model.py:build"` and the [output] paths are read from the spec's own
+    folder, whatever the working directory."""
+    from lsm_ocp.design import read_design_spec
+
+    folder = tmp_path / "project"
+    folder.mkdir()
+    (folder / "model.py").write_text(
+        "import lsm_ocp\n\n\ndef build():\n"
+        "    return lsm_ocp.library.double_pendulum('s1', mass=0.5)\n"
+    )
+    spec = folder / "spec.toml"
+    spec.write_text(
+        'system = "model.py:build"\nparameters = ["stiffness"]\n'
+        '[output]\nfile = "out/design.json"\n' + TARGET
+    )
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    arguments, outputs = read_design_spec(spec)
+    heavier = lsm_ocp.library.double_pendulum("s1", mass=0.5)
+    assert not arguments["system"].differences(heavier)  # the spec folder's model.py
+    assert outputs["file"] == folder / "out" / "design.json"
+    assert outputs["figure"] == folder / "spec.png"
