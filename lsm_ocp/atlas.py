@@ -432,22 +432,9 @@ def sweep(
     stops the sweep: running traces end at their next step and are dropped, every
     finished cell is kept (in `out`), and the Atlas returned has `interrupted` set.
     """
-    system = library.load(system) if isinstance(system, str) else system
-    if not isinstance(system, MechanicalSystem):
-        raise TypeError(
-            "system must be a MechanicalSystem, a built-in name or 'path/to/file.py:function', "
-            f"got {type(system).__name__}."
-        )
+    system = _swept_system(system)
     axes = grid_axes(system, grid)
-    modes = _checked_modes(modes, system.n)
-    energy_max = positive("energy_max", energy_max, "J")
-    options = {
-        "modes": modes,
-        "energy_max": energy_max,
-        "max_step": None if max_step is None else positive("max_step", max_step, "J"),
-        "energies": _sampled_energies(energies, energy_max),
-        "families": bool(families),
-    }
+    options = _sweep_options(system, modes, energy_max, energies, max_step, families)
     check_workers(workers)
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume keeps the file.")
@@ -459,6 +446,28 @@ def sweep(
             sweep_.open(out, resume, overwrite)
         sweep_.run(client, workers, progress)
     return sweep_.atlas()
+
+
+def _swept_system(system) -> MechanicalSystem:
+    system = library.load(system) if isinstance(system, str) else system
+    if not isinstance(system, MechanicalSystem):
+        raise TypeError(
+            "system must be a MechanicalSystem, a built-in name or 'path/to/file.py:function', "
+            f"got {type(system).__name__}."
+        )
+    return system
+
+
+def _sweep_options(system, modes, energy_max, energies, max_step, families) -> dict:
+    """The options every cell is traced with, checked (the keys stored in the atlas)."""
+    energy_max = positive("energy_max", energy_max, "J")
+    return {
+        "modes": _checked_modes(modes, system.n),
+        "energy_max": energy_max,
+        "max_step": None if max_step is None else positive("max_step", max_step, "J"),
+        "energies": _sampled_energies(energies, energy_max),
+        "families": bool(families),
+    }
 
 
 def _sampled_energies(energies, energy_max) -> list[float]:
@@ -802,8 +811,26 @@ def build_dataset(system, axes, options, records, model_json=None):
     """The atlas Dataset of `records` (those missing: NaN and "")."""
     import xarray as xr
 
+    arrays, family_text = _filled_arrays(system, axes, options, list(records))
+    param_dims = [a.dim for a in axes]
+    data_vars = {}
+    for name, (dims, _, units, meaning) in VARIABLES.items():
+        attrs = {"long_name": meaning} | ({"units": units} if units else {})
+        data_vars[name] = (param_dims + list(dims), arrays[name], attrs)
+    if family_text is not None:
+        data_vars[_FAMILY] = ([*param_dims, "mode"], family_text, {"long_name": "family, JSON"})
+    data_vars["model"] = (
+        (),
+        model_json or json.dumps(system.serialize()),
+        {"long_name": "the swept system's serialized model (MechanicalSystem.serialize), JSON"},
+    )
+    coords = _dataset_coordinates(system, axes, options)
+    return xr.Dataset(data_vars, coords, _dataset_attributes(system, axes, options, arrays))
+
+
+def _filled_arrays(system, axes, options, records):
+    """The variables' arrays (cells x their own dims), and the families' JSON or None."""
     modes, energies = list(options["modes"]), list(options["energies"])
-    records = list(records)
     points = max([len(r.get("special_energy", [])) for r in records] + [1])
     shape = [len(a.values) for a in axes]
     sizes = {"mode": len(modes), "energy": len(energies), "coordinate": system.n, "point": points}
@@ -829,18 +856,10 @@ def build_dataset(system, axes, options, records, model_json=None):
                 arrays[name][(*cell, k)] = value
         if family_text is not None and _FAMILY in record:
             family_text[(*cell, k)] = record[_FAMILY]
-    param_dims = [a.dim for a in axes]
-    data_vars = {}
-    for name, (dims, _, units, meaning) in VARIABLES.items():
-        attrs = {"long_name": meaning} | ({"units": units} if units else {})
-        data_vars[name] = (param_dims + list(dims), arrays[name], attrs)
-    if family_text is not None:
-        data_vars[_FAMILY] = ([*param_dims, "mode"], family_text, {"long_name": "family, JSON"})
-    data_vars["model"] = (
-        (),
-        model_json or json.dumps(system.serialize()),
-        {"long_name": "the swept system's serialized model (MechanicalSystem.serialize), JSON"},
-    )
+    return arrays, family_text
+
+
+def _dataset_coordinates(system, axes, options) -> dict:
     coords = {
         a.dim: (
             a.dim,
@@ -850,13 +869,17 @@ def build_dataset(system, axes, options, records, model_json=None):
         )
         for a in axes
     }
-    coords |= {
+    modes, energies = list(options["modes"]), list(options["energies"])
+    return coords | {
         "mode": ("mode", np.array(modes, dtype=np.int64), {"long_name": "linear mode number"}),
         "energy": ("energy", np.array(energies), {"units": "J", "long_name": "energy above qbar"}),
         "coordinate": ("coordinate", np.array(system.coordinates, dtype=object)),
     }
+
+
+def _dataset_attributes(system, axes, options, arrays) -> dict:
     status = arrays["status"]
-    attrs = {
+    return {
         "format": "lsm_ocp",
         "kind": "atlas",
         "format_version": FORMAT_VERSION,
@@ -869,7 +892,6 @@ def build_dataset(system, axes, options, records, model_json=None):
         "families_failed": int(np.sum(status == "failed")),
         "families_pending": int(np.sum(status == "")),
     }
-    return xr.Dataset(data_vars, coords, attrs)
 
 
 def records_of(dataset) -> list[dict]:

@@ -275,6 +275,9 @@ def hatch_cells(ax, x, y, mask, edgecolor="0.2"):
         ax.add_patch(Rectangle(corner, dx, dy, fill=False, hatch="////", edgecolor=edgecolor, lw=0))
 
 
+_ATLAS_LOG = {"max_potential_gap", "potential_gap", "max_multiplier", "closure"}
+
+
 def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, title=None):
     """Heatmaps (two swept parameters) or lines (one) of an atlas, one column per mode,
     one row per quantity.
@@ -291,13 +294,51 @@ def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, ti
     integer (dashed contours, or vertical lines, labelled with the integer). In heatmaps
     a blank cell is NaN: for a special point, none up to the family's reach.
     """
-    from matplotlib.colors import LogNorm
-
     dataset = getattr(atlas, "dataset", atlas)
     quantities = list(quantities or ("period", "reach", "first_branch_point", "stable_fraction"))
     for name in quantities:
         if name not in dataset or "mode" not in dataset[name].dims:
             raise ValueError(f"{name!r} is not a per-mode variable of the atlas.")
+    dataset, energy = _atlas_slice(dataset, select, energy)
+    dims = list(dataset["rosenberg"].dims)
+    modes = [int(m) for m in dataset["mode"].values]
+    labels = _atlas_labels(energy)
+    grid = _AtlasGrid(dataset, dims, modes)
+    figure, axes = plt.subplots(
+        len(quantities),
+        len(modes),
+        figsize=(3.3 * len(modes) + 0.4, 2.5 * len(quantities) + 0.5),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    for row, name in enumerate(quantities):
+        for column, mode in enumerate(modes):
+            ax = axes[row][column]
+            values = np.asarray(dataset[name].sel(mode=mode).transpose(*dims).values, dtype=float)
+            status = np.asarray(dataset["status"].sel(mode=mode).transpose(*dims).values, dtype=str)
+            label = labels.get(name, name)
+            if grid.y is None:
+                grid.line_panel(ax, values, mode, name, label, legend=row == column == 0)
+            else:
+                grid.heatmap_panel(figure, ax, values, name, label)
+                ax.set_ylabel(dataset[dims[1]].attrs.get("label", dims[1]) if column == 0 else "")
+            grid.cell_marks(ax, status)
+            grid.ratio_marks(ax)
+            if row == 0:
+                ax.set_title(f"mode {mode}")
+            if row == len(quantities) - 1:
+                ax.set_xlabel(dataset[dims[0]].attrs.get("label", dims[0]))
+    system = dataset.attrs.get("system", "")
+    fixed = ", ".join(f"{d} = {float(v):g}" for d, v in (select or {}).items())
+    figure.suptitle(title or f"atlas of {system}" + (f" ({fixed})" if fixed else ""), fontsize=9)
+    if path is not None:
+        figure.savefig(path, dpi=150)
+        plt.close(figure)
+    return figure
+
+
+def _atlas_slice(dataset, select, energy):
+    """The dataset at the selected parameter values and sampled energy (J), checked."""
     if select:
         for dim, value in select.items():
             if dim not in dataset.dims:
@@ -311,14 +352,17 @@ def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, ti
     if not np.any(np.isclose(energies, energy, rtol=1e-9, atol=1e-12)):
         raise ValueError(f"energy {energy} J is not a sampled energy ({energies.tolist()} J).")
     dataset = dataset.sel(energy=energy, method="nearest")
-    dims = [d for d in dataset["rosenberg"].dims]
+    dims = list(dataset["rosenberg"].dims)
     if not 1 <= len(dims) <= 2:
         raise ValueError(
             f"the atlas has {len(dims)} swept parameters {dims}: fix all but two with select "
             "(CLI: --select NAME=VALUE)."
         )
-    modes = [int(m) for m in dataset["mode"].values]
-    labels = {
+    return dataset, energy
+
+
+def _atlas_labels(energy) -> dict:
+    return {
         "period": f"period at {energy:g} J (s)",
         "reach": "reach (J)",
         "first_branch_point": "first branch point (J)",
@@ -329,119 +373,81 @@ def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, ti
         "potential_gap": f"potential gap at {energy:g} J (J)",
         "max_multiplier": f"max |Floquet multiplier| at {energy:g} J",
     }
-    logarithmic = {"max_potential_gap", "potential_gap", "max_multiplier", "closure"}
-    omega = np.asarray(dataset["omega_squared"].transpose(*dims, "mode").values, dtype=float)
-    ratio = (
-        np.sqrt(omega[..., int(np.argmax(modes))] / omega[..., int(np.argmin(modes))])
-        if len(modes) > 1
-        else None
-    )
-    ratio_name = f"$\\omega_{{{max(modes)}}}/\\omega_{{{min(modes)}}}$"
-    rosenberg = np.asarray(dataset["rosenberg"].transpose(*dims).values, dtype=float) == 1
-    figure, axes = plt.subplots(
-        len(quantities),
-        len(modes),
-        figsize=(3.3 * len(modes) + 0.4, 2.5 * len(quantities) + 0.5),
-        squeeze=False,
-        constrained_layout=True,
-    )
-    x = np.asarray(dataset[dims[0]].values, dtype=float)
-    y = np.asarray(dataset[dims[-1]].values, dtype=float) if len(dims) == 2 else None
 
-    def cell_marks(ax, status):
+
+class _AtlasGrid:
+    """The drawn grid of an atlas slice: x (and y) values, the Rosenberg cells, the
+    linear frequency ratio of the highest over the lowest mode drawn; its panels."""
+
+    def __init__(self, dataset, dims, modes):
+        self.x = np.asarray(dataset[dims[0]].values, dtype=float)
+        self.y = np.asarray(dataset[dims[-1]].values, dtype=float) if len(dims) == 2 else None
+        self.rosenberg = np.asarray(dataset["rosenberg"].transpose(*dims).values, dtype=float) == 1
+        omega = np.asarray(dataset["omega_squared"].transpose(*dims, "mode").values, dtype=float)
+        high, low = int(np.argmax(modes)), int(np.argmin(modes))
+        self.ratio = np.sqrt(omega[..., high] / omega[..., low]) if len(modes) > 1 else None
+        self.ratio_name = f"$\\omega_{{{max(modes)}}}/\\omega_{{{min(modes)}}}$"
+
+    def line_panel(self, ax, values, mode, name, label, legend):
+        colour, rosenberg = branch_colours(mode)[0], self.rosenberg
+        ax.plot(self.x, values, "-", color=colour, lw=1.4)
+        ax.plot(self.x[rosenberg], values[rosenberg], "o", color=colour, ms=4,
+                label="Rosenberg predicted")  # fmt: skip
+        ax.plot(self.x[~rosenberg], values[~rosenberg], "o", mfc="white", color=colour, ms=4,
+                label="not predicted")  # fmt: skip
+        if name in _ATLAS_LOG and np.any(values > 0):
+            ax.set_yscale("log")
+        ax.set_ylabel(label)
+        if legend:
+            ax.legend(fontsize=6, loc="best")
+
+    def heatmap_panel(self, figure, ax, values, name, label):
+        norm = _log_norm(values) if name in _ATLAS_LOG else None
+        if norm is not None:
+            values = np.where(np.isfinite(values) & (values <= 0), norm.vmin, values)  # NaN: blank
+        limits = {"vmin": 0.0, "vmax": 1.0} if name == "stable_fraction" else {}
+        mesh = ax.pcolormesh(
+            self.x, self.y, values.T, shading="nearest", cmap="viridis", norm=norm, **limits
+        )
+        figure.colorbar(mesh, ax=ax, label=label, shrink=0.9)
+
+    def cell_marks(self, ax, status):
         failed, pending = status == "failed", status == ""
-        if y is None:
+        if self.y is None:
             bottom = ax.get_ylim()[0]
-            ax.plot(x[failed], np.full(failed.sum(), bottom), "kx", ms=6, clip_on=False)
+            ax.plot(self.x[failed], np.full(failed.sum(), bottom), "kx", ms=6, clip_on=False)
             return
-        X, Y = np.meshgrid(x, y, indexing="ij")
+        X, Y = np.meshgrid(self.x, self.y, indexing="ij")
         ax.plot(X[failed], Y[failed], "kx", ms=6)
         ax.plot(X[pending], Y[pending], ".", color="0.6", ms=4)
-        hatch_cells(ax, x, y, rosenberg, edgecolor="0.2")
+        hatch_cells(ax, self.x, self.y, self.rosenberg, edgecolor="0.2")
 
-    def ratio_marks(ax):
+    def ratio_marks(self, ax):
+        ratio, x, y = self.ratio, self.x, self.y
         if ratio is None or not np.any(np.isfinite(ratio)):
             return
-        low, high = np.nanmin(ratio), np.nanmax(ratio)
-        levels = np.arange(np.ceil(low), np.floor(high) + 1)
+        levels = np.arange(np.ceil(np.nanmin(ratio)), np.floor(np.nanmax(ratio)) + 1)
         if y is None:
             for level in levels:
-                crossing = np.nonzero(np.diff(np.sign(ratio - level)))[0]
-                for i in crossing:
+                for i in np.nonzero(np.diff(np.sign(ratio - level)))[0]:
                     x0 = x[i] + (level - ratio[i]) * (x[i + 1] - x[i]) / (ratio[i + 1] - ratio[i])
                     ax.axvline(x0, color="k", ls="--", lw=0.8)
-                    ax.annotate(
-                        f"{int(level)}",
-                        (x0, 1.0),
-                        xycoords=("data", "axes fraction"),
-                        fontsize=7,
-                        ha="left",
-                        va="top",
-                    )
-            return
-        if levels.size and x.size > 1 and y.size > 1:
+                    ax.annotate(f"{int(level)}", (x0, 1.0), xycoords=("data", "axes fraction"),
+                                fontsize=7, ha="left", va="top")  # fmt: skip
+        elif levels.size and x.size > 1 and y.size > 1:
             lines = ax.contour(
                 x, y, ratio.T, levels=levels, colors="k", linestyles="--", linewidths=0.8
             )
-            ax.clabel(lines, fmt=lambda v: f"{ratio_name} = {v:g}", fontsize=6)
+            ax.clabel(lines, fmt=lambda v: f"{self.ratio_name} = {v:g}", fontsize=6)
 
-    for row, name in enumerate(quantities):
-        for column, mode in enumerate(modes):
-            ax = axes[row][column]
-            values = np.asarray(dataset[name].sel(mode=mode).transpose(*dims).values, dtype=float)
-            status = np.asarray(dataset["status"].sel(mode=mode).transpose(*dims).values, dtype=str)
-            if y is None:
-                ax.plot(x, values, "-", color=branch_colours(mode)[0], lw=1.4)
-                ax.plot(
-                    x[rosenberg],
-                    values[rosenberg],
-                    "o",
-                    color=branch_colours(mode)[0],
-                    ms=4,
-                    label="Rosenberg predicted",
-                )
-                ax.plot(
-                    x[~rosenberg],
-                    values[~rosenberg],
-                    "o",
-                    mfc="white",
-                    color=branch_colours(mode)[0],
-                    ms=4,
-                    label="not predicted",
-                )
-                if name in logarithmic and np.any(values > 0):
-                    ax.set_yscale("log")
-                ax.set_ylabel(labels.get(name, name))
-                if row == 0 and column == 0:
-                    ax.legend(fontsize=6, loc="best")
-            else:
-                finite = values[np.isfinite(values)]
-                norm = None
-                if name in logarithmic and finite.size and np.all(finite > 0):
-                    norm = LogNorm(vmin=finite.min(), vmax=max(finite.max(), finite.min() * 10))
-                elif name in logarithmic and finite.size:
-                    positive = finite[finite > 0]
-                    if positive.size:
-                        norm = LogNorm(
-                            vmin=max(positive.min(), positive.max() * 1e-12), vmax=positive.max()
-                        )
-                        values = np.where(values > 0, values, norm.vmin)
-                limits = {"vmin": 0.0, "vmax": 1.0} if name == "stable_fraction" else {}
-                mesh = ax.pcolormesh(
-                    x, y, values.T, shading="nearest", cmap="viridis", norm=norm, **limits
-                )
-                figure.colorbar(mesh, ax=ax, label=labels.get(name, name), shrink=0.9)
-                ax.set_ylabel(dataset[dims[1]].attrs.get("label", dims[1]) if column == 0 else "")
-            cell_marks(ax, status)
-            ratio_marks(ax)
-            if row == 0:
-                ax.set_title(f"mode {mode}")
-            if row == len(quantities) - 1:
-                ax.set_xlabel(dataset[dims[0]].attrs.get("label", dims[0]))
-    system = dataset.attrs.get("system", "")
-    fixed = ", ".join(f"{d} = {float(v):g}" for d, v in (select or {}).items())
-    figure.suptitle(title or f"atlas of {system}" + (f" ({fixed})" if fixed else ""), fontsize=9)
-    if path is not None:
-        figure.savefig(path, dpi=150)
-        plt.close(figure)
-    return figure
+
+def _log_norm(values):
+    """A logarithmic colour scale over the positive finite values, or None if there are none."""
+    from matplotlib.colors import LogNorm
+
+    positive = values[np.isfinite(values) & (values > 0)]
+    if not positive.size:
+        return None
+    if np.all(values[np.isfinite(values)] > 0):
+        return LogNorm(vmin=positive.min(), vmax=max(positive.max(), positive.min() * 10))
+    return LogNorm(vmin=max(positive.min(), positive.max() * 1e-12), vmax=positive.max())

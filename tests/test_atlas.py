@@ -144,6 +144,35 @@ def test_the_file_is_read_back_with_xarray(swept, tmp_path):
             loaded.save(tmp_path / "atlas.zarr")
 
 
+def test_the_atlas_figure_draws_every_cell_it_is_given(swept, tmp_path):
+    from matplotlib.patches import Rectangle
+
+    from lsm_ocp.plot import atlas_figure
+
+    atlas, _ = swept
+    ds = atlas.dataset
+    figure = atlas_figure(atlas, tmp_path / "atlas.png", quantities=["period", "reach"])
+    assert (tmp_path / "atlas.png").stat().st_size > 10_000
+    panels = figure.axes[:4]  # 2 quantities x 2 modes, row by row; the colour bars follow
+    assert [ax.get_title() for ax in panels[:2]] == ["mode 1", "mode 2"]
+    assert panels[-1].get_xlabel() == "stiffness" and panels[0].get_ylabel() == "rest_angle"
+    rosenberg = int(np.sum(ds["rosenberg"].values == 1))
+    hatched = [p for p in panels[0].patches if isinstance(p, Rectangle) and p.get_hatch()]
+    assert rosenberg > 0 and len(hatched) == rosenberg  # the Rosenberg cells, each once
+    failed = int(np.sum(ds["status"].sel(mode=1).values == "failed"))
+    crosses = [line for line in panels[0].lines if line.get_marker() == "x"]
+    assert failed == 2 and sum(len(line.get_xdata()) for line in crosses) == failed
+    colours = panels[0].collections[0].get_array()  # the heatmap of mode 1's period
+    period = ds["period"].sel(mode=1, energy=ENERGIES[-1]).transpose("rest_angle", "stiffness")
+    assert np.allclose(np.ma.filled(colours, np.nan).ravel(), period.values.ravel(), equal_nan=True)
+    lines = atlas_figure(atlas, select={"rest_angle": 0.1}, quantities=["period"])
+    drawn = lines.axes[0].lines[0].get_ydata()
+    expected = ds["period"].sel(mode=1, rest_angle=0.1, energy=ENERGIES[-1]).values
+    assert np.allclose(drawn, expected, equal_nan=True)
+    with pytest.raises(ValueError, match="not a grid value"):
+        atlas_figure(atlas, select={"rest_angle": 0.3})
+
+
 def test_grid_keys_name_parameters_and_entries_as_design_does():
     pendulum = lsm_ocp.library.n_link_pendulum(3)
     axes = grid_axes(pendulum, {"stiffness[2]": [10, 20], "rest_angle": [0.0]})

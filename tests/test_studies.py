@@ -21,6 +21,14 @@ CASES = [  # (script and arguments, outputs); the 2-DoF families traced first ar
         ],
     ),
     (
+        ["atlas_double_pendulum.py"],
+        [
+            "atlas_double_pendulum-quick.nc",
+            "atlas_double_pendulum.png",
+            "atlas_double_pendulum_overview.png",
+        ],
+    ),
+    (
         ["animate_mode.py", "double-pendulum-s1", "--mode", "2", "--energy", "1"],
         ["double-pendulum-s1-mode2-E1.gif"],
     ),
