@@ -43,7 +43,7 @@ import scipy
 from baseline_shooting import PLAIN_TOL, TIGHTER, TUNED_TOL, resolve, trace_shooting
 
 import lsm_ocp
-from lsm_ocp.mode import mode_problem
+from lsm_ocp.problem import mode_problem
 
 CLOSURE_TOL = 1e-8  # verified accuracy every mode of every method must reach
 STRENGTHS = ("plain", "tuned")

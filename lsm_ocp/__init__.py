@@ -33,7 +33,7 @@ _EXPORTS = {
     "from_urdf": "urdf",
     "load_atlas": "atlas",
     "load_family": "family",
-    "solve_mode": "mode",
+    "solve_mode": "solve",
     "sweep": "atlas",
     "trace_families": "parallel",
     "trace_family": "continuation",

@@ -140,7 +140,7 @@ def _mesh(args):
     """The Mesh of --intervals/--degree/--scheme, or None (the default mesh, refined where
     verification needs) when none is given."""
     from .collocation import Mesh
-    from .mode import DEFAULT_MESH
+    from .problem import DEFAULT_MESH
 
     if not (args.intervals or args.degree or args.scheme):
         return None
@@ -153,7 +153,7 @@ def _mesh(args):
 
 def _cmd_mode(args):
     from .io import check_writable
-    from .mode import solve_mode
+    from .solve import solve_mode
 
     system = _system(args)
     samples = _trajectory_samples(args)

@@ -26,9 +26,12 @@ from .errors import FileError, ModelError, SolveError
 from .events import detectors
 from .family import Family, PointKind, SpecialPoint, Stop, StopKind, load_family
 from .io import check_writable, locked
-from .mode import DEFAULT_MESH, Mode, mode_problem, multipliers_of, solve_mode
+from .mode import Mode
 from .options import check_mesh, check_mode, positive, signal_name
+from .problem import DEFAULT_MESH, mode_problem
 from .recorder import Recorder
+from .refine import multipliers_of
+from .solve import solve_mode
 from .stepping import Stepper
 from .stops import BEFORE_STEP, ON_CANDIDATE
 from .system import MechanicalSystem

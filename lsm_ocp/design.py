@@ -43,7 +43,9 @@ from .collocation import Mesh
 from .continuation import trace_family
 from .errors import LsmOcpError, ModelError, SolveError
 from .io import parse_record, read_document, stored_system, write_document
-from .mode import DEFAULT_MESH, IPOPT_OPTIONS, Mode, SolverStats, run_ipopt, solve_mode
+from .mode import Mode
+from .problem import DEFAULT_MESH, IPOPT_OPTIONS, SolverStats, run_ipopt
+from .solve import solve_mode
 from .specs import read_spec, spec_outputs, spec_system, spec_value
 from .system import MechanicalSystem
 from .verify import CLOSURE_TOL, integrated_motion, verify_orbit

@@ -15,14 +15,9 @@ import numpy as np
 from .analysis import analyze
 from .errors import FileError, SolveError
 from .io import package_version, parse_record, read_records, stored_system, write_records
-from .mode import (
-    DEFAULT_MESH,
-    Mode,
-    build_mode,
-    mode_problem,
-    multipliers_of,
-    refine_mesh,
-)
+from .mode import Mode
+from .problem import DEFAULT_MESH, mode_problem
+from .refine import build_mode, multipliers_of, refine_mesh
 from .system import MechanicalSystem
 from .verify import CLOSURE_TOL
 

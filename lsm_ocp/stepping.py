@@ -19,7 +19,9 @@ import numpy as np
 from .errors import ModelError
 from .events import duration_box
 from .family import Stop, StopKind, unknowns_on
-from .mode import MAX_INTERVALS, Mode, build_mode, modal_coordinates, refine_mesh
+from .mode import Mode
+from .refine import MAX_INTERVALS, build_mode, refine_mesh
+from .solve import modal_coordinates
 from .stops import separatrix
 from .verify import CLOSURE_TOL
 

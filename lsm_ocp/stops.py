@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .family import Stop, StopKind
-from .mode import MAX_INTERVALS, Mode
+from .mode import Mode
+from .refine import MAX_INTERVALS
 from .verify import SEGMENT_TOL, floquet_multipliers
 
 if TYPE_CHECKING:

@@ -17,7 +17,7 @@ from lsm_ocp.brake import (
     decode,
     seed,
 )
-from lsm_ocp.mode import SolverStats
+from lsm_ocp.problem import SolverStats
 from lsm_ocp.verify import verify_orbit
 
 N_DOF = 3

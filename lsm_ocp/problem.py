@@ -1,0 +1,447 @@
+"""The brake-trajectory problem of one system, mesh and kind, and how it is solved.
+
+At fixed energy the half- and quarter-period problems are square: they are solved by
+Newton's method on the Jacobian condensed to (x0, T) (the collocation points eliminated
+interval by interval, `CondensedJacobian`), with chord steps while a Jacobian contracts;
+IPOPT solves them where Newton fails and solves the two-phase problem, which has an
+objective.
+
+A brake trajectory starts at rest at a brake point q0 and is at rest again at q1 half a
+period later. Three transcriptions, each built once per (system, mesh) and reused for
+every energy and parameter value (both are NLP parameters):
+
+* ``half``: (q0, 0) -> (q1, 0) in the free time T/2, with V(q0) - V(qbar) = E;
+* ``quarter`` (Rosenberg modes): (q0, 0) -> q(T/4) = qbar in the free time T/4, with the
+  same energy condition; q1 = 2 qbar - q0 follows by symmetry. The quarter period uses
+  half as many intervals as the mesh gives for a half period;
+* ``through_equilibrium``: brake point -> qbar in t1, qbar -> brake point in t2, the
+  energy free in a box around the requested one, minimising |q(t1) - qbar|^2 (zero for
+  an isolated mode through the equilibrium on a non-symmetric system).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from dataclasses import dataclass
+
+import casadi as cs
+import numpy as np
+
+from .brake import BrakeLayout, brake_collocation, brake_equations, seed
+from .calls import BufferedFunction
+from .collocation import Collocation, Mesh, Transfer
+
+__all__ = [
+    "DEFAULT_MESH",
+    "FEASIBILITY_TOL",
+    "IPOPT_OPTIONS",
+    "CondensedJacobian",
+    "ModeProblem",
+    "SolverStats",
+    "mode_problem",
+    "run_ipopt",
+]
+
+FEASIBILITY_TOL = 1e-9  # largest constraint violation of an accepted solve
+DEFAULT_MESH = Mesh()
+IPOPT_OPTIONS = {
+    "ipopt.print_level": 0,
+    "print_time": False,
+    "ipopt.sb": "yes",
+    "ipopt.tol": 1e-12,
+    "ipopt.constr_viol_tol": 1e-11,
+    "ipopt.acceptable_tol": 1e-9,
+    "ipopt.acceptable_constr_viol_tol": 1e-10,
+    "ipopt.acceptable_iter": 5,
+    "ipopt.max_iter": 100,
+}
+
+
+def run_ipopt(solver, residual, w0, P, lbx, ubx):
+    """Solve an NLP with equality constraints g = 0 by IPOPT; (w, SolverStats) with the
+    constraint violation measured by `residual(w, P)`, not taken from IPOPT's status."""
+    started = time.perf_counter()
+    try:
+        result = solver(x0=w0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        stats = solver.stats()
+        w = np.array(result["x"]).ravel()
+        status, iterations = stats.get("return_status", "unknown"), stats.get("iter_count", 0)
+    except RuntimeError as exc:  # evaluation errors inside IPOPT
+        w, status, iterations = np.asarray(w0, dtype=float), f"error: {exc}", 0
+    g = np.array(residual(w, P)).ravel()
+    violation = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("inf")
+    return w, SolverStats(status, int(iterations), time.perf_counter() - started, violation)
+
+
+@dataclass
+class SolverStats:
+    """How a solve went: `status` as IPOPT returned it, `iterations`, `wall_time` (s),
+    `constraint_violation` (largest |g|), `method`; for Newton also the sign of the
+    fixed-energy Jacobian's determinant at the last factorisation (`jacobian_sign`)."""
+
+    status: str
+    iterations: int
+    wall_time: float
+    constraint_violation: float
+    method: str = "ipopt"
+    jacobian_sign: int | None = None
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.constraint_violation <= FEASIBILITY_TOL)
+
+    def to_dict(self) -> dict:
+        return {**self.__dict__, "feasible": self.feasible}
+
+    @classmethod
+    def from_dict(cls, data) -> SolverStats:
+        return cls(**{k: v for k, v in data.items() if k != "feasible"})
+
+
+# -- the NLP -----------------------------------------------------------------------------
+
+
+@dataclass
+class CondensedJacobian:
+    """The fixed-energy Jacobian at one point, the collocation points eliminated: the
+    knot transfer (Phi_k, Psi_k) and the (2n + 1) reduced matrix in (dx_0, dT) with
+    the boundary rows (p(0), the end condition, the energy), and its determinant; with
+    the `collocation` and `layout` it was built on, it solves Newton's equations."""
+
+    transfer: Transfer
+    Phi: np.ndarray  # (N + 1, 2n, 2n)
+    Psi: np.ndarray  # (N + 1, 2n)
+    reduced: np.ndarray  # (2n + 1, 2n + 1)
+    end_rows: slice
+    sign: int
+    log_determinant: float
+    point: np.ndarray  # the w of the linearisation
+    params: np.ndarray  # the NLP parameters P there
+    collocation: Collocation
+    layout: BrakeLayout
+
+    def solve(self, defects, continuity, boundary) -> np.ndarray:
+        """-J^-1 g for g = (defects, continuity, boundary rows: p(0), end, energy)."""
+        nx = self.Psi.shape[1]
+        n = nx // 2
+        interior, R = self.transfer.offsets(defects, continuity)
+        right = -np.concatenate(
+            [boundary[:n], boundary[n:nx] + R[-1][self.end_rows], boundary[nx:]]
+        )
+        y = np.linalg.solve(self.reduced, right)
+        knots = np.einsum("kac,c->ka", self.Phi, y[:nx]) + self.Psi * y[nx] + R
+        grid = self.collocation.grid_step(self.transfer, knots, y[nx], interior)
+        return self.layout.pack([grid], [y[nx]])
+
+    @functools.cached_property
+    def energy_response(self) -> np.ndarray:
+        """J^-1 e_E (e_E the energy row, dg/dE = -e_E): dw/dE along the family where J is
+        linearised at a solution; computed on first use."""
+        N, nx = self.transfer.psi.shape
+        boundary = np.zeros(nx + 1)
+        boundary[-1] = -1.0
+        defects = np.zeros((N, self.collocation.mesh.degree * nx))
+        return self.solve(defects, np.zeros((N, nx)), boundary)
+
+    def newton_step(self, residual, z, arclength=None, tol=0.0):
+        """(g, the step -J^-1 g; None if J is singular or if max |g| <= tol already, where
+        no step is needed) for `residual` = (g, defects, continuity), the fixed-energy
+        residual at z (`ModeProblem.newton_step`).
+
+        z is w, or (w, E) with `arclength` = (tangent, anchor): then g gains the row
+        tangent . (z - anchor) and the step solves the bordered system [J, dg/dE; tangent]
+        by the same condensation, with J^-1 dg/dE (`energy_response`) as a second solve.
+        """
+        g, defects, continuity = residual
+        if arclength is not None:
+            tangent, anchor = arclength
+            border = tangent @ (z - anchor)
+            g_full = np.r_[g, border if self.sign else np.inf]
+        else:
+            g_full = g
+        if self.sign == 0 or _max_abs(g_full) <= tol:
+            return g_full, None
+        step = self.solve(defects, continuity, g[-(self.Psi.shape[1] + 1) :])
+        if arclength is None:
+            return g, step
+        response = self.energy_response
+        energy_step = -(border + tangent[:-1] @ step) / (tangent[:-1] @ response + tangent[-1])
+        return g_full, np.r_[step + response * energy_step, energy_step]
+
+
+class ModeProblem:
+    """The brake-trajectory NLP of one system, mesh and kind (see module docstring).
+
+    NLP parameters P = (E, V(qbar), qbar (n), system params). The unknowns w are laid
+    out by `layout` (`brake.BrakeLayout`: the collocation grid(s) X of shape (2n, size)
+    column by column, then the duration(s), and for ``through_equilibrium`` the energy);
+    the constraints are `brake.brake_equations`.
+    """
+
+    def __init__(self, system, mesh: Mesh, kind: str, solver_options=None):
+        started = time.perf_counter()
+        self.layout = BrakeLayout(system.n, mesh, kind)
+        self.kind, self.mesh, self.n = kind, mesh, system.n
+        self.collocation = brake_collocation(system, self.layout)
+        n = system.n
+        P = cs.MX.sym("P", 2 + n + system.n_params)
+        energy, Vbar, qbar, theta = P[0], P[1], P[2 : 2 + n], P[2 + n :]
+        variables = self.layout.symbols()
+        fixed_energy = None if self.layout.energy_unknown else energy
+        equations = brake_equations(
+            system, self.collocation, variables, qbar, Vbar, theta, fixed_energy
+        )
+        w, g = variables.vector, equations.stacked()
+        self.n_unknowns = w.numel()
+        self._nlp = {"x": w, "p": P, "g": g, "f": equations.objective}
+        self._options = {**IPOPT_OPTIONS, **(solver_options or {})}
+        self._solver = None
+        self.residual = cs.Function("residual", [w, P], [g])
+        q, theta = system.symbols
+        self._potential = BufferedFunction(
+            cs.Function("potential", [q, theta], [system.V(q, theta), system.V_gradient(q, theta)])
+        )
+        self._jacobian = None  # the condensed Jacobian at the last Newton solution
+        self.build_time = time.perf_counter() - started
+
+    @property
+    def solver(self):
+        """The IPOPT solver, built on first use (Newton needs none; building takes 0.05 s
+        on the double pendulum and 1.5 s on the 5-link pendulum at 20 intervals)."""
+        if self._solver is None:
+            started = time.perf_counter()
+            self._solver = cs.nlpsol(f"brake_{self.kind}", "ipopt", self._nlp, self._options)
+            self.build_time += time.perf_counter() - started
+        return self._solver
+
+    # -- packing ----------------------------------------------------------------------
+
+    def pack(self, grids, durations, energy=None) -> np.ndarray:
+        """Unknown vector from grids (each (2n, size)), durations and (two-phase) energy
+        (`BrakeLayout.pack`)."""
+        return self.layout.pack(grids, durations, energy)
+
+    def unpack(self, w):
+        """(grids, durations, energy or None) from an unknown vector (`BrakeLayout.unpack`)."""
+        return self.layout.unpack(w)
+
+    def duration_index(self) -> slice:
+        """The slice of the unknowns holding the duration(s) (`BrakeLayout.durations`)."""
+        return self.layout.durations
+
+    # -- solving ----------------------------------------------------------------------
+
+    def solve(self, w0, P, duration_bounds, energy_bounds=None):
+        """Solve from w0 with the durations boxed; returns (w, SolverStats)."""
+        lbx = np.full(self.n_unknowns, -np.inf)
+        ubx = np.full(self.n_unknowns, np.inf)
+        box = self.duration_index()
+        lbx[box], ubx[box] = duration_bounds[0], duration_bounds[1]
+        if self.kind == "through_equilibrium":
+            lbx[-1], ubx[-1] = energy_bounds
+        return run_ipopt(self.solver, self.residual, w0, P, lbx, ubx)
+
+    # -- the square system at fixed energy: residual, sparse Jacobian, Newton -----------
+
+    def _residual(self, w, P):
+        """(g, collocation defects (N, d nx), continuity (N, nx)) of the fixed-energy
+        system at w; g stacks them with p(0), the end condition and the energy."""
+        n = self.n
+        (X,), durations, _ = self.unpack(w)
+        defects, continuity = self.collocation.residuals(X, durations[0], P[2 + n :])
+        end = X[:n, -1] - P[2 : 2 + n] if self.kind == "quarter" else X[n:, -1]
+        potential = self._potential(X[:n, 0], P[2 + n :])[0]
+        energy = [potential[0] - P[1] - P[0]]
+        g = np.concatenate([defects.ravel(), continuity.ravel(), X[n:, 0], end, energy])
+        return g, defects, continuity
+
+    def linearized(self, w, P) -> CondensedJacobian:
+        """The fixed-energy Jacobian at w, condensed (`Collocation.condense`) to a (2n + 1)
+        system in (dx_0, dT) with the boundary conditions."""
+        n, nx = self.n, 2 * self.n
+        (X,), durations, _ = self.unpack(w)
+        theta = P[2 + n :]
+        transfer = self.collocation.condense(self.collocation.linearize(X, durations[0], theta))
+        Phi, Psi = transfer.accumulate()
+        end_rows = slice(0, n) if self.kind == "quarter" else slice(n, nx)
+        reduced = np.zeros((nx + 1, nx + 1))
+        reduced[:n, n:nx] = np.eye(n)
+        reduced[n:nx, :nx], reduced[n:nx, nx] = Phi[-1][end_rows], Psi[-1][end_rows]
+        reduced[nx, :n] = self._potential(X[:n, 0], theta)[1]
+        sign, log_determinant = np.linalg.slogdet(reduced)
+        return CondensedJacobian(
+            transfer,
+            Phi,
+            Psi,
+            reduced,
+            end_rows,
+            int(sign),
+            log_determinant,
+            np.array(w),
+            np.array(P),
+            self.collocation,
+            self.layout,
+        )
+
+    def newton_step(self, jacobian: CondensedJacobian, z, P, arclength=None, tol=0.0):
+        """(g at z, the step -J^-1 g with J = `jacobian`; None if J is singular or if
+        max |g| <= tol already), by `CondensedJacobian.newton_step`. z is w, or (w, E)
+        with `arclength` = (tangent, anchor): then the residual is taken at energy E (P
+        with P[0] = E; `P` itself is not changed) and g gains the arclength row."""
+        if arclength is not None:
+            P = np.r_[z[-1], P[1:]]
+        return jacobian.newton_step(self._residual(z[: self.n_unknowns], P), z, arclength, tol)
+
+    def tangent(self, w, P) -> np.ndarray:
+        """dw/dE at a solution w of the fixed-energy problem, on the Jacobian there: the
+        one kept from the last converged Newton solve if that ended at w, else a fresh
+        one, which is then kept (for the next solve's chord steps)."""
+        if not self._kept_at(w, P):
+            self._jacobian = self.linearized(w, P)
+        return self._jacobian.energy_response
+
+    def _kept_at(self, w, P) -> bool:
+        """Is the kept Jacobian linearised at exactly (w, P)?"""
+        kept = self._jacobian
+        return kept is not None and np.array_equal(kept.point, w) and np.array_equal(kept.params, P)
+
+    def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None, reuse=False):
+        """Newton's method on the square fixed-energy system; returns (w, SolverStats).
+
+        Steps are solved by condensation (`linearized`, `newton_step`), and a Jacobian
+        serves as long as it contracts: each step's residual must fall 4x below the last
+        (2x for a step on a Jacobian linearised at its own start), else the step is
+        retaken on a fresh Jacobian. With `reuse` the first Jacobian is the one kept from
+        this problem's previous converged solve (continuation steps start close to it);
+        the Jacobian at the solution is always fresh, its determinant sign goes into the
+        stats and it is kept for the next `reuse`.
+        With `arclength` = (tangent, anchor), both of size n_unknowns + 1 over (w, E), the
+        energy P[0] becomes an unknown too and the row tangent . ((w, E) - anchor) = 0
+        closes the system (pseudo-arclength, for passing folds in E), and the result is
+        (w, E, stats).
+        Stops when max |g| <= tol; fails (status says why) on a singular Jacobian, a
+        duration leaving its box, a residual that stops decreasing, or after `max_iter`
+        Jacobians or 3 `max_iter` steps.
+        """
+        started = time.perf_counter()
+        z = np.asarray(w0, dtype=float).copy()
+        P = np.asarray(P, dtype=float).copy()
+        if arclength is not None:
+            z = np.r_[z, P[0]]
+
+        def linearize(z):  # at the energy of z under arclength
+            return self.linearized(
+                z[: self.n_unknowns], P if arclength is None else np.r_[z[-1], P[1:]]
+            )
+
+        def inside(z):  # the duration in its box
+            return duration_bounds[0] < z[box][0] < duration_bounds[1]
+
+        solve = functools.partial(self.newton_step, P=P, arclength=arclength, tol=tol)
+        box = self.duration_index()
+        kept = self._jacobian if reuse else None
+        jacobian = linearize(z) if kept is None else kept
+        z, jacobian, fresh, error, status, steps = _chord_iterations(
+            solve, linearize, inside, z, jacobian, kept is None, tol, max_iter
+        )
+        sign = None
+        if error <= tol:
+            status = "converged"
+            self._jacobian = jacobian if fresh else linearize(z)
+            sign = self._jacobian.sign
+        stats = SolverStats(status, steps, time.perf_counter() - started, error, "newton", sign)
+        if arclength is not None:
+            return z[:-1], float(z[-1]), stats
+        return z, stats
+
+    def correct(self, w0, P, duration_bounds, method="auto"):
+        """Solve from w0 by `method`: "newton" (the square system only), "ipopt", or "auto"
+        (Newton, then IPOPT where Newton fails); returns (w, SolverStats)."""
+        if method in ("newton", "auto") and self.kind != "through_equilibrium":
+            w, stats = self.newton(w0, P, duration_bounds)
+            if stats.feasible or method == "newton":
+                return w, stats
+        return self.solve(w0, P, duration_bounds)
+
+    def half_period_transfer(self, w, P) -> np.ndarray:
+        """(2n, 2n) d x(T/2) / d x(0) at fixed duration of the solution `w`: the product
+        of the condensed interval blocks (the collocation's own variational equations, on
+        the kept Jacobian if it is at (w, P)). For the quarter kind the half period
+        follows from the quarter by the reversing symmetry K (q, p) -> (2 qbar - q, p),
+        which fixes x(T/4): A(T/2) = K A(T/4)^-1 K A(T/4)."""
+        if self.kind == "through_equilibrium":
+            raise ValueError("the two-phase problem has no single transfer matrix.")
+        jacobian = self._jacobian if self._kept_at(w, P) else self.linearized(w, P)
+        transfer = jacobian.Phi[-1]
+        if self.kind == "quarter":
+            K = np.diag(np.r_[-np.ones(self.n), np.ones(self.n)])
+            transfer = K @ np.linalg.solve(transfer, K @ transfer)
+        return transfer
+
+    def jacobian_sign(self, w, P) -> tuple[int, float]:
+        """(sign, log |det|) of the condensed fixed-energy Jacobian (`linearized`, or the
+        kept one if it is at (w, P)): a sign change along a family marks a branch point (a
+        Floquet multiplier through +1) or a fold. As the mesh is refined it tends to the
+        determinant of the shooting Jacobian in (q0, p0, T/2); on a coarse mesh the
+        unresolved fast modes can still flip it, hence the shooting check in
+        continuation."""
+        jacobian = self._jacobian if self._kept_at(w, P) else self.linearized(w, P)
+        return jacobian.sign, jacobian.log_determinant
+
+    # -- guesses ----------------------------------------------------------------------
+
+    def seed(self, state, period, qbar, energy):
+        """Unknowns sampled from a periodic brake motion `state(t) -> (q, p)` of `period`
+        (`brake.seed`)."""
+        return seed(self.layout, state, period, qbar, energy)
+
+    def nlp_params(self, energy, Vbar, qbar, params) -> np.ndarray:
+        return np.r_[float(energy), float(Vbar), np.asarray(qbar, dtype=float), params]
+
+
+def mode_problem(system, mesh: Mesh | None = None, kind: str = "half", solver_options=None):
+    """The `ModeProblem` of this system, mesh and kind, built on first use and cached."""
+    mesh = mesh or DEFAULT_MESH
+    options = json.dumps(solver_options, sort_keys=True) if solver_options else ""
+    key = ("mode_problem", kind, mesh, options)
+    return system.cached(__name__, key, lambda: ModeProblem(system, mesh, kind, solver_options))
+
+
+def _chord_iterations(solve, linearize, inside, z, jacobian, fresh, tol, max_iter):
+    """The iterations of `ModeProblem.newton` from z on `jacobian` (`fresh`: linearised at
+    z itself): `solve(jacobian, z)` gives (g, step), `linearize(z)` a fresh Jacobian and
+    `inside(z)` whether the duration is in its box. Returns (z, jacobian, fresh, max |g|,
+    status, steps) where they stop; the status is "max_iter" unless they stopped for
+    another reason (or converged: max |g| <= tol)."""
+    factorisations, steps = int(fresh), 0
+    g, step = solve(jacobian, z)
+    error, status = _max_abs(g), "max_iter"
+    while error > tol:
+        if step is None:
+            status = "singular Jacobian"
+            break
+        if factorisations > max_iter or steps >= 3 * max_iter or not np.isfinite(error):
+            break
+        trial = z + step
+        if not inside(trial):
+            status, error = "duration left its box", np.inf
+            break
+        trial_g, trial_step = solve(jacobian, trial)
+        trial_error = _max_abs(trial_g)
+        if trial_error <= (0.5 if fresh else 0.25) * error:
+            z, g, step, error = trial, trial_g, trial_step, trial_error
+            steps, fresh = steps + 1, False
+            continue
+        if fresh:
+            status = "diverged"
+            break
+        jacobian, fresh = linearize(z), True  # the chord stalls: a full step from z
+        factorisations += 1
+        g, step = solve(jacobian, z)
+    return z, jacobian, fresh, error, status, steps
+
+
+def _max_abs(g) -> float:
+    return float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else np.inf
