@@ -480,11 +480,28 @@ def design(
     mark = time.perf_counter()
     problem = design_problem(system, mesh, free, posed)
     timings["build"] = time.perf_counter() - mark
-    qbar = report.equilibrium
-    w0 = problem.unknowns(
-        free.nominal, qbar, [b.seed(s, qbar) for b, s in zip(problem.blocks, starts, strict=True)]
+    seeds = [b.seed(s, report.equilibrium) for b, s in zip(problem.blocks, starts, strict=True)]
+    w0 = problem.unknowns(free.nominal, report.equilibrium, seeds)
+    box = _unknown_box(problem, free, targets, starts)
+    nlp_params = _target_schedule(problem, system, targets, posed, starts, regularization)
+    mark = time.perf_counter()
+    w, solves, feasible = _solve_targets(
+        system, mesh, free, posed, problem, w0, box, nlp_params, notes
     )
-    lbx, ubx = _unknown_box(problem, free, targets, starts)
+    timings["solve"] = time.perf_counter() - mark
+    mark = time.perf_counter()
+    shortfall = "the least-squares solution" if posed is not targets else "the best compromise"
+    result = _assess(system, report, free, targets, problem, w, box, solves, feasible, shortfall)
+    timings["verify"] = time.perf_counter() - mark
+    timings["total"] = time.perf_counter() - started
+    result.notes = notes + result.notes
+    result.timings, result.regularization, result.mesh = timings, float(regularization), mesh
+    return result
+
+
+def _target_schedule(problem, system, targets, posed, starts, regularization):
+    """nlp_params(fraction, soft=False): the design NLP's parameters with every target's
+    value `fraction` of the way from its nominal mode's value to the requested one."""
     params = system.param_vector()
     start_values = [t.measured(s.q0, s.q1, s.period) for t, s in zip(targets, starts, strict=True)]
 
@@ -495,7 +512,13 @@ def design(
         weight = regularization if soft or any(t.soft for t in posed) else _TIE_BREAK
         return problem.nlp_params(params, weight, posed, values)
 
-    mark = time.perf_counter()
+    return nlp_params
+
+
+def _solve_targets(system, mesh, free, posed, problem, w0, box, nlp_params, notes):
+    """(w, solves, feasible): the targets stepped from the nominal modes' values; where
+    the exact targets are not all met, the best compromise (every target soft)."""
+    lbx, ubx = box
     w, solves, reached = _step_targets(problem, w0, nlp_params, lbx, ubx)
     if len(solves) > 1:
         notes.append(f"target values stepped from the nominal modes' values ({len(solves)} solves)")
@@ -506,17 +529,7 @@ def design(
         solves.append(("compromise: every target soft", stats))
         if stats.feasible:
             w = w_soft
-    timings["solve"] = time.perf_counter() - mark
-    mark = time.perf_counter()
-    shortfall = "the least-squares solution" if posed is not targets else "the best compromise"
-    result = _assess(
-        system, report, free, targets, problem, w, (lbx, ubx), solves, feasible, shortfall
-    )
-    timings["verify"] = time.perf_counter() - mark
-    timings["total"] = time.perf_counter() - started
-    result.notes = notes + result.notes
-    result.timings, result.regularization, result.mesh = timings, float(regularization), mesh
-    return result
+    return w, solves, feasible
 
 
 def _posed_targets(system, targets, free) -> tuple[list[ModeTarget], list[str]]:
