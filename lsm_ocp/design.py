@@ -341,7 +341,7 @@ class _Block:
 
     def seed(self, mode: Mode, qbar) -> np.ndarray:
         """Block unknowns sampled from a brake trajectory `mode`."""
-        return seed(self.layout, mode.sample, mode.period, qbar)
+        return seed(self.layout, mode.collocation_sample, mode.period, qbar)
 
 
 class DesignProblem:

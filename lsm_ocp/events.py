@@ -352,7 +352,10 @@ class EquilibriumCrossings(Detector):
         closer = left.verification.potential_gap < right.verification.potential_gap
         seed_from = left if closer else right
         w0 = problem.seed(
-            seed_from.sample, seed_from.period, trace.report.equilibrium, seed_from.energy
+            seed_from.collocation_sample,
+            seed_from.period,
+            trace.report.equilibrium,
+            seed_from.energy,
         )
         _, durations, _ = problem.unpack(w0)
         total = float(np.sum(durations))
@@ -372,7 +375,7 @@ class EquilibriumCrossings(Detector):
 def _equilibrium_side(mode: Mode, qbar) -> float:
     """Signed distance of qbar from the configuration path (n = 2): which side it lies on."""
     times = np.linspace(0.0, mode.period / 2, 801)
-    q, _ = mode.sample(times)
+    q, _ = mode.collocation_sample(times)
     index = int(np.argmin(np.linalg.norm(q - qbar, axis=1)))
     index = min(max(index, 1), len(times) - 2)
     tangent = q[index + 1] - q[index - 1]

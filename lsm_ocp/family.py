@@ -365,7 +365,7 @@ def unknowns_on(problem, report, mode: Mode) -> np.ndarray:
     """A mode's NLP unknowns on `problem`'s mesh (resampled when the mesh differs)."""
     if mode.mesh == problem.mesh and mode.kind == problem.kind:
         return mode.unknowns
-    return problem.seed(mode.sample, mode.period, report.equilibrium, mode.energy)
+    return problem.seed(mode.collocation_sample, mode.period, report.equilibrium, mode.energy)
 
 
 def solution_between(system, a: Mode, b: Mode, energy: float, mesh=None):

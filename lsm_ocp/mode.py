@@ -2,7 +2,8 @@
 
 A Mode holds what a solve found (brake points, period, the collocation unknowns, the
 solver's stats, the independent verification, the guards' problems, the Floquet
-multipliers) and evaluates its trajectory anywhere (`sample`). It is built by
+multipliers) and evaluates its verified trajectory anywhere (`sample`, an independent
+integration) or its collocation polynomial (`collocation_sample`). It is built by
 `refine.build_mode` (through `brake.decode`), returned by `solve.solve_mode`, and
 written and read with its model by `save`/`load` (`to_dict`/`from_dict` per record).
 """
@@ -10,6 +11,7 @@ written and read with its model by `save`/`load` (`to_dict`/`from_dict` per reco
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -19,7 +21,7 @@ from .collocation import Mesh, interpolate
 from .io import parse_record, read_document, stored_system, write_document
 from .problem import SolverStats
 from .system import MechanicalSystem
-from .verify import Verification
+from .verify import Verification, orbit_motion
 
 __all__ = ["Mode"]
 
@@ -30,7 +32,11 @@ class Mode:
 
     q0, q1 : (n,) brake points at t = 0 and t = T/2; period T (s);
     t (K,), q (K, n), p (K, n): the half period [0, T/2] on the collocation grid;
-    `sample(times)` evaluates the collocation polynomial anywhere (periodic extension);
+    `sample(times)`: the verified orbit anywhere, by an integration independent of the
+    collocation from the nearest of its `anchors` (the segment test's polished states at
+    k T / K) or, without anchors, from (q0, 0); `collocation_sample(times)`: the
+    collocation polynomial (what seeds other solves; within about 1e-6 of the orbit
+    between its knots);
     `solver`: SolverStats; `verification`: the independent check (`verify.Verification`);
     `problems`: guards that tripped (another mode, a spurious period, ...), empty if none;
     `system`: the MechanicalSystem it is a mode of (in files: its serialized model).
@@ -55,6 +61,7 @@ class Mode:
     multipliers: np.ndarray | None = None  # (2n,) complex Floquet multipliers (`stability`)
     on_family: bool | None = None  # reached along Eigenmanifold `mode` from the linear limit
     path: dict = field(default_factory=dict)  # how it was reached ("method" and details)
+    anchors: np.ndarray | None = None  # (2n, K) orbit states at k T / K (segment polish)
 
     @property
     def stable(self) -> bool | None:
@@ -121,18 +128,17 @@ class Mode:
         return t, X[:n].T.copy(), X[n:].T.copy()
 
     def sample(self, times, velocities: bool = False):
-        """(q, p) at any `times` (s), each of shape (len(times), n); periodic in T.
+        """(q, p) of the verified orbit at any `times` (s), each (len(times), n); periodic
+        in T. An independent integration (`verify.orbit_motion`: DOP853 at rtol = atol =
+        1e-12) from the nearest anchor at or before each time, or from (q0, 0) with the
+        time reversal of a brake orbit for the second half period.
 
         With `velocities=True`, (q, qdot, p): also the joint velocities qdot = M(q)^-1 p
         (rad/s or m/s), M evaluated numerically at every sample with the mode's
         parameters.
         """
         times = np.atleast_1d(np.asarray(times, dtype=float)) % self.period
-        half = self.period / 2
-        forward = times <= half
-        s = np.where(forward, times, self.period - times)  # x(T - s) = (q(s), -p(s))
-        q, p = self._half_period_state(s)
-        p[~forward] *= -1
+        q, p = self._motion(times)
         if not velocities:
             return q, p
         params = np.asarray(self.params, dtype=float)
@@ -143,6 +149,25 @@ class Mode:
             ]
         ).reshape(q.shape)
         return q, qdot, p
+
+    @cached_property
+    def _motion(self):
+        return orbit_motion(self.system, self.q0, self.period, self.params, self.anchors)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_motion", None)  # integrator closures: rebuilt on first use
+        return state
+
+    def collocation_sample(self, times):
+        """(q, p) of the collocation polynomial at any `times` (s), each (len(times), n);
+        periodic in T (the second half period by time reversal)."""
+        times = np.atleast_1d(np.asarray(times, dtype=float)) % self.period
+        forward = times <= self.period / 2
+        s = np.where(forward, times, self.period - times)  # x(T - s) = (q(s), -p(s))
+        q, p = self._half_period_state(s)
+        p[~forward] *= -1
+        return q, p
 
     def _half_period_state(self, s):
         n, mesh = self.n, self.layout.phase_mesh
@@ -191,6 +216,7 @@ class Mode:
             "on_family": self.on_family,
             "path": self.path,
             "unknowns": self.unknowns.tolist(),
+            "anchors": None if self.anchors is None else self.anchors.tolist(),
         }
 
     @classmethod
@@ -217,6 +243,7 @@ class Mode:
             multipliers=_complex(data.get("multipliers")),
             on_family=data.get("on_family"),
             path=dict(data.get("path") or {}),
+            anchors=None if data.get("anchors") is None else np.array(data["anchors"], float),
         )
 
     def save(self, path, overwrite: bool = False) -> None:
@@ -234,39 +261,7 @@ class Mode:
         return parse_record(path, "the mode", lambda: cls.from_dict(data, stored))
 
     def summary(self) -> str:
-        v = self.verification
-        lines = [
-            f"{self.system.name} mode {self.mode} at E = {self.energy:.8g} J ({self.kind} problem)",
-            f"  q0 = {_fmt(self.q0)}",
-            f"  q1 = {_fmt(self.q1)}",
-            f"  period T = {self.period:.12g} s",
-            f"  solver: {self.solver.status}, {self.solver.iterations} iterations, "
-            f"{self.solver.wall_time * 1e3:.1f} ms, constraint violation "
-            f"{self.solver.constraint_violation:.1e}",
-            f"  verification ({v.method}, rtol = {v.rtol:g}): closure {v.closure_error:.2e}, "
-            f"energy drift {v.energy_drift:.1e}, rest points {v.rest_points}, "
-            f"potential gap {v.potential_gap:.3e} J",
-            f"  symmetry |q1 - (2 qbar - q0)| = {v.symmetry_error:.2e}, "
-            f"|q(T/4) - qbar| = {v.equilibrium_error:.2e}",
-            f"  verified: {'yes' if self.verified else 'NO'}",
-        ]
-        if self.multipliers is not None:
-            largest = float(np.max(np.abs(self.multipliers)))
-            lines.append(
-                f"  {'stable' if self.stable else 'UNSTABLE'}: largest Floquet multiplier "
-                f"|mu| = {largest:.6g}"
-            )
-        if self.path:
-            how = ", ".join(f"{k} {v}" for k, v in self.path.items() if k != "method")
-            lines.append(f"  reached by {self.path['method']}{f' ({how})' if how else ''}")
-        if self.on_family is False:
-            lines.append(f"  NOT established as a member of family {self.mode}")
-        if self.rosenberg_found is not None:
-            lines.append(f"  mode through the equilibrium found: {self.rosenberg_found}")
-        if self.polish_change is not None:
-            lines.append(f"  brake point polished by shooting (change {self.polish_change:.1e})")
-        lines += [f"  problem: {text}" for text in self.problems]
-        return "\n".join(lines)
+        return _summary(self)
 
 
 def _complex(pairs) -> np.ndarray | None:
@@ -279,3 +274,39 @@ def _complex(pairs) -> np.ndarray | None:
 
 def _fmt(values):
     return "(" + ", ".join(f"{v:.10g}" for v in np.ravel(values)) + ")"
+
+
+def _summary(mode: Mode) -> str:
+    v = mode.verification
+    lines = [
+        f"{mode.system.name} mode {mode.mode} at E = {mode.energy:.8g} J ({mode.kind} problem)",
+        f"  q0 = {_fmt(mode.q0)}",
+        f"  q1 = {_fmt(mode.q1)}",
+        f"  period T = {mode.period:.12g} s",
+        f"  solver: {mode.solver.status}, {mode.solver.iterations} iterations, "
+        f"{mode.solver.wall_time * 1e3:.1f} ms, constraint violation "
+        f"{mode.solver.constraint_violation:.1e}",
+        f"  verification ({v.method}, rtol = {v.rtol:g}): closure {v.closure_error:.2e}, "
+        f"energy drift {v.energy_drift:.1e}, rest points {v.rest_points}, "
+        f"potential gap {v.potential_gap:.3e} J",
+        f"  symmetry |q1 - (2 qbar - q0)| = {v.symmetry_error:.2e}, "
+        f"|q(T/4) - qbar| = {v.equilibrium_error:.2e}",
+        f"  verified: {'yes' if mode.verified else 'NO'}",
+    ]
+    if mode.multipliers is not None:
+        largest = float(np.max(np.abs(mode.multipliers)))
+        lines.append(
+            f"  {'stable' if mode.stable else 'UNSTABLE'}: largest Floquet multiplier "
+            f"|mu| = {largest:.6g}"
+        )
+    if mode.path:
+        how = ", ".join(f"{k} {v}" for k, v in mode.path.items() if k != "method")
+        lines.append(f"  reached by {mode.path['method']}{f' ({how})' if how else ''}")
+    if mode.on_family is False:
+        lines.append(f"  NOT established as a member of family {mode.mode}")
+    if mode.rosenberg_found is not None:
+        lines.append(f"  mode through the equilibrium found: {mode.rosenberg_found}")
+    if mode.polish_change is not None:
+        lines.append(f"  brake point polished by shooting (change {mode.polish_change:.1e})")
+    lines += [f"  problem: {text}" for text in mode.problems]
+    return "\n".join(lines)

@@ -139,7 +139,7 @@ def _resolved(system, report, result: Mode, intervals, solver_options) -> Mode |
     problem = mode_problem(
         system, result.mesh.with_intervals(intervals), result.kind, solver_options
     )
-    w0 = problem.seed(result.sample, result.period, report.equilibrium, result.energy)
+    w0 = problem.seed(result.collocation_sample, result.period, report.equilibrium, result.energy)
     P = problem.nlp_params(
         result.energy, report.equilibrium_energy, report.equilibrium, system.param_vector()
     )
@@ -228,7 +228,7 @@ def polish_by_shooting(system, report, result: Mode, segments: bool = False) -> 
     orbits with multipliers of 1e3-1e4 the difference between verifying and not).
     `result` itself if the polish fails or verifies worse.
 
-    With `segments`: the segment test (`verify.segment_check` on `result.sample`, K from
+    With `segments`: the segment test (`verify.segment_check` on `result.collocation_sample`, K from
     the largest Floquet multiplier, polished by multiple shooting); the Verification is
     the segment test's (decided_by "segments", with `result`'s full-period closure), and
     q0, q1, T are the polished ones where the polish converged.
@@ -244,7 +244,7 @@ def _polish_by_segments(system, report, result: Mode) -> Mode:
     """`polish_by_shooting` with `segments`: the segment test's verdict and polish."""
     check = segment_check(
         system,
-        result.sample,
+        result.collocation_sample,
         result.period,
         report.equilibrium,
         result.energy,
@@ -264,6 +264,7 @@ def _polish_by_segments(system, report, result: Mode) -> Mode:
         period=check.period,
         verification=check.verification,
         polish_change=correction,
+        anchors=check.polished,
     )
 
 

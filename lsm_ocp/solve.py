@@ -237,7 +237,7 @@ def _seed_motion(system, report, mode, energy, guess):
         return linear_motion(system, report, mode, energy)
     if not isinstance(guess, Mode):
         raise ValueError(f"guess must be a Mode, got {type(guess).__name__}.")
-    return guess.sample, guess.period
+    return guess.collocation_sample, guess.period
 
 
 def _duration_box(predicted, low=0.5, high=1.9):
@@ -300,7 +300,7 @@ def _guard_problems(report, problem, result, w, bounds, guess):
 def _solve_through_equilibrium(system, report, base, mesh, solver_options):
     """Isolated mode through qbar near `base.energy` (two-phase problem, energy free)."""
     problem = mode_problem(system, mesh, "through_equilibrium", solver_options)
-    w0 = problem.seed(base.sample, base.period, report.equilibrium, base.energy)
+    w0 = problem.seed(base.collocation_sample, base.period, report.equilibrium, base.energy)
     _grids, durations, _ = problem.unpack(w0)
     total = float(np.sum(durations))
     bounds = (0.02 * total, 0.98 * total)

@@ -28,17 +28,20 @@ import numpy as np
 import scipy.integrate
 
 from .calls import BufferedFunction, adams_flow, buffered, variational_flow
+from .errors import SolveError
 from .shooting import polish_segments
 
 __all__ = [
     "CLOSURE_TOL",
     "ESCALATION",
     "METHODS",
+    "SAMPLE_TOL",
     "SEGMENT_TOL",
     "SegmentCheck",
     "Verification",
     "floquet_multipliers",
     "integrated_motion",
+    "orbit_motion",
     "segment_check",
     "segment_count",
     "verify_orbit",
@@ -50,6 +53,7 @@ SEGMENT_TOL = 1e-8  # or with polished defect and polish distance (relative) at 
 SEGMENT_GROWTH = 10.0  # K segments with |mu_max|^(1/K) at most this
 MIN_SEGMENTS = 4  # so that T/4 and T/2 are segment ends
 _FALLBACK_SEGMENTS = 32  # where the multipliers cannot be computed
+SAMPLE_TOL = 1e-12  # rtol = atol of the integration behind Mode.sample (`orbit_motion`)
 REST_TOL = 1e-8  # kinetic energy / energy below which the system is at rest
 METHODS = ("cvodes", "dop853", "auto")
 # "auto": the fast integrator first, then tighter ones while the closure exceeds CLOSURE_TOL
@@ -245,6 +249,49 @@ def integrated_motion(system, q0, period: float, params=None, tol: float = 1e-12
     return state
 
 
+def orbit_motion(system, q0, period: float, params=None, anchors=None, tol: float = SAMPLE_TOL):
+    """state(times) -> (q, p), each (len(times), n), for times in [0, period] (s): a brake
+    orbit by DOP853 dense output (rtol = atol = `tol`), independent of any collocation.
+
+    Without `anchors`: from (q0, 0) over [0, T/2]; the second half by the time reversal
+    of a brake orbit, x(T - s) = (q(s), -p(s)). With `anchors` (2n, K), the orbit's
+    states at t_k = k T / K (the segment test's multiple-shooting polish): each time from
+    the anchor at or before it, so that no integration runs longer than T / K however
+    unstable the orbit is. SolveError if an integration fails.
+    """
+    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
+    n, period = system.n, float(period)
+    if anchors is None:
+        x0 = np.r_[np.asarray(q0, dtype=float), np.zeros(n)]
+        pieces, h = [_dense(system, x0, period / 2, params, tol)], period / 2
+    else:
+        anchors = np.asarray(anchors, dtype=float)
+        h = period / anchors.shape[1]
+        pieces = [_dense(system, x, h, params, tol) for x in anchors.T]
+
+    def state(times):
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        reversed_ = anchors is None and times > period / 2
+        times = np.where(reversed_, period - times, times)
+        index = np.clip((times // h).astype(int), 0, len(pieces) - 1)
+        x = np.empty((times.size, 2 * n))
+        for k in np.unique(index):
+            inside = index == k
+            x[inside] = pieces[k](times[inside] - k * h).T
+        x[reversed_, n:] *= -1
+        return x[:, :n], x[:, n:]
+
+    return state
+
+
+def _dense(system, x0, duration, params, tol):
+    """The DOP853 dense output over [0, duration] from x0; SolveError on failure."""
+    solution = _dop853(system, x0, duration, params, tol, tol, dense_output=True)
+    if not solution.success:
+        raise SolveError(f"integrating the orbit failed ({solution.message}).")
+    return solution.sol
+
+
 # -- the segment test ------------------------------------------------------------------
 
 
@@ -306,7 +353,7 @@ def segment_check(
     """The segment test of a brake orbit, well conditioned however unstable the orbit.
 
     sample : times -> (q, p), each (len(times), n), the orbit to check over one period
-        (e.g. `Mode.sample`, the collocation polynomial); period : T (s); qbar : (n,)
+        (e.g. `Mode.collocation_sample`); period : T (s); qbar : (n,)
     energy : J above V(qbar) (default V(q(0)) - V(qbar)); kind : "half" or "quarter"
         (Rosenberg, q(T/4) = qbar), the brake condition the polish keeps
     segments : K, a power of 2 from 4 to 1024; by default `segment_count` of the largest

@@ -165,6 +165,43 @@ def fourth_figure(family):
     return figure
 
 
+def check_verification(study: Study, families) -> None:
+    """Every family reaches energy_max (or turns back at a fold in energy, the highest
+    its orbits go) with every mode verified: by the full-period
+    closure where the orbit is mildly unstable, else by the segment test (K segments,
+    polished by multiple shooting). Prints, per family, the largest Floquet multiplier,
+    the segment counts and the largest defects."""
+    for family in families:
+        checks = [mode.verification for mode in family.modes]
+        by_segments = [v for v in checks if v.decided_by == "segments"]
+        largest = float(np.max(np.abs(family.multipliers))) if len(family) else float("nan")
+        text = (
+            f"family {family.mode}: {len(family)} modes to {family.energies[-1]:.4g} J "
+            f"({family.stop.kind.name}), max |mu| = {largest:.3g}, "
+            f"{len(by_segments)} verified by segments"
+        )
+        if by_segments:
+            text += (
+                f" (K = {sorted({v.segments for v in by_segments})}, largest defect "
+                f"{max(v.polished_defect for v in by_segments):.1e}, polish distance "
+                f"{max(v.polish_distance for v in by_segments):.1e})"
+            )
+        closed = [v.closure_error for v in checks if v.decided_by == "closure"]
+        if closed:
+            text += f", largest closure of the others {max(closed):.1e}"
+        if family.stop.kind is not lsm_ocp.StopKind.REACHED:
+            text += f"; highest energy {np.max(family.energies):.5g} J"
+            text += f", folds at {', '.join(f'{E:.5g}' for E in family.folds)} J" * bool(
+                family.folds
+            )
+            text += f"; stop: {family.stop_reason}"
+        study.check(
+            (family.stop.kind is lsm_ocp.StopKind.REACHED or bool(family.folds))
+            and family.all_verified,
+            text + "; every mode verified, reaching energy_max or turning at a fold",
+        )
+
+
 def main(argv=None) -> int:
     study = Study(study_parser(__doc__).parse_args(argv))
     paper_style()
@@ -174,6 +211,7 @@ def main(argv=None) -> int:
     families = [study.family(system, mode, energy_max, max_step) for mode in range(1, 6)]
     for family in families:
         study.check_gaps(family, rosenberg=True)
+    check_verification(study, families)
     for stem, figure in (
         ("pendulum5_matrix", matrix_figure(families)),
         ("pendulum5_cartesian", cartesian_figure(families)),

@@ -90,7 +90,7 @@ def test_the_segment_test_rejects_a_brake_point_moved_off_the_orbit(unstable):
     moved = 1e-6 * direction / np.linalg.norm(direction)
 
     def sample(times):
-        q, p = mode.sample(times)
+        q, p = mode.collocation_sample(times)
         q[np.asarray(times) == 0.0] += moved
         return q, p
 
@@ -100,13 +100,59 @@ def test_the_segment_test_rejects_a_brake_point_moved_off_the_orbit(unstable):
     assert v.polished_defect <= SEGMENT_TOL  # the polish found the orbit nearby: the true one
 
 
+def test_sample_is_the_verified_orbit_within_1e_8_at_any_time(unstable):
+    """`Mode.sample` against this test's own DOP853 at 1e-13 from the nearest anchor (the
+    polished segment state at or before t), at random times over more than a period; the
+    anchors chain into one orbit through the brake point (q0, 0)."""
+    system, _, mode = unstable
+    n, K = system.n, mode.verification.segments
+    anchors = mode.anchors
+    assert anchors.shape == (2 * n, K) and mode.verification.decided_by == "segments"
+    np.testing.assert_array_equal(anchors[:n, 0], mode.q0)
+    assert np.max(np.abs(anchors[n:, 0])) < 1e-12  # at rest at the brake point
+    flow, h = _flow(system, mode.params), mode.period / K
+    scale = max(1.0, float(np.max(np.abs(anchors))))
+    for k in range(K):
+        end = flow(anchors[:, k], 0.0, h)
+        assert np.max(np.abs(end - anchors[:, (k + 1) % K])) / scale < SEGMENT_TOL
+    times = np.random.default_rng(2).uniform(0.0, 1.3 * mode.period, 40)
+    q, p = mode.sample(times)
+    worst = 0.0
+    for t, qt, pt in zip(times, q, p, strict=True):
+        k = int((t % mode.period) // h)
+        x = flow(anchors[:, k], 0.0, t % mode.period - k * h)
+        worst = max(worst, float(np.max(np.abs(np.r_[qt, pt] - x))))
+    assert worst < 1e-8
+    again = type(mode).from_dict(mode.to_dict(), system)  # the anchors are in the record
+    np.testing.assert_array_equal(again.sample(times[:5])[0], q[:5])
+
+
+def test_sample_of_a_closure_verified_mode_is_its_integration_from_rest(systems):
+    """Without anchors, `Mode.sample` is the orbit integrated from (q0, 0): against this
+    test's own DOP853 over the whole period, where the collocation polynomial between
+    its knots is further off."""
+    system = systems("double-pendulum-s1")
+    mode = solve_mode(system, 1, 5.0)
+    assert mode.verification.decided_by == "closure" and mode.anchors is None
+    flow = _flow(system, mode.params)
+    times = np.sort(np.random.default_rng(3).uniform(0.0, mode.period, 12))
+    q, p = mode.sample(times)
+    start = np.r_[mode.q0, np.zeros(system.n)]
+    exact = np.array([flow(start, 0.0, t) for t in times])
+    assert np.max(np.abs(np.c_[q, p] - exact)) < 1e-8
+    cq, cp = mode.collocation_sample(times)
+    assert np.max(np.abs(np.c_[cq, cp] - exact)) < 1e-5  # the polynomial: close, not exact
+
+
 def test_the_collocation_knots_are_within_1e_8_of_the_polished_segments(unstable):
-    """`Mode.sample` at the mesh points of the collocation (superconvergent, where the
+    """`Mode.collocation_sample` at the mesh points of the collocation (superconvergent, where the
     segment test reads it) against DOP853 from the nearest polished segment state. Between
     them the degree-6 polynomial is off by up to ~1e-6 on this orbit (its stage order
     is 7), which the test documents."""
     system, report, mode = unstable
-    check = segment_check(system, mode.sample, mode.period, report.equilibrium, mode.energy)
+    check = segment_check(
+        system, mode.collocation_sample, mode.period, report.equilibrium, mode.energy
+    )
     flow, K = _flow(system, system.param_vector()), check.polished.shape[1]
     h, stretch = mode.period / K, check.period / mode.period
     knots = np.linspace(0.0, mode.period, 2 * mode.mesh.intervals + 1)
@@ -116,7 +162,7 @@ def test_the_collocation_knots_are_within_1e_8_of_the_polished_segments(unstable
         for t in times:
             k = round(float(t) / h)
             x = flow(check.polished[:, k % K], k * h * stretch, t * stretch)
-            q, p = mode.sample([t])
+            q, p = mode.collocation_sample([t])
             worst[where] = max(worst[where], float(np.linalg.norm(np.r_[q[0], p[0]] - x)))
     assert worst["knots"] < 1e-8
     assert worst["between"] < 1e-5  # the collocation polynomial's own accuracy
@@ -130,12 +176,19 @@ def test_segments_agree_with_the_closure_on_a_stable_orbit(systems):
     assert closure.decided_by == "closure" and closure.passed
     multipliers = np.abs(floquet_multipliers(system, mode.q0, mode.period))
     assert np.max(multipliers) < 1.0 + 1e-6  # stable: K = 4
-    check = segment_check(system, mode.sample, mode.period, report.equilibrium, mode.energy)
+    check = segment_check(
+        system, mode.collocation_sample, mode.period, report.equilibrium, mode.energy
+    )
     v = check.verification
     assert v.passed and v.segments == 4 and v.decided_by == "segments"
     assert v.closure_error <= CLOSURE_TOL  # the full-period closure of the polished orbit
     given = verify_segments(
-        system, mode.sample, mode.period, report.equilibrium, segments=4, closure=closure
+        system,
+        mode.collocation_sample,
+        mode.period,
+        report.equilibrium,
+        segments=4,
+        closure=closure,
     )
     assert given.closure_error == closure.closure_error and given.max_multiplier is None
     assert v.segment_defect < 1e-9 and v.polished_defect < 1e-10 and v.polish_distance < 1e-9
@@ -153,13 +206,18 @@ def test_segments_of_a_rosenberg_mode_keep_its_mirror_symmetry(systems):
     report = analyze(system)
     mode = solve_mode(system, 2, 2.0, rosenberg=True)
     check = segment_check(
-        system, mode.sample, mode.period, report.equilibrium, mode.energy, kind="quarter"
+        system,
+        mode.collocation_sample,
+        mode.period,
+        report.equilibrium,
+        mode.energy,
+        kind="quarter",
     )
     assert check.verification.passed
     np.testing.assert_allclose(check.q1, 2 * report.equilibrium - check.q0, atol=1e-14)
     assert check.verification.equilibrium_error < 1e-9
     with pytest.raises(ValueError, match="power of 2"):
-        segment_check(system, mode.sample, mode.period, report.equilibrium, segments=6)
+        segment_check(system, mode.collocation_sample, mode.period, report.equilibrium, segments=6)
 
 
 def test_old_verification_records_load_and_decide_by_closure():
