@@ -29,6 +29,7 @@ _EXPORTS = {
     "StopKind": "family",
     "Verification": "verify",
     "analyze": "analysis",
+    "animate_mode": "animate",
     "design": "design",
     "from_urdf": "urdf",
     "load_atlas": "atlas",
@@ -39,7 +40,7 @@ _EXPORTS = {
     "trace_family": "continuation",
     "verify_orbit": "verify",
 }
-_MODULES = ("library", "plot")
+_MODULES = ("animate", "library", "plot")
 
 __all__ = sorted([*_EXPORTS, "library"])
 

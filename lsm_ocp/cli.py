@@ -54,45 +54,14 @@ def _assignments(items, flag: str, example: str) -> dict:
 
 
 def _system(args):
-    """The MechanicalSystem of the SYSTEM argument: a built-in, a file's function or a
-    URDF (with --stiffness, --rest-angle, --joints, --lock, --gravity), then the --param
-    values applied with `with_params`."""
+    """The MechanicalSystem of the SYSTEM argument (or --system): a built-in, a file's
+    function or a URDF (with --stiffness, --rest-angle, --joints, --lock, --gravity),
+    then the --param values applied with `with_params`."""
     spec = args.system
-    given = [
-        "--" + flag.replace("_", "-")
-        for flag in _URDF_FLAGS
-        if getattr(args, flag, None) not in (None, [])
-    ]
     if spec.lower().endswith(".urdf"):
-        from .urdf import from_urdf
-
-        if args.stiffness is None:
-            raise ValueError(
-                f"{spec} is a URDF: --stiffness is required (one value for every joint, or a "
-                "comma list with one per joint, in N m / rad or N / m), since a robot without "
-                "springs has in general no strict minimum of V."
-            )
-        joints = None
-        if args.joints is not None:
-            joints = [name.strip() for name in args.joints.split(",")]
-            if not all(joints):
-                raise ValueError(f"--joints {args.joints!r} has an empty joint name.")
-        locked = {
-            name: _numbers(value, f"--lock {name}", single=True)
-            for name, value in _assignments(args.lock, "--lock", "elbow=0.5").items()
-        }
-        gravity = 9.81 if args.gravity is None else _numbers(args.gravity, "--gravity", True)
-        system = from_urdf(
-            spec,
-            stiffness=_numbers(args.stiffness, "--stiffness"),
-            joints=joints,
-            rest_angle=None
-            if args.rest_angle is None
-            else _numbers(args.rest_angle, "--rest-angle"),
-            gravity=gravity,
-            locked=locked,
-        )
+        system = _urdf_system(args)
     else:
+        given = _given_flags(args, _URDF_FLAGS)
         if given:
             raise ValueError(
                 f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} only to a "
@@ -102,8 +71,44 @@ def _system(args):
         from . import library
 
         system = library.load(spec)
+    return _with_param_values(system, getattr(args, "param", None))
+
+
+def _urdf_system(args):
+    """`from_urdf` of the URDF SYSTEM with the URDF options of `args`."""
+    from .urdf import from_urdf
+
+    if args.stiffness is None:
+        raise ValueError(
+            f"{args.system} is a URDF: --stiffness is required (one value for every joint, or "
+            "a comma list with one per joint, in N m / rad or N / m), since a robot without "
+            "springs has in general no strict minimum of V."
+        )
+    joints = None
+    if args.joints is not None:
+        joints = [name.strip() for name in args.joints.split(",")]
+        if not all(joints):
+            raise ValueError(f"--joints {args.joints!r} has an empty joint name.")
+    locked = {
+        name: _numbers(value, f"--lock {name}", single=True)
+        for name, value in _assignments(args.lock, "--lock", "elbow=0.5").items()
+    }
+    gravity = 9.81 if args.gravity is None else _numbers(args.gravity, "--gravity", True)
+    rest = None if args.rest_angle is None else _numbers(args.rest_angle, "--rest-angle")
+    return from_urdf(
+        args.system,
+        stiffness=_numbers(args.stiffness, "--stiffness"),
+        joints=joints,
+        rest_angle=rest,
+        gravity=gravity,
+        locked=locked,
+    )
+
+
+def _with_param_values(system, items):
+    """`system` with the --param NAME=VALUE `items` applied (each checked on its own)."""
     values = {}
-    for name, text in _assignments(getattr(args, "param", None), "--param", "stiffness=12").items():
+    for name, text in _assignments(items, "--param", "stiffness=12").items():
         if name not in system.param_names:
             raise ValueError(
                 f"--param {name}: {system.name} has no parameter {name!r}; its parameters are "
@@ -115,6 +120,26 @@ def _system(args):
         except ValueError as exc:
             raise ValueError(f"--param {name}={text}: {exc}") from None
     return system.with_params(**values) if values else system
+
+
+def _given_system(args):
+    """The system of an optional --system (None without), or ValueError for SYSTEM
+    options given without it."""
+    if args.system is not None:
+        return _system(args)
+    given = _given_flags(args, (*_URDF_FLAGS, "param"))
+    if given:
+        raise ValueError(f"{', '.join(given)} set(s) the model of --system; give --system too.")
+    return None
+
+
+def _given_flags(args, flags) -> list[str]:
+    """The options among `flags` (argparse dests) given on the command line, as --names."""
+    return [
+        "--" + flag.replace("_", "-")
+        for flag in flags
+        if getattr(args, flag, None) not in (None, [])
+    ]
 
 
 def _cmd_systems(args):
@@ -272,14 +297,13 @@ def _trace_family(args):
     return 0 if family.all_verified and len(family) else 1
 
 
-def _loaded_family(path, system_spec):
-    """The family in `path` (of its stored model; `--system` must be that model), with
-    at least one mode."""
-    from . import library
+def _loaded_family(path, system=None):
+    """The family in `path` (of its stored model; a `system` given must be that model),
+    with at least one mode."""
     from .errors import FileError
     from .family import load_family
 
-    family = load_family(path, library.load(system_spec) if system_spec else None)
+    family = load_family(path, system)
     if not len(family):
         raise FileError(f"{path} holds no modes yet (header only): nothing to show.")
     return family
@@ -309,7 +333,7 @@ def _cmd_export(args):
 def _cmd_verify(args):
     from .verify import verify_orbit, verify_segments
 
-    family = _loaded_family(args.file, args.system)
+    family = _loaded_family(args.file, _given_system(args))
     system = family.model()
     print(
         f"{system.name} family {family.mode}: re-verifying {len(family)} modes "
@@ -335,7 +359,7 @@ def _cmd_verify(args):
         if not check.passed and mode.kind != "through_equilibrium":
             check = verify_segments(
                 system,
-                mode.sample,
+                mode.collocation_sample,
                 mode.period,
                 mode.equilibrium,
                 energy=mode.energy,
@@ -356,6 +380,88 @@ def _cmd_verify(args):
         )
     print(f"{len(family) - failures} of {len(family)} modes verified")
     return 0 if failures == 0 else 1
+
+
+def _cmd_animate(args):
+    from .animate import animate_mode, check_animation_path
+
+    out = check_animation_path(args.out, args.force)  # before the work, not after
+    mode, family = _animated_mode(args)
+    animate_mode(mode, out, family=family, frames=args.frames, fps=args.fps, plane=args.plane)
+    print(
+        f"{mode.system.name} mode {mode.mode} at E = {mode.energy:.8g} J: period "
+        f"T = {mode.period:.12g} s, verified: {'yes' if mode.verified else 'NO'}"
+    )
+    for text in mode.problems:
+        print(f"  problem: {text}")
+    print(f"  wrote {out} ({args.frames} frames over one period)")
+    return 0 if mode.verified and not mode.problems else 1
+
+
+def _animated_mode(args):
+    """(mode, family or None) of `animate`'s source: a mode file, a family file's mode
+    at --energy, or SYSTEM's mode --mode at --energy (default 1 J), solved."""
+    kind = _file_kind(args.system)
+    if kind is None:
+        from . import solve_mode  # through the package's table: wherever it lives
+
+        system = _system(args)
+        energy = 1.0 if args.energy is None else args.energy
+        return _warned(lambda: solve_mode(system, args.mode, energy)), None
+    given = _given_flags(args, (*_URDF_FLAGS, "param"))
+    if given:
+        raise ValueError(
+            f"{', '.join(given)} set(s) the model of a SYSTEM; {args.system} carries its model."
+        )
+    if kind == "mode":
+        from . import Mode
+
+        if args.energy is not None:
+            raise ValueError(f"--energy: {args.system} holds one mode; leave --energy out.")
+        return Mode.load(args.system), None
+    if kind == "family":
+        if args.energy is None:
+            raise ValueError(f"{args.system} is a family file: give --energy (J).")
+        family = _loaded_family(args.system)
+        return _warned(lambda: family.mode_at(args.energy)), family
+    from .errors import FileError
+
+    raise FileError(
+        f"{args.system} holds a {kind!r}; animate takes a mode file (mode --save), a family "
+        "file or a SYSTEM."
+    )
+
+
+def _file_kind(spec):
+    """The kind of the lsm_ocp file `spec` ("mode", "family", ...), or None when `spec`
+    is not a file but a SYSTEM (a built-in name, file.py:function, robot.urdf)."""
+    from .errors import FileError
+
+    path = Path(spec)
+    if path.suffix.lower() in (".json", ".jsonl") and not path.is_file():
+        raise FileError(f"{path}: no such file (a mode or family file was expected).")
+    if spec.lower().endswith((".urdf", ".py")) or not path.is_file():
+        return None
+
+    with open(path, encoding="utf-8", errors="replace") as stream:
+        first = stream.readline()
+    try:
+        identity = json.loads(first)
+    except json.JSONDecodeError:
+        identity = None
+    if not isinstance(identity, dict) or identity.get("format") != "lsm_ocp":
+        raise FileError(f"{path} is not an lsm_ocp file (nor a URDF, nor a file.py:function).")
+    return identity.get("kind")
+
+
+def _warned(call):
+    """call(), its warnings printed to stderr as one line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = call()
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    return result
 
 
 def _cmd_plot(args):
@@ -501,9 +607,13 @@ def _add_force(parser, what):
     )
 
 
-def _add_system_options(parser):
-    """SYSTEM and the options that build it: --param for any system, the URDF flags."""
-    parser.add_argument("system", help=SYSTEM_HELP)
+def _add_system_options(parser, option=False, help=SYSTEM_HELP):
+    """SYSTEM (an optional --system if `option`) and the options that build it: --param
+    for any system, the URDF flags."""
+    if option:
+        parser.add_argument("--system", help=help)
+    else:
+        parser.add_argument("system", help=help)
     parser.add_argument(
         "--param",
         action="append",
@@ -613,12 +723,41 @@ def _parser():
 
     verify = commands.add_parser("verify", help="re-verify every mode of a family file")
     verify.add_argument("file")
-    verify.add_argument("--system", help="the model, checked against the one in the file")
+    _add_system_options(
+        verify, option=True, help=f"the model, checked against the one in the file: {SYSTEM_HELP}"
+    )
     verify.add_argument("--method", choices=["dop853", "cvodes"], default="dop853")
     verify.add_argument(
         "--tol", type=_tolerance, default=1e-12, help="integrator rtol = atol (1e-14 .. 1e-3)"
     )
     verify.set_defaults(run=_cmd_verify)
+
+    animate = commands.add_parser(
+        "animate", help="a GIF (or MP4) of one period of a mode: the mechanism and its path"
+    )
+    _add_system_options(
+        animate,
+        help="a mode file (mode --save), a family file (with --energy), or a SYSTEM: "
+        + SYSTEM_HELP,
+    )
+    animate.add_argument("--mode", type=_positive_int, default=1, help="linear mode of SYSTEM")
+    animate.add_argument(
+        "--energy",
+        type=_positive_float,
+        help="J above the equilibrium: of the family file's mode, or SYSTEM's (default 1)",
+    )
+    animate.add_argument("--out", required=True, help=".gif (or .mp4, with ffmpeg)")
+    animate.add_argument("--frames", type=_positive_int, default=60, help="frames per period")
+    animate.add_argument("--fps", type=_positive_int, default=20, help="frames per second")
+    animate.add_argument(
+        "--plane",
+        choices=["auto", "xz", "yz", "xy"],
+        default="auto",
+        help="the plane the mechanism is drawn on (z up; auto: the side view xz or yz in which "
+        "it moves most)",
+    )
+    animate.add_argument("--force", action="store_true", help="replace an existing --out file")
+    animate.set_defaults(run=_cmd_animate)
 
     plot = commands.add_parser("plot", help="generator and backbone figure of family files")
     plot.add_argument("files", nargs="+")

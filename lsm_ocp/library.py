@@ -19,6 +19,7 @@ import numpy as np
 from .system import MechanicalSystem
 
 __all__ = [
+    "chain_points",
     "coupled_masses",
     "describe",
     "double_pendulum",
@@ -71,6 +72,7 @@ def coupled_masses(
         params={"stiffness": (k, stiffness), "rest_angle": (rest, _default_rest_angle(potential))},
         name=f"coupled-masses-{potential}",
         description=f"two coupled masses (M_C, V_{potential}), Euclidean",
+        units="m",
     )
 
 
@@ -105,6 +107,7 @@ def double_pendulum(
         name=f"double-pendulum-{potential}",
         description=f"double pendulum (M_DP, V_{potential}), non-Euclidean",
         periodic=True,
+        points=chain_points(q, length),
     )
 
 
@@ -159,7 +162,18 @@ def n_link_pendulum(
         name=name or f"pendulum-{n}",
         description=f"{n}-link pendulum with joint springs and gravity",
         periodic=True,
+        points=chain_points(q, length),
     )
+
+
+def chain_points(q, length=1.0):
+    """The joints of a planar chain of links of `length` (m) from relative joint angles
+    q (n, 1), 0 hanging down: (3, n + 1) SX, the base at the origin, the links in the
+    x-z plane (z up), point i the end of link i (the `points` of the library's chains)."""
+    phi = cs.cumsum(q)
+    x = cs.cumsum(length * cs.sin(phi))
+    z = -cs.cumsum(length * cs.cos(phi))
+    return cs.horzcat(cs.SX.zeros(3, 1), cs.vertcat(x.T, cs.SX.zeros(1, q.numel()), z.T))
 
 
 _BUILTINS: dict[str, tuple[Callable[[], MechanicalSystem], str]] = {

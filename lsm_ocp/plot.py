@@ -5,11 +5,19 @@ side) and orange (q1 side) pair, the second as purple and red; further families 
 further pairs. Modal oscillations are dashed. The paper names the two branches of
 family k "generator R_1k" (q0 side) and "R_2k" (q1 side).
 
+Axes are labelled with the system's coordinate names and units (`MechanicalSystem.
+coordinates` and `.units`: rad, or m for displacements and prismatic joints), tick
+labels carry no offset, and a legend lists each entry once.
+
 Chains of links (the double and n-link pendulums) are drawn in Cartesian space from
 relative joint angles: link i has the absolute angle q_1 + ... + q_i, 0 hanging down.
+Mechanisms with kinematics (`MechanicalSystem.points`: URDF robots too) are drawn by
+`lsm_ocp.animate`.
 """
 
 from __future__ import annotations
+
+import re
 
 import matplotlib
 
@@ -18,16 +26,21 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import ScalarFormatter
 
 __all__ = [
     "BRANCH_COLOURS",
     "atlas_figure",
     "branch_colours",
     "chain_positions",
+    "coordinate_label",
+    "coordinate_names_units",
     "design_figure",
     "family_figure",
     "generator_legend_handles",
     "hatch_cells",
+    "legend",
+    "no_offset",
     "plot_backbone",
     "plot_chain",
     "plot_chain_generator",
@@ -49,6 +62,47 @@ BRANCH_COLOURS = [
 def branch_colours(mode: int) -> tuple[str, str]:
     """(q0 side, q1 side) colours of family `mode` (1-based)."""
     return BRANCH_COLOURS[(mode - 1) % len(BRANCH_COLOURS)]
+
+
+def coordinate_names_units(value) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(names, units) of the coordinates of a MechanicalSystem, or of the system of a
+    Family or Mode (q1 .. qn in rad for a family stored without its model)."""
+    system = getattr(value, "system", value)
+    if system is not None and hasattr(system, "coordinates"):
+        return tuple(system.coordinates), tuple(getattr(system, "units", ("rad",) * system.n))
+    n = np.asarray(value.equilibrium).size
+    return tuple(f"q{k + 1}" for k in range(n)), ("rad",) * n
+
+
+def coordinate_label(value, index: int) -> str:
+    """The axis label of coordinate `index` (0-based) of a system, family or mode: its
+    name (q_k set as maths) and unit, e.g. "$q_{2}$ (rad)", "shoulder (rad)", or
+    "$q_{1}$ (m)" for the coupled masses."""
+    names, units = coordinate_names_units(value)
+    found = re.fullmatch(r"q(\d+)", names[index])
+    text = f"$q_{{{found.group(1)}}}$" if found else names[index]
+    return f"{text} ({units[index]})"
+
+
+def legend(ax, **options):
+    """`ax.legend` with every label once (the first handle of a label) and none of
+    matplotlib's '_' labels; None when there is nothing to list."""
+    seen = {}
+    for handle, text in zip(*ax.get_legend_handles_labels(), strict=True):
+        if text and not text.startswith("_") and text not in seen:
+            seen[text] = handle
+    if not seen:
+        return None
+    return ax.legend(list(seen.values()), list(seen), **options)
+
+
+def no_offset(ax):
+    """Tick labels as plain numbers: no '+1.234e0' offset on the linear axes of `ax`."""
+    for axis in (ax.xaxis, ax.yaxis):
+        formatter = axis.get_major_formatter()
+        if isinstance(formatter, ScalarFormatter):
+            formatter.set_useOffset(False)
+    return ax
 
 
 def _generator_curves(family, i, j):
@@ -91,9 +145,9 @@ def plot_generator(family, ax=None, coordinates=(0, 1), label=True):
     shown = r"$\bar q$" in ax.get_legend_handles_labels()[1]  # one entry for several families
     qbar_label = r"$\bar q$" if label and not shown else None
     ax.plot(*family.equilibrium[[i, j]], "k+", ms=9, mew=1.5, label=qbar_label)
-    ax.set_xlabel(f"$q_{i + 1}$ (rad)")
-    ax.set_ylabel(f"$q_{j + 1}$ (rad)")
-    return ax
+    ax.set_xlabel(coordinate_label(family, i))
+    ax.set_ylabel(coordinate_label(family, j))
+    return no_offset(ax)
 
 
 def plot_oscillation(mode, ax=None, coordinates=(0, 1), colour=None, label=None, samples=400):
@@ -103,21 +157,28 @@ def plot_oscillation(mode, ax=None, coordinates=(0, 1), colour=None, label=None,
     q, _ = mode.sample(np.linspace(0.0, mode.period / 2, samples))
     colour = colour or branch_colours(mode.mode)[0]
     ax.plot(q[:, i], q[:, j], "--", color=colour, lw=1.2, label=label)
-    return ax
+    return no_offset(ax)
+
+
+LINEAR_LABEL = "linear frequency $1/T_0$"
 
 
 def plot_backbone(family, ax=None, label=True):
-    """Frequency-energy (backbone) curve: f = 1/T (Hz) against E (J, log scale), dashed
-    where the modes are unstable."""
+    """Frequency-energy (backbone) curve: f = 1/T (Hz, not the rad/s of
+    `Family.frequencies`) against E (J, log scale), dashed where the modes are unstable,
+    and the linear frequency 1/T_0 of the linear limit dotted (one legend entry for any
+    number of families)."""
     ax = ax or plt.gca()
     colour = branch_colours(family.mode)[0]
     ax.set_xscale("log")
+    shown = LINEAR_LABEL in ax.get_legend_handles_labels()[1]
+    linear_label = LINEAR_LABEL if label and not shown else None
     label = f"family {family.mode}" if label else None
     _stability_runs(ax, family.energies, 1.0 / family.periods, family.stable, colour, label)
-    ax.axhline(1.0 / family.linear_period, color=colour, lw=0.8, ls=":")
+    ax.axhline(1.0 / family.linear_period, color=colour, lw=0.8, ls=":", label=linear_label)
     ax.set_xlabel("energy above equilibrium $E$ (J)")
     ax.set_ylabel("frequency $1/T$ (Hz)")
-    return ax
+    return no_offset(ax)
 
 
 def family_figure(families, path=None, coordinates=(0, 1), title=None):
@@ -127,18 +188,21 @@ def family_figure(families, path=None, coordinates=(0, 1), title=None):
     for index, family in enumerate(families):
         plot_generator(family, left, coordinates, label=True)
         if family.modes:
+            which = f"family {family.mode}, " if len(families) > 1 else ""
             plot_oscillation(
                 family.modes[-1],
                 left,
                 coordinates,
-                label=f"mode at {family.modes[-1].energy:.3g} J",
+                label=f"{which}mode at {family.modes[-1].energy:.3g} J",
             )
         plot_backbone(family, right)
         if index == 0:
             left.set_title(title or family.system_info["name"])
-    left.set_aspect("equal", adjustable="datalim")
-    left.legend(fontsize=7, loc="best")
-    right.legend(fontsize=7, loc="best")
+    units = coordinate_names_units(families[0])[1]
+    if units[coordinates[0]] == units[coordinates[1]]:  # equal scales only in one unit
+        left.set_aspect("equal", adjustable="datalim")
+    legend(left, fontsize=7, loc="best")
+    legend(right, fontsize=7, loc="best")
     right.set_title("backbone")
     if path is not None:
         figure.savefig(path, dpi=150)

@@ -9,11 +9,14 @@ later layers can vary parameters without rebuilding anything.
 from __future__ import annotations
 
 import hashlib
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import casadi as cs
 import numpy as np
+
+from .errors import ModelError
 
 __all__ = ["MechanicalSystem"]
 
@@ -35,15 +38,21 @@ class MechanicalSystem:
 
     Parameters
     ----------
-    q : casadi.SX, shape (n, 1)
+    q : casadi.SX (or casadi.MX), shape (n, 1)
         Column of n pure symbols, the generalised coordinates (rad or m).
-    M : casadi.SX, shape (n, n)
+    M : casadi.SX, shape (n, n), or casadi.MX, or a casadi.Function
         Symmetric inertia matrix M(q) (kg m^2 or kg).
-    V : casadi.SX, scalar
+    V : casadi.SX, scalar, or casadi.MX, or a casadi.Function
         Potential energy V(q) in J.
-    params : mapping name -> (casadi.SX symbol, default value), optional
+    params : mapping name -> (casadi.SX (or MX) symbol, default value), optional
         Quantities later issues vary or optimise (stiffnesses, rest angles, masses).
         A symbol may be a vector; its default is then an array of the same size.
+
+    A model given as CasADi MX (q, the parameter symbols and the expressions all MX) is
+    expanded to SX; a `casadi.Function` given for M, V or `points` is called on q, or on
+    q and the parameter symbols (matched by its input names, else in the order of
+    `params`), and expanded. Where CasADi cannot expand it (an MX linear solve, a
+    Callback without derivatives, ...) a ModelError says what to change.
     name : str, optional
         Identifier used in reports and files.
     description : str, optional
@@ -57,6 +66,13 @@ class MechanicalSystem:
     limits : array (n, 2), optional
         Lower and upper bound of each coordinate (rad or m; +-inf where none), e.g. a
         URDF's joint limits; modes whose brake points leave them are flagged.
+    units : str or sequence of str, optional
+        The unit of each coordinate, for figures: "rad" (default) or e.g. "m" for a
+        displacement or a prismatic joint.
+    points : casadi.SX (or MX, or a Function), shape (3, K), optional
+        The kinematics for drawing: K points of the mechanism (e.g. its joint origins,
+        base to tip) in a world frame with z up, in m, as expressions in q and the
+        parameters; `points(q)` evaluates them. Not part of the `fingerprint`.
 
     Attributes (CasADi Functions, built once)
     ----------
@@ -72,7 +88,9 @@ class MechanicalSystem:
     ------
     ValueError
         If shapes do not match, M is not symmetric, an expression contains symbols
-        that are neither coordinates nor parameters, or a default is not finite.
+        that are neither coordinates nor parameters, or a default is not finite;
+        ModelError (a ValueError) if an MX model or a Function cannot be expanded to SX
+        or differentiated.
     """
 
     def __init__(
@@ -86,17 +104,25 @@ class MechanicalSystem:
         periodic=None,
         coordinates=None,
         limits=None,
+        units=None,
+        points=None,
     ):
+        q, M, V, params, points, converted = _symbolic(q, M, V, params or {}, points)
         q, M, V = _as_sx(q, "q"), _as_sx(M, "M"), _as_sx(V, "V")
-        names, symbols, defaults = _split_params(params or {})
+        names, symbols, defaults = _split_params(params)
         n = _check_model(q, M, V, symbols)
         param_symbol = cs.vertcat(*[cs.vec(s) for s in symbols]) if symbols else cs.SX(0, 1)
+        functions = _differentiated(q, M, V, param_symbol)
+        if points is not None:
+            functions["points"] = _points_function(
+                q, _as_sx(points, "points"), symbols, param_symbol
+            )
         self._core = _Core(
             q=q,
             param_symbol=param_symbol,
             param_names=tuple(names),
             param_sizes=tuple(s.numel() for s in symbols),
-            functions=_build_functions(q, M, V, param_symbol),
+            functions=functions,
             cache={},
         )
         self.name = name or "system"
@@ -104,8 +130,11 @@ class MechanicalSystem:
         self.periodic = _check_periodic(periodic, n)
         self.coordinates = _check_coordinates(coordinates, n)
         self.limits = _check_limits(limits, n)
+        self.units = _check_units(units, n)
         self._defaults = dict(zip(names, defaults, strict=True))
         _check_numeric_symmetry(self)
+        if converted:
+            _check_storable(self)
 
     # -- construction of variants ----------------------------------------------------
 
@@ -193,6 +222,29 @@ class MechanicalSystem:
     def symbols(self) -> tuple[cs.SX, cs.SX]:
         """(q, params) symbols of the model, for building expressions on top of it."""
         return self._core.q, self._core.param_symbol
+
+    @property
+    def has_points(self) -> bool:
+        """Whether the system carries kinematics for drawing (`points`)."""
+        return "points" in self._core.functions
+
+    def points(self, q, params=None) -> np.ndarray:
+        """The drawn points of the mechanism (m, world frame, z up) at configuration q:
+        (3, K) for q of shape (n,), (N, 3, K) for N configurations (N, n); `params`
+        default the current values. ValueError if the system has no `points`."""
+        if not self.has_points:
+            raise ValueError(
+                f"{self.name} carries no kinematics (MechanicalSystem(..., points=...)); "
+                "its configurations cannot be drawn as a mechanism."
+            )
+        function = self._core.functions["points"]
+        params = self.param_vector() if params is None else np.asarray(params, dtype=float)
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            return np.array(function(q, params))
+        rows = q.reshape(-1, self.n)
+        stacked = np.array(function.map(len(rows))(rows.T, np.tile(params[:, None], len(rows))))
+        return stacked.reshape(3, len(rows), -1).transpose(1, 0, 2)
 
     def cached(self, owner: str, key, build):
         """The object `build()` made for module `owner` (its `__name__`) under `key`, built
@@ -310,8 +362,10 @@ def _serialized(system) -> dict:
         "param_names": list(system.param_names),
         "param_sizes": list(system.param_sizes),
         "params": system.describe()["params"],
+        "units": list(system.units),
         "casadi_version": cs.__version__,
         "model": system._core.functions["model"].serialize(),
+        "points": system._core.functions["points"].serialize() if system.has_points else None,
         "fingerprint": system.fingerprint,
     }
 
@@ -329,6 +383,7 @@ def _from_record(cls, data):
         name: (symbol, data["params"][name]) for name, symbol in zip(names, symbols, strict=True)
     }
     limits = data.get("limits")
+    points = data.get("points")
     return cls(
         q,
         M,
@@ -339,6 +394,8 @@ def _from_record(cls, data):
         periodic=data["periodic"],
         coordinates=data.get("coordinates"),
         limits=None if limits is None else [[float(b) for b in r] for r in limits],
+        units=data.get("units"),
+        points=None if points is None else cs.Function.deserialize(points)(q, theta),
     )
 
 
@@ -352,6 +409,156 @@ def _check_stored_fingerprint(system, data) -> None:
             f"changed, or written with CasADi {data.get('casadi_version')} (here "
             f"{cs.__version__})."
         )
+
+
+# -- models given as MX or as Functions -------------------------------------------------
+
+
+def _symbolic(q, M, V, params, points):
+    """(q, M, V, params, points, converted): the parts of a model with every
+    casadi.Function among M, V and points called on the symbols and an MX model expanded
+    to SX; `converted` says whether anything was. ModelError where CasADi cannot."""
+    params = dict(params)
+    if not all(isinstance(e, (tuple, list)) and len(e) == 2 for e in params.values()):
+        return q, M, V, params, points, False  # _split_params says what is wrong
+    names, symbols = list(params), [entry[0] for entry in params.values()]
+    parts = {"M": M, "V": V, "points": points}
+    called = [label for label, value in parts.items() if isinstance(value, cs.Function)]
+    for label in called:
+        parts[label] = _called(label, parts[label], q, symbols, names)
+    if not any(isinstance(v, cs.MX) for v in (q, *symbols, *parts.values())):
+        return q, parts["M"], parts["V"], params, parts["points"], bool(called)
+    q, symbols, parts = _expanded(q, symbols, parts)
+    params = {
+        name: (symbol, entry[1])
+        for (name, entry), symbol in zip(params.items(), symbols, strict=True)
+    }
+    return q, parts["M"], parts["V"], params, parts["points"], True
+
+
+def _called(label, function, q, symbols, names):
+    """`function` (a casadi.Function given as `label`) evaluated on q, or on q and the
+    parameter symbols (by its input names if they are the parameters' names, else in
+    the order of params)."""
+    inputs = function.name_in()
+    if len(inputs) == 1:
+        arguments = [q]
+    elif len(inputs) == 1 + len(symbols):
+        by_name = sorted(inputs[1:]) == sorted(names)
+        arguments = (
+            [q, *(symbols[names.index(i)] for i in inputs[1:])] if by_name else [q, *symbols]
+        )
+    else:
+        raise ModelError(
+            f"{label} is the CasADi Function {function.name()!r} with inputs {inputs}; it "
+            f"must take q, or q and the parameters ({', '.join(names) or 'none declared'}), "
+            "the parameters named like them or in the order of params."
+        )
+    if function.n_out() != 1:
+        raise ModelError(
+            f"{label} is the CasADi Function {function.name()!r} with {function.n_out()} "
+            f"outputs {function.name_out()}; give {label} as a Function of one output."
+        )
+    try:
+        return function(*arguments)
+    except Exception as exc:  # casadi raises RuntimeError or NotImplementedError
+        raise ModelError(
+            f"{label}: the CasADi Function {function.name()!r} cannot be evaluated on the "
+            f"symbols q (shape {q.shape}) and the parameters: {_reason(exc)}. Its inputs "
+            "must have the shapes of q and of the parameter symbols; an MX Function must be "
+            f"expandable to SX ({label}.expand() fails otherwise)."
+        ) from None
+
+
+def _expanded(q, symbols, parts):
+    """(q, symbols, parts) of an MX model as SX: each part expanded (through an MX
+    Function of q and the parameter symbols) and evaluated on fresh SX symbols."""
+    if not all(isinstance(s, cs.MX) and s.is_valid_input() for s in (q, *symbols)):
+        raise ModelError(
+            "the model mixes CasADi MX and SX: with M, V or points in MX, q and every "
+            "parameter symbol must be MX symbols (casadi.MX.sym) too. lsm_ocp works in SX: "
+            "building the whole model with casadi.SX.sym is simplest."
+        )
+    mx = {label: _as_mx(label, value) for label, value in parts.items() if value is not None}
+    _check_symbols(q, mx["M"], mx["V"], symbols)
+    if "points" in mx:
+        _check_symbols(q, mx["points"], cs.MX(0), symbols)
+    q_sx = cs.SX.sym(q.name(), *q.shape)
+    symbols_sx = [cs.SX.sym(s.name(), *s.shape) for s in symbols]
+    out = {"points": None}
+    for label, value in mx.items():
+        try:
+            function = cs.Function(label, [q, *symbols], [value]).expand()
+            out[label] = function(q_sx, *symbols_sx)
+        except Exception as exc:  # casadi raises RuntimeError
+            raise ModelError(
+                f"{label} is a CasADi MX expression that cannot be expanded to SX: "
+                f"{_reason(exc)}. lsm_ocp needs SX: build the model with casadi.SX.sym, or "
+                "replace what has no SX form (a linear solve or inverse of a symbolic MX "
+                "matrix, casadi.solve(A, b) or inv(A), becomes casadi.solve(A, b, "
+                "'symbolicqr') or a formula; a Function called inside must be expandable)."
+            ) from None
+    return q_sx, symbols_sx, out
+
+
+def _as_mx(label, value):
+    """A part of an MX model as MX: MX as it is, numbers and constant SX as MX constants."""
+    if isinstance(value, cs.MX):
+        return value
+    if isinstance(value, cs.SX):
+        if not value.is_constant():
+            raise ModelError(
+                f"{label} is a CasADi SX expression in a model of MX symbols; build q, M, V "
+                "and the parameters all with casadi.SX (what lsm_ocp needs) or all with MX."
+            )
+        value = cs.DM(value)
+    try:
+        return cs.MX(cs.DM(value))
+    except Exception:  # casadi raises NotImplementedError or RuntimeError
+        raise ValueError(f"{label} cannot be read as a CasADi expression: {value!r}.") from None
+
+
+def _differentiated(q, M, V, theta):
+    """`_build_functions`, with CasADi's failure to differentiate (a Callback or
+    external Function without derivatives inside M or V) as a ModelError."""
+    try:
+        return _build_functions(q, M, V, theta)
+    except RuntimeError as exc:
+        raise ModelError(
+            f"the derivatives of M or V cannot be built: {_reason(exc)}. The modes need "
+            "dV/dq, the Hessian of V and dM/dq: a casadi.Callback (or external Function) "
+            "inside the model must provide its derivatives (has_jacobian / get_jacobian, "
+            "or reverse and forward), or write the model as SX expressions."
+        ) from None
+
+
+def _check_storable(system) -> None:
+    """ModelError unless CasADi can serialize the model (files store it)."""
+    try:
+        system.fingerprint  # noqa: B018 - serializes the model once, cached
+    except Exception as exc:  # casadi raises RuntimeError
+        raise ModelError(
+            f"the model of {system.name} cannot be stored: CasADi cannot serialize it "
+            f"({_reason(exc)}). Families and mode files carry their model: use SX "
+            "expressions, or Functions CasADi serializes (not a Python casadi.Callback)."
+        ) from None
+
+
+def _reason(exc) -> str:
+    """The last informative line of a CasADi error, without its source location."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    text = lines[-1] if lines else repr(exc)
+    return re.sub(r"^\S*\.(cpp|hpp):\d+:\s*", "", text).rstrip(".")
+
+
+def _points_function(q, points, symbols, theta):
+    """The Function points(q, params) -> (3, K) of the drawn points (m)."""
+    if points.size1() != 3 or points.size2() < 1:
+        raise ValueError(
+            f"points must be a 3 x K expression (x, y, z of K points), got shape {points.shape}."
+        )
+    _check_symbols(q, points, cs.SX(0), symbols)
+    return cs.Function("points", [q, theta], [points], ["q", "params"], ["points"])
 
 
 # -- helpers ------------------------------------------------------------------------------
@@ -467,6 +674,16 @@ def _check_coordinates(coordinates, n):
     names = tuple(str(c) for c in coordinates)
     if len(names) != n or len(set(names)) != n or not all(names):
         raise ValueError(f"coordinates must be {n} distinct non-empty names, got {names!r}.")
+    return names
+
+
+def _check_units(units, n):
+    """The n coordinate units, non-empty texts ("rad" by default; one text for all)."""
+    if units is None:
+        return ("rad",) * n
+    names = (str(units),) * n if isinstance(units, str) else tuple(str(u) for u in units)
+    if len(names) != n or not all(names):
+        raise ValueError(f"units must be one unit or {n} non-empty units, got {units!r}.")
     return names
 
 

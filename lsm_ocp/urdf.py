@@ -82,22 +82,32 @@ def from_urdf(
     r_values = _per_joint("rest_angle", 0.0 if rest_angle is None else rest_angle, free)
     gravity = _finite("gravity", gravity)
     _reject_mimic_joints(path, urdf_joints, free)
-    q, M, V_gravity = _gravity_model(path, root, urdf_joints, free, held, gravity)
+    q, M, V_gravity, points = _gravity_model(path, root, urdf_joints, free, held, gravity)
     _check_inertia(path, q, M, free, urdf_joints)
     _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity)
     robot = root.get("name") or path.stem
     description = _description(robot, path, free, held, gravity)
     return _elastic_system(
-        q, M, V_gravity, free, urdf_joints, k_values, r_values, name or robot, description
+        q,
+        M,
+        V_gravity,
+        free,
+        urdf_joints,
+        (k_values, r_values),
+        name or robot,
+        description,
+        points=points,
     )
 
 
-def _elastic_system(q, M, V_gravity, free, urdf_joints, k_values, r_values, name, description):
+def _elastic_system(q, M, V_gravity, free, urdf_joints, values, name, description, points):
     """The MechanicalSystem of M(q) and V = V_gravity + 1/2 sum_i k_i (q_i - r_i)^2 (J),
-    its vector parameters ``stiffness`` k and ``rest_angle`` r defaulting to k_values and
-    r_values, (n,) each; coordinates, limits and periodic from the `free` joints."""
+    its vector parameters ``stiffness`` k and ``rest_angle`` r defaulting to `values`
+    = (k_values, r_values), (n,) each; coordinates, limits, periodic and units (m for a
+    prismatic joint, else rad) from the `free` joints; `points` its drawn points."""
     n = len(free)
     k, rest = cs.SX.sym("stiffness", n), cs.SX.sym("rest_angle", n)
+    k_values, r_values = values
     return MechanicalSystem(
         q,
         M,
@@ -108,6 +118,8 @@ def _elastic_system(q, M, V_gravity, free, urdf_joints, k_values, r_values, name
         periodic=[urdf_joints[j]["type"] == "continuous" for j in free],
         coordinates=free,
         limits=[urdf_joints[j]["limits"] for j in free],
+        units=["m" if urdf_joints[j]["type"] == "prismatic" else "rad" for j in free],
+        points=points,
     )
 
 
@@ -293,9 +305,10 @@ def _finite(label, value):
 
 
 def _gravity_model(path, root, urdf_joints, free, held, gravity):
-    """(q, M(q), m g z_com(q)): the SX symbols q (n, 1) of the `free` joints, the inertia
-    matrix (n, n; kg m^2 or kg) and the gravity potential (J) by adam-robotics, with the
-    `held` joints at their values and gravity g (m / s^2) along -z."""
+    """(q, M(q), m g z_com(q), points(q)): the SX symbols q (n, 1) of the `free` joints,
+    the inertia matrix (n, n; kg m^2 or kg), the gravity potential (J) and the drawn
+    points (3, K; m, `_joint_points`) by adam-robotics, with the `held` joints at their
+    values and gravity g (m / s^2) along -z."""
     movable = list(urdf_joints)
     kindyn = _kindyn(path, root, movable)
     n = len(free)
@@ -311,7 +324,52 @@ def _gravity_model(path, root, urdf_joints, free, held, gravity):
             M[a, b] = M[b, a] = M_full[columns[a], columns[b]]
     # m g z_com = g sum_i m_i z_i (adam's CoM divides by the total mass)
     V_gravity = total_mass * gravity * com[2] if total_mass > 0 else cs.SX(0)
-    return q, M, V_gravity
+    return q, M, V_gravity, _joint_points(path, root, kindyn, positions)
+
+
+def _joint_points(path, root, kindyn, positions):
+    """The points a pose is drawn with (3, K; m, the root link's frame): the origins of
+    the links along the robot's longest chain of joints from the root (a child link's
+    frame sits at its joint), then the centre of mass of the chain's last link."""
+    links, tip = _drawn_chain(_normalised(root, path))
+    columns = []
+    for link in links:
+        frame = _sx(path, kindyn, "forward_kinematics", positions, link)
+        columns.append(frame[:3, 3])
+    if tip is not None:
+        columns.append(frame[:3, 3] + cs.mtimes(frame[:3, :3], cs.DM(tip)))
+    return cs.horzcat(*columns)
+
+
+def _drawn_chain(tree):
+    """(links, tip) of a normalised URDF tree: the link names from the root to the link
+    with the most movable joints (then joints) above it, the first such in file order,
+    and that link's centre of mass in its frame ((3,) m; None if at the origin)."""
+    parents = {
+        joint.find("child").get("link"): (joint.find("parent").get("link"), joint.get("type"))
+        for joint in tree.findall("joint")
+    }
+
+    def ancestry(link):
+        chain = [link]
+        while chain[-1] in parents and len(chain) <= len(parents):
+            chain.append(parents[chain[-1]][0])
+        return chain[::-1]
+
+    def depth(link):
+        chain = ancestry(link)
+        moving = sum(parents[c][1] in _MOVABLE for c in chain[1:] if c in parents)
+        return moving, len(chain)
+
+    names = [link.get("name") for link in tree.findall("link")]
+    last = max(names, key=depth)  # max keeps the first of equals
+    element = next(link for link in tree.findall("link") if link.get("name") == last)
+    origin = element.find("inertial/origin")
+    tip = None
+    if origin is not None:
+        offset = np.array(origin.get("xyz", "0 0 0").split(), dtype=float)
+        tip = offset if offset.shape == (3,) and np.any(offset) else None
+    return ancestry(last), tip
 
 
 def _kindyn(path, root, movable):
@@ -453,20 +511,21 @@ def _shape(value):
     return tuple(getattr(value, "array", value).shape)
 
 
-def _sx(path, kindyn, method, positions):
-    """adam's `method` (mass_matrix or CoM_position) at the SX `positions`, as SX.
+def _sx(path, kindyn, method, positions, *leading):
+    """adam's `method` (mass_matrix, CoM_position, or forward_kinematics of the frame
+    given as `leading`) at the SX `positions`, as SX.
 
     Versions of adam return SX, MX or only a Function; a Function is evaluated on the SX
     arguments (expanded first if it is not an SXFunction)."""
     base = cs.SX.eye(4)
     try:
-        result = getattr(kindyn, method)(base, positions)
+        result = getattr(kindyn, method)(*leading, base, positions)
         if isinstance(result, (cs.SX, cs.DM)):
             return cs.SX(result)
     except Exception:  # e.g. "You are using casadi MX": the Function below
         pass
     try:
-        function = getattr(kindyn, f"{method}_fun")()
+        function = getattr(kindyn, f"{method}_fun")(*leading)
         if not function.is_a("SXFunction"):
             function = function.expand()
         return cs.SX(function(base, positions))

@@ -1,7 +1,10 @@
+import importlib.util
 import json
 
 import pytest
+from PIL import Image
 
+import lsm_ocp
 from lsm_ocp.cli import main
 
 
@@ -71,3 +74,114 @@ def test_bad_models_give_one_paragraph_errors(tmp_path, capsys, function, messag
 def test_unknown_system_name(capsys):
     code, _, err = run(capsys, "check", "no-such-system")
     assert code == 2 and "unknown system" in err
+
+
+# -- animate and verify --system with a URDF ---------------------------------------------------
+
+TWO_LINK_URDF = """<?xml version="1.0"?>
+<robot name="two-link">
+  <link name="base"/>
+  <joint name="shoulder" type="continuous">
+    <parent link="base"/><child link="upper"/><axis xyz="0 1 0"/>
+  </joint>
+  <link name="upper"><inertial><origin xyz="0 0 -1"/><mass value="0.4"/>
+    <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>
+  <joint name="elbow" type="continuous">
+    <parent link="upper"/><child link="lower"/><origin xyz="0 0 -1"/><axis xyz="0 1 0"/>
+  </joint>
+  <link name="lower"><inertial><origin xyz="0 0 -1"/><mass value="0.4"/>
+    <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>
+</robot>
+"""
+
+requires_adam = pytest.mark.skipif(
+    importlib.util.find_spec("adam") is None or importlib.util.find_spec("liecasadi") is None,
+    reason="URDF systems need lsm_ocp[urdf] (adam-robotics, liecasadi)",
+)
+
+
+def test_animate_a_library_system_writes_a_gif(tmp_path, capsys):
+    path = tmp_path / "mode.gif"
+    code, out, _ = run(
+        capsys,
+        "animate",
+        "double-pendulum-s1",
+        "--energy",
+        "0.5",
+        "--frames",
+        "4",
+        "--out",
+        str(path),
+    )
+    assert code == 0, out
+    assert path.stat().st_size > 1000
+    assert path.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    with Image.open(path) as gif:
+        assert gif.n_frames == 4
+    # the period printed is that of the mode at 0.5 J (solve_mode, independently)
+    mode = lsm_ocp.solve_mode(lsm_ocp.library.get("double-pendulum-s1"), 1, 0.5)
+    assert f"T = {mode.period:.12g} s" in out
+    # an existing file is kept unless --force
+    code, _, err = run(capsys, "animate", "double-pendulum-s1", "--out", str(path))
+    assert code == 2 and "exists" in err
+
+
+def test_animate_a_mode_file_and_refuses_other_suffixes(tmp_path, capsys):
+    saved = tmp_path / "mode.json"
+    code, _, _ = run(capsys, "mode", "pendulum-5", "--energy", "0.2", "--save", str(saved))
+    assert code == 0
+    gif = tmp_path / "from-file.gif"
+    code, out, _ = run(capsys, "animate", str(saved), "--frames", "3", "--out", str(gif))
+    assert code == 0 and "pendulum-5 mode 1 at E = 0.2 J" in out
+    with Image.open(gif) as image:
+        assert image.n_frames == 3
+    code, _, err = run(capsys, "animate", str(saved), "--out", str(tmp_path / "x.png"))
+    assert code == 2 and ".gif or .mp4" in err
+    code, _, err = run(capsys, "animate", str(saved), "--energy", "1", "--out", str(gif))
+    assert code == 2
+
+
+@requires_adam
+def test_verify_takes_a_urdf_system_with_its_options(tmp_path, capsys):
+    urdf = tmp_path / "two-link.urdf"
+    urdf.write_text(TWO_LINK_URDF)
+    family = tmp_path / "family.jsonl"
+    code, _, _ = run(
+        capsys,
+        "family",
+        str(urdf),
+        "--stiffness",
+        "10,20",
+        "--energy-max",
+        "0.05",
+        "--out",
+        str(family),
+        "--json",
+    )
+    assert code == 0
+    modes = len(lsm_ocp.load_family(family))
+    code, out, _ = run(capsys, "verify", str(family), "--system", str(urdf), "--stiffness", "10,20")
+    assert code == 0
+    assert f"{modes} of {modes} modes verified" in out
+    # another stiffness is another model: refused, saying what differs
+    code, _, err = run(
+        capsys,
+        "verify",
+        str(family),
+        "--system",
+        str(urdf),
+        "--stiffness",
+        "10,20",
+        "--param",
+        "stiffness=11,20",
+    )
+    assert code == 2 and "stiffness" in err and "differ" in err
+    # URDF options without --system
+    code, _, err = run(capsys, "verify", str(family), "--stiffness", "10,20")
+    assert code == 2 and "--system" in err
+    # the family of the URDF robot animates from its file: the stored model has the points
+    gif = tmp_path / "robot.gif"
+    code, out, _ = run(
+        capsys, "animate", str(family), "--energy", "0.05", "--frames", "2", "--out", str(gif)
+    )
+    assert code == 0 and gif.stat().st_size > 1000

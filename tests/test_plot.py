@@ -164,15 +164,9 @@ def test_plot_backbone_axes_and_the_linear_frequency(family, axes):
     assert frequencies[0] == pytest.approx(linear_frequency(), rel=1e-2)
 
 
-# -- labels the plotting code does not get right yet -------------------------------------
+# -- labels that fit the model -------------------------------------------------------------
 
 
-@pytest.mark.xfail(
-    reason="plot_generator labels every coordinate '(rad)'; the coupled masses move on R^2 "
-    "and their coordinates are displacements in m (library.coupled_masses)",
-    strict=True,
-    raises=AssertionError,
-)
 def test_coupled_mass_coordinates_are_labelled_in_metres(axes):
     family = trace(lsm_ocp.library.get("coupled-masses-s1"), 1, energy_max=0.5)
     plot_generator(family, axes)
@@ -180,11 +174,6 @@ def test_coupled_mass_coordinates_are_labelled_in_metres(axes):
     assert name_and_unit(axes.get_ylabel()) == ("q2", "m")
 
 
-@pytest.mark.xfail(
-    reason="plot_generator labels the axes q_{i+1}, not with the system's coordinate names",
-    strict=True,
-    raises=AssertionError,
-)
 def test_named_coordinates_appear_in_the_labels(axes):
     q = cs.SX.sym("q", 2)
     V = 0.5 * q[0] ** 2 + 1.5 * q[1] ** 2 + 0.1 * q[0] ** 4 + 0.3 * q[0] ** 2 * q[1] ** 2
@@ -195,3 +184,53 @@ def test_named_coordinates_appear_in_the_labels(axes):
     plot_generator(family, axes)
     assert name_and_unit(axes.get_xlabel()) == ("shoulder", "rad")
     assert name_and_unit(axes.get_ylabel()) == ("elbow", "rad")
+
+
+def test_two_families_list_each_legend_entry_once(family, second_family):
+    """Both families end at ENERGY_MAX: their oscillations, the equilibrium and the
+    dotted linear frequencies must still be listed once each."""
+    figure = family_figure([family, second_family])
+    try:
+        left, right = figure.axes
+        left_texts = [text.get_text() for text in left.get_legend().get_texts()]
+        right_texts = [text.get_text() for text in right.get_legend().get_texts()]
+        assert len(left_texts) == len(set(left_texts))
+        assert len(right_texts) == len(set(right_texts))
+        # q0 and q1 side of two families, qbar, one oscillation per family
+        assert len(left_texts) == 2 * 2 + 1 + 2
+        assert sum("mode at 1 J" in text for text in left_texts) == 2
+        assert sorted(t for t in right_texts if t.startswith("family")) == [
+            "family 1",
+            "family 2",
+        ]
+    finally:
+        plt.close(figure)
+
+
+def test_the_dotted_linear_frequency_is_in_the_legend(family, axes):
+    plot_backbone(family, axes)
+    handles, texts = axes.get_legend_handles_labels()
+    linear = [h for h, t in zip(handles, texts, strict=True) if "linear" in t]
+    assert len(linear) == 1
+    assert linear[0].get_linestyle() == ":"
+    np.testing.assert_allclose(linear[0].get_ydata(), linear_frequency(), rtol=1e-9)
+
+
+def test_tick_labels_carry_no_offset(axes):
+    """A stiff spring makes the backbone almost flat: frequencies that agree to 4 digits
+    would get an offset ('+4.5e-1') from matplotlib's default formatter."""
+    q = cs.SX.sym("q", 1)
+    k = 80.0
+    system = lsm_ocp.MechanicalSystem(q, cs.SX(1.0), 0.5 * k * q[0] ** 2 + 0.01 * q[0] ** 4)
+    family = trace(system, 1, energy_max=0.05)
+    frequencies = 1 / family.periods
+    assert np.ptp(frequencies) < 1e-3 * frequencies.mean()  # a narrow range indeed
+    plot_backbone(family, axes)
+    axes.figure.canvas.draw()
+    assert axes.yaxis.get_offset_text().get_text() == ""
+    assert axes.yaxis.get_major_formatter().get_useOffset() is False
+    # the ticks read as the frequencies themselves (np.sqrt(k) / (2 pi) = 1.4235 Hz)
+    texts = [t.get_text().replace("\u2212", "-") for t in axes.get_yticklabels()]
+    ticks = [float(text) for text in texts if text]
+    assert min(ticks) > 1.0 and max(ticks) < 2.0
+    assert np.sqrt(k) / (2 * np.pi) == pytest.approx(frequencies[0], rel=1e-3)

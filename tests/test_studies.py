@@ -1,5 +1,6 @@
 """Every study script runs with --quick, passes its self-checks and writes its outputs."""
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -32,7 +33,20 @@ CASES = [  # (script and arguments, outputs); the 2-DoF families traced first ar
         ["animate_mode.py", "double-pendulum-s1", "--mode", "2", "--energy", "1"],
         ["double-pendulum-s1-mode2-E1.gif"],
     ),
+    (
+        ["robot_arm.py", "--robot", "arm3"],  # the written arm, with or without the UR5 wheel
+        [
+            "robot_arm.urdf",
+            "robot_arm_check.txt",
+            *(
+                f"robot_arm_{name}.{suffix}"
+                for name in ("families", "poses")
+                for suffix in ("png", "pdf")
+            ),
+        ],
+    ),
 ]
+NEEDS = {"robot_arm.py": ("adam", "liecasadi")}  # script -> modules it needs (lsm_ocp[urdf])
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +57,9 @@ def out(tmp_path_factory):
 
 @pytest.mark.parametrize(("command", "outputs"), CASES, ids=[case[0][0] for case in CASES])
 def test_study_runs_quick(command, outputs, out):
+    missing = [name for name in NEEDS.get(command[0], ()) if importlib.util.find_spec(name) is None]
+    if missing:
+        pytest.skip(f"{command[0]} needs {', '.join(missing)} (pip install 'lsm_ocp[urdf]')")
     result = subprocess.run(
         [sys.executable, str(STUDIES / command[0]), *command[1:], "--quick", "--out", str(out)],
         capture_output=True,

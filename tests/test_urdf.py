@@ -430,3 +430,65 @@ def test_family_of_a_urdf_pendulum(write):
     assert family.periods[-1] == pytest.approx(library_family.periods[-1], rel=1e-6)
     np.testing.assert_allclose(family.modes[-1].q0, library_family.modes[-1].q0, atol=1e-6)
     assert time.perf_counter() - start < 60.0
+
+
+# -- (e) the drawn points: forward kinematics ---------------------------------------------------
+
+
+@requires_adam
+def test_pendulum_urdf_points_are_the_chain(write):
+    """The links of a URDF pendulum turn about +y: (x, z) = (-sum sin phi, -sum cos phi),
+    the library chain mirrored in x (its M and V are the same); the tip is the last
+    point mass."""
+    n = 3
+    system = from_urdf(write(pendulum_urdf(n)), stiffness=5.0)
+    assert system.units == ("rad",) * n
+    for q in _random_configurations(5, n, seed=2):
+        phi = np.cumsum(q)
+        ends = np.c_[-np.cumsum(np.sin(phi)), np.zeros(n), -np.cumsum(np.cos(phi))].T
+        points = system.points(q)
+        # base, joint 1 at the base, joints 2 .. n at the link ends, then the tip mass
+        np.testing.assert_allclose(points[:, 0], 0.0, atol=1e-15)
+        np.testing.assert_allclose(points[:, 1], 0.0, atol=1e-15)
+        np.testing.assert_allclose(points[:, 2:], ends, atol=1e-14)
+
+
+@requires_adam
+def test_arm_points_against_pinocchio(write):
+    """The drawn points of the spatial arm: the link frames along the chain (and the
+    prismatic joint's origin), then the hand's centre of mass, against pinocchio's
+    forward kinematics; the prismatic joint's unit is m."""
+    pin = pytest.importorskip("pinocchio")
+    system = from_urdf(write(ARM_URDF), stiffness=5.0)
+    assert system.units == ("rad", "rad", "m", "rad")
+    model, data = _pinocchio_model(pin, ARM_URDF, 9.81)
+    rng = np.random.default_rng(8)
+    for _ in range(6):
+        values = rng.uniform([-3, -2, -0.1, -4], [3, 2.5, 0.2, 4])
+        q_pin = _pinocchio_q(pin, model, dict(zip(ARM_JOINTS, values, strict=True)))
+        pin.framesForwardKinematics(model, data, q_pin)
+
+        def link(name):
+            return data.oMf[model.getFrameId(name)]
+
+        slide = model.getJointId("slide")
+        slide_origin = data.oMi[model.parents[slide]] * model.jointPlacements[slide]
+        expected = np.column_stack(
+            [link(name).translation for name in ("base", "shoulder", "upper", "clamp")]
+            + [slide_origin.translation]
+            + [link(name).translation for name in ("carriage", "hand")]
+            + [link("hand").act(np.array([0.03, 0.04, 0.01]))]
+        )
+        np.testing.assert_allclose(system.points(values), expected, rtol=0, atol=1e-12)
+
+
+@requires_adam
+def test_urdf_points_travel_with_the_stored_model(write, tmp_path):
+    system = from_urdf(write(pendulum_urdf(2)), stiffness=[10.0, 20.0])
+    family = lsm_ocp.trace_family(system, mode=1, energy_max=0.05, progress=False)
+    path = tmp_path / "family.jsonl"
+    family.save(path)
+    stored = lsm_ocp.load_family(path).system
+    q = np.array([0.3, -0.4])
+    np.testing.assert_allclose(stored.points(q), system.points(q), rtol=0, atol=1e-15)
+    assert stored.units == system.units and stored.coordinates == ("joint1", "joint2")
