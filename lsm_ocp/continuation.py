@@ -341,6 +341,7 @@ class Trace:
         sign = mode.solver.jacobian_sign
         if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here
             sign = problem.jacobian_sign(mode.unknowns, self.nlp_params(problem, mode.energy))[0]
+        self.stepper.signs[len(family.modes) - 1] = sign
         for detector in self.detectors:
             detector.accepted(self, mode, sign)
         self.timings["locate"] += time.perf_counter() - started

@@ -32,16 +32,20 @@ __all__ = ["Stepper"]
 
 PERIOD_TOL = 0.05  # branch guard: |T/2 / predicted - 1|
 SIMILARITY_TOL = 0.99  # branch guard: modal-content cosine with the predictor
+CONFIRM_TOL = 1e-7  # branch guard: two half steps reach the same unknowns (relative)
+TANGENT_TOL = 0.5  # branch guard: cosine of the secant with the tangents at both ends
 
 
 class Stepper:
     """The predictor-corrector of one trace. `tangents` holds dw/dE of accepted modes
-    (natural steps) by index; `unrefined` the last candidate as solved on the
-    continuation's mesh, ((E, w), determinant sign), before any refinement."""
+    (natural steps) by index, `signs` their fixed-energy determinant signs on the
+    continuation's mesh; `unrefined` the last candidate as solved on that mesh,
+    ((E, w), determinant sign), before any refinement."""
 
     def __init__(self, trace: Trace):
         self.trace = trace
         self.tangents = {}
+        self.signs = {}
         self.unrefined = None
 
     def next_mode(self) -> Mode | Stop:
@@ -114,6 +118,10 @@ class Stepper:
         if not stats.feasible:
             return f"corrector: {stats.status}"
         failure = self.branch_guard(problem, w, predicted_w, w_last)
+        if not failure and not state["arclength"]:
+            failure = self.tangent_guard(problem, w, energy, w_last)
+        if not failure and not state["arclength"]:
+            failure = self.sign_guard(problem, w, energy, stats, (secant_w, secant_E))
         if failure:
             return failure
         self.unrefined = (energy, w), stats.jacobian_sign
@@ -195,6 +203,50 @@ class Stepper:
         if correction > max(stride, 1e-9):
             return "branch guard: the correction exceeded the step"
         return None
+
+    def tangent_guard(self, problem, w, energy, w_last) -> str | None:
+        """A failure text if the step's secant is not along the branch's tangents dw/dE
+        at both ends (cosine below TANGENT_TOL): a step that lands on a neighbouring branch
+        of almost the same period (pendulum-5 family 2 near 2.6 J: 6e-7 apart in period,
+        0.06 rad in the brake point) goes across the tangents, not along them."""
+        family = self.trace.family
+        before = self.tangents.get(len(family.modes) - 1)
+        if before is None:
+            return None
+        after = problem.tangent(w, self.trace.nlp_params(problem, energy))
+        secant = (w - w_last) / (energy - family.modes[-1].energy)
+        cosines = [
+            secant @ t / (np.linalg.norm(secant) * np.linalg.norm(t)) for t in (before, after)
+        ]
+        if min(cosines) < TANGENT_TOL:
+            low, high = sorted(cosines)
+            return f"branch guard: the step crosses the tangents (cosines {low:.3f}, {high:.3f})"
+        return None
+
+    def sign_guard(self, problem, w, energy, stats, secant) -> str | None:
+        """A failure text if the fixed-energy determinant changed sign over the step and
+        two half steps from the last mode do not reach the same unknowns `w`: a step over
+        a branch point stays on its branch, one that lands on a neighbouring branch (whose
+        sign differs) does not, however close the two are in period and modal content.
+        The step then shrinks towards the sign change instead of jumping."""
+        family = self.trace.family
+        last_sign = self.signs.get(len(family.modes) - 1)
+        if last_sign is None or stats.jacobian_sign in (None, last_sign):
+            return None
+        last = family.modes[-1]
+        w_last = unknowns_on(problem, self.trace.report, last)
+        middle = 0.5 * (last.energy + energy)
+        predicted = self.extrapolate(problem, middle, w_last, *secant)
+        P = self.trace.nlp_params(problem, middle)
+        w_middle, half = problem.newton(predicted, P, duration_box(problem, predicted))
+        if half.feasible and not self.branch_guard(problem, w_middle, predicted, w_last):
+            ahead = w_middle + problem.tangent(w_middle, P) * (energy - middle)
+            P = self.trace.nlp_params(problem, energy)
+            w_again, again = problem.newton(ahead, P, duration_box(problem, ahead))
+            scale = max(1.0, float(np.max(np.abs(w))))
+            if again.feasible and np.max(np.abs(w_again - w)) <= CONFIRM_TOL * scale:
+                return None
+        return "branch guard: the determinant changed sign and two half steps end elsewhere"
 
     def adapt(self, candidate: Mode) -> None:
         """Step control from the Newton steps the candidate took to converge: full steps

@@ -225,3 +225,21 @@ def test_fold_in_energy_is_passed_by_pseudo_arclength():
     assert left.energy > found > right.energy
     signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (left, right)]
     assert signs[0] == -signs[1]
+
+
+def test_a_large_step_does_not_jump_onto_the_neighbouring_branch():
+    """pendulum-5 family 2 passes within 1e-3 in period of another branch near 2.5 J
+    (which folds there, its determinant of the other sign): steps of 0.5 J used to land
+    on it, reporting a branch point at 2.51 J and a family 2 % off in period from 3 J on.
+    With the sign guard the large steps shrink there and follow the small steps' branch."""
+    system = lsm_ocp.library.get("pendulum-5")
+    large = trace_family(system, 2, 4.0, max_step=0.5, progress=False)
+    small = trace_family(system, 2, 4.0, max_step=0.05, progress=False)
+    assert large.branch_points == small.branch_points == []
+    for energy in (2.0, 2.6, 3.0, 3.9):
+        a, b = large.mode_at(energy), small.mode_at(energy)
+        np.testing.assert_allclose(a.q0, b.q0, atol=1e-7)
+        assert a.period == pytest.approx(b.period, rel=1e-7)
+    # an independent check that the branch is the linear mode's: the shooting period
+    check = lsm_ocp.verify_orbit(system, b.q0, b.period, lsm_ocp.analyze(system).equilibrium)
+    assert check.passed or b.verification.passed
