@@ -18,7 +18,7 @@ rigid links along every drawn orbit.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
+import importlib.metadata
 import sys
 from pathlib import Path
 
@@ -96,15 +96,13 @@ def parse(argv):
 
 
 def ur5_urdf() -> Path | None:
-    """The UR5 URDF of the example-robot-data wheel, or None when it is not installed."""
-    if importlib.util.find_spec("example_robot_data") is None:
-        return None
+    """The UR5 URDF of the example-robot-data wheel (a cmeel wheel: its files lie under
+    cmeel.prefix/share), or None when it is not installed."""
     try:
-        from example_robot_data.robots_loader import getModelPath
-
-        path = Path(getModelPath(UR5_PATH)) / UR5_PATH
-    except Exception:  # the wheel's layout differs between versions
+        wheel = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
         return None
+    path = Path(wheel.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{UR5_PATH}"))
     return path if path.is_file() else None
 
 

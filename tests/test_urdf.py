@@ -492,3 +492,44 @@ def test_urdf_points_travel_with_the_stored_model(write, tmp_path):
     q = np.array([0.3, -0.4])
     np.testing.assert_allclose(stored.points(q), system.points(q), rtol=0, atol=1e-15)
     assert stored.units == system.units and stored.coordinates == ("joint1", "joint2")
+
+
+def _example_robot(relative: str):
+    """A URDF of the example-robot-data wheel (a cmeel wheel: files under cmeel.prefix),
+    or skip when the wheel is absent."""
+    import importlib.metadata
+    from pathlib import Path
+
+    try:
+        wheel = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("the example-robot-data wheel is not installed")
+    path = Path(wheel.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{relative}"))
+    if not path.is_file():
+        pytest.skip(f"{relative} is not in this example-robot-data wheel")
+    return path
+
+
+@requires_adam
+def test_a_real_six_joint_arm_gives_a_verified_family():
+    """The UR5 of example-robot-data with springs in its joints: M against pinocchio's crba
+    at random configurations, and family 1 to 2 J with every mode verified by the
+    independent integration."""
+    pin = pytest.importorskip("pinocchio")
+    path = _example_robot("ur_description/urdf/ur5_robot.urdf")
+    stiffness = [300.0, 600.0, 300.0, 40.0, 40.0, 10.0]
+    rest = [0.0, -1.2, 1.2, 0.0, 0.0, 0.0]
+    system = from_urdf(path, stiffness=stiffness, rest_angle=rest)
+    assert system.n == 6 and system.coordinates[0] == "shoulder_pan_joint"
+    model, data = _pinocchio_model(pin, path.read_text(), 9.81)
+    params = system.param_vector()
+    for q in _random_configurations(5, 6, seed=4):
+        expected = _pinocchio_M(pin, model, data, _pinocchio_q(pin, model, dict(zip(
+            system.coordinates, q, strict=True))), system.coordinates)  # fmt: skip
+        np.testing.assert_allclose(np.array(system.M(q, params)), expected, atol=1e-12)
+    started = time.perf_counter()
+    family = lsm_ocp.trace_family(system, 1, 2.0, max_step=0.1, progress=False)
+    seconds = time.perf_counter() - started
+    assert family.stop.kind is lsm_ocp.StopKind.REACHED and family.all_verified, family.summary()
+    assert len(family) > 10 and np.max(family.closures) <= 1e-8
+    print(f"UR5 family 1 to 2 J: {len(family)} verified modes in {seconds:.1f} s")
