@@ -379,7 +379,7 @@ def family_json(family: Family) -> str:
     """A family as JSON text without its model (the atlas holds that)."""
     header = family.header()
     header["model"] = None
-    return json.dumps(io._finite({"header": header, "records": family.records()}), allow_nan=False)
+    return io.to_json({"header": header, "records": family.records()})
 
 
 # -- the sweep -----------------------------------------------------------------------------
@@ -1096,7 +1096,7 @@ class Atlas:
         text = str(self.dataset[_FAMILY].values[(*cell, self.modes.index(mode))])
         if not text:
             raise ValueError(f"the family of mode {mode} in that cell was not computed.")
-        data = io._restore(json.loads(text))
+        data = io.from_json(text)
         system = self.system_at(**values)
         header = dict(data["header"], model=system.serialize())
         return Family.from_records(header, data["records"], path="atlas", system=system)

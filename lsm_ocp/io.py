@@ -33,12 +33,14 @@ __all__ = [
     "FORMAT_VERSION",
     "append_records",
     "check_writable",
+    "from_json",
     "locked",
     "package_version",
     "parse_record",
     "read_document",
     "read_records",
     "stored_system",
+    "to_json",
     "write_atomically",
     "write_document",
     "write_records",
@@ -75,6 +77,16 @@ def _restore(value):
     return value
 
 
+def to_json(value) -> str:
+    """JSON text of `value` with NaN and inf stored as strings (JSON has neither)."""
+    return json.dumps(_finite(value), allow_nan=False)
+
+
+def from_json(text: str):
+    """The value of `to_json` text, NaN and inf restored."""
+    return _restore(json.loads(text))
+
+
 def _identity(kind):
     return {
         "format": "lsm_ocp",
@@ -85,7 +97,7 @@ def _identity(kind):
 
 
 def _line(value) -> str:
-    return json.dumps(_finite(value), allow_nan=False) + "\n"
+    return to_json(value) + "\n"
 
 
 def write_atomically(path, data: str | bytes) -> None:
