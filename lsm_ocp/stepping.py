@@ -32,7 +32,8 @@ __all__ = ["Stepper"]
 
 PERIOD_TOL = 0.05  # branch guard: |T/2 / predicted - 1|
 SIMILARITY_TOL = 0.99  # branch guard: modal-content cosine with the predictor
-CONFIRM_TOL = 1e-7  # branch guard: two half steps reach the same unknowns (relative)
+CONFIRM_TOL = 1e-7  # branch guard: the step walked in pieces reaches the same unknowns
+WALK_PIECES = 8  # branch guard: pieces of a step whose determinant changes sign
 TANGENT_TOL = 0.5  # branch guard: cosine of the secant with the tangents at both ends
 
 
@@ -121,7 +122,7 @@ class Stepper:
         if not failure and not state["arclength"]:
             failure = self.tangent_guard(problem, w, energy, w_last)
         if not failure and not state["arclength"]:
-            failure = self.sign_guard(problem, w, energy, stats, (secant_w, secant_E))
+            failure = self.sign_guard(problem, w, energy, stats)
         if failure:
             return failure
         self.unrefined = (energy, w), stats.jacobian_sign
@@ -214,39 +215,48 @@ class Stepper:
         if before is None:
             return None
         after = problem.tangent(w, self.trace.nlp_params(problem, energy))
-        secant = (w - w_last) / (energy - family.modes[-1].energy)
-        cosines = [
-            secant @ t / (np.linalg.norm(secant) * np.linalg.norm(t)) for t in (before, after)
-        ]
-        if min(cosines) < TANGENT_TOL:
-            low, high = sorted(cosines)
-            return f"branch guard: the step crosses the tangents (cosines {low:.3f}, {high:.3f})"
+        cosines = _crossing(w - w_last, before, after)
+        if cosines:
+            return f"branch guard: the step crosses the tangents (cosines {cosines})"
         return None
 
-    def sign_guard(self, problem, w, energy, stats, secant) -> str | None:
+    def sign_guard(self, problem, w, energy, stats) -> str | None:
         """A failure text if the fixed-energy determinant changed sign over the step and
-        two half steps from the last mode do not reach the same unknowns `w`: a step over
-        a branch point stays on its branch, one that lands on a neighbouring branch (whose
-        sign differs) does not, however close the two are in period and modal content.
-        The step then shrinks towards the sign change instead of jumping."""
+        the step, walked again in WALK_PIECES pieces (each predicted along its tangent,
+        corrected and checked like a step), does not end at the same unknowns `w`: a
+        step over a branch point stays on its branch, one that lands on a neighbouring
+        branch (whose sign differs) does not, however close the two are in period and
+        modal content (pendulum-5 family 2 near 2.51 J). The step then shrinks towards
+        the sign change instead of jumping."""
         family = self.trace.family
         last_sign = self.signs.get(len(family.modes) - 1)
         if last_sign is None or stats.jacobian_sign in (None, last_sign):
             return None
         last = family.modes[-1]
-        w_last = unknowns_on(problem, self.trace.report, last)
-        middle = 0.5 * (last.energy + energy)
-        predicted = self.extrapolate(problem, middle, w_last, *secant)
-        P = self.trace.nlp_params(problem, middle)
-        w_middle, half = problem.newton(predicted, P, duration_box(problem, predicted))
-        if half.feasible and not self.branch_guard(problem, w_middle, predicted, w_last):
-            ahead = w_middle + problem.tangent(w_middle, P) * (energy - middle)
-            P = self.trace.nlp_params(problem, energy)
-            w_again, again = problem.newton(ahead, P, duration_box(problem, ahead))
-            scale = max(1.0, float(np.max(np.abs(w))))
-            if again.feasible and np.max(np.abs(w_again - w)) <= CONFIRM_TOL * scale:
+        walked = self.walk(
+            problem, unknowns_on(problem, self.trace.report, last), last.energy, energy
+        )
+        scale = max(1.0, float(np.max(np.abs(w))))
+        if walked is not None and np.max(np.abs(walked - w)) <= CONFIRM_TOL * scale:
+            return None
+        return "branch guard: the determinant changed sign and the step walked in pieces ends apart"
+
+    def walk(self, problem, w, start: float, end: float) -> np.ndarray | None:
+        """The unknowns at `end` (J) reached from `w` at `start` in WALK_PIECES tangent
+        steps, each refused (None) where Newton fails or its secant crosses the tangents."""
+        nlp_params = self.trace.nlp_params
+        tangent = problem.tangent(w, nlp_params(problem, start))
+        for energy in np.linspace(start, end, WALK_PIECES + 1)[1:]:
+            predicted = w + tangent * (energy - start)
+            P = nlp_params(problem, energy)
+            corrected, stats = problem.newton(predicted, P, duration_box(problem, predicted))
+            if not stats.feasible or self.branch_guard(problem, corrected, predicted, w):
                 return None
-        return "branch guard: the determinant changed sign and two half steps end elsewhere"
+            following = problem.tangent(corrected, P)
+            if _crossing(corrected - w, tangent, following):
+                return None
+            w, tangent, start = corrected, following, energy
+        return w
 
     def adapt(self, candidate: Mode) -> None:
         """Step control from the Newton steps the candidate took to converge: full steps
@@ -268,6 +278,13 @@ class Stepper:
             self.tangents[index] = problem.tangent(
                 mode.unknowns, trace.nlp_params(problem, mode.energy)
             )
+
+
+def _crossing(secant, *tangents) -> str:
+    """The cosines of `secant` with `tangents` as text if one is below TANGENT_TOL (the
+    step goes across the branch's direction, not along it), else ""."""
+    cosines = [secant @ t / (np.linalg.norm(secant) * np.linalg.norm(t)) for t in tangents]
+    return ", ".join(f"{c:.3f}" for c in cosines) if min(cosines) < TANGENT_TOL else ""
 
 
 def _brake_point(problem, w) -> np.ndarray:
