@@ -36,6 +36,7 @@ _EXPORTS = {
     "load_family": "family",
     "solve_mode": "solve",
     "sweep": "atlas",
+    "trace_branches": "branches",
     "trace_families": "parallel",
     "trace_family": "continuation",
     "verify_orbit": "verify",

@@ -477,6 +477,58 @@ def _cmd_plot(args):
     return 0
 
 
+def _cmd_branches(args):
+    import os
+
+    from . import interrupts
+    from .branches import trace_branches, tree_members
+    from .family import StopKind
+
+    path = Path(args.file)
+    family = _loaded_family(path, None)
+    folder = Path(args.out) if args.out else path.with_name(f"{path.stem}-branches")
+    root = trace_branches(
+        family,
+        depth=args.depth,
+        energy_max=args.energy_max,
+        max_step=args.max_step,
+        progress=not args.json,
+        folder=folder,
+        root_file=os.path.relpath(path.resolve(), folder.resolve().parent),
+    )
+    members = tree_members(root)[1:]
+    if args.plot:
+        from .plot import plot_bifurcations
+
+        plot_bifurcations(root, args.plot)
+    if args.json:
+        rows = [
+            {
+                "label": member.parent_info.get("label"),
+                "name": member.name,
+                "origin": member.origin.to_dict(),
+                "modes": len(member),
+                "energies": [float(member.energies.min()), float(member.energies.max())]
+                if len(member)
+                else None,
+                "all_verified": member.all_verified,
+                "stop": member.stop.to_dict(),
+            }
+            for member in members
+        ]
+        print(json.dumps(rows, indent=2))
+    else:
+        print(f"{root.name}: {len(members)} branches in {folder} (index.json)")
+        for point, reason in (item for member in [root, *members] for item in member.unswitched):
+            print(f"  {point.kind.value} at {point.energy:.6g} J: {reason}")
+        if args.plot:
+            print(f"  figure {args.plot}")
+    if any(m.stop.kind is StopKind.INTERRUPTED for m in members) or interrupts.requested():
+        print("lsm-ocp branches: interrupted; resume with the same command", file=sys.stderr)
+        return interrupts.exit_code(interrupts.received())
+    return 0 if members and all(m.all_verified and len(m) for m in members) else 1
+
+
 def _cmd_design(args):
     from .design import design, designed_families, read_design_spec
     from .io import check_writable
@@ -765,6 +817,22 @@ def _parser():
     plot.add_argument("--i", type=int, default=1, help="coordinate on the horizontal axis")
     plot.add_argument("--j", type=int, default=2, help="coordinate on the vertical axis")
     plot.set_defaults(run=_cmd_plot)
+
+    branches = commands.add_parser(
+        "branches", help="switch at a family file's branch points and trace the branches"
+    )
+    branches.add_argument("file", help="family file (JSON lines)")
+    branches.add_argument("--depth", type=_positive_int, default=1, help="levels of the tree")
+    branches.add_argument(
+        "--energy-max", type=_positive_float, help="J above the equilibrium (default the file's)"
+    )
+    branches.add_argument("--max-step", type=_positive_float, help="J (default the file's)")
+    branches.add_argument(
+        "--out", help="folder of the branch files and index.json (default FILE-branches/)"
+    )
+    branches.add_argument("--plot", help="also write the bifurcation diagram (PNG or PDF)")
+    branches.add_argument("--json", action="store_true", help="print JSON instead of a summary")
+    branches.set_defaults(run=_cmd_branches)
 
     design = commands.add_parser("design", help="choose parameters of V so that modes meet targets")
     design.add_argument("spec", help="TOML: system, parameters, bounds, [[targets]], [output]")

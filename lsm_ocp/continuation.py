@@ -36,7 +36,7 @@ from .stepping import Stepper
 from .stops import BEFORE_STEP, ON_CANDIDATE
 from .system import MechanicalSystem
 
-__all__ = ["Trace", "mode_by_continuation", "trace_family"]
+__all__ = ["Trace", "mode_by_continuation", "trace_family", "trace_from_modes"]
 
 _PATH = {"method": "continuation"}  # how the modes of a family were reached
 
@@ -101,6 +101,71 @@ def trace_family(
             trace = Trace(system, mode, energy_max, rosenberg, mesh, max_step, recorder)
             if saved is not None:
                 trace.resume(saved)
+            return trace.run()
+
+
+def trace_from_modes(
+    system,
+    modes,
+    energy_max: float,
+    max_step: float | None = None,
+    origin: SpecialPoint | None = None,
+    parent_info: dict | None = None,
+    checkpoint=None,
+    resume=None,
+    progress=True,
+    overwrite: bool = False,
+    timings: dict | None = None,
+) -> Family:
+    """Trace a family on from given first `modes` instead of the linear limit, with the
+    machinery of `trace_family` (step control, branch guard, verification, special
+    points, stability, checkpoint and resume); e.g. a branch switched off another family
+    (`branches.trace_branches`).
+
+    modes : verified Modes of `system` in trace order, on one mesh and of one kind, the
+        last two (at least two) with increasing energy; where the energy falls from
+        the one before the last to the last, the family holds these modes only, with
+        the stop FALLS (tracing downward in energy is not done)
+    origin, parent_info : the `Family` fields of a branch (kept in the file's header)
+    timings : seconds already spent on `modes` (keys "solve", "verify", "locate")
+    The other arguments as in `trace_family`; a `resume` file must hold the same run
+    (model, mode, kind, max_step, origin), and then `modes` are not used.
+    """
+    if not isinstance(system, MechanicalSystem):
+        raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {type(system).__name__}.")
+    modes = list(modes)
+    energy_max = positive("energy_max", energy_max, "J")
+    max_step = None if max_step is None else positive("max_step", max_step, "J")
+    with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
+        saved = None
+        if resume is not None and Path(resume).is_file():
+            saved = load_family(resume, system)
+            saved = saved if saved.modes else None  # nothing kept: start again
+        if saved is None and (len(modes) < 2 or len({(m.mesh, m.kind, m.mode) for m in modes}) > 1):
+            raise ValueError("give at least two first modes, of one mode number, mesh and kind.")
+        first = saved.modes[0] if saved is not None else modes[0]
+        mode, rosenberg = first.mode, first.kind == "quarter"
+        if saved is not None:
+            max_step = _check_same_run(saved, resume, mode, rosenberg, None, max_step, energy_max)
+            if saved.origin != origin:
+                raise FileError(f"cannot resume {resume}: it is a branch of another origin.")
+        if checkpoint is not None and not _same_file(checkpoint, resume):
+            check_writable(checkpoint, overwrite)
+        with interrupts.deferred():
+            recorder = Recorder(checkpoint, progress)
+            trace = Trace(system, mode, energy_max, rosenberg, None, max_step, recorder)
+            trace.family.origin, trace.family.parent_info = origin, dict(parent_info or {})
+            if saved is not None:
+                trace.resume(saved)
+                return trace.run(saved.stop if saved.stop.kind is StopKind.FALLS else None)
+            trace.begin(modes, timings)
+            if modes[-1].energy < modes[-2].energy:
+                message = (
+                    f"the branch falls in energy from E = {modes[0].energy:.6g} J (to "
+                    f"{modes[-1].energy:.6g} J over its first modes); tracing downward in "
+                    "energy is not done"
+                )
+                return trace.run(trace.stopped(StopKind.FALLS, message))
             return trace.run()
 
 
@@ -235,12 +300,26 @@ class Trace:
         for index in range(max(len(saved.modes) - 2, 0), len(saved.modes)):
             self.stepper.keep_tangent(index, self.problem())  # as the uninterrupted run had them
 
-    def run(self) -> Family:
+    def begin(self, modes, timings: dict | None = None):
+        """Start from given first `modes` (verified, in trace order, on one mesh) instead
+        of the linear limit: each accepted as a step would be; `timings` (s) spent on
+        them are added to the trace's."""
+        self.family.state["mesh"] = modes[0].mesh.to_dict()
+        for name, seconds in (timings or {}).items():
+            if name in self.timings:
+                self.timings[name] += seconds
+        for mode in modes:
+            self.accept(mode)
+        last_step = abs(modes[-1].energy - modes[-2].energy)
+        self.family.state["step"] = min(self.max_step, max(last_step, self.min_step))
+
+    def run(self, stop: Stop | None = None) -> Family:
+        """Step until a stop rule, a failure or an interrupt ends the trace (a `stop`
+        given ends it at once); the detectors finish, the family is saved and returned."""
         started = time.perf_counter() - sum(self.timings.values())
         try:
             if not self.family.modes and not interrupts.requested():
                 self.start()
-            stop = None
             while stop is None:  # a finished family is finished, whatever was asked after
                 stop = self.finished() or self.interrupted() or self.step()
         except SolveError as error:

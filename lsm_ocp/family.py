@@ -46,6 +46,7 @@ class StopKind(enum.Enum):
     FOLDED_BACK = "folded back below the first energy"
     START_FAILED = "could not start"
     INTERRUPTED = "interrupted"
+    FALLS = "falls below its branch point"  # a branch traced from its start modes only
     UNKNOWN = "unknown"  # a file written before stops had kinds
 
 
@@ -121,6 +122,13 @@ class Family:
     stop : a `Stop` (kind, message, energy); stop_reason : its message
     mesh, adaptive : the mesh the trace started on and whether it was refined as needed
     timings : seconds spent per activity; state : continuation state for resume
+    origin : for a branch switched at a special point of another family (`branches.
+        trace_branches`), that `SpecialPoint` (of the parent); None for a family from
+        the linear limit. parent_info : the parent named in the file ("name", "file" if
+        known, "direction" +1 or -1 of the switch); parent : the parent `Family` itself
+        (not in the file; None after loading); branches : the `Family`s switched off
+        this one, one per direction of each switch (not in the file: a tree's folder
+        holds them); unswitched : (SpecialPoint, reason) of special points not switched
     """
 
     system: MechanicalSystem | None
@@ -139,12 +147,28 @@ class Family:
     timings: dict = field(default_factory=dict)
     state: dict = field(default_factory=dict)
     package_version: str = field(default_factory=package_version)
+    origin: SpecialPoint | None = None
+    parent_info: dict = field(default_factory=dict)
+    parent: Family | None = field(default=None, repr=False, compare=False)
+    branches: list = field(default_factory=list, repr=False, compare=False)
+    unswitched: list = field(default_factory=list, repr=False, compare=False)
 
     # -- arrays -------------------------------------------------------------------------
 
     @property
     def stop_reason(self) -> str:
         return self.stop.message
+
+    @property
+    def name(self) -> str:
+        """For people and legends: "double-pendulum-s1 family 1", and for a branch its
+        parent's name, the kind and energy of its origin and the direction, e.g.
+        "double-pendulum-s1 family 1 > branch point 7.758 J +"."""
+        if self.origin is None:
+            return f"{self.system_info['name']} family {self.mode}"
+        parent = self.parent.name if self.parent is not None else self.parent_info.get("name")
+        sign = "+" if self.parent_info.get("direction", 1) > 0 else "-"
+        return f"{parent} > {self.origin.kind.value} {self.origin.energy:.4g} J {sign}"
 
     def energies_of(self, kind: PointKind) -> list[float]:
         """Energies (J) of the special points of `kind`, in trace order."""
@@ -282,6 +306,8 @@ class Family:
             **{name: getattr(self, name) for name in self._HEADER},
             "equilibrium": self.equilibrium.tolist(),
             "package_version": self.package_version,
+            "origin": None if self.origin is None else self.origin.to_dict(),
+            "parent": self.parent_info,
         }
 
     def update(self) -> dict:
@@ -319,6 +345,8 @@ class Family:
             adaptive=bool(header.get("adaptive", True)),
             equilibrium=np.array(header["equilibrium"], dtype=float),
             package_version=str(header.get("package_version", "unknown")),
+            origin=SpecialPoint.from_dict(header["origin"]) if header.get("origin") else None,
+            parent_info=dict(header.get("parent") or {}),
         )
 
     def _read(self, record: dict) -> None:

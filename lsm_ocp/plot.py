@@ -42,6 +42,7 @@ __all__ = [
     "legend",
     "no_offset",
     "plot_backbone",
+    "plot_bifurcations",
     "plot_chain",
     "plot_chain_generator",
     "plot_chain_oscillation",
@@ -515,3 +516,102 @@ def _log_norm(values):
     if np.all(values[np.isfinite(values)] > 0):
         return LogNorm(vmin=positive.min(), vmax=max(positive.max(), positive.min() * 10))
     return LogNorm(vmin=max(positive.min(), positive.max() * 1e-12), vmax=positive.max())
+
+
+# -- bifurcation diagrams ------------------------------------------------------------------
+
+POINT_MARKERS = {  # PointKind name -> (marker, label): special points in bifurcation diagrams
+    "BRANCH_POINT": ("o", "branch point"),
+    "FOLD": ("s", "fold"),
+    "EQUILIBRIUM_CROSSING": ("X", "mode through $\\bar q$"),
+    "STABILITY_CHANGE": ("^", "stability change"),
+    "PERIOD_DOUBLING": ("D", "period doubling"),
+    "KREIN_COLLISION": ("v", "Krein collision"),
+}
+
+
+def _tree_of(family) -> list:
+    """`family` and every branch below it, depth first (`Family.branches`)."""
+    return [family, *(member for branch in family.branches for member in _tree_of(branch))]
+
+
+def _branch_name(family) -> str:
+    """Legend name of a member of a tree: the root's name, or "branch 1+ (branch point at
+    7.758 J)" for a branch."""
+    if family.origin is None:
+        return family.name
+    label = family.parent_info.get("label", "")
+    return f"branch {label} ({family.origin.kind.value} at {family.origin.energy:.4g} J)"
+
+
+def _value_at(family, values, energy, index) -> float:
+    """`values` (one per mode) at `energy`, interpolated between the two modes around it
+    nearest mode `index` (the nearest mode's value where none bracket it)."""
+    energies = family.energies
+    around = [
+        k
+        for k in range(len(energies) - 1)
+        if (energies[k] - energy) * (energies[k + 1] - energy) <= 0
+    ]
+    if not around:
+        return float(values[int(np.clip(index, 0, len(values) - 1))])
+    k = min(around, key=lambda k: abs(k + 0.5 - index))
+    span = energies[k + 1] - energies[k]
+    fraction = 0.0 if span == 0 else (energy - energies[k]) / span
+    return float((1 - fraction) * values[k] + fraction * values[k + 1])
+
+
+def _departing_coordinate(members) -> int:
+    """The brake-point coordinate in which the branches depart most from the root's
+    (0 without branches)."""
+    root, others = members[0], [m for m in members[1:] if len(m)]
+    if not others or len(root) < 2:
+        return 0
+    order = np.argsort(root.energies)
+    energies, q0 = root.energies[order], root.brake_points[order, 0]
+    departure = [
+        max(
+            np.max(np.abs(m.brake_points[:, 0, k] - np.interp(m.energies, energies, q0[:, k])))
+            for m in others
+        )
+        for k in range(q0.shape[1])
+    ]
+    return int(np.argmax(departure))
+
+
+def plot_bifurcations(family, path=None, coordinate=None, title=None):
+    """The bifurcation diagram of a family and its branches (`branches.trace_branches`):
+    the period T (left) and the brake-point coordinate q0[`coordinate`] (right; default
+    the coordinate in which the branches depart most from the family) against the
+    energy E, every branch of the tree, solid where the modes are stable and dashed
+    where not (`Family.stable`), the special points marked by kind, a legend naming the
+    branches. Saved to `path` if given; returns the figure."""
+    members = [m for m in _tree_of(family) if len(m)]
+    coordinate = _departing_coordinate(members) if coordinate is None else int(coordinate)
+    figure, (left, right) = plt.subplots(1, 2, figsize=(10.0, 4.2), constrained_layout=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    curves = [(member, member.periods, member.brake_points[:, 0, coordinate]) for member in members]
+    for number, (member, periods, q0) in enumerate(curves):
+        colour, name = colours[number % len(colours)], _branch_name(member)
+        for ax, values in ((left, periods), (right, q0)):
+            _stability_runs(ax, member.energies, values, member.stable, colour, name)
+    for member, periods, q0 in curves:  # on top of every curve, listed after them
+        for ax, values in ((left, periods), (right, q0)):
+            for point in member.special_points:
+                marker, kind = POINT_MARKERS.get(point.kind.name, ("*", point.kind.value))
+                y = _value_at(member, values, point.energy, point.index)
+                ax.plot(point.energy, y, marker, color="k", mfc="none", ms=7, label=kind)
+    left.plot([], [], "k-", lw=1.2, label="stable")
+    left.plot([], [], "k--", lw=1.2, label="unstable")
+    left.set_ylabel("period $T$ (s)")
+    right.set_ylabel(coordinate_label(family, coordinate).replace("(", "of $q_0$ (", 1))
+    for ax in (left, right):
+        ax.set_xlabel("energy above equilibrium $E$ (J)")
+        no_offset(ax)
+    legend(left, fontsize=7, loc="best")
+    left.set_title(title or f"{family.name}: bifurcation diagram", fontsize=9)
+    right.set_title("brake point $q_0$", fontsize=9)
+    if path is not None:
+        figure.savefig(path, dpi=150)
+        plt.close(figure)
+    return figure

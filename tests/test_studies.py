@@ -29,6 +29,7 @@ CASES = [  # (script and arguments, outputs); the 2-DoF families traced first ar
             "atlas_double_pendulum_overview.png",
         ],
     ),
+    (["bifurcations.py"], ["bifurcations.md", "bifurcations_double-pendulum-s1-1.png"]),
     (
         ["animate_mode.py", "double-pendulum-s1", "--mode", "2", "--energy", "1"],
         ["double-pendulum-s1-mode2-E1.gif"],
