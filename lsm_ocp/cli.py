@@ -467,6 +467,13 @@ def _warned(call):
 def _cmd_plot(args):
     from .plot import family_figure
 
+    if len(args.files) == 1 and Path(args.files[0]).is_dir():  # a tree of `lsm-ocp branches`
+        from .branches import load_branches
+        from .plot import plot_bifurcations
+
+        plot_bifurcations(load_branches(args.files[0]), args.out)
+        print(f"wrote {args.out} (bifurcation diagram)")
+        return 0
     families = [_loaded_family(path, None) for path in args.files]
     n = min(f.equilibrium.size for f in families)
     for flag, value in (("--i", args.i), ("--j", args.j)):
@@ -811,7 +818,9 @@ def _parser():
     animate.add_argument("--force", action="store_true", help="replace an existing --out file")
     animate.set_defaults(run=_cmd_animate)
 
-    plot = commands.add_parser("plot", help="generator and backbone figure of family files")
+    plot = commands.add_parser(
+        "plot", help="generator and backbone of family files, or a branches folder's diagram"
+    )
     plot.add_argument("files", nargs="+")
     plot.add_argument("--out", required=True, help="PNG or PDF")
     plot.add_argument("--i", type=int, default=1, help="coordinate on the horizontal axis")

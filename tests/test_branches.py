@@ -220,6 +220,9 @@ def test_cli_writes_the_tree_folder(parent, tmp_path):
     tree = load_branches(folder)  # the root read from the file the index names
     assert [b.parent_info["label"] for b in tree.branches] == ["1+", "1-"]
     assert all(b.branches == [] and not b.branch_points for b in tree.branches)
+    drawn = tmp_path / "again.png"
+    assert main(["plot", str(folder), "--out", str(drawn)]) == 0  # the diagram of the folder
+    assert drawn.stat().st_size > 10_000
 
 
 def test_first_modes_falling_in_energy_are_kept_and_not_traced_on(tree, system):
