@@ -137,18 +137,9 @@ def trace_from_modes(
     energy_max = positive("energy_max", energy_max, "J")
     max_step = None if max_step is None else positive("max_step", max_step, "J")
     with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
-        saved = None
-        if resume is not None and Path(resume).is_file():
-            saved = load_family(resume, system)
-            saved = saved if saved.modes else None  # nothing kept: start again
-        if saved is None and (len(modes) < 2 or len({(m.mesh, m.kind, m.mode) for m in modes}) > 1):
-            raise ValueError("give at least two first modes, of one mode number, mesh and kind.")
-        first = saved.modes[0] if saved is not None else modes[0]
-        mode, rosenberg = first.mode, first.kind == "quarter"
-        if saved is not None:
-            max_step = _check_same_run(saved, resume, mode, rosenberg, None, max_step, energy_max)
-            if saved.origin != origin:
-                raise FileError(f"cannot resume {resume}: it is a branch of another origin.")
+        saved, mode, rosenberg, max_step = _first_modes(
+            system, modes, resume, origin, max_step, energy_max
+        )
         if checkpoint is not None and not _same_file(checkpoint, resume):
             check_writable(checkpoint, overwrite)
         with interrupts.deferred():
@@ -167,6 +158,24 @@ def trace_from_modes(
                 )
                 return trace.run(trace.stopped(StopKind.FALLS, message))
             return trace.run()
+
+
+def _first_modes(system, modes, resume, origin, max_step, energy_max):
+    """(saved Family or None, mode number, rosenberg, max_step) of `trace_from_modes`:
+    the `resume` file's run, checked to be the same, or the given `modes`, checked."""
+    saved = None
+    if resume is not None and Path(resume).is_file():
+        saved = load_family(resume, system)
+        saved = saved if saved.modes else None  # nothing kept: start again
+    if saved is None and (len(modes) < 2 or len({(m.mesh, m.kind, m.mode) for m in modes}) > 1):
+        raise ValueError("give at least two first modes, of one mode number, mesh and kind.")
+    first = saved.modes[0] if saved is not None else modes[0]
+    mode, rosenberg = first.mode, first.kind == "quarter"
+    if saved is not None:
+        max_step = _check_same_run(saved, resume, mode, rosenberg, None, max_step, energy_max)
+        if saved.origin != origin:
+            raise FileError(f"cannot resume {resume}: it is a branch of another origin.")
+    return saved, mode, rosenberg, max_step
 
 
 def _same_file(a, b) -> bool:

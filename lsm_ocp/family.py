@@ -248,29 +248,7 @@ class Family:
     def modes_at(self, energy: float, system: MechanicalSystem | None = None) -> list[Mode]:
         """Every member of the family at `energy` (J), in trace order (several on a folded
         family): each re-solved between the two stored modes that bracket it."""
-        energy = _energy(energy)
-        energies = self.energies
-        if not len(energies) or not energies.min() <= energy <= energies.max():
-            raise ValueError(
-                f"energy {energy} J is outside the traced range "
-                f"[{energies.min() if len(energies) else 'none'}, "
-                f"{energies.max() if len(energies) else 'none'}] J."
-            )
-        system = self.model(system)
-        found, skip = [], False
-        for k, mode in enumerate(self.modes):
-            if mode.energy == energy:  # a stored mode: itself (once, even if E turns there)
-                if not skip:
-                    found.append(replace(mode, path={"method": "family", "index": k}))
-                skip = True
-                continue
-            skip = False
-            if (
-                k + 1 < len(self)
-                and (mode.energy - energy) * (self.modes[k + 1].energy - energy) < 0
-            ):
-                found.append(mode_between(system, self.mode, mode, self.modes[k + 1], energy))
-        return found
+        return _members_at(self, _energy(energy), system)
 
     def mode_at(self, energy: float, system: MechanicalSystem | None = None) -> Mode:
         """The member of the family at `energy` (J) inside the traced range, re-solved
@@ -467,6 +445,32 @@ def _points_of_energies(energies, update) -> list[SpecialPoint]:
         for E in update.get(key, [])
     ]
     return sorted(points, key=lambda point: point.energy)
+
+
+def _members_at(family: Family, energy: float, system) -> list[Mode]:
+    """`Family.modes_at`: the members at `energy` (J), re-solved between stored modes."""
+    energies = family.energies
+    if not len(energies) or not energies.min() <= energy <= energies.max():
+        raise ValueError(
+            f"energy {energy} J is outside the traced range "
+            f"[{energies.min() if len(energies) else 'none'}, "
+            f"{energies.max() if len(energies) else 'none'}] J."
+        )
+    system = family.model(system)
+    found, skip = [], False
+    for k, mode in enumerate(family.modes):
+        if mode.energy == energy:  # a stored mode: itself (once, even if E turns there)
+            if not skip:
+                found.append(replace(mode, path={"method": "family", "index": k}))
+            skip = True
+            continue
+        skip = False
+        if (
+            k + 1 < len(family)
+            and (mode.energy - energy) * (family.modes[k + 1].energy - energy) < 0
+        ):
+            found.append(mode_between(system, family.mode, mode, family.modes[k + 1], energy))
+    return found
 
 
 def _energy(value) -> float:

@@ -3,7 +3,21 @@
 A `MechanicalSystem` holds the CasADi symbols of one model and the numeric
 `Function`s derived from them, built once. Every function takes the stacked
 parameter vector `params` (shape (n_params,)) as its last argument, so that
-later layers can vary parameters without rebuilding anything.
+later layers can vary parameters without rebuilding anything:
+
+    M(q, params) -> (n, n); V(q, params) -> scalar; H(q, p, params) -> scalar;
+    f(x, params) -> xdot with x = (q, p) stacked, shape (2n,);
+    V_gradient(q, params) -> (n,); V_hessian(q, params) -> (n, n);
+    f_jacobian(x, params) -> (2n, 2n); M_jacobian(q, params) -> d vec(M) / dq, (n*n, n);
+    kinetic_energy(q, p, params) -> scalar;
+    implicit_dynamics(x, xdot, params) -> (2n,), zero exactly on solutions: the equations
+    of motion multiplied through by M(q), free of M^-1 (what the collocation uses).
+
+A model given as CasADi MX (q, the parameter symbols and the expressions all MX) is
+expanded to SX; a `casadi.Function` given for M, V or `points` is called on q, or on q
+and the parameter symbols (matched by its input names, else in the order of `params`),
+and expanded. Where CasADi cannot expand it (an MX linear solve, a Callback without
+derivatives, ...) a ModelError says what to change.
 """
 
 from __future__ import annotations
@@ -48,11 +62,7 @@ class MechanicalSystem:
         Quantities later issues vary or optimise (stiffnesses, rest angles, masses).
         A symbol may be a vector; its default is then an array of the same size.
 
-    A model given as CasADi MX (q, the parameter symbols and the expressions all MX) is
-    expanded to SX; a `casadi.Function` given for M, V or `points` is called on q, or on
-    q and the parameter symbols (matched by its input names, else in the order of
-    `params`), and expanded. Where CasADi cannot expand it (an MX linear solve, a
-    Callback without derivatives, ...) a ModelError says what to change.
+    MX models and Functions: see the module docstring.
     name : str, optional
         Identifier used in reports and files.
     description : str, optional
@@ -74,15 +84,7 @@ class MechanicalSystem:
         base to tip) in a world frame with z up, in m, as expressions in q and the
         parameters; `points(q)` evaluates them. Not part of the `fingerprint`.
 
-    Attributes (CasADi Functions, built once)
-    ----------
-    M(q, params) -> (n, n); V(q, params) -> scalar; H(q, p, params) -> scalar;
-    f(x, params) -> xdot with x = (q, p) stacked, shape (2n,);
-    V_gradient(q, params) -> (n,); V_hessian(q, params) -> (n, n);
-    f_jacobian(x, params) -> (2n, 2n); M_jacobian(q, params) -> d vec(M) / dq, (n*n, n);
-    kinetic_energy(q, p, params) -> scalar;
-    implicit_dynamics(x, xdot, params) -> (2n,), zero exactly on solutions: the equations
-    of motion multiplied through by M(q), free of M^-1 (what the collocation uses).
+    Attributes: the CasADi Functions of the module docstring (`M`, `V`, `f`, ...).
 
     Raises
     ------
@@ -237,14 +239,8 @@ class MechanicalSystem:
                 f"{self.name} carries no kinematics (MechanicalSystem(..., points=...)); "
                 "its configurations cannot be drawn as a mechanism."
             )
-        function = self._core.functions["points"]
         params = self.param_vector() if params is None else np.asarray(params, dtype=float)
-        q = np.asarray(q, dtype=float)
-        if q.ndim == 1:
-            return np.array(function(q, params))
-        rows = q.reshape(-1, self.n)
-        stacked = np.array(function.map(len(rows))(rows.T, np.tile(params[:, None], len(rows))))
-        return stacked.reshape(3, len(rows), -1).transpose(1, 0, 2)
+        return _evaluated_points(self._core.functions["points"], q, params, self.n)
 
     def cached(self, owner: str, key, build):
         """The object `build()` made for module `owner` (its `__name__`) under `key`, built
@@ -305,6 +301,16 @@ class MechanicalSystem:
 
     def __repr__(self) -> str:
         return f"MechanicalSystem(name={self.name!r}, n={self.n}, params={list(self.param_names)})"
+
+
+def _evaluated_points(function, q, params, n) -> np.ndarray:
+    """`points` at q (n,) -> (3, K), or at rows of q (N, n) -> (N, 3, K), in one call."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        return np.array(function(q, params))
+    rows = q.reshape(-1, n)
+    stacked = np.array(function.map(len(rows))(rows.T, np.tile(params[:, None], len(rows))))
+    return stacked.reshape(3, len(rows), -1).transpose(1, 0, 2)
 
 
 # -- identity and the serialized form ---------------------------------------------------
