@@ -157,3 +157,40 @@ def test_pendulum_5_family_2_is_the_same_at_every_step(systems):
         for other in modes[1:]:
             np.testing.assert_allclose(other.q0, modes[0].q0, atol=1e-7)
             assert other.period == pytest.approx(modes[0].period, rel=1e-7)
+
+
+def test_pendulum_5_paper_family_1_is_the_same_at_every_step_across_8_2_j(systems):
+    """Two branches of pendulum-5-paper pass within 1e-5 of each other in period near
+    8.2 J; the trace at max_step 1 must stay on the one the small steps follow
+    (mode_at agrees to 1e-7 in the brake point and the relative period)."""
+    system = systems("pendulum-5-paper")
+    large, small = (trace_family(system, 1, 10.0, max_step=s, progress=False) for s in (1.0, 0.1))
+    assert large.branch_points == small.branch_points == []
+    for energy in (7.5, 8.0, 8.2, 8.3, 8.6, 9.5):
+        a, b = large.mode_at(energy), small.mode_at(energy)
+        np.testing.assert_allclose(a.q0, b.q0, atol=1e-7)
+        assert a.period == pytest.approx(b.period, rel=1e-7)
+
+
+@pytest.mark.parametrize(
+    "name", ["coupled-masses-a", "double-pendulum-s1", "double-pendulum-s2", "double-pendulum-a"]
+)
+def test_special_points_do_not_move_with_the_mesh(systems, name):
+    """Every special point of the 2-DoF library families to 10 J, traced on fixed meshes
+    of 10, 20 and 40 intervals: the same kinds in the same order, energies within 1e-6 J."""
+    system = systems(name)
+    points = 0
+    for mode in (1, 2):
+        found = []
+        for intervals in (10, 20, 40):
+            family = trace_family(
+                system, mode, 10.0, max_step=0.1, mesh=lsm_ocp.Mesh(intervals=intervals),
+                progress=False,
+            )  # fmt: skip
+            found.append([(p.kind, p.energy) for p in family.special_points])
+        for other in found[:-1]:
+            assert [k for k, _ in other] == [k for k, _ in found[-1]]
+            for (_, a), (_, b) in zip(other, found[-1], strict=True):
+                assert abs(a - b) <= 1e-6
+        points += len(found[-1])
+    assert points > 0  # each of these systems has special points in its first two families
