@@ -320,14 +320,7 @@ def _cmd_export(args):
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     write_trajectory(mode, args.out, samples, overwrite=args.force)
-    print(
-        f"{mode.system.name} mode {mode.mode} at E = {mode.energy:.8g} J: period "
-        f"T = {mode.period:.12g} s, verified: {'yes' if mode.verified else 'NO'}"
-    )
-    for text in mode.problems:
-        print(f"  problem: {text}")
-    print(f"  wrote {args.out} ({samples} samples over one period)")
-    return 0 if mode.verified and not mode.problems else 1
+    return _reported(mode, f"{args.out} ({samples} samples over one period)")
 
 
 def _cmd_verify(args):
@@ -388,13 +381,19 @@ def _cmd_animate(args):
     out = check_animation_path(args.out, args.force)  # before the work, not after
     mode, family = _animated_mode(args)
     animate_mode(mode, out, family=family, frames=args.frames, fps=args.fps, plane=args.plane)
+    return _reported(mode, f"{out} ({args.frames} frames over one period)")
+
+
+def _reported(mode, written: str) -> int:
+    """Print a mode's period, verdict and problems and what was written; the exit code
+    (1 if the mode is not verified or has problems)."""
     print(
         f"{mode.system.name} mode {mode.mode} at E = {mode.energy:.8g} J: period "
         f"T = {mode.period:.12g} s, verified: {'yes' if mode.verified else 'NO'}"
     )
     for text in mode.problems:
         print(f"  problem: {text}")
-    print(f"  wrote {out} ({args.frames} frames over one period)")
+    print(f"  wrote {written}")
     return 0 if mode.verified and not mode.problems else 1
 
 
