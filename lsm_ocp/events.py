@@ -407,6 +407,7 @@ def stability_signature(multipliers) -> dict:
 
 NEAR_CRITICAL = 0.1  # a multiplier this close to +-1 or to another pair: watch the step
 SUBSTEPS = 8  # samples of a watched step
+REFINE_LEVELS = 5  # bisections around the closest approach to a collision in a watched step
 LOCATE_BUDGET = 10.0  # s of stability-event location per trace, beyond its solve + verify
 WATCH_MAX_INTERVALS = 20  # steps on finer meshes (strongly unstable orbits) are not sampled
 
@@ -435,10 +436,12 @@ class StabilityEvents(Detector):
         if trace.family.state["arclength"]:
             return  # near a fold E is no coordinate along the family: not located there
         left = modes[-2]
+        step = sorted((left.energy, mode.energy))
         for start, end, kind in _changes(trace, left, mode):
             low, high = sorted((start, end))
-            if kind is PointKind.STABILITY_CHANGE and _branch_point_within(trace, low, high):
-                continue  # a pair through +1 with the determinant's sign change: a branch
+            if kind is PointKind.STABILITY_CHANGE and _branch_point_within(trace, *step):
+                continue  # a pair at +1 in a step where the determinant changes sign: a branch
+                # point (its multipliers leave the circle just beside it, within the step)
             if _recorded_within(trace, kind, low, high):
                 continue  # one event of a kind per bracket
             if self.spent > LOCATE_BUDGET + trace.timings["solve"] + trace.timings["verify"]:
@@ -463,16 +466,12 @@ def _changes(trace, left: Mode, right: Mode) -> list[tuple[float, float, PointKi
     `left` to `right`: between the two modes, or between samples of a watched step."""
     coarse = max(left.mesh.intervals, right.mesh.intervals) <= WATCH_MAX_INTERVALS
     watched = coarse and (_near_critical(left.multipliers) or _near_critical(right.multipliers))
-    samples = [(left.energy, left.multipliers)]
+    samples = [(left.energy, left.multipliers), (right.energy, right.multipliers)]
     if watched:
         mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
-        for energy in np.linspace(left.energy, right.energy, SUBSTEPS + 1)[1:-1]:
-            try:
-                problem, w, P, _ = solution_between(trace.system, left, right, energy, mesh)
-            except SolveError:
-                continue
-            samples.append((energy, multipliers_of_transfer(problem.half_period_transfer(w, P))))
-    samples.append((right.energy, right.multipliers))
+        inner = np.linspace(left.energy, right.energy, SUBSTEPS + 1)[1:-1]
+        samples = _closest_approaches(trace, left, right, mesh, _sampled(
+            trace, left, right, mesh, samples, inner))  # fmt: skip
     found = []
     for (a, mu_a), (b, mu_b) in itertools.pairwise(samples):
         before, after = stability_signature(mu_a), stability_signature(mu_b)
@@ -480,15 +479,63 @@ def _changes(trace, left: Mode, right: Mode) -> list[tuple[float, float, PointKi
     return found
 
 
+def _sampled(trace, left: Mode, right: Mode, mesh, samples, energies) -> list:
+    """`samples` [(E, multipliers)] with the solutions between `left` and `right` at
+    `energies` (J) added (those that do not solve left out), sorted along the step."""
+    samples = list(samples)
+    for energy in energies:
+        try:
+            problem, w, P, _ = solution_between(trace.system, left, right, energy, mesh)
+        except SolveError:
+            continue
+        samples.append((energy, multipliers_of_transfer(problem.half_period_transfer(w, P))))
+    return sorted(
+        samples, key=lambda sample: (sample[0] - left.energy) / (right.energy - left.energy)
+    )
+
+
+def _closest_approaches(trace, left: Mode, right: Mode, mesh, samples) -> list:
+    """`samples` refined REFINE_LEVELS times around every local minimum of the distance
+    to a collision (`_critical_distance`) below NEAR_CRITICAL: both neighbouring
+    intervals whose ends have the same stability signature are bisected, so that an
+    excursion off the circle much narrower than the sampling (pendulum-5 family 3: a
+    Krein pair off the circle over 0.008 J, in steps of 0.39 J) is seen."""
+    for _ in range(REFINE_LEVELS):
+        distance = [_critical_distance(mu) for _, mu in samples]
+        middles = set()
+        for i in range(len(samples)):
+            lower = distance[i] <= min(
+                distance[max(i - 1, 0)], distance[min(i + 1, len(samples) - 1)]
+            )
+            if not (lower and distance[i] < NEAR_CRITICAL):
+                continue
+            for j in (i - 1, i):
+                if 0 <= j < len(samples) - 1 and stability_signature(
+                    samples[j][1]
+                ) == stability_signature(samples[j + 1][1]):
+                    middles.add(0.5 * (samples[j][0] + samples[j + 1][0]))
+        if not middles:
+            break
+        samples = _sampled(trace, left, right, mesh, samples, sorted(middles))
+    return samples
+
+
+def _critical_distance(multipliers) -> float:
+    """The distance of the nontrivial multipliers from +1, from -1 and from the
+    multipliers of other pairs: where it vanishes, stability can change."""
+    mu = nontrivial(multipliers)
+    if not mu.size:
+        return math.inf
+    closest = float(min(np.min(np.abs(mu - 1.0)), np.min(np.abs(mu + 1.0))))
+    distances = np.abs(mu[:, None] - mu[None, :])
+    others = ~np.isclose(mu[:, None], np.conj(mu)[None, :]) & ~np.eye(mu.size, dtype=bool)
+    return min(closest, float(np.min(distances[others]))) if np.any(others) else closest
+
+
 def _near_critical(multipliers) -> bool:
     """A nontrivial multiplier within NEAR_CRITICAL of +1, of -1, or of a multiplier of
     another pair (where a collision can come and go within one step)."""
-    mu = nontrivial(multipliers)
-    if np.any(np.abs(mu - 1.0) < NEAR_CRITICAL) or np.any(np.abs(mu + 1.0) < NEAR_CRITICAL):
-        return True
-    distances = np.abs(mu[:, None] - mu[None, :])
-    others = ~np.isclose(mu[:, None], np.conj(mu)[None, :]) & ~np.eye(mu.size, dtype=bool)
-    return bool(np.any(distances[others] < NEAR_CRITICAL))
+    return _critical_distance(multipliers) < NEAR_CRITICAL
 
 
 def _recorded_within(trace, kind, low: float, high: float) -> bool:

@@ -194,3 +194,23 @@ def test_special_points_do_not_move_with_the_mesh(systems, name):
                 assert abs(a - b) <= 1e-6
         points += len(found[-1])
     assert points > 0  # each of these systems has special points in its first two families
+
+
+def test_a_narrow_krein_bubble_is_seen_at_every_step(systems):
+    """pendulum-5 family 3 has a complex quadruplet off the unit circle only between
+    2.8399 and 2.8479 J (0.008 J); steps of 0.39 J sampled at 8 energies used to miss it.
+    The closest approach to the collision is refined, so 1.0, 0.5 and 0.1 J steps find both
+    ends to 1e-6 J, and our own monodromy shows the quadruplet off the circle inside."""
+    system = systems("pendulum-5")
+    ends = []
+    for max_step in (1.0, 0.5, 0.1):
+        family = trace_family(system, 3, 3.5, max_step=max_step, progress=False)
+        ends.append(
+            [p.energy for p in family.special_points if p.kind is PointKind.KREIN_COLLISION]
+        )
+    assert all(len(e) == 2 for e in ends)
+    for other in ends[:-1]:
+        np.testing.assert_allclose(other, ends[-1], atol=1e-6)
+    inside = family.mode_at(0.5 * sum(ends[-1]))
+    own = nontrivial(own_multipliers(system, inside.q0, inside.period))
+    assert np.max(np.abs(own)) > 1 + 1e-4 and np.sum(np.abs(own) > 1 + 1e-5) == 2
