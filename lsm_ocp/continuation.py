@@ -306,8 +306,10 @@ class Trace:
         for mode in self.family.modes:
             mode.system = self.system
         self.timings.update({k: v for k, v in saved.timings.items() if k in self.timings})
+        problem = self.problem()
         for index in range(max(len(saved.modes) - 2, 0), len(saved.modes)):
-            self.stepper.keep_tangent(index, self.problem())  # as the uninterrupted run had them
+            self.stepper.signs[index] = self._sign_of(problem, saved.modes[index])
+            self.stepper.keep_tangent(index, problem)  # as the uninterrupted run had them
 
     def begin(self, modes, timings: dict | None = None):
         """Start from given first `modes` (verified, in trace order, on one mesh) instead
@@ -416,6 +418,14 @@ class Trace:
         self.accept(candidate)
         return None
 
+    def _sign_of(self, problem, mode: Mode) -> int:
+        """The fixed-energy determinant's sign of an accepted `mode` on `problem`'s mesh
+        (its Newton's, or factorised here after IPOPT or a refinement)."""
+        sign = mode.solver.jacobian_sign
+        if sign is None or mode.mesh != problem.mesh:
+            sign = problem.jacobian_sign(mode.unknowns, self.nlp_params(problem, mode.energy))[0]
+        return sign
+
     def accept(self, mode: Mode):
         """Append `mode` (with its multipliers), let the detectors see it, checkpoint and
         report."""
@@ -424,15 +434,15 @@ class Trace:
         multipliers = multipliers_of(self.system, self.report, mode)
         mode = replace(mode, multipliers=multipliers, on_family=True, path=_PATH)
         family.modes.append(mode)
-        self.stepper.keep_tangent(len(family.modes) - 1, problem)
         started = time.perf_counter()
-        sign = mode.solver.jacobian_sign
-        if sign is None or mode.mesh != problem.mesh:  # IPOPT, or refined: factorise here
-            sign = problem.jacobian_sign(mode.unknowns, self.nlp_params(problem, mode.energy))[0]
+        sign = self._sign_of(problem, mode)
         self.stepper.signs[len(family.modes) - 1] = sign
         for detector in self.detectors:
             detector.accepted(self, mode, sign)
         self.timings["locate"] += time.perf_counter() - started
+        # after the detectors, whose solves replace the problem's kept Jacobian: the next
+        # step then starts from the Jacobian at this mode, as a resumed trace does
+        self.stepper.keep_tangent(len(family.modes) - 1, problem)
         self.recorder.save(family)
         self.recorder.report(family)
 

@@ -34,6 +34,7 @@ PERIOD_TOL = 0.05  # branch guard: |T/2 / predicted - 1|
 SIMILARITY_TOL = 0.99  # branch guard: modal-content cosine with the predictor
 CONFIRM_TOL = 1e-7  # branch guard: the step walked in pieces reaches the same unknowns
 WALK_PIECES = 8  # branch guard: pieces of a step whose determinant changes sign
+WALK_DEPTH = 2  # branch guard: levels of pieces of pieces (the finest: a step / 512)
 TANGENT_TOL = 0.5  # branch guard: cosine of the secant with the tangents at both ends
 
 
@@ -233,17 +234,19 @@ class Stepper:
         if last_sign is None or stats.jacobian_sign in (None, last_sign):
             return None
         last = family.modes[-1]
-        walked = self.walk(
-            problem, unknowns_on(problem, self.trace.report, last), last.energy, energy
-        )
-        scale = max(1.0, float(np.max(np.abs(w))))
-        if walked is not None and np.max(np.abs(walked - w)) <= CONFIRM_TOL * scale:
+        w_last = unknowns_on(problem, self.trace.report, last)
+        walked = self.walk(problem, w_last, last.energy, energy, last_sign)
+        if walked is not None and _same(walked, w):
             return None
         return "branch guard: the determinant changed sign and the step walked in pieces ends apart"
 
-    def walk(self, problem, w, start: float, end: float) -> np.ndarray | None:
-        """The unknowns at `end` (J) reached from `w` at `start` in WALK_PIECES tangent
-        steps, each refused (None) where Newton fails or its secant crosses the tangents."""
+    def walk(self, problem, w, start: float, end: float, sign: int, depth: int = WALK_DEPTH):
+        """The unknowns at `end` (J) reached from `w` (determinant sign `sign`) at `start`
+        in WALK_PIECES tangent steps, or None where Newton fails or a piece's secant
+        crosses the tangents. A piece across which the sign changes is walked again in
+        pieces (`depth` levels) and must end at the same unknowns: on the branch the
+        change stays, in every piece down to the finest; a jump to another branch does
+        not, at some level."""
         nlp_params = self.trace.nlp_params
         tangent = problem.tangent(w, nlp_params(problem, start))
         for energy in np.linspace(start, end, WALK_PIECES + 1)[1:]:
@@ -252,10 +255,14 @@ class Stepper:
             corrected, stats = problem.newton(predicted, P, duration_box(problem, predicted))
             if not stats.feasible or self.branch_guard(problem, corrected, predicted, w):
                 return None
+            if depth and stats.jacobian_sign not in (None, sign):
+                again = self.walk(problem, w, start, energy, sign, depth - 1)
+                if again is None or not _same(again, corrected):
+                    return None
             following = problem.tangent(corrected, P)
             if _crossing(corrected - w, tangent, following):
                 return None
-            w, tangent, start = corrected, following, energy
+            w, tangent, start, sign = corrected, following, energy, stats.jacobian_sign
         return w
 
     def adapt(self, candidate: Mode) -> None:
@@ -278,6 +285,11 @@ class Stepper:
             self.tangents[index] = problem.tangent(
                 mode.unknowns, trace.nlp_params(problem, mode.energy)
             )
+
+
+def _same(a, b) -> bool:
+    """Two unknown vectors equal to CONFIRM_TOL relative to their scale."""
+    return float(np.max(np.abs(a - b))) <= CONFIRM_TOL * max(1.0, float(np.max(np.abs(b))))
 
 
 def _crossing(secant, *tangents) -> str:

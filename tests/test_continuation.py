@@ -243,3 +243,30 @@ def test_a_large_step_does_not_jump_onto_the_neighbouring_branch():
     # an independent check that the branch is the linear mode's: the shooting period
     check = lsm_ocp.verify_orbit(system, b.q0, b.period, lsm_ocp.analyze(system).equilibrium)
     assert check.passed or b.verification.passed
+
+
+def test_a_resumed_trace_repeats_the_steps_of_a_watched_family(tmp_path):
+    """pendulum-5 family 3 to 4 J has watched steps (a Krein bubble at 2.84 J), whose
+    sampling solves replace the Jacobian the next step starts from. Interrupted after 12
+    modes and resumed, the trace takes the same steps as the uninterrupted one (it used
+    to end with 29 modes instead of 30) and finds the same special points."""
+    system = lsm_ocp.library.get("pendulum-5")
+    complete = trace_family(system, 3, 4.0, max_step=0.5, progress=False)
+
+    def interrupt_after_twelve(family):
+        if len(family.modes) == 12:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    checkpoint = tmp_path / "family.jsonl"
+    partial = trace_family(
+        system, 3, 4.0, max_step=0.5, checkpoint=checkpoint, progress=interrupt_after_twelve
+    )
+    assert partial.stop.kind is lsm_ocp.StopKind.INTERRUPTED and len(partial) == 12
+    resumed = trace_family(
+        system, 3, 4.0, max_step=0.5, checkpoint=checkpoint, resume=checkpoint, progress=False
+    )
+    np.testing.assert_allclose(resumed.energies, complete.energies, atol=1e-10)
+    np.testing.assert_allclose(resumed.brake_points, complete.brake_points, atol=1e-10)
+    found = [(p.kind, round(p.energy, 9)) for p in resumed.special_points]
+    assert found == [(p.kind, round(p.energy, 9)) for p in complete.special_points]
+    assert len(found) == 2
