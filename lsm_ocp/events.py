@@ -454,8 +454,9 @@ class StabilityEvents(Detector):
             started = time.perf_counter()
             try:
                 located = _locate_stability_change(trace, left, mode, start, end, kind)
-            except (SolveError, ValueError):  # not resolved between the two modes: not kept
-                located = None
+            except (SolveError, ValueError) as error:  # seen between two modes, not resolved
+                data = {"method": f"not located ({error})", "bracket": [start, end]}
+                located = (0.5 * (start + end), data)
             self.spent += time.perf_counter() - started
             if located is not None:
                 trace.add_point(kind, *located, (left, mode))
