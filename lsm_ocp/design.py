@@ -48,7 +48,7 @@ from .problem import DEFAULT_MESH, IPOPT_OPTIONS, SolverStats, run_ipopt
 from .solve import solve_mode
 from .specs import read_spec, spec_outputs, spec_system, spec_value
 from .system import MechanicalSystem
-from .verify import CLOSURE_TOL, integrated_motion, verify_orbit
+from .verify import CLOSURE_TOL, verify_orbit
 
 __all__ = [
     "Design",
@@ -783,9 +783,8 @@ def _assess_target(designed, target, block, w, qbar, theta, stats, box, family):
         return own, None, design_residual, dict.fromkeys(target.labels(), math.nan), notes, problems
     miss = None
     if target.through_equilibrium:
-        motion = integrated_motion(designed, resolved.q0, resolved.period, theta)
-        closest = closest_approach(motion, resolved.period, qbar)[0]
-        miss = motion(np.array([closest]))[0][0] - qbar
+        closest = closest_approach(resolved.sample, resolved.period, qbar)[0]
+        miss = resolved.sample(np.array([closest]))[0][0] - qbar  # the verified orbit's
     residual = target.residuals(resolved.q0, resolved.q1, resolved.period, miss)
     problems += [f"solve_mode: {text}" for text in resolved.problems]
     problems += _mode_problems(target, resolved, family)

@@ -123,7 +123,7 @@ class Stepper:
         if not failure and not state["arclength"]:
             failure = self.tangent_guard(problem, w, energy, w_last)
         if not failure and not state["arclength"]:
-            failure = self.sign_guard(problem, w, energy, stats)
+            failure = self.sign_guard(problem, w, energy, stats, w_last)
         if failure:
             return failure
         self.unrefined = (energy, w), stats.jacobian_sign
@@ -155,7 +155,7 @@ class Stepper:
         modes = self.trace.family.modes
         last, count = modes[-1], len(modes)
         if count >= 2 and all(
-            modes[i].mesh == problem.mesh and i in self.tangents for i in (count - 2, count - 1)
+            self.tangent_on(problem, i) is not None for i in (count - 2, count - 1)
         ):
             before = modes[-2]
             span = last.energy - before.energy
@@ -212,7 +212,7 @@ class Stepper:
         of almost the same period (pendulum-5 family 2 near 2.6 J: 6e-7 apart in period,
         0.06 rad in the brake point) goes across the tangents, not along them."""
         family = self.trace.family
-        before = self.tangents.get(len(family.modes) - 1)
+        before = self.tangent_on(problem, len(family.modes) - 1)
         if before is None:
             return None
         after = problem.tangent(w, self.trace.nlp_params(problem, energy))
@@ -221,7 +221,7 @@ class Stepper:
             return f"branch guard: the step crosses the tangents (cosines {cosines})"
         return None
 
-    def sign_guard(self, problem, w, energy, stats) -> str | None:
+    def sign_guard(self, problem, w, energy, stats, w_last) -> str | None:
         """A failure text if the fixed-energy determinant changed sign over the step and
         the step, walked again in WALK_PIECES pieces (each predicted along its tangent,
         corrected and checked like a step), does not end at the same unknowns `w`: a
@@ -233,22 +233,22 @@ class Stepper:
         last_sign = self.signs.get(len(family.modes) - 1)
         if last_sign is None or stats.jacobian_sign in (None, last_sign):
             return None
-        last = family.modes[-1]
-        w_last = unknowns_on(problem, self.trace.report, last)
-        walked = self.walk(problem, w_last, last.energy, energy, last_sign)
+        tangent = self.tangent_on(problem, len(family.modes) - 1)
+        walked = self.walk(problem, w_last, family.modes[-1].energy, energy, last_sign, tangent)
         if walked is not None and _same(walked, w):
             return None
         return "branch guard: the determinant changed sign and the step walked in pieces ends apart"
 
-    def walk(self, problem, w, start: float, end: float, sign: int, depth: int = WALK_DEPTH):
+    def walk(self, problem, w, start, end, sign, tangent=None, depth: int = WALK_DEPTH):
         """The unknowns at `end` (J) reached from `w` (determinant sign `sign`) at `start`
         in WALK_PIECES tangent steps, or None where Newton fails or a piece's secant
         crosses the tangents. A piece across which the sign changes is walked again in
         pieces (`depth` levels) and must end at the same unknowns: on the branch the
         change stays, in every piece down to the finest; a jump to another branch does
-        not, at some level."""
+        not, at some level. `tangent`: dw/dE at the start, if known."""
         nlp_params = self.trace.nlp_params
-        tangent = problem.tangent(w, nlp_params(problem, start))
+        if tangent is None:
+            tangent = problem.tangent(w, nlp_params(problem, start))
         for energy in np.linspace(start, end, WALK_PIECES + 1)[1:]:
             predicted = w + tangent * (energy - start)
             P = nlp_params(problem, energy)
@@ -256,7 +256,7 @@ class Stepper:
             if not stats.feasible or self.branch_guard(problem, corrected, predicted, w):
                 return None
             if depth and stats.jacobian_sign not in (None, sign):
-                again = self.walk(problem, w, start, energy, sign, depth - 1)
+                again = self.walk(problem, w, start, energy, sign, tangent, depth - 1)
                 if again is None or not _same(again, corrected):
                     return None
             following = problem.tangent(corrected, P)
@@ -275,6 +275,12 @@ class Stepper:
             state["step"] = min(2 * state["step"], trace.max_step)
         elif iterations >= slow:
             state["step"] *= 0.7
+
+    def tangent_on(self, problem, index: int) -> np.ndarray | None:
+        """dw/dE of accepted mode `index` if it was kept on `problem`'s mesh, else None."""
+        if self.trace.family.modes[index].mesh != problem.mesh:
+            return None
+        return self.tangents.get(index)
 
     def keep_tangent(self, index: int, problem) -> None:
         """Store dw/dE of accepted mode `index` for the predictor (natural steps only)."""

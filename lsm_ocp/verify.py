@@ -40,7 +40,6 @@ __all__ = [
     "SegmentCheck",
     "Verification",
     "floquet_multipliers",
-    "integrated_motion",
     "orbit_motion",
     "segment_check",
     "segment_count",
@@ -232,21 +231,6 @@ def floquet_multipliers(system, q0, period: float, params=None, tol: float = 1e-
     final = variational_flow(system, tol)(x0=start, p=np.r_[period, params])[0]
     multipliers = np.linalg.eigvals(final[nx:].reshape(nx, nx, order="F"))
     return multipliers[np.argsort(np.abs(multipliers))]
-
-
-def integrated_motion(system, q0, period: float, params=None, tol: float = 1e-12):
-    """state(t) -> (q, p), each (len(t), n), for t in [0, period]: the DOP853 dense output
-    of (q0, 0), independent of any collocation (for distances along an orbit)."""
-    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
-    n = system.n
-    x0 = np.r_[np.asarray(q0, dtype=float), np.zeros(n)]
-    solution = _dop853(system, x0, period, params, tol, tol, dense_output=True)
-
-    def state(times):
-        x = solution.sol(np.asarray(times, dtype=float))
-        return x[:n].T, x[n:].T
-
-    return state
 
 
 def orbit_motion(system, q0, period: float, params=None, anchors=None, tol: float = SAMPLE_TOL):

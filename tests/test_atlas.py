@@ -230,30 +230,11 @@ def test_a_killed_sweep_resumes_without_recomputing_finished_cells(tmp_path, clu
     lines = journal.read_text().splitlines()
     finished = [json.loads(line) for line in lines[1:] if line.endswith("}")]
     assert 1 <= len(finished) < 6, "the sweep ended before it was killed: make it longer"
+    options = {"modes": [1, 2], "energy_max": 0.5, "max_step": 0.02, "energies": [0.5]}
+    grid = {"stiffness": [8.0, 10.0, 12.0]}
     with pytest.raises(FileError, match="stopped before it finished"):
-        sweep(
-            SYSTEM,
-            {"stiffness": [8.0, 10.0, 12.0]},
-            modes=[1, 2],
-            energy_max=0.5,
-            max_step=0.02,
-            energies=[0.5],
-            workers=1,
-            out=out,
-            progress=False,
-        )
-    atlas = sweep(
-        SYSTEM,
-        {"stiffness": [8.0, 10.0, 12.0]},
-        modes=[1, 2],
-        energy_max=0.5,
-        max_step=0.02,
-        energies=[0.5],
-        client=cluster,
-        out=out,
-        resume=True,
-        progress=False,
-    )
+        sweep(SYSTEM, grid, workers=1, out=out, progress=False, **options)
+    atlas = sweep(SYSTEM, grid, client=cluster, out=out, resume=True, progress=False, **options)
     assert atlas.complete and not atlas.failures and not journal.exists()
     for record in finished:  # kept as they were: the wall time of the first run
         cell = atlas.dataset.isel(stiffness=record["cell"][0]).sel(mode=record["mode"])

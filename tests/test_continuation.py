@@ -130,22 +130,26 @@ def test_separatrix_of_the_simple_pendulum_is_the_stop_reason():
 def test_interrupted_trace_resumes_to_the_same_family(tmp_path):
     system = lsm_ocp.library.get("double-pendulum-a")
     complete = trace_family(system, 2, 4.0, max_step=0.2, progress=False)
-
-    def interrupt_after_eight(family):
-        if len(family.modes) == 8:
-            os.kill(os.getpid(), signal.SIGINT)  # a real Ctrl-C, delivered right here
-
     checkpoint = tmp_path / "family.jsonl"
-    partial = trace_family(
-        system, 2, 4.0, max_step=0.2, checkpoint=checkpoint, progress=interrupt_after_eight
-    )
+    partial, resumed = _interrupted_and_resumed(system, 2, 4.0, 0.2, 8, checkpoint)
     assert partial.stop.kind is lsm_ocp.StopKind.INTERRUPTED and len(partial) == 8
-    resumed = trace_family(
-        system, 2, 4.0, max_step=0.2, checkpoint=checkpoint, resume=checkpoint, progress=False
-    )
     np.testing.assert_allclose(resumed.energies, complete.energies, atol=1e-10)
     np.testing.assert_allclose(resumed.brake_points, complete.brake_points, atol=1e-10)
     assert load_family(checkpoint).energies.size == complete.energies.size
+
+
+def _interrupted_and_resumed(system, mode, energy_max, max_step, after, checkpoint):
+    """(partial, resumed): a trace stopped by a real SIGINT once it holds `after` modes,
+    checkpointed, and the same trace resumed from its checkpoint."""
+
+    def interrupt(family):
+        if len(family.modes) == after:
+            os.kill(os.getpid(), signal.SIGINT)  # a real Ctrl-C, delivered right here
+
+    options = {"max_step": max_step, "checkpoint": checkpoint}
+    partial = trace_family(system, mode, energy_max, progress=interrupt, **options)
+    resumed = trace_family(system, mode, energy_max, resume=checkpoint, progress=False, **options)
+    return partial, resumed
 
 
 def test_save_load_and_a_torn_last_line(tmp_path, dp_s1_family):
@@ -240,9 +244,9 @@ def test_a_large_step_does_not_jump_onto_the_neighbouring_branch():
         a, b = large.mode_at(energy), small.mode_at(energy)
         np.testing.assert_allclose(a.q0, b.q0, atol=1e-7)
         assert a.period == pytest.approx(b.period, rel=1e-7)
-    # an independent check that the branch is the linear mode's: the shooting period
+    # the orbit the small steps follow closes under an independent integration
     check = lsm_ocp.verify_orbit(system, b.q0, b.period, lsm_ocp.analyze(system).equilibrium)
-    assert check.passed or b.verification.passed
+    assert check.passed
 
 
 def test_a_resumed_trace_repeats_the_steps_of_a_watched_family(tmp_path):
@@ -252,19 +256,8 @@ def test_a_resumed_trace_repeats_the_steps_of_a_watched_family(tmp_path):
     to end with 29 modes instead of 30) and finds the same special points."""
     system = lsm_ocp.library.get("pendulum-5")
     complete = trace_family(system, 3, 4.0, max_step=0.5, progress=False)
-
-    def interrupt_after_twelve(family):
-        if len(family.modes) == 12:
-            os.kill(os.getpid(), signal.SIGINT)
-
-    checkpoint = tmp_path / "family.jsonl"
-    partial = trace_family(
-        system, 3, 4.0, max_step=0.5, checkpoint=checkpoint, progress=interrupt_after_twelve
-    )
+    partial, resumed = _interrupted_and_resumed(system, 3, 4.0, 0.5, 12, tmp_path / "f.jsonl")
     assert partial.stop.kind is lsm_ocp.StopKind.INTERRUPTED and len(partial) == 12
-    resumed = trace_family(
-        system, 3, 4.0, max_step=0.5, checkpoint=checkpoint, resume=checkpoint, progress=False
-    )
     np.testing.assert_allclose(resumed.energies, complete.energies, atol=1e-10)
     np.testing.assert_allclose(resumed.brake_points, complete.brake_points, atol=1e-10)
     found = [(p.kind, round(p.energy, 9)) for p in resumed.special_points]
