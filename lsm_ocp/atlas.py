@@ -512,6 +512,7 @@ class _Sweep:
         self.records = {}  # (cell, mode) -> record
         self.out = self.journal = None
         self.interrupted = False
+        self.retried = 0  # tasks run again because their worker died
         self.written = 0.0
 
     def header(self) -> dict:
@@ -668,6 +669,7 @@ class _Sweep:
                             # a dying worker takes its finished results and the tasks it
                             # held with it: once more, elsewhere
                             pending.add(submit(cell, mode))
+                            self.retried += 1
                         elif record is not None:
                             self._arrived(cell, record, meter)
                     if interrupts.requested():
@@ -697,7 +699,7 @@ class _Sweep:
         )
 
     def atlas(self) -> Atlas:
-        return Atlas(self.dataset(), self.system, self.out, self.interrupted)
+        return Atlas(self.dataset(), self.system, self.out, self.interrupted, self.retried)
 
 
 def _journaled(path) -> int:
@@ -1008,12 +1010,14 @@ def _require(module: str, what: str) -> None:
 class Atlas:
     """The result of `sweep`: `dataset` (xarray, see the module docstring), the swept
     `system` (the base model; `system_at` gives a cell's), the file `path` (None if not
-    written) and whether the sweep was `interrupted`."""
+    written), whether the sweep was `interrupted`, and how many tasks it `retried`
+    because their worker died (0 for an atlas read from a file)."""
 
     dataset: object
     system: MechanicalSystem
     path: Path | None = None
     interrupted: bool = False
+    retried: int = 0
 
     @property
     def axes(self) -> list[Axis]:

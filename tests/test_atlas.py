@@ -302,21 +302,10 @@ def test_sigint_stops_the_cli_sweep_keeping_finished_cells_and_resume_completes_
     assert "another sweep" in capsys.readouterr().err
 
 
-def test_a_worker_that_dies_does_not_stop_the_sweep(tmp_path, monkeypatch):
+def test_a_worker_that_dies_does_not_stop_the_sweep(tmp_path):
     """A worker killed while the sweep runs (its task and the results it held are lost,
     a cluster that does not retry them itself): the tasks run again elsewhere."""
     import dask
-
-    import lsm_ocp.atlas
-
-    died, result = [], lsm_ocp.atlas._result
-
-    def watched(future, mode):
-        record, lost = result(future, mode)
-        died.append(lost)
-        return record, lost
-
-    monkeypatch.setattr(lsm_ocp.atlas, "_result", watched)
 
     with (
         dask.config.set({"distributed.scheduler.allowed-failures": 0}),
@@ -360,7 +349,7 @@ def test_a_worker_that_dies_does_not_stop_the_sweep(tmp_path, monkeypatch):
         )
         killer.join()
         assert killed and killed[0] not in client.run(os.getpid).values()  # replaced
-    assert any(died), "the worker was killed between tasks: nothing to run again"
+    assert atlas.retried >= 1, "the worker was killed between tasks: nothing to run again"
     assert atlas.complete and not atlas.failures
 
 
