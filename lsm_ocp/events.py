@@ -392,24 +392,42 @@ EVENT_TOL = 1e-4  # |mu| > 1 + EVENT_TOL: off the circle for events (above the r
 # with which a pair at a double +1 or -1 splits; the event moves by ~EVENT_TOL^2 in E)
 
 
-def stability_signature(multipliers) -> dict:
-    """How many nontrivial multipliers lie off the unit circle (|mu| > 1 + EVENT_TOL) and
-    where: real positive (a pair left through +1), real negative (through -1), complex
-    (a quadruplet, after a Krein collision)."""
-    off = [mu for mu in nontrivial(multipliers) if abs(mu) > 1.0 + EVENT_TOL]
-    real = [mu for mu in off if abs(mu.imag) <= 1e-9 * abs(mu)]
+MARGINAL_TOL = 10 * EVENT_TOL  # an event whose multipliers never get further off the
+# circle than this is marginal: found or not depending on where the samples fall
+
+
+def _of_kind(multipliers) -> dict:
+    """The nontrivial multipliers by the event they take part in: real positive (a pair
+    through +1), real negative (through -1), complex (a quadruplet)."""
+    mu = nontrivial(multipliers)
+    real = np.abs(mu.imag) <= 1e-9 * np.abs(mu)
     return {
-        PointKind.STABILITY_CHANGE: sum(mu.real > 0 for mu in real),
-        PointKind.PERIOD_DOUBLING: sum(mu.real < 0 for mu in real),
-        PointKind.KREIN_COLLISION: len(off) - len(real),
+        PointKind.STABILITY_CHANGE: mu[real & (mu.real > 0)],
+        PointKind.PERIOD_DOUBLING: mu[real & (mu.real < 0)],
+        PointKind.KREIN_COLLISION: mu[~real],
     }
+
+
+def stability_signature(multipliers) -> dict:
+    """How many nontrivial multipliers of each event's kind (`_of_kind`) lie off the unit
+    circle, |mu| > 1 + EVENT_TOL."""
+    return {
+        kind: int(np.sum(np.abs(mu) > 1.0 + EVENT_TOL))
+        for kind, mu in _of_kind(multipliers).items()
+    }
+
+
+def excursion(multipliers, kind: PointKind, count: int) -> float:
+    """How far off the unit circle the `count`-th largest multiplier of `kind` is: |mu| - 1
+    (0 if there are fewer), the one that takes `count` multipliers of `kind` off it."""
+    modulus = np.sort(np.abs(_of_kind(multipliers)[kind]))[::-1]
+    return float(max(modulus[count - 1] - 1.0, 0.0)) if modulus.size >= count else 0.0
 
 
 NEAR_CRITICAL = 0.1  # a multiplier this close to +-1 or to another pair: watch the step
 SUBSTEPS = 8  # samples of a watched step
 REFINE_LEVELS = 5  # bisections around the closest approach to a collision in a watched step
 LOCATE_BUDGET = 10.0  # s of stability-event location per trace, beyond its solve + verify
-WATCH_MAX_INTERVALS = 20  # steps on finer meshes (strongly unstable orbits) are not sampled
 
 
 class StabilityEvents(Detector):
@@ -424,7 +442,12 @@ class StabilityEvents(Detector):
     integration (independent of the collocation) sees the change across the final
     bracket. Locating costs solves on fine meshes: once the time spent exceeds
     LOCATE_BUDGET plus the trace's own solve and verify time, further events are
-    recorded at their bracket, marked as not located."""
+    recorded at their bracket, marked as not located. Each event's `data` says how far
+    off the circle the multiplier it concerns gets (`excursion`, the largest |mu| - 1
+    over the stretch off it) and whether that is `marginal` (below MARGINAL_TOL = 10
+    EVENT_TOL: an excursion that barely crosses the event threshold is seen or not
+    depending on the samples). A stability change that is a branch point's pair at +1
+    (`_at_branch_point`) is dropped."""
 
     def __init__(self):
         self.spent = 0.0  # s spent locating in this run
@@ -436,47 +459,88 @@ class StabilityEvents(Detector):
         if trace.family.state["arclength"]:
             return  # near a fold E is no coordinate along the family: not located there
         left = modes[-2]
-        step = sorted((left.energy, mode.energy))
-        for start, end, kind in _changes(trace, left, mode):
+        samples = _samples(trace, left, mode)
+        for start, end, kind, counts in _changes(samples):
             low, high = sorted((start, end))
-            if kind is PointKind.STABILITY_CHANGE and _branch_point_within(trace, *step):
-                continue  # a pair at +1 in a step where the determinant changes sign: a branch
-                # point (its multipliers leave the circle just beside it, within the step)
             if _recorded_within(trace, kind, low, high):
                 continue  # one event of a kind per bracket
-            if self.spent > LOCATE_BUDGET + trace.timings["solve"] + trace.timings["verify"]:
-                data = {
-                    "method": "not located (the trace's location budget is spent)",
-                    "bracket": [start, end],
-                }
-                trace.add_point(kind, 0.5 * (start + end), data, (left, mode))
-                continue
-            started = time.perf_counter()
-            try:
-                located = _locate_stability_change(trace, left, mode, start, end, kind)
-            except (SolveError, ValueError) as error:  # seen between two modes, not resolved
-                data = {"method": f"not located ({error})", "bracket": [start, end]}
-                located = (0.5 * (start + end), data)
-            self.spent += time.perf_counter() - started
+            located = self._locate(trace, left, mode, start, end, kind)
             if located is not None:
-                trace.add_point(kind, *located, (left, mode))
+                energy, data = located
+                data["counts"] = counts  # of `kind` off the circle before, after (trace order)
+                data["excursion"] = max(excursion(mu, kind, max(counts)) for _, mu in samples)
+                data["step"] = [len(modes) - 2, len(modes) - 1]  # indices of its step's ends
+                trace.add_point(kind, energy, data, (left, mode))
+
+    def _locate(self, trace, left: Mode, right: Mode, start, end, kind):
+        """(energy, data) of a change seen in [start, end] (J), located if the budget
+        allows (marked not located at its bracket if not, or if the location fails);
+        None if the independent integration does not confirm it."""
+        bracket = {"bracket": [start, end]}
+        if self.spent > LOCATE_BUDGET + trace.timings["solve"] + trace.timings["verify"]:
+            return 0.5 * (start + end), {
+                "method": "not located (the trace's location budget is spent)",
+                **bracket,
+            }
+        started = time.perf_counter()
+        try:
+            return _locate_stability_change(trace, left, right, start, end, kind)
+        except (SolveError, ValueError) as error:  # seen between two modes, not resolved
+            return 0.5 * (start + end), {"method": f"not located ({error})", **bracket}
+        finally:
+            self.spent += time.perf_counter() - started
+
+    def finish(self, trace, stop):
+        """Each event's `excursion` (|mu| - 1 of the multiplier it concerns, the largest
+        over its step's samples and the modes beyond it while the count off the circle
+        stays) and `marginal` (excursion below MARGINAL_TOL: such an event comes and goes
+        with the mesh and the step); then the stability changes at branch points dropped."""
+        family = trace.family
+        modes = family.modes
+        for point in family.special_points:
+            data = point.data
+            if "counts" not in data:
+                continue
+            (before, after), (left, right) = data["counts"], data["step"]
+            side, count, index = (1, after, right) if after > before else (-1, before, left)
+            while 0 <= index < len(modes) and modes[index].multipliers is not None:
+                if stability_signature(modes[index].multipliers)[point.kind] < count:
+                    break
+                data["excursion"] = max(
+                    data["excursion"], excursion(modes[index].multipliers, point.kind, count)
+                )
+                index += side
+            data["marginal"] = data["excursion"] < MARGINAL_TOL
+        family.special_points = [
+            p for p in family.special_points if not _at_branch_point(family, p)
+        ]
 
 
-def _changes(trace, left: Mode, right: Mode) -> list[tuple[float, float, PointKind]]:
-    """(start, end, kind) of every change of the multipliers' signature in the step from
-    `left` to `right`: between the two modes, or between samples of a watched step."""
-    coarse = max(left.mesh.intervals, right.mesh.intervals) <= WATCH_MAX_INTERVALS
-    watched = coarse and (_near_critical(left.multipliers) or _near_critical(right.multipliers))
+def _samples(trace, left: Mode, right: Mode) -> list:
+    """[(E, multipliers)] along the step from `left` to `right`: its two ends, and in a
+    watched step (one end near a collision) SUBSTEPS samples refined around the closest
+    approaches."""
     samples = [(left.energy, left.multipliers), (right.energy, right.multipliers)]
-    if watched:
-        mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
-        inner = np.linspace(left.energy, right.energy, SUBSTEPS + 1)[1:-1]
-        samples = _closest_approaches(trace, left, right, mesh, _sampled(
-            trace, left, right, mesh, samples, inner))  # fmt: skip
+    if not (_near_critical(left.multipliers) or _near_critical(right.multipliers)):
+        return samples
+    mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
+    inner = np.linspace(left.energy, right.energy, SUBSTEPS + 1)[1:-1]
+    return _closest_approaches(
+        trace, left, right, mesh, _sampled(trace, left, right, mesh, samples, inner)
+    )
+
+
+def _changes(samples) -> list[tuple[float, float, PointKind, list[int]]]:
+    """(start, end, kind, [count before, count after]) of every change of the
+    multipliers' signature between consecutive `samples` [(E, multipliers)]."""
     found = []
     for (a, mu_a), (b, mu_b) in itertools.pairwise(samples):
         before, after = stability_signature(mu_a), stability_signature(mu_b)
-        found += [(a, b, kind) for kind in before if before[kind] != after[kind]]
+        found += [
+            (a, b, kind, [before[kind], after[kind]])
+            for kind in before
+            if before[kind] != after[kind]
+        ]
     return found
 
 
@@ -546,11 +610,24 @@ def _recorded_within(trace, kind, low: float, high: float) -> bool:
     )
 
 
-def _branch_point_within(trace, low: float, high: float) -> bool:
+def _at_branch_point(family, point) -> bool:
+    """A STABILITY_CHANGE that is a branch point's own pair at +1: the branch point within
+    one step of it, on the side where the pair is on the circle (the pair needs some way
+    from +1 before |mu| exceeds 1 + EVENT_TOL), or on either side if the change is
+    marginal (a pair at +1 is split by rounding: double-pendulum-s1's at 7.758 J shows
+    |mu| - 1 of 1.3e-4 from 5e-4 J before it). A clear change with the branch point on its
+    other side is one of its own (pendulum-5-paper family 2: off the circle from the
+    branch point at 1.9834 J, back on at 2.0296 J)."""
+    if point.kind is not PointKind.STABILITY_CHANGE or "counts" not in point.data:
+        return False
+    (before, after), (left, right) = point.data["counts"], point.data["step"]
+    ends = [family.modes[i].energy for i in (left, right)]
+    towards = np.sign(ends[1] - ends[0]) * (-1 if after > before else 1)  # the on side, in E
+    reach = abs(ends[1] - ends[0]) + LOCATE_TOL
     return any(
-        point.kind is PointKind.BRANCH_POINT
-        and low - LOCATE_TOL <= point.energy <= high + LOCATE_TOL
-        for point in trace.family.special_points
+        abs(energy - point.energy) <= reach
+        and (point.data["marginal"] or (energy - point.energy) * towards >= 0)
+        for energy in family.branch_points
     )
 
 

@@ -494,6 +494,7 @@ def _summary(family: Family) -> str:
         f"{family.periods[-1] if len(family) else float('nan'):.6g} s",
         f"  folds: {_list(family.folds)}; branch points: {_list(family.branch_points)}; "
         f"modes through qbar: {_list(family.equilibrium_crossings)}",
+        f"  stability events: {_stability_events(family)}",
         "  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in family.timings.items()),
     ]
     return "\n".join(lines)
@@ -501,3 +502,25 @@ def _summary(family: Family) -> str:
 
 def _list(values):
     return ", ".join(f"{v:.6g} J" for v in values) if values else "none"
+
+
+def _stability_events(family: Family) -> str:
+    """Stability changes, period doublings and Krein collisions, each with how far off the
+    unit circle its multipliers get and whether that is marginal."""
+    events = [
+        point
+        for point in family.special_points
+        if point.kind
+        in (PointKind.STABILITY_CHANGE, PointKind.PERIOD_DOUBLING, PointKind.KREIN_COLLISION)
+    ]
+    described = []
+    for point in events:
+        data = point.data
+        text = f"{point.kind.value} {point.energy:.6g} J"
+        if "excursion" in data:
+            marginal = ", marginal" if data.get("marginal") else ""
+            text += f" (|mu| - 1 up to {data['excursion']:.1e}{marginal})"
+        if data.get("method", "").startswith("not located"):
+            text += " (not located)"
+        described.append(text)
+    return ", ".join(described) if described else "none"

@@ -214,3 +214,66 @@ def test_a_narrow_krein_bubble_is_seen_at_every_step(systems):
     inside = family.mode_at(0.5 * sum(ends[-1]))
     own = nontrivial(own_multipliers(system, inside.q0, inside.period))
     assert np.max(np.abs(own)) > 1 + 1e-4 and np.sum(np.abs(own) > 1 + 1e-5) == 2
+
+
+def test_marginal_stability_events_are_told_from_clear_ones(systems):
+    """pendulum-5-paper family 2 to 2.5 J: two Krein bubbles barely leave the circle and are
+    flagged marginal (our own monodromy inside them: 1e-4 < |mu| - 1 < 1e-3); the pair that
+    leaves at the branch point 1.9834 J and returns at 2.0296 J is one clear stability
+    change, not also one at the branch point (our own monodromy between: |mu| - 1 > 1e-3)."""
+    system = systems("pendulum-5-paper")
+    family = trace_family(
+        system, 2, 2.5, max_step=0.5, mesh=lsm_ocp.Mesh(intervals=10), progress=False
+    )
+    krein = [p for p in family.special_points if p.kind is PointKind.KREIN_COLLISION]
+    assert len(krein) >= 2 and all(p.data["marginal"] for p in krein)
+    for leave, back in zip(krein[::2], krein[1::2], strict=True):
+        inside = family.mode_at(0.5 * (leave.energy + back.energy))
+        own = np.abs(nontrivial(own_multipliers(system, inside.q0, inside.period)))
+        assert 1e-4 < np.max(own) - 1 < 1e-3
+    [branch_point] = family.branch_points
+    changes = [p for p in family.special_points if p.kind is PointKind.STABILITY_CHANGE]
+    assert [round(p.energy, 4) for p in changes] == [2.0296]
+    assert not changes[0].data["marginal"] and changes[0].data["counts"] == [1, 0]
+    between = family.mode_at(0.5 * (branch_point + changes[0].energy))
+    own = nontrivial(own_multipliers(system, between.q0, between.period))
+    assert np.max(np.abs(own[np.abs(own.imag) < 1e-9])) > 1 + 1e-3
+    assert "marginal" in family.summary()
+
+
+def _clear_points_on_meshes(system, mode, energy_max, meshes, max_step=0.5):
+    """[(kind, E)] of every special point that is not marginal, traced on each fixed mesh."""
+    found = []
+    for intervals in meshes:
+        family = trace_family(
+            system, mode, energy_max, max_step=max_step, mesh=lsm_ocp.Mesh(intervals=intervals),
+            progress=False,
+        )  # fmt: skip
+        found.append(
+            [(p.kind, p.energy) for p in family.special_points if not p.data.get("marginal")]
+        )
+    return found
+
+
+def _assert_same_points(found):
+    for other in found[:-1]:
+        assert [k for k, _ in other] == [k for k, _ in found[-1]]
+        for (_, a), (_, b) in zip(other, found[-1], strict=True):
+            assert abs(a - b) <= 1e-6
+
+
+def test_5_link_special_points_do_not_move_with_the_mesh(systems):
+    """pendulum-5-paper family 4 to 11 J (three Krein collisions, a stability change) on 20
+    and 40 intervals, steps sampled on both: the same points to 1e-6 J."""
+    found = _clear_points_on_meshes(systems("pendulum-5-paper"), 4, 11.0, (20, 40))
+    assert len(found[-1]) == 4
+    _assert_same_points(found)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["pendulum-5", "pendulum-5-paper"])
+def test_every_5_link_family_has_the_same_clear_points_on_every_mesh(systems, name):
+    """Families 1 to 5 to 20 J on 20 and 40 intervals: every special point that is not
+    marginal is found on both meshes, of the same kind, within 1e-6 J."""
+    for mode in range(1, 6):
+        _assert_same_points(_clear_points_on_meshes(systems(name), mode, 20.0, (20, 40)))
