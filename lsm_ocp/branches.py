@@ -20,10 +20,27 @@ these first modes `continuation.trace_from_modes` traces the branch on, with the
 machinery of any family. `trace_branches` does this for every branch point of a family
 (and, with depth > 1, of its branches): the tree of `Family`s.
 
-Not switched, and listed in `Family.unswitched` with the reason: period doublings (the
-doubled orbit has four rest points per period, which the brake problem and its stop
-rules do not take), stability changes without a brake branch point (the orbits born
-there are not brake orbits) and Krein collisions.
+At a period doubling (a pair of multipliers through -1) the doubled family is a branch of
+the same rest-to-rest problem over twice the time: the parent traversed once over its
+full period T, from a brake point through the other and back (`doubled_mode`, on a mesh
+of twice the intervals), is a solution of duration T, and at the period doubling its
+fixed-energy Jacobian is singular (the -1 eigenvector of the monodromy, at rest at one of
+the parent's brake points, is a rest-to-rest perturbation over T). Whether the doubled
+orbits start near q0 or near q1 depends on that eigenvector (at rest at q0, or at q1
+after T/2): both unfoldings are tried and the one with the second null vector is
+switched on, by the same null vectors, bordered Newton and `trace_from_modes` as at a
+branch point; the start points are checked against the doubled parent. Its two
+directions are one family: the doubled orbit started from its other brake point (a time
+shift by half its period swaps q0 and q1), so only direction +1 is traced and the other
+is listed in `Family.unswitched`. A doubled family's `parent_info["period_multiple"]` is
+2 (4 for a doubling of a doubled family, ...). Its orbits have two rest points per
+period; where the doubled parent had its other two, they pass with a kinetic energy of
+order offset^2, above the verification's rest threshold (1e-8 E) already at
+START_OFFSET, so the start modes count two (and the rest-point stop rule holds as is).
+
+Not switched, and listed in `Family.unswitched` with the reason: stability changes
+without a brake branch point (the orbits born there are not brake orbits) and Krein
+collisions.
 """
 
 from __future__ import annotations
@@ -40,6 +57,7 @@ import scipy.sparse.linalg
 
 from . import interrupts
 from .analysis import analyze
+from .brake import brake_layout, seed
 from .collocation import Mesh
 from .continuation import trace_from_modes
 from .errors import FileError, ModelError, SolveError
@@ -64,6 +82,8 @@ __all__ = [
     "NOT_SWITCHED",
     "Directions",
     "branch_directions",
+    "doubled_mode",
+    "doubling_directions",
     "extended_jacobian",
     "file_name",
     "label_of",
@@ -80,11 +100,12 @@ START_POINTS = 10  # at most this many start points (offsets doubling)
 HANDOVER = 0.5  # the start points go on until |E - E*| >= HANDOVER * max_step
 SWITCH_MAX_INTERVALS = 160  # the finest mesh the start modes are solved on
 DISTINCT_TOL = 1e-6  # a start point is the parent's orbit if its brake points are this close
+SWITCHED = (PointKind.BRANCH_POINT, PointKind.PERIOD_DOUBLING)
+DOUBLED_TWIN = (
+    "direction -1 not traced: at a period doubling the two directions are one family "
+    "(the doubled orbit started from its other brake point, q0 and q1 swapped)"
+)
 NOT_SWITCHED = {
-    PointKind.PERIOD_DOUBLING: (
-        "period doubling: not switched (the doubled orbit has four rest points per "
-        "period, which the brake problem does not take)"
-    ),
     PointKind.STABILITY_CHANGE: (
         "stability change without a brake branch point: not switched (the orbits born "
         "there are not brake orbits)"
@@ -106,7 +127,9 @@ class Directions:
     the brake points (q0, q1), its sign such that its largest q0 component is positive;
     residuals : |A v| of the unit null vectors (new, parent), A = [J_w, dg/dE] (~0 at a
     branch point; the new one is not small where the point is none on this mesh);
-    secant_in_null_space : |cos| of the angle between the parent's secant and tangent
+    secant_in_null_space : |cos| of the angle between the parent's secant and tangent;
+    doubled_from : at a period doubling, the parent's brake point (0: q0, 1: q1) the
+    doubled parent starts from (`doubled_mode`), None at a branch point
     """
 
     problem: object
@@ -115,14 +138,18 @@ class Directions:
     new: np.ndarray
     residuals: tuple
     secant_in_null_space: float
+    doubled_from: int | None = None
 
     def to_dict(self) -> dict:
-        return {
+        data = {
             "mesh": self.problem.mesh.to_dict(),
             "null_residuals": [float(v) for v in self.residuals],
             "secant_in_null_space": float(self.secant_in_null_space),
             "new_energy_component": float(self.new[-1]),
         }
+        if self.doubled_from is not None:
+            data["doubled_from"] = ["q0", "q1"][self.doubled_from]
+        return data
 
 
 NULL_TOL = 1e-5  # |A v| of a unit null vector at most this: a branch point on this mesh
@@ -190,13 +217,70 @@ def branch_directions(family: Family, point: SpecialPoint, mesh=None) -> Directi
     """The `Directions` at the branch point `point` of `family`, on `mesh` (default the
     finer of the two stored modes around it): the new direction is the null vector of
     A orthogonal to the parent's secant, the parent's tangent the null vector orthogonal
-    to the new one. SolveError if the parent cannot be re-solved there or A has no
-    second null vector (no branch point on this mesh)."""
+    to the new one. At a period doubling, those of the doubled problem
+    (`doubling_directions`). SolveError if the parent cannot be re-solved there or A has
+    no second null vector (no branch point on this mesh)."""
+    if point.kind is PointKind.PERIOD_DOUBLING:
+        return doubling_directions(family, point, mesh)
+    return _directions(family.model(), *_bracket(family, point), point.energy, mesh)
+
+
+def doubling_directions(family: Family, point: SpecialPoint, mesh=None) -> Directions:
+    """The `Directions` at the period doubling `point` of `family`: those of the doubled
+    problem (duration T, the parent traversed once, `doubled_mode`) on `mesh` (default
+    twice the intervals of the finer stored mode around it), from whichever of the
+    parent's brake points has a second null vector there. SolveError if neither has."""
     system = family.model()
     a, b = _bracket(family, point)
-    problem, w, P, _ = solution_between(system, a, b, point.energy, mesh)
+    errors = []
+    for start in (0, 1):
+        doubled = [doubled_mode(mode, start, mesh) for mode in (a, b)]
+        mesh_of = max(doubled, key=lambda m: m.mesh.intervals).mesh
+        try:
+            found = _directions(system, *doubled, point.energy, mesh_of)
+        except SolveError as error:
+            errors.append(f"from q{start}: {error}")
+            continue
+        return replace(found, doubled_from=start)
+    raise SolveError("the doubled problem is not singular there (" + "; ".join(errors) + ").")
+
+
+def doubled_mode(mode: Mode, start: int = 0, mesh=None) -> Mode:
+    """`mode` (of period T) traversed once over its whole period, as a brake trajectory of
+    period 2T (half kind: rest to rest in time T) starting at its brake point q0 (`start`
+    0) or q1 (`start` 1) and ending there: the unknowns sampled from its collocation
+    polynomial (`Mode.collocation_sample`, the second half by time reversal) on `mesh`
+    (default twice the intervals of `mode.mesh`, the same density in time). A seed for
+    the doubled problem, not re-solved: its verification is the parent's over T, its
+    multipliers None."""
+    mesh = mesh or mode.mesh.with_intervals(2 * mode.mesh.intervals)
+    shift = start * mode.period / 2
+
+    def state(times):
+        return mode.collocation_sample(np.asarray(times, dtype=float) + shift)
+
+    layout = brake_layout(mode.n, mesh, "half")
+    w = seed(layout, state, 2 * mode.period, mode.equilibrium)
+    rest = np.array(mode.q1 if start else mode.q0, dtype=float)
+    return replace(
+        mode,
+        q0=rest,
+        q1=rest.copy(),
+        period=2 * mode.period,
+        kind="half",
+        mesh=mesh,
+        unknowns=w,
+        multipliers=None,
+        anchors=None,
+        path={"method": "doubled", "start": ["q0", "q1"][start]},
+    )
+
+
+def _directions(system, a: Mode, b: Mode, energy: float, mesh) -> Directions:
+    """`branch_directions` between the consecutive members `a` and `b` at `energy`."""
+    problem, w, P, _ = solution_between(system, a, b, energy, mesh)
     report = analyze(system)
-    z = np.r_[w, point.energy]
+    z = np.r_[w, energy]
     A = extended_jacobian(system, problem, z, P)
     w_a, w_b = unknowns_on(problem, report, a), unknowns_on(problem, report, b)
     secant = np.r_[w_b - w_a, b.energy - a.energy]
@@ -204,7 +288,7 @@ def branch_directions(family: Family, point: SpecialPoint, mesh=None) -> Directi
     new, new_residual = _null_vector(A, secant)
     if new_residual > NULL_TOL:
         raise SolveError(
-            f"no second null vector at E = {point.energy:.6g} J on {problem.mesh.intervals} "
+            f"no second null vector at E = {energy:.6g} J on {problem.mesh.intervals} "
             f"intervals (|A v| = {new_residual:.1e}): not a branch point there."
         )
     parent, parent_residual = _null_vector(A, new)
@@ -241,40 +325,48 @@ def _corrected(system, problem, P, anchor, direction, tol=1e-10, max_iter=15):
     return None
 
 
-def _distance_to_parent(family: Family, mode: Mode) -> float:
+def _distance_to_parent(family: Family, mode: Mode, doubled: bool = False) -> float:
     """Smallest distance of `mode`'s brake points (q0, q1) from the parent's at the same
-    energy, in either order (an orbit starts at either brake point); inf where the parent
-    has no member there."""
+    energy, in either order (an orbit starts at either brake point); with `doubled`, from
+    the doubled parent's (q0, q0) and (q1, q1) (`doubled_mode`: the parent traversed
+    once, rest to rest at one brake point); inf where the parent has no member there."""
     try:
         parents = family.modes_at(mode.energy)
     except (ValueError, SolveError):
         return float("inf")
     mine = np.r_[mode.q0, mode.q1]
-    return min(
-        min(np.linalg.norm(mine - np.r_[p.q0, p.q1]), np.linalg.norm(mine - np.r_[p.q1, p.q0]))
-        for p in parents
-    )
+    if doubled:
+        pairs = [np.r_[q, q] for p in parents for q in (p.q0, p.q1)]
+    else:
+        pairs = [np.r_[p.q0, p.q1] for p in parents] + [np.r_[p.q1, p.q0] for p in parents]
+    return min(np.linalg.norm(mine - pair) for pair in pairs)
 
 
 def switch_mesh(family: Family, point: SpecialPoint) -> Mesh:
     """The mesh to switch on at `point`: the finer of the parent's modes around it, or
     the coarsest mesh on which the point was located within LOCATION_TOL of its energy
-    (`point.data["locations"]`, by `events.BranchPoints`) if that is finer: on a
-    coarser mesh the collocation's branch point lies elsewhere."""
+    (`point.data["locations"]`, by `events.BranchPoints` and `events.StabilityEvents`)
+    if that is finer: on a coarser mesh the collocation's branch point lies elsewhere.
+    At a period doubling, twice its intervals (the doubled problem spans the period)."""
     mesh = max(_bracket(family, point), key=lambda m: m.mesh.intervals).mesh
     located = [
         int(location["mesh"])
         for location in point.data.get("locations", [])
         if abs(float(location["energy"]) - point.energy) <= LOCATION_TOL
     ]
-    return mesh.with_intervals(max(min(located), mesh.intervals)) if located else mesh
+    if located:
+        mesh = mesh.with_intervals(max(min(located), mesh.intervals))
+    if point.kind is PointKind.PERIOD_DOUBLING:
+        mesh = mesh.with_intervals(2 * mesh.intervals)
+    return mesh
 
 
 def start_modes(family: Family, point: SpecialPoint, sign: int, max_step: float, mesh=None):
     """(modes, data, timings) of the first modes of the branch leaving `family` at the
-    branch point `point` in direction `sign` (+1 or -1), on `mesh` (default
-    `switch_mesh`, doubled until every start mode verifies); SolveError (saying why)
-    where no start mode is found off the parent."""
+    branch point or period doubling `point` in direction `sign` (+1 or -1), on `mesh`
+    (default `switch_mesh`, doubled until every start mode verifies); SolveError (saying
+    why) where no start mode is found off the parent (off the doubled parent at a period
+    doubling)."""
     mesh = mesh or switch_mesh(family, point)
     while True:
         modes, data, timings = _start_modes_on(family, point, sign, max_step, mesh)
@@ -340,7 +432,8 @@ def _ambiguous(multipliers) -> bool:
 def _start_point(family, report, directions: Directions, sign, offset, timings):
     """(Mode, distance from the parent) of the point at brake-point `offset` off the
     parent along direction `sign`; SolveError where the corrector fails, the result is
-    the parent's orbit or M(q) is singular on it."""
+    the parent's orbit (the doubled parent's at a period doubling) or M(q) is singular on
+    it."""
     system, problem = family.model(), directions.problem
     direction = sign * directions.new
     P = problem.nlp_params(
@@ -365,11 +458,13 @@ def _start_point(family, report, directions: Directions, sign, offset, timings):
         mode = build_mode(system, report, problem, family.mode, z[:-1], params, stats)
     except ModelError as error:
         raise SolveError(str(error)) from None
-    distance = float(_distance_to_parent(family, mode))
+    doubled = directions.doubled_from is not None
+    distance = float(_distance_to_parent(family, mode, doubled))
     timings["verify"] += time.perf_counter() - started
     if distance <= DISTINCT_TOL:
+        whose = "doubled parent's" if doubled else "parent's"
         raise SolveError(
-            f"the start point at offset {offset:g} is the parent's orbit (brake points "
+            f"the start point at offset {offset:g} is the {whose} orbit (brake points "
             f"{distance:.1e} apart)."
         )
     return mode, distance
@@ -389,7 +484,9 @@ def trace_branches(
 ) -> Family:
     """Switch at every branch point of `family` and trace each emanating branch, both
     directions, as a family of its own (`continuation.trace_from_modes`: step control,
-    branch guard, verification of every mode, special points, stability).
+    branch guard, verification of every mode, special points, stability); at every
+    period doubling, the doubled family (twice the period, one direction: the other is
+    the same orbits started from their other brake point).
 
     family : a traced Family (with its model); depth : levels of the tree (2: the
     branches' branch points are switched too); energy_max, max_step : of the branches
@@ -442,13 +539,14 @@ def _tree(family: Family, depth: int, options) -> Family:
         if point.kind in NOT_SWITCHED:
             family.unswitched.append((point, NOT_SWITCHED[point.kind]))
             continue
-        if point.kind is not PointKind.BRANCH_POINT:
+        if point.kind not in SWITCHED:
             continue
         if point.energy >= energy_max:
             family.unswitched.append((point, f"beyond energy_max = {energy_max:g} J"))
             continue
         number += 1
-        for sign in (1, -1):
+        doubling = point.kind is PointKind.PERIOD_DOUBLING
+        for sign in (1,) if doubling else (1, -1):
             if interrupts.requested():  # SIGINT or SIGTERM: the tree so far (resume it)
                 return family
             try:
@@ -460,6 +558,8 @@ def _tree(family: Family, depth: int, options) -> Family:
                 child = _tree(child, depth - 1, options)
             child.parent = family
             family.branches.append(child)
+            if doubling:
+                family.unswitched.append((point, DOUBLED_TWIN))
     return family
 
 
@@ -472,6 +572,11 @@ def _branch(parent: Family, point, number: int, sign: int, options) -> Family:
     label = f"{above}{'/' if above else ''}{number}{'+' if sign > 0 else '-'}"
     path = None if folder is None else folder / file_name(label)
     parent_info = {"name": parent.name, "direction": sign, "label": label}
+    multiple = int(parent.parent_info.get("period_multiple", 1))
+    if point.kind is PointKind.PERIOD_DOUBLING:
+        parent_info["period_multiple"] = 2 * multiple
+    elif multiple > 1:
+        parent_info["period_multiple"] = multiple
     parent_file = file_name(above) if above else root_file and Path(root_file).name
     if parent_file:
         parent_info["file"] = str(parent_file)

@@ -20,19 +20,29 @@ from .verify import SEGMENT_TOL, floquet_multipliers
 if TYPE_CHECKING:
     from .continuation import Trace
 
-__all__ = ["BEFORE_STEP", "ON_CANDIDATE", "SEPARATRIX_RATIO", "separatrix"]
+__all__ = ["BEFORE_STEP", "ON_CANDIDATE", "SEPARATRIX_RATIO", "reference_period", "separatrix"]
 
 SEPARATRIX_RATIO = 10.0  # period / linear period beyond which the family is near a separatrix
 
 
+def reference_period(family) -> float:
+    """The period (s) the separatrix rules compare with: the linear period, times the
+    `period_multiple` of a period-doubled family (`branches.trace_branches`: 2 for the
+    family born at a period doubling, whose orbits are born at twice the period)."""
+    return family.linear_period * int(family.parent_info.get("period_multiple", 1))
+
+
 def separatrix(trace: Trace, mode: Mode) -> Stop:
     """The stop of a family whose period grows without bound."""
-    ratio = mode.period / trace.family.linear_period
+    family = trace.family
+    ratio = mode.period / family.linear_period
+    multiple = round(reference_period(family) / family.linear_period)
+    doubled = f" ({multiple} x on this period-multiplied family)" if multiple > 1 else ""
     return trace.stopped(
         StopKind.SEPARATRIX,
         f"period growing without bound: T = {mode.period:.4g} s is {ratio:.1f} x the "
-        f"linear period at E = {mode.energy:.6g} J (a separatrix: the family ends at an "
-        "orbit of infinite period)",
+        f"linear period{doubled} at E = {mode.energy:.6g} J (a separatrix: the family ends "
+        "at an orbit of infinite period)",
     )
 
 
@@ -51,7 +61,7 @@ def folded_back(trace: Trace, last: Mode) -> Stop | None:
 
 
 def beyond_separatrix(trace: Trace, last: Mode) -> Stop | None:
-    if last.period > SEPARATRIX_RATIO * trace.family.linear_period:
+    if last.period > SEPARATRIX_RATIO * reference_period(trace.family):
         return separatrix(trace, last)
     return None
 
@@ -68,7 +78,7 @@ def rest_points_changed(trace: Trace, candidate: Mode) -> Stop | None:
 
 
 def unverified_near_separatrix(trace: Trace, candidate: Mode) -> Stop | None:
-    if not candidate.verified and candidate.period > 3 * trace.family.linear_period:
+    if not candidate.verified and candidate.period > 3 * reference_period(trace.family):
         return separatrix(trace, candidate)
     return None
 

@@ -1,18 +1,24 @@
-"""Bifurcation trees: the branches born at the branch points of library families.
+"""Bifurcation trees: the branches born at the branch points and period doublings of
+library families.
 
-Traces double-pendulum-s1 families 1 and 2 to 10 J and pendulum-5 families 1-5 to 20 J
-(steps of at most 0.1 J: with 0.5 J pendulum-5 family 2 could jump onto a neighbouring
-branch near 2.5 J), switches at every branch point and traces both directions of each
-emanating branch (`lsm_ocp.trace_branches`, depth 1), checks every branch (every mode verified, its
-start at the branch point, not the parent, the two directions mirror images where M
-and V are symmetric about qbar), draws the bifurcation diagram of every family with
-branches (bifurcations_<system>-<family>.png/pdf) and writes bifurcations.md: a table
-of every branch (where it starts, what kind of point, how far it goes, why it stops)
-and the special points that were not switched.
+Traces double-pendulum-s1 families 1 and 2 to 10 J, double-pendulum-s2 families 1 and 2
+and double-pendulum-a family 2 to 6 J and pendulum-5 families 1-5 to 20 J (steps of at
+most 0.1 J: with 0.5 J pendulum-5 family 2 could jump onto a neighbouring branch near
+2.5 J), switches at every branch point and traces both directions of each emanating
+branch, and at every period doubling the doubled family (`lsm_ocp.trace_branches`,
+depth 1), checks every branch (every mode verified, its start at the point, not the
+parent (not the doubled parent, for a doubled family, whose period starts at twice the
+parent's), the two directions mirror images where M and V are symmetric about qbar; for
+pendulum-5 families 1 and 2, depth 2: the doubled families born on their branches too),
+draws the bifurcation diagram of every family with branches
+(bifurcations_<system>-<family>.png/pdf) and writes bifurcations.md: a table of every
+branch (where it starts, what kind of point, how far it goes, why it stops) and the
+special points that were not switched.
 
     python studies/bifurcations.py [--quick] [--out DIR]
 
---quick: double-pendulum-s1 family 1 to 8.5 J (its branch point is at 7.758 J) only.
+--quick: double-pendulum-s1 family 1 to 8.5 J (its branch point is at 7.758 J) and
+double-pendulum-s2 family 2 to 1 J (its period doubling is at 0.5778 J) only.
 Families are cached in out/families/, each tree in out/families/<family>-branches/
 (one family file per branch and index.json; an interrupted run resumes).
 """
@@ -27,16 +33,27 @@ import numpy as np
 from _common import Study, paper_style, study_parser
 
 import lsm_ocp
+from lsm_ocp.branches import label_of, tree_members
 from lsm_ocp.plot import plot_bifurcations
 
 CASES = {  # quick -> [(system, families, energy_max J, max_step J)]
-    False: [("double-pendulum-s1", (1, 2), 10.0, 0.1), ("pendulum-5", (1, 2, 3, 4, 5), 20.0, 0.1)],
-    True: [("double-pendulum-s1", (1,), 8.5, 0.25)],
+    False: [
+        ("double-pendulum-s1", (1, 2), 10.0, 0.1),
+        ("double-pendulum-s2", (1, 2), 6.0, 0.1),
+        ("double-pendulum-a", (2,), 6.0, 0.1),
+        ("pendulum-5", (1, 2, 3, 4, 5), 20.0, 0.1),
+    ],
+    True: [("double-pendulum-s1", (1,), 8.5, 0.25), ("double-pendulum-s2", (2,), 1.0, 0.05)],
 }
 MIRROR_TOL = 1e-6  # rad: brake points of the two directions against the mirror image
 START_TOL = 1e-3  # J: a branch's first mode lies this close to its branch point
 DISTINCT_TOL = 1e-6  # rad: brake points of a branch and its parent at the same energy
 PAPER_BRANCH_POINT = 7.758  # J: family 1 of (M_DP, V_s1), k = 10 (paper_table.py)
+DOUBLED_PERIOD_TOL = 1e-4  # relative: a doubled family's first period against 2 T of its parent
+DEPTH = {("pendulum-5", 1): 2, ("pendulum-5", 2): 2}  # (system, family) -> levels (default 1):
+# the doubled families born at the period doublings of the branches of pendulum-5 families
+# 1 (6.677 J and 7.675 J) and 2 (9.235 J)
+SAME_ORIGIN = 1e-5  # J: two switches this close in energy are one point (of mirror images)
 
 
 def tree_of(study: Study, system, mode: int, energy_max: float, max_step: float):
@@ -47,27 +64,36 @@ def tree_of(study: Study, system, mode: int, energy_max: float, max_step: float)
     started = time.perf_counter()
     root = lsm_ocp.trace_branches(
         family,
+        depth=DEPTH.get((system.name, mode), 1),
         energy_max=energy_max,
         max_step=max_step,
         progress=False,
         folder=folder,
         root_file=f"{stem}.jsonl",
     )
+    members = tree_members(root)[1:]
     print(
-        f"  {family.name}: {len(root.branches)} branches in {time.perf_counter() - started:.1f} "
-        f"s, {len(root.unswitched)} special points not switched"
+        f"  {family.name}: {len(members)} branches in {time.perf_counter() - started:.1f} "
+        f"s, {sum(len(m.unswitched) for m in [root, *members])} special points not switched"
     )
     return root
 
 
+def doubled(branch) -> bool:
+    """Is `branch` the doubled family of a period doubling?"""
+    return branch.origin.kind is lsm_ocp.PointKind.PERIOD_DOUBLING
+
+
 def distance_to_parent(branch, energy: float) -> float:
-    """Smallest distance of the branch's brake points from its parent's at `energy`."""
+    """Smallest distance of the branch's brake points from its parent's at `energy` (from
+    the doubled parent's, (q0, q0) and (q1, q1), for a doubled family)."""
     mine = branch.mode_at(energy)
     points = np.r_[mine.q0, mine.q1]
-    return min(
-        min(np.linalg.norm(points - np.r_[p.q0, p.q1]), np.linalg.norm(points - np.r_[p.q1, p.q0]))
-        for p in branch.parent.modes_at(energy)
-    )
+    pairs = []
+    for p in branch.parent.modes_at(energy):
+        pairs += [np.r_[p.q0, p.q0], np.r_[p.q1, p.q1]] if doubled(branch) else []
+        pairs += [np.r_[p.q0, p.q1], np.r_[p.q1, p.q0]]
+    return min(np.linalg.norm(points - pair) for pair in pairs)
 
 
 def check_branch(study: Study, branch) -> None:
@@ -92,6 +118,14 @@ def check_branch(study: Study, branch) -> None:
         energies.min() - branch.origin.energy <= START_TOL,
         f"{name}: starts {energies.min() - branch.origin.energy:.1e} J above its branch point",
     )
+    if doubled(branch):
+        first = branch.modes[0]
+        twice = 2 * branch.parent.mode_at(branch.origin.energy).period
+        study.check(
+            abs(first.period / twice - 1) <= DOUBLED_PERIOD_TOL,
+            f"{name}: its first period {first.period:.7g} s is twice the parent's at the "
+            f"period doubling ({twice:.7g} s)",
+        )
     parent = branch.parent.energies
     common = min(energies.max(), parent.max())
     if common > energies.min():
@@ -104,28 +138,40 @@ def check_branch(study: Study, branch) -> None:
 
 def check_mirror(study: Study, root) -> None:
     """Where M and V are symmetric about qbar, the two directions of a switch are mirror
-    images: (q0, q1) of one is (2 qbar - q1, 2 qbar - q0) of the other."""
+    images: (q0, q1) of one is (2 qbar - q1, 2 qbar - q0) of the other; so are the
+    doubled families born at the (same) period doubling of two mirror-image branches, up
+    to the order of their brake points (each is its own family started from the other)."""
     report = lsm_ocp.analyze(root.system)
     if not (report.inertia_symmetric and report.potential_symmetric):
         return
     qbar = report.equilibrium
-    pairs = {}
-    for branch in root.branches:
-        pairs.setdefault(branch.origin.energy, []).append(branch)
-    for energy, pair in pairs.items():
+    pairs = []
+    for branch in tree_members(root)[1:]:
+        for pair in pairs:
+            if pair[0].origin.kind is branch.origin.kind and (
+                abs(pair[0].origin.energy - branch.origin.energy) <= SAME_ORIGIN
+            ):
+                pair.append(branch)
+                break
+        else:
+            pairs.append([branch])
+    for pair in pairs:
         if len(pair) != 2 or not all(len(b) for b in pair):
             continue
         low = max(b.energies.min() for b in pair)
         high = min(b.energies.max() for b in pair)
         middle = 0.5 * (low + high)
         a, b = (branch.mode_at(middle) for branch in pair)
-        error = max(
-            np.max(np.abs(b.q0 - (2 * qbar - a.q1))), np.max(np.abs(b.q1 - (2 * qbar - a.q0)))
-        )
+        mine = np.r_[b.q0, b.q1]
+        images = [np.r_[2 * qbar - a.q1, 2 * qbar - a.q0]]
+        if doubled(pair[0]):
+            images.append(np.r_[2 * qbar - a.q0, 2 * qbar - a.q1])
+        error = min(np.max(np.abs(mine - image)) for image in images)
         study.check(
             error <= MIRROR_TOL,
-            f"{root.name}: the two branches born at {energy:.6g} J are mirror images at "
-            f"{middle:.4g} J (brake points {error:.1e} from the reflection)",
+            f"{root.name}: {' and '.join(label_of(m) for m in pair)}, born at "
+            f"{pair[0].origin.energy:.6g} J, are mirror images at {middle:.4g} J (brake "
+            f"points {error:.1e} from the reflection)",
         )
 
 
@@ -138,18 +184,22 @@ def table(roots) -> str:
     ]
     skipped = []
     for root in roots:
-        for branch in root.branches:
+        for branch in tree_members(root)[1:]:
             energies = branch.energies
             points = ", ".join(f"{p.kind.value} {p.energy:.4g}" for p in branch.special_points)
+            multiple = branch.parent_info.get("period_multiple", 1)
+            label = f"{branch.parent_info.get('label')}{f' ({multiple}T)' if multiple > 1 else ''}"
             lines.append(
-                f"| {root.name} | {branch.parent_info.get('label')} | "
+                f"| {root.name} | {label} | "
                 f"{branch.origin.kind.value} {branch.origin.energy:.6g} J | "
                 f"{energies.min():.6g} | {energies.max():.6g} | {len(branch)} | "
                 f"{100 * branch.stable.mean():.0f} % | {points or '-'} | {branch.stop_reason} |"
             )
         skipped += [
-            f"- {root.name}: {p.kind.value} at {p.energy:.6g} J: {reason}"
-            for p, reason in root.unswitched
+            f"- {root.name}{' ' + label_of(m) if m is not root else ''}: {p.kind.value} at "
+            f"{p.energy:.6g} J: {reason}"
+            for m in tree_members(root)
+            for p, reason in m.unswitched
         ]
     return "\n".join([*lines, "", "Special points not switched:", "", *(skipped or ["- none"])])
 
@@ -163,7 +213,7 @@ def main(argv=None) -> int:
         for mode in modes:
             root = tree_of(study, system, mode, energy_max, max_step)
             roots.append(root)
-            for branch in root.branches:
+            for branch in tree_members(root)[1:]:
                 check_branch(study, branch)
             check_mirror(study, root)
             if root.branches:

@@ -7,6 +7,7 @@ the branch's energies, and the mirror symmetry q -> 2 qbar - q of M_DP and V_s1 
 `analyze` finds and which maps the orbit (q0, q1) to (2 qbar - q1, 2 qbar - q0)).
 """
 
+import functools
 import json
 import math
 from dataclasses import replace
@@ -159,7 +160,9 @@ def test_branch_file_keeps_origin_and_parent(tree, tmp_path):
     np.testing.assert_array_equal(loaded.energies, branch.energies)
 
 
-def test_period_doubling_and_stability_change_are_not_switched(parent):
+def test_stability_change_and_a_false_period_doubling_are_not_switched(parent):
+    """A stability change is listed, not switched; a period doubling where the family
+    has none (its multipliers are far from -1 at 3 J) finds no doubled branch."""
     points = [
         SpecialPoint(PointKind.PERIOD_DOUBLING, 3.0, 30),
         SpecialPoint(PointKind.STABILITY_CHANGE, 4.0, 40),
@@ -168,8 +171,9 @@ def test_period_doubling_and_stability_change_are_not_switched(parent):
     root = lsm_ocp.trace_branches(family, progress=False)
     assert root.branches == []
     reasons = [reason for _, reason in root.unswitched]
-    assert "period doubling: not switched" in reasons[0]
-    assert "not switched" in reasons[1]
+    assert len(reasons) == 2
+    assert "direction +1 not switched: the doubled problem is not singular" in reasons[0]
+    assert "stability change without a brake branch point: not switched" in reasons[1]
 
 
 def test_tree_folder_resumes_as_an_uninterrupted_trace(parent, tree, tmp_path):
@@ -261,3 +265,245 @@ def test_switch_directions_span_the_null_space(parent, point):
         return np.linalg.norm(np.array(problem.residual(y[:-1], np.r_[y[-1], P[1:]])))
 
     assert residual(1e-3) / residual(5e-4) == pytest.approx(4.0, rel=0.05)
+
+
+# -- period doubling: the doubled family --------------------------------------------------------
+#
+# double-pendulum-s2 (M_DP, V_s2: two springs, no gravity) has period doublings on family 1
+# at 4.1711728 J and on family 2 at 0.5778133 J (the trace tables). Expected values come
+# from the equations of motion written out below and integrated by scipy's DOP853 (the
+# -1 eigenvector of a monodromy by finite differences, closures, rest), and from the
+# parent's own members (`Family.mode_at`).
+
+DOUBLINGS = {  # family: (energy_max J, max_step J, the trace tables' period doubling J)
+    1: (4.6, 0.1, 4.1711728),
+    2: (0.8, 0.05, 0.5778133),
+}
+QBAR_S2 = np.array([0.0, math.pi / 2])  # V_s2 = k/2 q1^2 + k/2 (q2 - pi/2)^2 is least there
+
+
+def s2_field(_, x):
+    """xdot = (M^-1 p, 1/2 v^T dM/dq v - dV/dq) of the double pendulum (rotor inertia
+    I = 1/12 kg m^2, m = 0.4 kg, d = 1 m) with V_s2, k = 10 N m (library defaults)."""
+    I, md2, k = 1 / 12, 0.4, 10.0
+    q, p = x[:2], x[2:]
+    c, s = math.cos(q[1]), math.sin(q[1])
+    M = np.array([[I + md2 * (3 + 2 * c), md2 * (1 + c)], [md2 * (1 + c), I + md2]])
+    v = np.linalg.solve(M, p)
+    dM2 = md2 * np.array([[-2 * s, -s], [-s, 0.0]])
+    pdot = np.array([-k * q[0], 0.5 * v @ dM2 @ v - k * (q[1] - math.pi / 2)])
+    return np.r_[v, pdot]
+
+
+def s2_potential(q):
+    return 5.0 * q[0] ** 2 + 5.0 * (q[1] - math.pi / 2) ** 2
+
+
+def s2_flow(x0, duration, dense=False):
+    from scipy.integrate import solve_ivp
+
+    solution = solve_ivp(s2_field, (0.0, duration), np.asarray(x0, dtype=float),
+                         method="DOP853", rtol=1e-12, atol=1e-12, dense_output=dense)  # fmt: skip
+    assert solution.success
+    return solution.sol if dense else solution.y[:, -1]
+
+
+@functools.cache
+def _doubling(mode):
+    """(parent, tree, the period doubling) of double-pendulum-s2 family `mode` (1 or 2)."""
+    energy_max, max_step, _ = DOUBLINGS[mode]
+    system = lsm_ocp.library.get("double-pendulum-s2")
+    parent = lsm_ocp.trace_family(system, mode, energy_max, max_step=max_step, progress=False)
+    tree = lsm_ocp.trace_branches(parent, energy_max=energy_max, progress=False)
+    (point,) = [p for p in parent.special_points if p.kind is PointKind.PERIOD_DOUBLING]
+    return parent, tree, point
+
+
+@pytest.fixture(scope="module", params=sorted(DOUBLINGS))
+def doubling(request):
+    return _doubling(request.param)
+
+
+@pytest.fixture(scope="module")
+def doubling_2():
+    """Family 2's (its doubled orbits start near q1, family 1's near q0): one suffices."""
+    return _doubling(2)
+
+
+def _brake_pairs(mode):
+    """The doubled parent's brake points: (q0, q0) and (q1, q1), and the parent's own."""
+    return [np.r_[mode.q0, mode.q0], np.r_[mode.q1, mode.q1], np.r_[mode.q0, mode.q1],
+            np.r_[mode.q1, mode.q0]]  # fmt: skip
+
+
+def test_doubled_family_switched_at_the_period_doubling(doubling):
+    parent, tree, point = doubling
+    assert point.energy == pytest.approx(DOUBLINGS[parent.mode][2], abs=1e-5)
+    (branch,) = tree.branches
+    assert branch.origin == point and branch.parent is tree
+    assert branch.parent_info["period_multiple"] == 2 and branch.parent_info["label"] == "1+"
+    assert "period doubling" in branch.name
+    ((twin, reason),) = tree.unswitched  # the other direction: the same orbits
+    assert twin == point and "direction -1 not traced" in reason
+    assert branch.stop.kind is StopKind.REACHED
+    assert branch.energies.max() == pytest.approx(DOUBLINGS[parent.mode][0])
+    assert 0 < branch.energies.min() - point.energy < 1e-3
+    assert np.all(np.diff(branch.energies) > 0) and len(branch) >= 10
+
+
+def test_every_doubled_orbit_verified_independently(doubling):
+    _, tree, _ = doubling
+    (branch,) = tree.branches
+    assert branch.all_verified
+    for mode in branch.modes:
+        assert mode.verified and mode.verification.rest_points == 2
+        check = lsm_ocp.verify_orbit(branch.system, mode.q0, mode.period, QBAR_S2)
+        assert check.closure_error <= 1e-8 and check.rest_points == 2
+        assert s2_potential(mode.q0) == pytest.approx(mode.energy, abs=1e-9)
+        assert s2_potential(mode.q1) == pytest.approx(mode.energy, abs=1e-8)
+
+
+def test_doubled_orbits_start_along_the_minus_one_eigenvector(doubling):
+    """The monodromy of the parent's orbit at the point (central differences of DOP853
+    flows) has a multiplier at -1; its eigenvector, carried to the brake point where it
+    is a pure displacement (at rest: q0 at t = 0 or q1 at t = T/2), is the direction in
+    which the doubled orbits' brake points leave the parent's there."""
+    parent, tree, point = doubling
+    star = parent.mode_at(point.energy)
+    x0, T = np.r_[star.q0, 0.0, 0.0], star.period
+    h = 1e-6
+    columns = [(s2_flow(x0 + h * e, T) - s2_flow(x0 - h * e, T)) / (2 * h) for e in np.eye(4)]
+    multipliers, vectors = np.linalg.eig(np.array(columns).T)
+    k = int(np.argmin(np.abs(multipliers + 1)))
+    assert abs(multipliers[k] + 1) < 1e-3
+    v = vectors[:, k].real / np.linalg.norm(vectors[:, k].real)
+    # (the pair at -1 is split by ~1e-4 here: its eigenvector is good to ~1e-2/1)
+    if np.linalg.norm(v[2:]) < 1e-2:  # at rest at q0: the doubled orbits start near q0
+        rest, carried = star.q0, v
+    else:  # a pure momentum at q0: carried over T/2 it is at rest at q1
+        assert np.linalg.norm(v[:2]) < 1e-2
+        half = [s2_flow(x0 + s * h * v, T / 2) for s in (1, -1)]
+        carried = (half[0] - half[1]) / (2 * h)
+        carried /= np.linalg.norm(carried)
+        rest = star.q1
+        assert np.linalg.norm(carried[2:]) < 1e-2
+    (branch,) = tree.branches
+    first = branch.modes[0]
+    for offset in (first.q0 - rest, rest - first.q1):  # q0' = q* + e dq, q1' = q* - e dq
+        cosine = abs(offset @ carried[:2]) / (np.linalg.norm(offset) * np.linalg.norm(carried[:2]))
+        assert cosine > 0.999
+
+
+def test_doubled_period_and_brake_points_approach_the_parent(doubling):
+    """At the point the doubled orbits have twice the parent's period and start at its
+    brake point; off it their brake points leave as sqrt(E - E*) (a pitchfork of the
+    doubled problem)."""
+    parent, tree, point = doubling
+    star = parent.mode_at(point.energy)
+    (branch,) = tree.branches
+    first = branch.modes[:5]
+    excess = np.array([m.energy - point.energy for m in first])
+    assert np.all(excess > 0) and np.all(np.diff(excess) > 0) and excess[0] < 1e-4
+    period_gap = np.array([abs(m.period - 2 * star.period) for m in first])
+    assert period_gap[0] < 1e-5 and np.all(np.diff(period_gap) > 0)
+    distance = np.array([min(np.linalg.norm(np.r_[m.q0, m.q1] - pair)
+                             for pair in _brake_pairs(star)) for m in first])  # fmt: skip
+    assert distance[0] < 1e-2 and np.all(np.diff(distance) > 0)
+    ratio = distance**2 / excess
+    np.testing.assert_allclose(ratio, ratio[0], rtol=0.05)
+
+
+def test_doubled_family_is_not_the_doubled_parent(doubling):
+    parent, tree, point = doubling
+    (branch,) = tree.branches
+    energy_max = DOUBLINGS[parent.mode][0]
+    for energy in (point.energy + 0.5 * (energy_max - point.energy), energy_max):
+        mine, theirs = branch.mode_at(energy), parent.mode_at(energy)
+        distance = min(np.linalg.norm(np.r_[mine.q0, mine.q1] - pair)
+                       for pair in _brake_pairs(theirs))  # fmt: skip
+        assert distance > 1e-2  # >> the verification's 1e-8
+        assert abs(mine.period - 2 * theirs.period) > 1e-4
+        x = s2_flow(np.r_[mine.q0, 0.0, 0.0], theirs.period)  # after the parent's period
+        assert np.linalg.norm(x[2:]) > 1e-2  # not at rest: no brake point there
+
+
+def test_doubled_orbit_closes_only_after_the_doubled_period(doubling):
+    """DOP853 from the doubled orbit's brake point over two periods of the parent: at
+    rest again at its other brake point after half its own period and back after the
+    whole, while near the parent's period it is nowhere near its start."""
+    parent, tree, _ = doubling
+    (branch,) = tree.branches
+    mode = branch.modes[-1]
+    theirs = parent.mode_at(mode.energy)
+    x0 = np.r_[mode.q0, 0.0, 0.0]
+    flow = s2_flow(x0, 1.01 * max(2 * theirs.period, mode.period), dense=True)
+    assert np.linalg.norm(flow(mode.period) - x0) <= 1e-8
+    half = flow(mode.period / 2)
+    assert np.linalg.norm(half[2:]) < 1e-7 and np.linalg.norm(half[:2] - mode.q1) < 1e-7
+    times = np.linspace(0.25 * mode.period, 0.75 * mode.period, 2001)
+    assert theirs.period / mode.period == pytest.approx(0.5, abs=0.05)
+    gaps = np.linalg.norm(flow(times) - x0[:, None], axis=0)
+    assert gaps.min() > 1e-2  # no return to the start around the parent's period
+    assert np.linalg.norm(flow(theirs.period) - x0) > 1e-2
+    assert np.linalg.norm(flow(2 * theirs.period) - x0) > 1e-4  # nor after two of them
+
+
+def test_the_other_direction_is_the_doubled_orbit_from_its_other_brake_point(doubling_2):
+    from lsm_ocp.branches import start_modes
+
+    parent, _, point = doubling_2
+    plus, _, _ = start_modes(parent, point, 1, parent.max_step)
+    minus, _, _ = start_modes(parent, point, -1, parent.max_step)
+    assert len(plus) == len(minus) >= 2
+    for a, b in zip(plus, minus, strict=True):
+        assert a.energy == pytest.approx(b.energy, abs=1e-6)
+        np.testing.assert_allclose(b.q0, a.q1, atol=1e-6)
+        np.testing.assert_allclose(b.q1, a.q0, atol=1e-6)
+        assert b.period == pytest.approx(a.period, rel=1e-7)
+
+
+def test_doubled_tree_folder_resumes(doubling_2, tmp_path):
+    parent, tree, _ = doubling_2
+    energy_max = DOUBLINGS[parent.mode][0]
+    folder = tmp_path / "s2-2-branches"
+    lsm_ocp.trace_branches(parent, energy_max=energy_max, progress=False, folder=folder)
+    index = json.loads((folder / "index.json").read_text())["data"]
+    (row,) = index["branches"]
+    assert row["label"] == "1+" and row["origin"]["kind"] == "PERIOD_DOUBLING"
+    assert "direction -1 not traced" in index["not_switched"][0]["reason"]
+    path = folder / row["file"]
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[: 1 + 2 * 6]))  # killed after 6 accepted modes
+    again = lsm_ocp.trace_branches(parent, energy_max=energy_max, progress=False, folder=folder)
+    (a,), (b,) = again.branches, tree.branches  # resumed, uninterrupted
+    assert a.stop == b.stop and a.all_verified
+    assert a.parent_info["period_multiple"] == 2
+    np.testing.assert_array_equal(a.energies[:6], b.energies[:6])
+    for energy in (0.65, 0.75):
+        x, y = a.mode_at(energy), b.mode_at(energy)
+        np.testing.assert_allclose(np.r_[x.q0, x.q1], np.r_[y.q0, y.q1], rtol=0, atol=1e-7)
+
+
+def test_separatrix_rules_compare_a_doubled_family_with_its_doubled_period(doubling):
+    from types import SimpleNamespace
+
+    from lsm_ocp import stops
+    from lsm_ocp.family import Stop
+
+    _, tree, _ = doubling
+    (branch,) = tree.branches
+    assert stops.reference_period(branch) == 2 * branch.linear_period
+    assert stops.reference_period(tree) == tree.linear_period
+
+    def trace(multiple):
+        info = {"period_multiple": multiple} if multiple > 1 else {}
+        family = SimpleNamespace(linear_period=1.0, parent_info=info, modes=[])
+        return SimpleNamespace(family=family, stopped=lambda kind, message: Stop(kind, message))
+
+    def at(period):
+        return SimpleNamespace(period=period, energy=1.0)
+
+    assert stops.beyond_separatrix(trace(1), at(15.0)).kind is StopKind.SEPARATRIX
+    assert stops.beyond_separatrix(trace(2), at(15.0)) is None  # 7.5 x twice the linear
+    stop = stops.beyond_separatrix(trace(2), at(25.0))
+    assert stop.kind is StopKind.SEPARATRIX and "2 x on this period-multiplied" in stop.message
