@@ -427,6 +427,7 @@ def excursion(multipliers, kind: PointKind, count: int) -> float:
 NEAR_CRITICAL = 0.1  # a multiplier this close to +-1 or to another pair: watch the step
 SUBSTEPS = 8  # samples of a watched step
 REFINE_LEVELS = 5  # bisections around the closest approach to a collision in a watched step
+COINCIDE_TOL = 1e-5  # J: a stability change this close to a branch point is its pair at +1
 LOCATE_BUDGET = 10.0  # s of stability-event location per trace, beyond its solve + verify
 
 
@@ -612,12 +613,13 @@ def _recorded_within(trace, kind, low: float, high: float) -> bool:
 
 def _at_branch_point(family, point) -> bool:
     """A STABILITY_CHANGE that is a branch point's own pair at +1: the branch point within
-    one step of it, on the side where the pair is on the circle (the pair needs some way
-    from +1 before |mu| exceeds 1 + EVENT_TOL), or on either side if the change is
-    marginal (a pair at +1 is split by rounding: double-pendulum-s1's at 7.758 J shows
-    |mu| - 1 of 1.3e-4 from 5e-4 J before it). A clear change with the branch point on its
-    other side is one of its own (pendulum-5-paper family 2: off the circle from the
-    branch point at 1.9834 J, back on at 2.0296 J)."""
+    COINCIDE_TOL J of it, or within one step of it on the side where the pair is on the
+    circle (the pair needs some way from +1 before |mu| exceeds 1 + EVENT_TOL), or on
+    either side if the change is marginal (a pair at +1 is split by rounding:
+    double-pendulum-s1's at 7.758 J shows |mu| - 1 of 1.3e-4 from 5e-4 J before it). A
+    clear change with the branch point on its other side, further than COINCIDE_TOL, is
+    one of its own (pendulum-5-paper family 2: off the circle from the branch point at
+    1.9834 J, back on at 2.0296 J)."""
     if point.kind is not PointKind.STABILITY_CHANGE or "counts" not in point.data:
         return False
     (before, after), (left, right) = point.data["counts"], point.data["step"]
@@ -625,8 +627,11 @@ def _at_branch_point(family, point) -> bool:
     towards = np.sign(ends[1] - ends[0]) * (-1 if after > before else 1)  # the on side, in E
     reach = abs(ends[1] - ends[0]) + LOCATE_TOL
     return any(
-        abs(energy - point.energy) <= reach
-        and (point.data["marginal"] or (energy - point.energy) * towards >= 0)
+        abs(energy - point.energy) <= COINCIDE_TOL
+        or (
+            abs(energy - point.energy) <= reach
+            and (point.data["marginal"] or (energy - point.energy) * towards >= 0)
+        )
         for energy in family.branch_points
     )
 

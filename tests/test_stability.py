@@ -241,8 +241,8 @@ def test_marginal_stability_events_are_told_from_clear_ones(systems):
     assert "marginal" in family.summary()
 
 
-def _clear_points_on_meshes(system, mode, energy_max, meshes, max_step=0.5):
-    """[(kind, E)] of every special point that is not marginal, traced on each fixed mesh."""
+def _points_on_meshes(system, mode, energy_max, meshes, max_step=0.5):
+    """[(kind, E, marginal)] of every special point, traced on each fixed mesh."""
     found = []
     for intervals in meshes:
         family = trace_family(
@@ -250,23 +250,26 @@ def _clear_points_on_meshes(system, mode, energy_max, meshes, max_step=0.5):
             progress=False,
         )  # fmt: skip
         found.append(
-            [(p.kind, p.energy) for p in family.special_points if not p.data.get("marginal")]
+            [(p.kind, p.energy, p.data.get("marginal", False)) for p in family.special_points]
         )
     return found
 
 
 def _assert_same_points(found):
-    for other in found[:-1]:
-        assert [k for k, _ in other] == [k for k, _ in found[-1]]
-        for (_, a), (_, b) in zip(other, found[-1], strict=True):
-            assert abs(a - b) <= 1e-6
+    """Every point on one mesh is on the others (same kind, within 1e-6 J) unless it is
+    marginal (found or not depending on the samples)."""
+    for mine in found:
+        for other in found:
+            for kind, energy, marginal in mine:
+                partner = [e for k, e, _ in other if k is kind and abs(e - energy) <= 1e-6]
+                assert partner or marginal, (kind, energy)
 
 
 def test_5_link_special_points_do_not_move_with_the_mesh(systems):
     """pendulum-5-paper family 4 to 11 J (three Krein collisions, a stability change) on 20
     and 40 intervals, steps sampled on both: the same points to 1e-6 J."""
-    found = _clear_points_on_meshes(systems("pendulum-5-paper"), 4, 11.0, (20, 40))
-    assert len(found[-1]) == 4
+    found = _points_on_meshes(systems("pendulum-5-paper"), 4, 11.0, (20, 40))
+    assert len(found[-1]) == 4 and not any(marginal for *_, marginal in found[-1])
     _assert_same_points(found)
 
 
@@ -276,4 +279,29 @@ def test_every_5_link_family_has_the_same_clear_points_on_every_mesh(systems, na
     """Families 1 to 5 to 20 J on 20 and 40 intervals: every special point that is not
     marginal is found on both meshes, of the same kind, within 1e-6 J."""
     for mode in range(1, 6):
-        _assert_same_points(_clear_points_on_meshes(systems(name), mode, 20.0, (20, 40)))
+        _assert_same_points(_points_on_meshes(systems(name), mode, 20.0, (20, 40)))
+
+
+LIBRARY_FAMILIES = [(name, mode, 10.0) for name in (
+    "coupled-masses-s1", "coupled-masses-a", "double-pendulum-s1", "double-pendulum-s2",
+    "double-pendulum-a") for mode in (1, 2)] + [
+    (name, mode, 20.0) for name in ("pendulum-5", "pendulum-5-paper") for mode in range(1, 6)
+]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_every_library_family_has_the_same_points_at_every_step(systems):
+    """Every library family (2-DoF to 10 J, 5-link to 20 J) at max_step 0.5 and 0.1 on its
+    adaptive mesh: every special point that is not marginal is found at both steps, of
+    the same kind, within 1e-6 J."""
+    for name, mode, energy_max in LIBRARY_FAMILIES:
+        families = [
+            trace_family(systems(name), mode, energy_max, max_step=step, progress=False)
+            for step in (0.5, 0.1)
+        ]
+        _assert_same_points(
+            [
+                [(p.kind, p.energy, p.data.get("marginal", False)) for p in f.special_points]
+                for f in families
+            ]
+        )
