@@ -507,3 +507,31 @@ def test_separatrix_rules_compare_a_doubled_family_with_its_doubled_period(doubl
     assert stops.beyond_separatrix(trace(2), at(15.0)) is None  # 7.5 x twice the linear
     stop = stops.beyond_separatrix(trace(2), at(25.0))
     assert stop.kind is StopKind.SEPARATRIX and "2 x on this period-multiplied" in stop.message
+
+
+def test_a_period_doubling_on_a_branch_is_switched_at_depth_2():
+    """pendulum-5 family 2: a branch point at 6.615 J, and on each of its two branches a
+    period doubling at 9.235 J. With depth 2 each branch gets its own doubled family,
+    whose parent is the branch, born at twice the branch's period, every orbit verified;
+    the two doubled families are mirror images (q -> -q) of each other, as their
+    parents are."""
+    system = lsm_ocp.library.get("pendulum-5")
+    family = lsm_ocp.trace_family(system, 2, 9.6, max_step=0.5, progress=False)
+    tree = lsm_ocp.trace_branches(family, depth=2, energy_max=9.6, progress=False)
+    assert len(tree.branches) == 2
+    doubled = []
+    for branch in tree.branches:
+        [child] = branch.branches
+        assert child.parent is branch and child.origin.kind is PointKind.PERIOD_DOUBLING
+        assert child.origin.energy == pytest.approx(9.2354, abs=1e-3)
+        assert child.parent_info["period_multiple"] == 2 and child.all_verified
+        first, at_origin = child.modes[0], branch.mode_at(child.origin.energy)
+        assert first.period == pytest.approx(2 * at_origin.period, rel=1e-3)
+        doubled.append(child)
+    for energy in (9.4, 9.55):
+        a, b = (child.mode_at(energy) for child in doubled)
+        mirrored = min(
+            np.linalg.norm(np.r_[a.q0, a.q1] + np.r_[b.q0, b.q1]),
+            np.linalg.norm(np.r_[a.q0, a.q1] + np.r_[b.q1, b.q0]),
+        )
+        assert mirrored <= 1e-7
