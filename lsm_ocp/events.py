@@ -587,12 +587,16 @@ def _closest_approaches(trace, left: Mode, right: Mode, mesh, samples) -> list:
 
 
 def _critical_distance(multipliers) -> float:
-    """The distance of the nontrivial multipliers from +1, from -1 and from the
-    multipliers of other pairs: where it vanishes, stability can change."""
+    """The distance of the nontrivial multipliers from +1, from -1 and, among those within
+    NEAR_CRITICAL of the unit circle, from the multipliers of other pairs: where it
+    vanishes, stability can change. (Multipliers far off the circle take no part in a
+    collision on it: the reciprocals of a strongly unstable orbit's multipliers, all
+    near 0, would otherwise keep every step watched.)"""
     mu = nontrivial(multipliers)
     if not mu.size:
         return math.inf
     closest = float(min(np.min(np.abs(mu - 1.0)), np.min(np.abs(mu + 1.0))))
+    mu = mu[np.abs(np.abs(mu) - 1.0) < NEAR_CRITICAL]
     distances = np.abs(mu[:, None] - mu[None, :])
     others = ~np.isclose(mu[:, None], np.conj(mu)[None, :]) & ~np.eye(mu.size, dtype=bool)
     return min(closest, float(np.min(distances[others]))) if np.any(others) else closest
