@@ -1,6 +1,6 @@
 """Benchmark suite: lsm_ocp against classic shooting, and how its cost scales.
 
-    python benchmarks/run.py [--json] [--quick] [--only a,b,c,d]
+    python benchmarks/run.py [--json] [--quick] [--only a,b,c,d] [--alone]
 
 (a) double-pendulum-s1, family 1 to 10 J at max_step = 0.1, and
 (b) pendulum-5-paper, families 1..5 to 20 J at max_step = 0.5: lsm_ocp.trace_family
@@ -43,6 +43,7 @@ import scipy
 from baseline_shooting import PLAIN_TOL, TIGHTER, TUNED_TOL, resolve, trace_shooting
 
 import lsm_ocp
+from lsm_ocp import continuation
 from lsm_ocp.problem import mode_problem
 
 CLOSURE_TOL = 1e-8  # verified accuracy every mode of every method must reach
@@ -141,6 +142,15 @@ def unverified(closures) -> int:
 # -- (a), (b): lsm_ocp against shooting -------------------------------------------------------
 
 
+def per_verified_mode(wall, cpu, closures) -> dict:
+    """Wall and CPU seconds per mode verified (closure within CLOSURE_TOL)."""
+    verified = len(closures) - unverified(closures)
+    return {
+        "wall_per_verified_s": wall / verified if verified else float("nan"),
+        "cpu_per_verified_s": cpu / verified if verified else float("nan"),
+    }
+
+
 def family_row(workload, method, modes, closures, wall, cpu, split, notes) -> dict:
     """One row of the comparison table; `split`: seconds per activity (None if unknown)."""
     known = [v for v in split.values() if v is not None]
@@ -152,6 +162,7 @@ def family_row(workload, method, modes, closures, wall, cpu, split, notes) -> di
         "cpu_s": cpu,
         "modes_per_s": modes / wall,
         "s_per_mode": wall / modes if modes else float("nan"),
+        **per_verified_mode(wall, cpu, closures),
         **{f"{name}_s": value for name, value in split.items()},
         "other_s": wall - sum(known) if known else None,
         "worst_closure": float(np.max(closures)) if len(closures) else float("nan"),
@@ -467,6 +478,8 @@ FAMILY_COLUMNS = (
     ("wall s", "wall_s", "{:.2f}"),
     ("cpu s", "cpu_s", "{:.2f}"),
     ("modes/s", "modes_per_s", "{:.1f}"),
+    ("ms/verified", "wall_per_verified_s", "{:.2f}", 1e3),
+    ("cpu ms/verified", "cpu_per_verified_s", "{:.2f}", 1e3),
     ("build s", "build_s", "{:.2f}"),
     ("solve s", "solve_s", "{:.2f}"),
     ("verify s", "verify_s", "{:.2f}"),
@@ -552,7 +565,16 @@ def main() -> None:
     parser.add_argument(
         "--only", default="a,b,c,d", help="comma-separated workloads to run (default a,b,c,d)"
     )
+    parser.add_argument(
+        "--alone",
+        action="store_true",
+        help="lsm_ocp verifies each candidate alone before accepting it, not in chunks "
+        "(continuation.CHUNK_MAX = 1; in this process: the workers of trace_families "
+        "keep the chunks)",
+    )
     args = parser.parse_args()
+    if args.alone:
+        continuation.CHUNK_MAX = 1
     keys = [k.strip() for k in args.only.split(",") if k.strip()]
     unknown = sorted(set(keys) - set(RUNNERS))
     if unknown:

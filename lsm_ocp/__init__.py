@@ -40,6 +40,7 @@ _EXPORTS = {
     "trace_families": "parallel",
     "trace_family": "continuation",
     "verify_orbit": "verify",
+    "verify_orbits": "verify",
 }
 _MODULES = ("animate", "library", "plot")
 

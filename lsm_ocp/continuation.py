@@ -6,15 +6,25 @@ proposes each next mode, the stop rules (stops.py) decide whether the trace ends
 event detectors (events.py) record special points, and the `Recorder` (recorder.py)
 checkpoints and reports progress. With a checkpoint file the family is saved after
 every accepted step and a killed run resumes exactly.
+
+Candidates are verified in chunks: each joins the family and the stepper on the
+collocation's word, provisionally, and the chunk's orbits are integrated together
+(`verify.verify_orbits`); the stop rules on candidates, the detectors, the checkpoint
+and the progress then see each verified mode in trace order, with the family as it was
+when the mode was found, as if it had been verified alone. A mode that fails there is
+handled as before (`Stepper.refined`: finer mesh, tighter integrator, polish) after the
+trace is rewound to it (the later provisional modes dropped). A checkpoint holds
+verified modes only.
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
+import itertools
 import time
 import warnings
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,10 +45,20 @@ from .solve import solve_mode
 from .stepping import Stepper
 from .stops import BEFORE_STEP, ON_CANDIDATE
 from .system import MechanicalSystem
+from .verify import CLOSURE_TOL, verify_orbit, verify_orbits
 
 __all__ = ["Trace", "mode_by_continuation", "trace_family", "trace_from_modes"]
 
 _PATH = {"method": "continuation"}  # how the modes of a family were reached
+CHUNK_START, CHUNK_MAX = 1, 32  # provisional modes per chunk: doubled after a chunk that
+# verifies, back to CHUNK_START after a rewind or where the last closure exceeds
+# CHUNK_RISK x CLOSURE_TOL (a failure, then a rewind, may come soon: each rewind re-solves
+# the modes it drops; on pendulum-5-paper family 2 to 100 J, where most orbits need the
+# segment test, restarting at 4 cost 18 s of solves); CHUNK_MAX <= 1 verifies each mode
+# alone (`verify.verify_orbit`) before it is accepted
+CHUNK_RISK = 0.1
+_STEPPER_KEYS = ("step", "arclength")  # the stepper's keys of Family.state (the others
+# are the detectors', and they see verified modes only)
 
 
 # -- tracing ---------------------------------------------------------------------------------
@@ -256,6 +276,9 @@ class Trace:
         self.recorder = recorder
         self.stepper = Stepper(self)
         self.detectors = detectors(self)
+        self.chunked = CHUNK_MAX > 1
+        self.chunk = CHUNK_START
+        self.pending: list[_Provisional] = []  # the provisional modes, in trace order
 
     # -- shared by the parts --------------------------------------------------------------
 
@@ -333,8 +356,12 @@ class Trace:
                 self.start()
             while stop is None:  # a finished family is finished, whatever was asked after
                 stop = self.finished() or self.interrupted() or self.step()
+                if stop is not None and self.pending:
+                    stop = self.flush(stop)  # None where a rewind goes on from a mode
         except SolveError as error:
             stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
+        if self.pending:  # not verified: never saved
+            self.rewind(self.pending[0])
         located = time.perf_counter()
         for detector in self.detectors:
             detector.finish(self, stop)
@@ -402,21 +429,139 @@ class Trace:
         return None
 
     def step(self) -> Stop | None:
-        """One continuation step; a Stop, or None to go on."""
+        """One continuation step; a Stop, or None to go on. Verifying in chunks, the
+        candidate is accepted provisionally, and a full chunk verified (`flush`)."""
         candidate = self.stepper.next_mode()
         if isinstance(candidate, Stop):
             return candidate
+        if not self.chunked:
+            return self.settle(candidate)
+        entry = _Provisional(self.snapshot())
+        self.stepper.adapt(candidate)
+        self.accept(candidate, provisional=True)
+        entry.after = {key: self.family.state[key] for key in _STEPPER_KEYS}
+        self.pending.append(entry)
+        return self.flush() if len(self.pending) >= self.chunk else None
+
+    def settle(self, candidate: Mode) -> Stop | None:
+        """A verified `candidate` through the stop rules, the detectors' `before_accept`,
+        step control and `accept`; a Stop, or None to go on."""
+        stop = self.candidate_stop(candidate)
+        if stop is not None:
+            return stop
+        self.detect_before(candidate)
+        self.stepper.adapt(candidate)
+        self.accept(candidate)
+        return None
+
+    def candidate_stop(self, candidate: Mode) -> Stop | None:
+        """The Stop of the first stop rule on a verified candidate (ON_CANDIDATE), or None."""
         for rule in ON_CANDIDATE:
             stop = rule(self, candidate)
             if stop is not None:
                 return stop
+        return None
+
+    def flush(self, stop: Stop | None = None) -> Stop | None:
+        """Verify the provisional modes together (`verify.verify_orbits`), then take them
+        in trace order as a trace verifying each alone would: the stop rules and the
+        detectors (`detect_before`, `detect`) see each verified mode with the family as
+        it was then, and it is checkpointed and reported. At a mode that fails (refined
+        by `Stepper.refined`) or where a stop rule ends the trace, the trace is rewound to
+        it (the later provisional modes dropped) and goes on from there. A stop request
+        arriving while a mode is reported keeps the modes up to it. Returns `stop` (the
+        trace's, found after the last provisional mode) if all pass, else the Stop of
+        the rewound step or None."""
+        pending, family = list(self.pending), self.family
+        everything = family.modes
+        first = len(everything) - len(pending)
+        live = {key: family.state[key] for key in _STEPPER_KEYS}
+        started = time.perf_counter()
+        checks = verify_orbits(
+            self.system,
+            [m.q0 for m in everything[first:]],
+            [m.period for m in everything[first:]],
+            self.report.equilibrium,
+            self.params,
+            alone=False,
+        )
+        self.timings["verify"] += time.perf_counter() - started
+        asked = interrupts.requested()
+        for index, entry, check in zip(itertools.count(first), pending, checks, strict=False):
+            mode = everything[index]
+            if check is None:  # not clearly passing together: alone, as build_mode would
+                started = time.perf_counter()
+                check = verify_orbit(
+                    self.system, mode.q0, mode.period, self.report.equilibrium, self.params
+                )
+                self.timings["verify"] += time.perf_counter() - started
+            candidate = replace(mode, verification=check)
+            family.modes = everything[:index]  # the family as the candidate found it
+            family.state.update(entry.before["stepper"])
+            if check.closure_error > CLOSURE_TOL:
+                self.rewind(entry)
+                return self.settle(self.stepper.refined(candidate))
+            rule_stop = self.candidate_stop(candidate)
+            if rule_stop is not None:
+                self.rewind(entry)
+                return rule_stop
+            self.detect_before(candidate)
+            everything[index] = candidate
+            family.modes = everything[: index + 1]
+            self.detect(candidate, self.stepper.signs[index])
+            family.state.update(entry.after)
+            del self.pending[0]  # verified
+            self.recorder.save(family)
+            self.recorder.report(family)
+            if interrupts.requested() and not asked and self.pending:
+                self.rewind(self.pending[0])  # asked while reporting: stop after this mode
+                family.state.update(entry.after)
+                return None
+        family.modes = everything
+        family.state.update(live)
+        # the detectors' solves replaced the Jacobian kept for the next step's chord steps
+        self.stepper.keep_tangent(len(everything) - 1, self.problem())
+        risky = everything[-1].verification.closure_error > CHUNK_RISK * CLOSURE_TOL
+        self.chunk = CHUNK_START if risky else min(2 * self.chunk, CHUNK_MAX)
+        return stop
+
+    def snapshot(self) -> dict:
+        """What a rewind to the next candidate restores: the number of modes, the
+        stepper's keys of the family's state and its tangents, signs and unrefined
+        candidate (the detectors see verified modes only: nothing of theirs to undo)."""
+        stepper = self.stepper
+        return {
+            "modes": len(self.family.modes),
+            "stepper": {key: self.family.state[key] for key in _STEPPER_KEYS},
+            "tangents": dict(stepper.tangents),
+            "signs": dict(stepper.signs),
+            "unrefined": stepper.unrefined,
+        }
+
+    def rewind(self, entry: _Provisional) -> None:
+        """Back to just before the provisional mode of `entry` (the first of `pending`)
+        was accepted: it and the later ones are dropped."""
+        saved, stepper = entry.before, self.stepper
+        del self.family.modes[saved["modes"] :]
+        self.family.state.update(saved["stepper"])
+        stepper.tangents, stepper.signs = saved["tangents"], saved["signs"]
+        stepper.unrefined = saved["unrefined"]
+        self.pending = []
+        self.chunk = CHUNK_START
+
+    def detect_before(self, candidate: Mode) -> None:
+        """The detectors' `before_accept` on a verified candidate (timed as locate)."""
         started = time.perf_counter()
         for detector in self.detectors:
             detector.before_accept(self, candidate)
         self.timings["locate"] += time.perf_counter() - started
-        self.stepper.adapt(candidate)
-        self.accept(candidate)
-        return None
+
+    def detect(self, mode: Mode, sign: int) -> None:
+        """The detectors' `accepted` on the verified last mode (timed as locate)."""
+        started = time.perf_counter()
+        for detector in self.detectors:
+            detector.accepted(self, mode, sign)
+        self.timings["locate"] += time.perf_counter() - started
 
     def _sign_of(self, problem, mode: Mode) -> int:
         """The fixed-energy determinant's sign of an accepted `mode` on `problem`'s mesh
@@ -426,9 +571,10 @@ class Trace:
             sign = problem.jacobian_sign(mode.unknowns, self.nlp_params(problem, mode.energy))[0]
         return sign
 
-    def accept(self, mode: Mode):
+    def accept(self, mode: Mode, provisional: bool = False):
         """Append `mode` (with its multipliers), let the detectors see it, checkpoint and
-        report."""
+        report; a `provisional` mode only joins the family and the stepper (`flush` does
+        the rest once it is verified)."""
         family = self.family
         problem = self.problem()
         multipliers = multipliers_of(self.system, self.report, mode)
@@ -437,14 +583,24 @@ class Trace:
         started = time.perf_counter()
         sign = self._sign_of(problem, mode)
         self.stepper.signs[len(family.modes) - 1] = sign
-        for detector in self.detectors:
-            detector.accepted(self, mode, sign)
         self.timings["locate"] += time.perf_counter() - started
+        if not provisional:
+            self.detect(mode, sign)
         # after the detectors, whose solves replace the problem's kept Jacobian: the next
         # step then starts from the Jacobian at this mode, as a resumed trace does
         self.stepper.keep_tangent(len(family.modes) - 1, problem)
-        self.recorder.save(family)
-        self.recorder.report(family)
+        if not provisional:
+            self.recorder.save(family)
+            self.recorder.report(family)
+
+
+@dataclass
+class _Provisional:
+    """A provisional mode of a chunk: `before`, the trace's `snapshot` just before it
+    was accepted; `after`, the stepper's keys of the family's state just after."""
+
+    before: dict
+    after: dict = field(default_factory=dict)
 
 
 def _index_of(modes, mode) -> int:

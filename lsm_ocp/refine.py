@@ -25,6 +25,7 @@ from .verify import (
     ESCALATION,
     floquet_multipliers,
     segment_check,
+    unverified,
     verify_orbit,
 )
 
@@ -41,8 +42,9 @@ __all__ = [
 MAX_INTERVALS = 256  # the finest mesh of the ladder (intervals per half period)
 
 
-def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
-    """The `Mode` value of an NLP solution `w` (with its independent verification)."""
+def build_mode(system, report, problem, mode, w, P, stats, verify: bool = True) -> Mode:
+    """The `Mode` value of an NLP solution `w` (with its independent verification; with
+    `verify` False, `verify.unverified()`: a trace verifies its candidates in chunks)."""
     grids, _durations, free_energy = problem.unpack(w)
     n = system.n
     energy = float(P[0]) if free_energy is None else free_energy
@@ -50,7 +52,7 @@ def build_mode(system, report, problem, mode, w, P, stats) -> Mode:
     q0, period = problem.layout.q0(w), problem.layout.period(w)
     params = np.asarray(P[2 + n :])
     check_inertia(system, np.hstack([X[:n] for X in grids]).T, params, mode, energy)
-    verification = verify_orbit(system, q0, period, qbar, params)
+    verification = verify_orbit(system, q0, period, qbar, params) if verify else unverified()
     decoded = decode(
         problem.layout,
         w,

@@ -4,8 +4,10 @@ Each step predicts the next solution (a cubic through the last two modes and the
 tangents dw/dE, else a parabola or a secant), corrects it with Newton on the square
 collocation system (chord steps on the Jacobian kept from the last mode), checks that
 the step stayed on the branch, and verifies the mode independently (refining the mesh
-where the closure asks). Steps grow on easy corrections and halve on failure; where
-they fall below the smallest step the trace switches to pseudo-arclength (a fold).
+where the closure asks), or, where the trace verifies in chunks, hands it on
+provisionally (the trace verifies it with its chunk and refines it then). Steps grow
+on easy corrections and halve on failure; where they fall below the smallest step the
+trace switches to pseudo-arclength (a fold).
 """
 
 from __future__ import annotations
@@ -131,19 +133,38 @@ class Stepper:
 
     def verified_candidate(self, problem, w, energy, stats) -> Mode | str:
         """The Mode of a corrected solution, verified (the mesh refined where the closure
-        asks), or a failure text where M is singular on the orbit."""
+        asks), or a failure text where M is singular on the orbit. Where the trace
+        verifies in chunks (`trace.chunked`), the Mode is provisional: not verified yet
+        (`verify.unverified()`), on the continuation's mesh."""
         trace = self.trace
         started = time.perf_counter()
         P = trace.nlp_params(problem, energy)
         try:
             candidate = build_mode(
-                trace.system, trace.report, problem, trace.family.mode, w, P, stats
+                trace.system,
+                trace.report,
+                problem,
+                trace.family.mode,
+                w,
+                P,
+                stats,
+                verify=not trace.chunked,
             )
         except ModelError as error:  # M singular on the orbit: a smaller step may stay clear
             return str(error)
-        if candidate.verification.closure_error > CLOSURE_TOL:
-            finest = MAX_INTERVALS if trace.adaptive else candidate.mesh.intervals
-            candidate = refine_mesh(trace.system, trace.report, candidate, max_intervals=finest)
+        trace.timings["verify"] += time.perf_counter() - started
+        return candidate if trace.chunked else self.refined(candidate)
+
+    def refined(self, candidate: Mode) -> Mode:
+        """A verified `candidate` through the refinement ladder (`refine.refine_mesh`:
+        finer meshes, tighter integrators, the segment test, polish) where its closure
+        exceeds CLOSURE_TOL; else `candidate` itself."""
+        trace = self.trace
+        if not candidate.verification.closure_error > CLOSURE_TOL:  # NaN: not refined
+            return candidate
+        started = time.perf_counter()
+        finest = MAX_INTERVALS if trace.adaptive else candidate.mesh.intervals
+        candidate = refine_mesh(trace.system, trace.report, candidate, max_intervals=finest)
         trace.timings["verify"] += time.perf_counter() - started
         return candidate
 

@@ -16,6 +16,10 @@ orbit's states at K equally spaced times (K from the multipliers, |mu|^(1/K) <= 
 integrated segment by segment, compared at the segment ends, then polished by multiple
 shooting (`shooting.polish_segments`) into a true orbit nearby, whose distance to the
 given orbit and whose own defects decide (`SEGMENT_TOL`, relative to the state scale).
+
+Many orbits at once (`verify_orbits`): one CVODES integration of the orbits stacked, each
+in its own time scale, and their measures evaluated together; what is not clearly
+passing there is verified alone by `verify_orbit`.
 """
 
 from __future__ import annotations
@@ -43,7 +47,9 @@ __all__ = [
     "orbit_motion",
     "segment_check",
     "segment_count",
+    "unverified",
     "verify_orbit",
+    "verify_orbits",
     "verify_segments",
 ]
 
@@ -67,6 +73,10 @@ ESCALATION = (
     ("dop853", 1e-13),
     ("dop853", 3e-14),
 )
+BATCH_MARGIN = 0.5  # a batched closure passes clearly at most this x CLOSURE_TOL
+REST_MARGIN = 10.0  # and its rest candidates lie this factor off the REST_TOL threshold
+_BATCH_QUANTUM = 8  # batches padded to a multiple of this (fewer integrators to build)
+_STACK_LIMIT = 4096  # instructions of the stacked vector field expanded in SX
 _SAMPLES = 1024  # per period, a multiple of 4 so that T/4 and T/2 are samples
 _STRIDE = 4  # energies on every 4th sample; their minima are refined on all samples
 _ZOOM_POINTS, _ZOOMS = 33, 3
@@ -95,6 +105,8 @@ class Verification:
     decided_by : "closure" or "segments", the test `passed` reads; with "segments" the
         energy drift, rest points, potential gap and symmetry errors are those of the
         polished orbit integrated segment by segment
+    batch : how many orbits were integrated together for the closure (`verify_orbits`;
+        1: alone)
     """
 
     closure_error: float
@@ -112,6 +124,7 @@ class Verification:
     polish_distance: float | None = None
     max_multiplier: float | None = None
     decided_by: str = "closure"
+    batch: int = 1
 
     @property
     def passed(self) -> bool:
@@ -179,6 +192,84 @@ def verify_orbit(
     )
 
 
+def _padded(count: int) -> int:
+    """The batch size that serves `count` orbits: 1 for one, else a multiple of
+    _BATCH_QUANTUM (fewer integrators and maps to build)."""
+    return 1 if count == 1 else -(-count // _BATCH_QUANTUM) * _BATCH_QUANTUM
+
+
+def unverified() -> Verification:
+    """The Verification of a mode not verified yet (a trace's provisional mode, verified
+    later with its chunk by `verify_orbits`): NaN measures, no rest points, not passed."""
+    return Verification(
+        closure_error=float("nan"), **_NO_MEASURES, method="none", rtol=0.0, atol=0.0
+    )
+
+
+def verify_orbits(
+    system, q0s, periods, qbar, params=None, tol: float = 1e-12, alone: bool = True
+) -> list[Verification | None]:
+    """`verify_orbit` of K orbits at once: each (q0_k, 0) integrated over its T_k (s).
+
+    q0s : (K, n) brake points; periods : (K,) s; qbar : (n,); params as in
+    `verify_orbit`. Returns K Verifications in order. The orbits are stacked into one
+    system, x_k' = T_k f(x_k) on tau in [0, 1], integrated by one CVODES (Adams) call
+    and measured together (one mapped call of the energies on all samples, every rest
+    candidate and minimum of V refined together).
+
+    Tolerances: the K orbits share CVODES's steps and its error test, a weighted RMS
+    norm over all 2nK components, in which one orbit's error would be diluted by
+    sqrt(K). Integrated at rtol = atol = tol / sqrt(K), a stacked norm at most 1 bounds
+    the RMS norm of each orbit's own block at tol by 1 (a block's sum of squares is at
+    most the total): the test each orbit passes when `verify_orbit` integrates it alone
+    at tol, and the shared steps are only smaller. An orbit passes clearly with two rest
+    points, every rest candidate a factor REST_MARGIN off the REST_TOL threshold, and a
+    closure at most BATCH_MARGIN x CLOSURE_TOL; every other orbit (all of them where the
+    stacked integration fails) is verified again alone (`verify_orbit`, CVODES at tol)
+    and gets that Verification (`batch` 1), so no verdict is weaker than the one-orbit
+    path's; with `alone` False it gets None instead (for a caller that verifies alone
+    only up to the first failure). Batches of several orbits are padded to a multiple of
+    8 (copies of the first); one integrator is built per system, padded size and
+    tolerance.
+    """
+    params = system.param_vector() if params is None else np.asarray(params, dtype=float)
+    q0s = np.atleast_2d(np.asarray(q0s, dtype=float))
+    periods = np.atleast_1d(np.asarray(periods, dtype=float))
+    qbar = np.asarray(qbar, dtype=float)
+    count = len(periods)
+    if not count:
+        return []
+    size = _padded(count)
+    batch_tol = tol / math.sqrt(size)
+    q0s_padded = np.vstack([q0s, np.repeat(q0s[:1], size - count, axis=0)])
+    periods_padded = np.r_[periods, np.repeat(periods[:1], size - count)]
+    x0 = np.hstack([q0s_padded, np.zeros_like(q0s_padded)])  # (size, 2n)
+    states = _integrate_batch(system, x0, periods_padded, params, batch_tol)
+    found = [None] * count
+    finite = np.all(np.isfinite(states[:count]), axis=(1, 2)) if states is not None else []
+    good = np.flatnonzero(finite)
+    if good.size:
+        measures, clear = _batch_measures(system, states[good], periods[good], qbar, params)
+        closures = np.linalg.norm(states[good, :, -1] - x0[good], axis=1)
+        for k, closure, measured, sure in zip(good, closures, measures, clear, strict=True):
+            check = Verification(
+                closure_error=float(closure),
+                **measured,
+                method="cvodes",
+                rtol=batch_tol,
+                atol=batch_tol,
+                batch=size,
+            )
+            if sure and check.passed and closure <= BATCH_MARGIN * CLOSURE_TOL:
+                found[k] = check
+    if not alone:
+        return found
+    return [
+        check or verify_orbit(system, q0s[k], periods[k], qbar, params, tol, tol)
+        for k, check in enumerate(found)
+    ]
+
+
 _NO_MEASURES = {  # of an integration that failed
     "energy_drift": float("nan"),
     "rest_points": 0,
@@ -194,29 +285,63 @@ def _measures(system, states, period, qbar, params) -> dict:
     point (q0, 0)); `_NO_MEASURES` if states is None or not finite."""
     if states is None or not np.all(np.isfinite(states)):
         return dict(_NO_MEASURES)
-    n = system.n
-    q0 = states[:n, 0]
-    functions = _sample_functions(system)
-    kinetic, V = _energies(functions["samples"], states[:, :_SAMPLES:_STRIDE], params)
+    measures, _ = _batch_measures(system, states[None], np.array([period]), qbar, params)
+    return measures[0]
+
+
+def _batch_measures(system, states, periods, qbar, params) -> tuple[list[dict], np.ndarray]:
+    """The measures of `_measures` of K orbits together, states (K, 2n, S + 1) (finite)
+    and periods (K,) s: K dicts, and (K,) bool, whether each rest count is clear (every
+    rest candidate's kinetic energy a factor REST_MARGIN off the threshold)."""
+    K, nx, _ = states.shape
+    n = nx // 2
+    columns = states[:, :, :_SAMPLES:_STRIDE].transpose(1, 0, 2).reshape(nx, -1)
+    batch = _padded(K) * (_SAMPLES // _STRIDE)
+    energies = _in_batches(
+        lambda x, params: np.vstack(_energies(_mapped(system, "energies", batch), x, params)),
+        columns,
+        batch,
+        params,
+    )
+    kinetic, V = (np.reshape(a, (K, -1)) for a in energies)
     H = kinetic + V
     Vbar = _potential(system, qbar, params)
-    energy = max(abs(H[0] - Vbar), 1e-300)
-    orbit = _Orbit(states, period, functions, params, n)
-    candidates = [i for i in _local_minima(kinetic) if kinetic[i] <= 1e-2 * np.max(kinetic)]
+    energy = np.maximum(np.abs(H[:, 0] - Vbar), 1e-300)
+    threshold = REST_TOL * energy[:, None]
+    candidates = (
+        (kinetic <= np.roll(kinetic, 1, axis=1))
+        & (kinetic <= np.roll(kinetic, -1, axis=1))
+        & (kinetic <= 1e-2 * np.max(kinetic, axis=1, keepdims=True))
+    )
     # a sample at rest is a rest point; the others may dip to rest between samples
-    sampled = [i for i in candidates if kinetic[i] <= REST_TOL * energy]
-    unclear = [i for i in candidates if kinetic[i] > REST_TOL * energy]
-    coarse = np.array([*unclear, int(np.argmin(V))])
-    minima = orbit.refined_minima(_STRIDE * coarse, [0] * len(unclear) + [1])
-    rests = len(sampled) + int(np.sum(minima[:-1] <= REST_TOL * energy))
-    gap = minima[-1] - Vbar
-    return {
-        "energy_drift": float(np.max(np.abs(H - H[0])) / energy),
-        "rest_points": int(rests),
-        "potential_gap": float(gap),
-        "symmetry_error": float(np.linalg.norm(states[:n, _SAMPLES // 2] - (2 * qbar - q0))),
-        "equilibrium_error": float(np.linalg.norm(states[:n, _SAMPLES // 4] - qbar)),
-    }
+    sampled = candidates & (kinetic <= threshold)
+    orbits, indices = np.nonzero(candidates & ~sampled)
+    everyone = np.arange(K)
+    minima = _Orbits(system, states, periods, params).refined_minima(
+        np.r_[orbits, everyone],
+        _STRIDE * np.r_[indices, np.argmin(V, axis=1)],
+        np.r_[np.zeros(orbits.size, dtype=int), np.ones(K, dtype=int)],
+    )
+    dips = minima[: orbits.size] / (REST_TOL * energy[orbits])
+    rests = np.sum(sampled, axis=1) + np.bincount(orbits[dips <= 1.0], minlength=K)
+    near = (1 / REST_MARGIN < dips) & (dips < REST_MARGIN)
+    clear = ~np.any(sampled & (kinetic > threshold / REST_MARGIN), axis=1)
+    clear &= np.bincount(orbits[near], minlength=K) == 0
+    q0 = states[:, :n, 0]
+    symmetry = np.linalg.norm(states[:, :n, _SAMPLES // 2] - (2 * qbar - q0), axis=1)
+    equilibrium = np.linalg.norm(states[:, :n, _SAMPLES // 4] - qbar, axis=1)
+    drift = np.max(np.abs(H - H[:, :1]), axis=1) / energy
+    measures = [
+        {
+            "energy_drift": float(drift[k]),
+            "rest_points": int(rests[k]),
+            "potential_gap": float(minima[orbits.size + k] - Vbar),
+            "symmetry_error": float(symmetry[k]),
+            "equilibrium_error": float(equilibrium[k]),
+        }
+        for k in range(K)
+    ]
+    return measures, clear
 
 
 def floquet_multipliers(system, q0, period: float, params=None, tol: float = 1e-11) -> np.ndarray:
@@ -565,6 +690,47 @@ def _integrate(system, x0, period, params, rtol, atol, method):
     return states
 
 
+def _integrate_batch(system, x0, periods, params, tol):
+    """States of K orbits at their S + 1 sample times k T_k / S, (K, 2n, S + 1), from
+    the rows of x0 (K, 2n) over periods (K,) s, by one stacked CVODES call at
+    rtol = atol = tol; None if it failed."""
+    count, nx = x0.shape
+    flow = _batch_flow(system, count, tol)
+    try:
+        out = flow(x0=x0.ravel(), p=np.r_[1.0, periods, params])[0]  # (2n K, S)
+    except RuntimeError:
+        return None
+    return np.concatenate([x0[:, :, None], np.reshape(out, (count, nx, _SAMPLES))], axis=2)
+
+
+def _batch_flow(system, count, tol):
+    """CVODES (Adams) for `count` stacked orbits, x_k' = T_k f(x_k) on the scaled time
+    [0, 1]: state (2n count,) orbit after orbit, parameters (1, T_1..T_count, theta), the
+    states at the S sample times (2n count, S); built once per system, count and tol.
+    The vector field is mapped over the orbits: in SX, its copies expanded, where they
+    hold at most _STACK_LIMIT instructions (faster to evaluate), else in MX (whose build
+    does not grow with the field's size)."""
+
+    def build():
+        nx, small = 2 * system.n, count * system.f.n_instructions() <= _STACK_LIMIT
+        sym = cs.SX.sym if small else cs.MX.sym
+        X, periods = sym("x", nx, count), sym("T", 1, count)
+        theta = sym("theta", system.f.sparsity_in(1))
+        rhs = system.f.map(count, "serial")(X, theta) * cs.repmat(periods, nx, 1)
+        return adams_flow(
+            "verify_batch",
+            cs.vec(X),
+            cs.vec(rhs),
+            sym("h"),  # the shared duration, 1: each orbit's period is in rhs
+            cs.vertcat(periods.T, theta),
+            tol,
+            tol,
+            outputs=np.linspace(0.0, 1.0, _SAMPLES + 1)[1:],
+        )
+
+    return system.cached(__name__, ("batch_flow", count, tol), build)
+
+
 def _dop853(system, x0, duration, params, rtol, atol, **output):
     """scipy's DOP853 on the buffered vector field over [0, duration] (s) from x0 (2n,);
     `output`: solve_ivp's dense_output or t_eval."""
@@ -604,33 +770,28 @@ def _sampled_flow(system, name, samples, rtol, atol):
 # -- sampling and refinement ---------------------------------------------------------------
 
 
-_ZOOM_BATCH = 1  # candidates refined per call (mostly one: the minimum of V)
-_SLOPE_BATCH = 16  # sample columns per call of the vector field
+_ZOOM_BATCH = 1  # candidates refined per call and orbit (mostly one: the minimum of V)
+_SLOPE_BATCH = 16  # sample columns per call of the vector field and orbit
 
 
-def _sample_functions(system):
-    """Buffered CasADi maps of fixed sizes: (kinetic energy, V) on all samples and on a
-    batch of zoom points, and f on a batch of sample columns."""
+def _mapped(system, name: str, count: int) -> BufferedFunction:
+    """The buffered map over `count` columns (the parameters shared) of "energies",
+    ((q, p), theta) -> (kinetic energy, V), or of the vector field "f"; built once per
+    system, name and count."""
 
     def build():
-        q, theta = system.symbols
-        p = cs.SX.sym("p", system.n)
-        energies = cs.Function(
-            "energies",
-            [cs.vertcat(q, p), theta],
-            [system.kinetic_energy(q, p, theta), system.V(q, theta)],
-        )
+        function = system.f
+        if name == "energies":
+            q, theta = system.symbols
+            p = cs.SX.sym("p", system.n)
+            function = cs.Function(
+                "energies",
+                [cs.vertcat(q, p), theta],
+                [system.kinetic_energy(q, p, theta), system.V(q, theta)],
+            )
+        return BufferedFunction(function.map(function.name(), "serial", count, [1], []))
 
-        def mapped(function, count):  # the parameters (input 1) are shared, not mapped
-            return BufferedFunction(function.map(function.name(), "serial", count, [1], []))
-
-        return {
-            "samples": mapped(energies, _SAMPLES // _STRIDE),
-            "zoom": mapped(energies, _ZOOM_BATCH * _ZOOM_POINTS),
-            "f": mapped(system.f, _SLOPE_BATCH),
-        }
-
-    return system.cached(__name__, "samples", build)
+    return system.cached(__name__, ("mapped", name, count), build)
 
 
 def _energies(function, states, params):
@@ -649,34 +810,45 @@ def _in_batches(function, columns, batch, params):
     return np.hstack(pieces)[:, :count]
 
 
-class _Orbit:
-    """Samples of one period, refined by cubic Hermite interpolation between samples."""
+class _Orbits:
+    """Samples of K periods, refined by cubic Hermite interpolation between samples."""
 
-    def __init__(self, states, period, functions, params, n):
-        self.states = states  # (2n, S + 1)
-        self.step = period / _SAMPLES
-        self.functions, self.params, self.n = functions, params, n
+    def __init__(self, system, states, periods, params):
+        self.states = states  # (K, 2n, S + 1)
+        self.steps = np.asarray(periods, dtype=float) / _SAMPLES  # (K,) s
+        self.system, self.params = system, params
 
-    def refined_minima(self, indices, rows) -> np.ndarray:
-        """Minimum within _STRIDE samples of each index of the kinetic energy (row 0) or of
-        V (row 1), as each index's row says; all candidates refined together."""
-        indices, rows = np.asarray(indices), np.asarray(rows)
+    def refined_minima(self, orbits, indices, rows) -> np.ndarray:
+        """Minimum within _STRIDE samples of each sample index, on orbit `orbits[i]`, of
+        the kinetic energy (row 0) or of V (row 1), as `rows[i]` says; all candidates
+        refined together. (C,) for C candidates."""
+        orbits, indices, rows = (np.asarray(a, dtype=int) for a in (orbits, indices, rows))
+        K = self.states.shape[0]
         lefts = np.mod(indices[:, None] + np.arange(-_STRIDE, _STRIDE + 1)[None, :], _SAMPLES)
-        columns = np.unique(np.concatenate([lefts.ravel(), lefts.ravel() + 1]))  # Hermite ends
-        slopes = np.zeros_like(self.states)
-        slopes[:, columns] = _in_batches(
-            self.functions["f"], self.states[:, columns], _SLOPE_BATCH, self.params
+        owners = np.broadcast_to(orbits[:, None], lefts.shape).ravel()
+        ends = np.unique(  # (orbit, sample) of every Hermite end
+            np.c_[np.r_[owners, owners], np.r_[lefts.ravel(), lefts.ravel() + 1]], axis=0
         )
+        slopes = np.zeros_like(self.states)
+        batch = _SLOPE_BATCH * _padded(K)
+        slopes[ends[:, 0], :, ends[:, 1]] = _in_batches(
+            _mapped(self.system, "f", batch),
+            self.states[ends[:, 0], :, ends[:, 1]].T,
+            batch,
+            self.params,
+        ).T
         centres = indices.astype(float)
         width, offsets = float(_STRIDE), np.linspace(-1.0, 1.0, _ZOOM_POINTS)
         best = np.full(centres.size, np.inf)
-        zoom, every = self.functions["zoom"], np.arange(centres.size)
+        every, points = np.arange(centres.size), np.repeat(orbits, _ZOOM_POINTS)
+        batch = _ZOOM_BATCH * _ZOOM_POINTS * _padded(K)
+        zoom = _mapped(self.system, "energies", batch)
         for _ in range(_ZOOMS):
             times = (centres[:, None] + width * offsets[None, :]).ravel()
             energies = _in_batches(
                 lambda x, params: np.vstack(_energies(zoom, x, params)),
-                self._at(times, slopes),
-                _ZOOM_BATCH * _ZOOM_POINTS,
+                self._at(points, times, slopes),
+                batch,
                 self.params,
             )
             values = energies.reshape(2, centres.size, -1)[rows, every]  # (candidates, points)
@@ -686,19 +858,14 @@ class _Orbit:
             width *= 4.0 / (_ZOOM_POINTS - 1)
         return best
 
-    def _at(self, times, slopes):
-        """States at times in units of samples (periodic), (2n, len(times))."""
+    def _at(self, orbits, times, slopes):
+        """States of `orbits[i]` at `times[i]` in units of samples (periodic), (2n, len(times))."""
         times = np.mod(times, _SAMPLES)
         left = np.minimum(times.astype(int), _SAMPLES - 1)
         s = times - left
         h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
         h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-        a, b = self.states[:, left], self.states[:, left + 1]
-        da, db = slopes[:, left] * self.step, slopes[:, left + 1] * self.step
+        a, b = self.states[orbits, :, left].T, self.states[orbits, :, left + 1].T
+        step = self.steps[orbits]
+        da, db = slopes[orbits, :, left].T * step, slopes[orbits, :, left + 1].T * step
         return h00 * a + h10 * da + h01 * b + h11 * db
-
-
-def _local_minima(values):
-    """Indices of local minima of a periodic sequence."""
-    before, after = np.roll(values, 1), np.roll(values, -1)
-    return np.flatnonzero((values <= before) & (values <= after))
