@@ -24,7 +24,7 @@ from .family import Stop, StopKind, unknowns_on
 from .mode import Mode
 from .refine import MAX_INTERVALS, build_mode, refine_mesh
 from .solve import modal_coordinates
-from .stops import separatrix
+from .stops import reference_period, separatrix
 from .verify import CLOSURE_TOL
 
 if TYPE_CHECKING:
@@ -65,14 +65,14 @@ class Stepper:
                 return result
             state["step"] *= 0.5
             halvings += 1
-            if halvings >= 8 and last.period > 3 * family.linear_period:
+            if halvings >= 8 and last.period > 3 * reference_period(family):
                 return separatrix(trace, last)
             if state["step"] < trace.min_step:
                 if not state["arclength"] and len(family.modes) >= 2:
                     state["arclength"] = True  # maybe a fold: try pseudo-arclength
                     state["step"] = trace.max_step * 0.1
                     continue
-                if last.period > 2 * family.linear_period:
+                if last.period > 2 * reference_period(family):
                     return separatrix(trace, last)
                 return trace.stopped(
                     StopKind.SOLVER_FAILURE,
