@@ -440,8 +440,8 @@ class StabilityEvents(Detector):
     energies, so that an excursion off the circle and back within one step is seen. Each
     change is located by bisection in energy to STABILITY_LOCATE_TOL, on meshes doubled
     until the location moves less than that, and kept only if the variational
-    integration (independent of the collocation) sees the change across the final
-    bracket. Locating costs solves on fine meshes: once the time spent exceeds
+    integration (independent of the collocation) sees the change between the samples
+    where it was seen. Locating costs solves on fine meshes: once the time spent exceeds
     LOCATE_BUDGET plus the trace's own solve and verify time, further events are
     recorded at their bracket, marked as not located. Each event's `data` says how far
     off the circle the multiplier it concerns gets (`excursion`, the largest |mu| - 1
@@ -659,10 +659,7 @@ def _locate_stability_change(trace, left: Mode, right: Mode, start, end, kind):
         locations.append({"mesh": mesh.intervals, "energy": 0.5 * (ends[0][0] + ends[1][0])})
         if abs(locations[-1]["energy"] - locations[-2]["energy"]) <= STABILITY_LOCATE_TOL:
             break
-    confirmed = [
-        stability_signature(floquet_multipliers(trace.system, q0, period, trace.params))[kind]
-        for _, _, q0, period in ends
-    ]
+    confirmed = _independent_counts(trace, left, right, (start, end), kind)
     if confirmed[0] == confirmed[1]:
         return None
     data = {
@@ -670,9 +667,30 @@ def _locate_stability_change(trace, left: Mode, right: Mode, start, end, kind):
         "locations": locations,
         "bracket": [ends[0][0], ends[1][0]],
         "largest_multipliers": [float(np.max(np.abs(nontrivial(e[1])))) for e in ends],
-        "confirmed_by": "variational integration (CVODES)",
+        "confirmed_by": f"variational integration (CVODES) at E = {start:.9g} and {end:.9g} J",
     }
     return locations[-1]["energy"], data
+
+
+def _independent_counts(trace, left: Mode, right: Mode, energies, kind) -> list[int]:
+    """How many multipliers of `kind` the variational integration (independent of the
+    collocation) puts off the unit circle at `energies` (J) between `left` and `right`.
+    Taken where the change was seen, not at the located bracket: there the pair is
+    within 2 EVENT_TOL of a double multiplier, whose computed value is sensitive to the
+    integration's error, and the two sides may not be told apart (pendulum-5 family 1's
+    branch 1+ lost its period doubling at 7.675 J so, while its mirror image kept it)."""
+    mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
+    counts = []
+    for energy in energies:
+        stored = [m for m in (left, right) if m.energy == energy]
+        if stored:
+            q0, period = stored[0].q0, stored[0].period
+        else:
+            problem, w, _, _ = solution_between(trace.system, left, right, energy, mesh)
+            q0, period = problem.layout.q0(w), problem.layout.period(w)
+        multipliers = floquet_multipliers(trace.system, q0, period, trace.params)
+        counts.append(stability_signature(multipliers)[kind])
+    return counts
 
 
 def _bisect_stability(trace, left: Mode, right: Mode, start, end, kind, mesh):
