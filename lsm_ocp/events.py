@@ -517,6 +517,11 @@ class StabilityEvents(Detector):
         ]
 
 
+def _finer_mesh(left: Mode, right: Mode):
+    """The mesh of the two modes with more intervals (the step's, for its samples)."""
+    return left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
+
+
 def _samples(trace, left: Mode, right: Mode) -> list:
     """[(E, multipliers)] along the step from `left` to `right`: its two ends, and in a
     watched step (one end near a collision) SUBSTEPS samples refined around the closest
@@ -524,7 +529,7 @@ def _samples(trace, left: Mode, right: Mode) -> list:
     samples = [(left.energy, left.multipliers), (right.energy, right.multipliers)]
     if not (_near_critical(left.multipliers) or _near_critical(right.multipliers)):
         return samples
-    mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
+    mesh = _finer_mesh(left, right)
     inner = np.linspace(left.energy, right.energy, SUBSTEPS + 1)[1:-1]
     return _closest_approaches(
         trace, left, right, mesh, _sampled(trace, left, right, mesh, samples, inner)
@@ -645,7 +650,7 @@ def _locate_stability_change(trace, left: Mode, right: Mode, start, end, kind):
     None if the independent integration does not confirm it. On each finer mesh the
     search starts from a bracket of +-1e-3 J around the last location ([start, end] if
     the change is not inside it)."""
-    mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
+    mesh = _finer_mesh(left, right)
     ends = _bisect_stability(trace, left, right, start, end, kind, mesh)
     locations = [{"mesh": mesh.intervals, "energy": 0.5 * (ends[0][0] + ends[1][0])}]
     while 2 * mesh.intervals <= LOCATE_MAX_INTERVALS:
@@ -679,7 +684,7 @@ def _independent_counts(trace, left: Mode, right: Mode, energies, kind) -> list[
     within 2 EVENT_TOL of a double multiplier, whose computed value is sensitive to the
     integration's error, and the two sides may not be told apart (pendulum-5 family 1's
     branch 1+ lost its period doubling at 7.675 J so, while its mirror image kept it)."""
-    mesh = left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
+    mesh = _finer_mesh(left, right)
     counts = []
     for energy in energies:
         stored = [m for m in (left, right) if m.energy == energy]

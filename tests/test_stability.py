@@ -241,6 +241,11 @@ def test_marginal_stability_events_are_told_from_clear_ones(systems):
     assert "marginal" in family.summary()
 
 
+def _points(family):
+    """[(kind, E, marginal)] of every special point of `family`."""
+    return [(p.kind, p.energy, p.data.get("marginal", False)) for p in family.special_points]
+
+
 def _points_on_meshes(system, mode, energy_max, meshes, max_step=0.5):
     """[(kind, E, marginal)] of every special point, traced on each fixed mesh."""
     found = []
@@ -249,9 +254,7 @@ def _points_on_meshes(system, mode, energy_max, meshes, max_step=0.5):
             system, mode, energy_max, max_step=max_step, mesh=lsm_ocp.Mesh(intervals=intervals),
             progress=False,
         )  # fmt: skip
-        found.append(
-            [(p.kind, p.energy, p.data.get("marginal", False)) for p in family.special_points]
-        )
+        found.append(_points(family))
     return found
 
 
@@ -299,9 +302,4 @@ def test_every_library_family_has_the_same_points_at_every_step(systems):
             trace_family(systems(name), mode, energy_max, max_step=step, progress=False)
             for step in (0.5, 0.1)
         ]
-        _assert_same_points(
-            [
-                [(p.kind, p.energy, p.data.get("marginal", False)) for p in f.special_points]
-                for f in families
-            ]
-        )
+        _assert_same_points([_points(f) for f in families])
