@@ -302,6 +302,15 @@ class ModeProblem:
             self._jacobian = self.linearized(w, P)
         return self._jacobian.energy_response
 
+    def branch_index(self, w, P, direction) -> int:
+        """sign det J * sign(dE/ds) at the solution w (energy P[0]), s the arclength along
+        `direction` (size n_unknowns + 1, over (w, E)): the sign of the bordered
+        determinant det [J, dg/dE; tangent], which keeps its sign through folds and
+        changes it at branch points (J^-1 dg/dE = -dw/dE, the tangent being (dw/dE, 1))."""
+        response = self.tangent(w, P)
+        sign, _ = self.jacobian_sign(w, P)
+        return int(sign * np.sign(direction[:-1] @ response + direction[-1]))
+
     def _kept_at(self, w, P) -> bool:
         """Is the kept Jacobian linearised at exactly (w, P)?"""
         kept = self._jacobian

@@ -12,7 +12,6 @@ trace switches to pseudo-arclength (a fold).
 
 from __future__ import annotations
 
-import math
 import time
 from typing import TYPE_CHECKING
 
@@ -38,6 +37,8 @@ CONFIRM_TOL = 1e-7  # branch guard: the step walked in pieces reaches the same u
 WALK_PIECES = 8  # branch guard: pieces of a step whose determinant changes sign
 WALK_DEPTH = 2  # branch guard: levels of pieces of pieces (the finest: a step / 512)
 TANGENT_TOL = 0.5  # branch guard: cosine of the secant with the tangents at both ends
+INDEX_PIECES = 64  # branch guard: an index change is bisected to this fraction of its step
+INDEX_GAP = 4.0  # branch guard: largest jump |dz| / |d anchor| across an index change
 
 
 class Stepper:
@@ -81,7 +82,9 @@ class Stepper:
 
     def attempt(self, step: float) -> Mode | str:
         """Predict, correct and check one step of size `step` (J, or arclength); a Mode
-        or a failure text."""
+        or a failure text. Under pseudo-arclength the step goes along the secant of the
+        last step, and where that fails along the branch's tangent at the last mode
+        (`arclength_tangent`)."""
         trace = self.trace
         family, state = trace.family, trace.family.state
         problem = trace.problem()
@@ -93,39 +96,63 @@ class Stepper:
             secant_w, secant_E = w_last - w_prev, last.energy - previous.energy
         else:
             secant_w, secant_E = _scaling_secant(problem, trace.report, w_last, last.energy)
+        if not state["arclength"]:
+            return self.natural_step(problem, step, w_last, secant_w, secant_E)
+        secant = np.r_[secant_w, secant_E]
+        result = self.arclength_step(problem, step, w_last, secant, secant / np.linalg.norm(secant))
+        if isinstance(result, Mode):
+            return result
+        tangent = self.arclength_tangent(problem, w_last, last.energy, secant)
+        return self.arclength_step(problem, step, w_last, secant, tangent)
+
+    def natural_step(self, problem, step, w_last, secant_w, secant_E) -> Mode | str:
+        """The step to E + `step` (J) from the last mode, predicted by `extrapolate`, with
+        every branch guard; a Mode or a failure text."""
+        trace = self.trace
+        family = trace.family
         started = time.perf_counter()
-        if state["arclength"]:
-            length = math.hypot(np.linalg.norm(secant_w), secant_E)
-            tangent = np.r_[secant_w, secant_E] / length
-            scale = step / max(abs(secant_E), 1e-3 * step) if secant_E else 1.0
-            anchor = np.r_[w_last, last.energy] + min(scale, 10.0) * length * tangent
-            predicted_w, predicted_E = anchor[:-1], float(anchor[-1])
-            box = duration_box(problem, predicted_w)
-            w, energy, stats = problem.newton(
-                predicted_w,
-                trace.nlp_params(problem, predicted_E),
-                box,
-                arclength=(tangent, anchor),
-            )
-        else:
-            energy = min(last.energy + step, family.energy_max)
-            if family.energy_max - energy < 0.05 * step:
-                energy = family.energy_max
-            predicted_w = self.extrapolate(problem, energy, w_last, secant_w, secant_E)
-            box = duration_box(problem, predicted_w)
-            # Newton only: a failed step is halved (IPOPT, slow to build on fine meshes, was
-            # tried here and cost a minute on the 5-link pendulum before a fold it can't pass)
-            w, stats = problem.newton(
-                predicted_w, trace.nlp_params(problem, energy), box, reuse=True
-            )
+        energy = min(family.modes[-1].energy + step, family.energy_max)
+        if family.energy_max - energy < 0.05 * step:
+            energy = family.energy_max
+        predicted_w = self.extrapolate(problem, energy, w_last, secant_w, secant_E)
+        box = duration_box(problem, predicted_w)
+        # Newton only: a failed step is halved (IPOPT, slow to build on fine meshes, was
+        # tried here and cost a minute on the 5-link pendulum before a fold it can't pass)
+        w, stats = problem.newton(predicted_w, trace.nlp_params(problem, energy), box, reuse=True)
         trace.timings["solve"] += time.perf_counter() - started
         if not stats.feasible:
             return f"corrector: {stats.status}"
-        failure = self.branch_guard(problem, w, predicted_w, w_last)
-        if not failure and not state["arclength"]:
-            failure = self.tangent_guard(problem, w, energy, w_last)
-        if not failure and not state["arclength"]:
-            failure = self.sign_guard(problem, w, energy, stats, w_last)
+        failure = (
+            self.branch_guard(problem, w, predicted_w, w_last)
+            or self.tangent_guard(problem, w, energy, w_last)
+            or self.sign_guard(problem, w, energy, stats, w_last)
+        )
+        if failure:
+            return failure
+        self.unrefined = (energy, w), stats.jacobian_sign
+        return self.verified_candidate(problem, w, energy, stats)
+
+    def arclength_step(self, problem, step, w_last, secant, direction) -> Mode | str:
+        """The pseudo-arclength step along the unit `direction` (over (w, E)) from the
+        last mode, on the hyperplane normal to it; its length is the last step's
+        `secant` length scaled so that E would move by about `step` J along the secant
+        (at most 10 times the last step). A Mode or a failure text."""
+        trace = self.trace
+        last = trace.family.modes[-1]
+        started = time.perf_counter()
+        scale = step / max(abs(secant[-1]), 1e-3 * step) if secant[-1] else 1.0
+        start = np.r_[w_last, last.energy]
+        anchor = start + min(scale, 10.0) * np.linalg.norm(secant) * direction
+        predicted_w = anchor[:-1]
+        P = trace.nlp_params(problem, float(anchor[-1]))
+        box = duration_box(problem, predicted_w)
+        w, energy, stats = problem.newton(predicted_w, P, box, arclength=(direction, anchor))
+        trace.timings["solve"] += time.perf_counter() - started
+        if not stats.feasible:
+            return f"corrector: {stats.status}"
+        failure = self.branch_guard(problem, w, predicted_w, w_last) or self.index_guard(
+            problem, start, np.r_[w, energy], direction
+        )
         if failure:
             return failure
         self.unrefined = (energy, w), stats.jacobian_sign
@@ -259,6 +286,65 @@ class Stepper:
         if walked is not None and _same(walked, w):
             return None
         return "branch guard: the determinant changed sign and the step walked in pieces ends apart"
+
+    def index_guard(self, problem, start, end, normal) -> str | None:
+        """Under pseudo-arclength, a failure text if the branch index
+        (`ModeProblem.branch_index`: sign det J times the direction of E along the
+        branch) differs at the step's ends `start` and `end` (each (w, E)) and the change
+        is not on one continuous branch. The index changes at a branch point, never at a
+        fold; it also changes where a step leaves its branch for a neighbouring one of
+        the other index (pendulum-5 family 1 near 29 J: the return branch turns at a
+        sharp fold 0.09 rad from family 1 itself, and a step of 1 J cut the turn onto
+        family 1). The change is bisected over the hyperplanes between the step's ends
+        (normal to `normal`) down to 1 / INDEX_PIECES of the step; on one branch the last
+        bracket's solutions lie as close as its hyperplanes (at most INDEX_GAP times
+        further)."""
+        direction = end - start
+
+        def index(z):
+            P = self.trace.nlp_params(problem, z[-1])
+            return problem.branch_index(z[:-1], P, direction)
+
+        first = index(start)
+        if first == index(end):
+            return None
+        (low, z_low), (high, z_high) = (0.0, start), (1.0, end)
+        while high - low > 1.0 / INDEX_PIECES:
+            middle = 0.5 * (low + high)
+            seed = z_low + (middle - low) * direction
+            z = self.on_plane(problem, seed, normal, start + middle * direction)
+            if z is None:
+                return "branch guard: the branch index changed and the step cannot be bisected"
+            if index(z) == first:
+                low, z_low = middle, z
+            else:
+                high, z_high = middle, z
+        gap = np.linalg.norm(z_high - z_low) / np.linalg.norm((high - low) * direction)
+        if gap > INDEX_GAP:
+            return f"branch guard: the branch index changed across a jump ({gap:.1f}x the step)"
+        return None
+
+    def on_plane(self, problem, seed, normal, anchor) -> np.ndarray | None:
+        """The solution (w, E) on the hyperplane through `anchor` normal to `normal`,
+        Newton from `seed` (both (w, E)), or None where Newton fails."""
+        P = self.trace.nlp_params(problem, anchor[-1])
+        w, energy, stats = problem.newton(
+            seed[:-1], P, duration_box(problem, seed[:-1]), arclength=(normal, anchor)
+        )
+        return np.r_[w, energy] if stats.feasible else None
+
+    def arclength_tangent(self, problem, w, energy, secant) -> np.ndarray:
+        """The unit tangent (dw/dE, 1) / norm of the branch at the solution (w, E), the
+        null vector of [J, dg/dE], oriented along the `secant` of the last step. Past a
+        sharp turn the secant points off the branch to first order (pendulum-5 family 1
+        at its fold at 30.923 J: every step along it, however short, corrected 0.5-0.7
+        of its length away from its predictor). Next to a branch point, where the null
+        space is two-dimensional, it is ill-conditioned and the secant is the better
+        guess (pendulum-5-paper family 1 at 36.04 J turned back along itself on it)."""
+        response = problem.tangent(w, self.trace.nlp_params(problem, energy))
+        tangent = np.r_[response, 1.0]
+        tangent /= np.linalg.norm(tangent)
+        return tangent if tangent @ secant >= 0 else -tangent
 
     def walk(self, problem, w, start, end, sign, tangent=None, depth: int = WALK_DEPTH):
         """The unknowns at `end` (J) reached from `w` (determinant sign `sign`) at `start`

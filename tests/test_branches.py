@@ -19,8 +19,11 @@ import pytest
 import lsm_ocp
 from lsm_ocp import PointKind, SpecialPoint, StopKind
 from lsm_ocp.branches import load_branches
-from lsm_ocp.continuation import trace_from_modes
+from lsm_ocp.continuation import Trace, trace_from_modes
+from lsm_ocp.events import duration_box
+from lsm_ocp.family import unknowns_on
 from lsm_ocp.plot import plot_bifurcations
+from lsm_ocp.recorder import Recorder
 
 ENERGY_MAX = 9.0  # J
 MAX_STEP = 0.1  # J
@@ -57,6 +60,46 @@ def potential(q):
         return 0.5 * k * q[1] ** 2 - m * g * d * (2 * math.cos(q[0]) + math.cos(q[0] + q[1]))
 
     return V(q) - V(np.zeros(2))
+
+
+def test_the_arclength_guard_passes_a_branch_point_and_refuses_a_jump(system, parent, tree):
+    """Under pseudo-arclength the branch index (the sign of the bordered determinant
+    det [J, dg/dE; tangent]) flips at a branch point: a step along family 1 across its
+    branch point at 7.758 J is one continuous branch and passes; a step from family 1
+    past the point onto its branch 1+ (the index flips too, the orbits are 0.2 rad
+    apart in the brake point) is a jump and is refused."""
+    trace = Trace(system, 1, ENERGY_MAX, False, None, MAX_STEP, Recorder(None, False))
+    mesh = max((m.mesh for m in parent.modes), key=lambda m: m.intervals)
+    problem = trace.problem(mesh)
+
+    def solution(family, energy):  # (w, E) of its mode nearest `energy`, solved on `mesh`
+        mode = min(family.modes, key=lambda m: abs(m.energy - energy))
+        w = unknowns_on(problem, trace.report, mode)
+        w, stats = problem.newton(
+            w, trace.nlp_params(problem, mode.energy), duration_box(problem, w)
+        )
+        assert stats.feasible
+        return np.r_[w, mode.energy]
+
+    def guard(start, end):
+        direction = end - start
+        indices = [
+            problem.branch_index(z[:-1], trace.nlp_params(problem, z[-1]), direction)
+            for z in (start, end)
+        ]
+        return indices, trace.stepper.index_guard(
+            problem, start, end, direction / np.linalg.norm(direction)
+        )
+
+    indices, failure = guard(
+        solution(parent, BRANCH_POINT - 0.06), solution(parent, BRANCH_POINT + 0.06)
+    )
+    assert indices[0] != indices[1] and failure is None
+    (branch, *_) = tree.branches
+    for start, end in ((8.0, 8.5), (8.2, 8.6)):
+        indices, failure = guard(solution(parent, start), solution(branch, end))
+        assert indices[0] != indices[1]
+        assert failure is not None and "branch index" in failure
 
 
 def test_both_directions_switched_and_traced(tree, parent, point):

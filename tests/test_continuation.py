@@ -231,6 +231,38 @@ def test_fold_in_energy_is_passed_by_pseudo_arclength():
     assert signs[0] == -signs[1]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("max_step", [1.0, 0.5])
+def test_the_folded_family_is_followed_to_100_J_without_leaving_it(max_step):
+    """pendulum-5 (K = 20 I) family 1 turns eight times in energy before it rises past
+    100 J (about 4 min per trace). Its return branch once cut a sharp turn near 29 J onto
+    family 1 itself (then down family 1 and through the linear limit onto its mirror
+    image), and at max_step 0.5 stopped at the turn near 30.92 J: the family is now
+    followed without leaving it. Checked by the orbits, not by earlier output: every
+    mode verified by the independent integration; after its third turn the family never
+    comes back onto its own rising part or its mirror image (the orbits family 1 has at
+    the same energy) and never falls to the linear limit; it reaches 100 J."""
+    system = lsm_ocp.library.get("pendulum-5")
+    family = trace_family(system, 1, 100.0, max_step=max_step, progress=False)
+    assert family.stop.kind is lsm_ocp.StopKind.REACHED and family.energies[-1] >= 100.0
+    assert family.all_verified
+    energies = np.asarray(family.energies)
+    turns = np.flatnonzero(np.diff(energies[:-1]) * np.diff(energies[1:]) < 0) + 1
+    assert len(turns) >= 8
+    assert energies[turns[0]] == pytest.approx(45.857, abs=0.01)
+    assert np.min(energies[turns[0] :]) > 1.0  # not back to the linear limit
+    rising = slice(0, turns[0] + 1)
+    brake = np.array([m.q0 for m in family.modes])
+    for index in range(turns[2], len(family.modes)):
+        if energies[index] > energies[turns[0]]:
+            continue
+        on_rising = np.array(
+            [np.interp(energies[index], energies[rising], brake[rising, k]) for k in range(5)]
+        )
+        distance = min(np.linalg.norm(brake[index] - s * on_rising) for s in (1, -1))
+        assert distance > 1e-2, f"back on family 1 at {energies[index]:.4f} J"
+
+
 def test_a_large_step_does_not_jump_onto_the_neighbouring_branch():
     """pendulum-5 family 2 passes within 1e-3 in period of another branch near 2.5 J
     (which folds there, its determinant of the other sign): steps of 0.5 J used to land
