@@ -9,8 +9,13 @@
     lsm_ocp's families, each from the linear mode at the first energy. Every mode of
     every method is verified by lsm_ocp.verify_orbit inside the timings, alike (see
     verify_like_lsm_ocp). (b) also runs lsm_ocp.trace_families on all cores.
-(c) n-link pendulums, n = 2, 3, 5, 8, 12, family 1 to 1 J on the fixed mesh Mesh():
-    model and solver build, time per mode (solve, verify, locate), exponent in n.
+    (a) also gets its estimated limit per mode (`estimated_limit`): one factorisation
+    of the condensed system and one Newton step at each of lsm_ocp's modes, plus the
+    batched verification of all of them (`lsm_ocp.verify_orbits`) divided by their number.
+(c) n-link pendulums, n = 2, 3, 5, 8, 12, 16, 20, and the UR5 arm of example-robot-data
+    (6 joints, springs in every joint; when lsm_ocp[urdf] and the wheel are installed),
+    family 1 to 1 J on the fixed mesh Mesh(): model and solver build, time per mode
+    (build, solve, verify, locate, other), exponent in n over the n-link rows only.
 (d) double-pendulum-s1 family 1 to 2 J on fixed meshes of N = 20, 40, 80, 160
     intervals: time per mode, worst closure, and the exponent in N.
 
@@ -22,12 +27,15 @@ Family.timings: "solve" (Newton, IPOPT), "verify" (independent integration, and 
 re-solve on a finer mesh where it fails), "locate" (branch points and equilibrium
 crossings: work the baselines do not do), "build" (collocation problems; the first one
 is built, and timed, before the trace starts); "other" is the rest of the wall time
-(linear analysis, predictors, bookkeeping).
+(linear analysis, predictors, bookkeeping). Family.timings holds wall seconds only, so
+the split is in wall seconds; CPU seconds are reported in total (per row, per mode).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
+import importlib.util
 import json
 import os
 import platform
@@ -51,7 +59,13 @@ STRENGTHS = ("plain", "tuned")
 TARGET_RATIOS = {"plain": 20.0, "tuned": 2.0}  # baseline wall s / lsm_ocp wall s, at least
 TARGET_EXPONENTS = {"c": 3.0, "d": 1.25}  # time per mode vs n: O(n^3); vs N: about O(N)
 TARGET_BUILD_SECONDS, TARGET_BUILD_DOF = 2.0, 5  # solver build under 2 s for n <= 5
-PER_MODE_ACTIVITIES = ("solve", "verify", "locate")  # of Family.timings, in (c) and (d)
+PER_MODE_ACTIVITIES = ("build", "solve", "verify", "locate")  # of Family.timings, (c), (d)
+LIMIT_WORKLOAD = "a"  # the workload whose estimated limit per mode is reported
+UR5_URDF = "ur_description/urdf/ur5_robot.urdf"  # in the example-robot-data wheel
+UR5_SPRINGS = {  # as studies/robot_arm.py and tests/test_urdf.py: a family to 1 J
+    "stiffness": [300.0, 600.0, 300.0, 40.0, 40.0, 10.0],
+    "rest_angle": [0.0, -1.2, 1.2, 0.0, 0.0, 0.0],
+}
 
 FULL = {
     "a": {"system": "double-pendulum-s1", "modes": (1,), "energy_max": 10.0, "max_step": 0.1},
@@ -61,13 +75,13 @@ FULL = {
         "energy_max": 20.0,
         "max_step": 0.5,
     },
-    "c": {"sizes": (2, 3, 5, 8, 12), "energy_max": 1.0, "max_step": 0.1},
+    "c": {"sizes": (2, 3, 5, 8, 12, 16, 20), "energy_max": 1.0, "max_step": 0.1, "arm": True},
     "d": {"sizes": (20, 40, 80, 160), "energy_max": 2.0, "max_step": 0.2},
 }
 QUICK = {
     "a": {**FULL["a"], "energy_max": 1.0},
     "b": {**FULL["b"], "modes": (1, 2), "energy_max": 2.0},
-    "c": {**FULL["c"], "sizes": (2, 3), "energy_max": 0.3},
+    "c": {**FULL["c"], "sizes": (2, 3), "energy_max": 0.3, "arm": False},
     "d": {**FULL["d"], "sizes": (20, 40), "energy_max": 0.5, "max_step": 0.1},
 }
 
@@ -127,11 +141,20 @@ def machine() -> dict:
         "scipy": scipy.__version__,
         "lsm_ocp": f"{lsm_ocp.__version__} ({commit})",
         "load_average": [round(x, 2) for x in os.getloadavg()],
+        # BLAS threads: the condensation's batched inverses (n >= 12) slow down many
+        # times over with two OpenBLAS threads on a loaded two-core machine
+        "blas_threads": {
+            k: os.environ.get(k, "unset") for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+        },
     }
 
 
 def slope(sizes, seconds) -> float:
-    """Least-squares exponent p of seconds ~ size^p (log-log slope)."""
+    """Least-squares exponent p of seconds ~ size^p (log-log slope); nan where a time is
+    not positive (an activity that took no time at some size)."""
+    seconds = np.asarray(seconds, dtype=float)
+    if np.any(~(seconds > 0)):
+        return float("nan")
     return float(np.polyfit(np.log(sizes), np.log(seconds), 1)[0])
 
 
@@ -331,14 +354,65 @@ def compare_families(key, system, modes, energy_max, max_step) -> list[dict]:
     for row in rows:
         row["wall_ratio"] = row["wall_s"] / reference["wall_s"]
         row["cpu_ratio"] = row["cpu_s"] / reference["cpu_s"]
+    if key == LIMIT_WORKLOAD:
+        reference["limit"] = estimated_limit(system, families, reference)
     return rows
+
+
+def estimated_limit(system_name, families, reference) -> dict:
+    """The issue's estimated limit per mode of a family trace, at lsm_ocp's own modes:
+    one factorisation of the condensed system (`ModeProblem.linearized`) and one Newton
+    step on it (the residual and `CondensedJacobian.solve`, by `newton_step`) per mode,
+    plus one batched integration per mode (`lsm_ocp.verify_orbits` over all the modes at
+    once, divided by their number; its integrator built by an untimed first call).
+    Returns wall and CPU ms per mode of each part and of the limit, lsm_ocp's ms per
+    verified mode and the ratios (lsm_ocp / limit)."""
+    system = lsm_ocp.library.get(system_name)
+    report, params = lsm_ocp.analyze(system), system.param_vector()
+    modes = [m for f in families for m in f.modes]
+    problems = {m.mesh: mode_problem(system, m.mesh, m.kind) for m in modes}  # untimed
+    points = []
+    for mode in modes:
+        problem = problems[mode.mesh]
+        P = problem.nlp_params(mode.energy, report.equilibrium_energy, report.equilibrium, params)
+        points.append((problem, np.asarray(mode.unknowns, dtype=float), P))
+
+    def factorise_all():
+        for problem, w, P in points:
+            problem.newton_step(problem.linearized(w, P), w, P)
+
+    q0s = np.array([m.q0 for m in modes])
+    periods = np.array([m.period for m in modes])
+
+    def integrate_all():
+        return lsm_ocp.verify_orbits(system, q0s, periods, report.equilibrium, params)
+
+    integrate_all()  # builds the stacked integrator of this size (not part of the limit)
+    _, factor_wall, factor_cpu = measured(factorise_all)
+    _, batch_wall, batch_cpu = measured(integrate_all)
+    count = len(modes)
+    limit = {
+        "modes": count,
+        "factorise_ms_per_mode": 1e3 * factor_wall / count,
+        "factorise_cpu_ms_per_mode": 1e3 * factor_cpu / count,
+        "integrate_ms_per_mode": 1e3 * batch_wall / count,
+        "integrate_cpu_ms_per_mode": 1e3 * batch_cpu / count,
+        "limit_ms_per_mode": 1e3 * (factor_wall + batch_wall) / count,
+        "limit_cpu_ms_per_mode": 1e3 * (factor_cpu + batch_cpu) / count,
+        "lsm_ocp_ms_per_verified": 1e3 * reference["wall_per_verified_s"],
+        "lsm_ocp_cpu_ms_per_verified": 1e3 * reference["cpu_per_verified_s"],
+    }
+    limit["ratio"] = limit["lsm_ocp_ms_per_verified"] / limit["limit_ms_per_mode"]
+    limit["cpu_ratio"] = limit["lsm_ocp_cpu_ms_per_verified"] / limit["limit_cpu_ms_per_mode"]
+    return limit
 
 
 # -- (c), (d): cost per mode ----------------------------------------------------------------
 
 
-def per_mode_row(workload, size, build_model, mesh, energy_max, max_step) -> dict:
-    """Build a fresh system and its solver, then trace family 1 on the fixed `mesh`."""
+def per_mode_row(workload, size, build_model, mesh, energy_max, max_step, fit=True) -> dict:
+    """Build a fresh system and its solver, then trace family 1 on the fixed `mesh`;
+    `fit`: the row enters the fitted exponents (the arm of (c) does not)."""
     system, model_s, _ = measured(build_model)
     problem, build_s, _ = measured(mode_problem, system, mesh)
     family, wall, cpu = measured(
@@ -351,14 +425,17 @@ def per_mode_row(workload, size, build_model, mesh, energy_max, max_step) -> dic
         progress=False,
     )
     count = len(family)
+    activities = {k: family.timings.get(k, 0.0) / count for k in PER_MODE_ACTIVITIES}
     return {
         "workload": workload,
         "size": size,
+        "fit": fit,
         "unknowns": problem.n_unknowns,
         "modes": count,
         "model_s": model_s,
         "build_s": build_s,
-        **{f"{k}_per_mode_s": family.timings.get(k, 0.0) / count for k in PER_MODE_ACTIVITIES},
+        **{f"{k}_per_mode_s": v for k, v in activities.items()},
+        "other_per_mode_s": wall / count - sum(activities.values()),
         "wall_per_mode_s": wall / count,
         "cpu_per_mode_s": cpu / count,
         "worst_closure": float(np.max(family.closures)),
@@ -367,10 +444,11 @@ def per_mode_row(workload, size, build_model, mesh, energy_max, max_step) -> dic
     }
 
 
-def scaling_in_dof(key, sizes, energy_max, max_step) -> list[dict]:
-    """Workload (c): n-link pendulums on Mesh()."""
+def scaling_in_dof(key, sizes, energy_max, max_step, arm=False) -> list[dict]:
+    """Workload (c): n-link pendulums on Mesh(); with `arm`, also the UR5 (size 6, not
+    fitted) where it can be loaded."""
     workload = f"({key}) pendulum-n 1 to {energy_max:g} J, Mesh()"
-    return [
+    rows = [
         per_mode_row(
             workload,
             n,
@@ -381,6 +459,32 @@ def scaling_in_dof(key, sizes, energy_max, max_step) -> list[dict]:
         )
         for n in sizes
     ]
+    path = ur5_urdf() if arm else None
+    if path is not None:
+        row = per_mode_row(
+            f"({key}) ur5 (URDF) 1 to {energy_max:g} J, Mesh()",
+            6,
+            lambda: lsm_ocp.from_urdf(path, **UR5_SPRINGS, name="ur5-benchmark"),
+            lsm_ocp.Mesh(),
+            energy_max,
+            max_step,
+            fit=False,
+        )
+        rows.append(row)
+    return rows
+
+
+def ur5_urdf() -> Path | None:
+    """The UR5 URDF of the example-robot-data wheel (files under cmeel.prefix/share), or
+    None where it or lsm_ocp[urdf] (adam-robotics, liecasadi) is not installed."""
+    if importlib.util.find_spec("adam") is None or importlib.util.find_spec("liecasadi") is None:
+        return None
+    try:
+        wheel = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    path = Path(wheel.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{UR5_URDF}"))
+    return path if path.is_file() else None
 
 
 def scaling_in_mesh(key, sizes, energy_max, max_step) -> list[dict]:
@@ -407,10 +511,12 @@ def exponents(rows_by_key) -> dict:
     sizes, "largest" between the two largest sizes (the trend where it matters most)."""
     fits = {}
     for key in ("c", "d"):
-        rows = rows_by_key.get(key, [])
+        rows = sorted(
+            (r for r in rows_by_key.get(key, []) if r.get("fit", True)), key=lambda r: r["size"]
+        )
         if len(rows) >= 2:
             sizes = [r["size"] for r in rows]
-            columns = ("wall", "cpu", *PER_MODE_ACTIVITIES)
+            columns = ("wall", "cpu", *PER_MODE_ACTIVITIES, "other")
             seconds = {c: [r[f"{c}_per_mode_s"] for r in rows] for c in columns}
             fits[key] = {
                 "all": {c: slope(sizes, seconds[c]) for c in columns},
@@ -455,7 +561,9 @@ def targets(rows_by_key, fits) -> list[dict]:
                     "met": bool(max(fit["wall"], largest["wall"]) <= bound),
                 }
             )
-    small = [r for r in rows_by_key.get("c", []) if r["size"] <= TARGET_BUILD_DOF]
+    small = [
+        r for r in rows_by_key.get("c", []) if r["size"] <= TARGET_BUILD_DOF and r.get("fit", True)
+    ]
     if small:
         worst = max(small, key=lambda r: r["build_s"])
         out.append(
@@ -497,9 +605,11 @@ SCALING_COLUMNS = (
     ("modes", "modes", "{}"),
     ("model s", "model_s", "{:.3f}"),
     ("build s", "build_s", "{:.3f}"),
+    ("build ms/mode", "build_per_mode_s", "{:.1f}", 1e3),
     ("solve ms/mode", "solve_per_mode_s", "{:.1f}", 1e3),
     ("verify ms/mode", "verify_per_mode_s", "{:.1f}", 1e3),
     ("locate ms/mode", "locate_per_mode_s", "{:.1f}", 1e3),
+    ("other ms/mode", "other_per_mode_s", "{:.1f}", 1e3),
     ("wall ms/mode", "wall_per_mode_s", "{:.1f}", 1e3),
     ("cpu ms/mode", "cpu_per_mode_s", "{:.1f}", 1e3),
     ("worst closure", "worst_closure", "{:.1e}"),
@@ -526,6 +636,22 @@ def table(rows, columns) -> str:
     return "\n".join(text)
 
 
+def limit_lines(workload, limit) -> list[str]:
+    """The estimated limit per mode of `workload` against lsm_ocp's ms per verified mode."""
+    return [
+        f"Estimated limit, {workload} ({limit['modes']} modes of lsm_ocp's family)",
+        f"  one factorisation + Newton step per mode: {limit['factorise_ms_per_mode']:.3f} ms "
+        f"(CPU {limit['factorise_cpu_ms_per_mode']:.3f})",
+        f"  one batched integration per mode (verify_orbits over all modes / modes): "
+        f"{limit['integrate_ms_per_mode']:.3f} ms (CPU {limit['integrate_cpu_ms_per_mode']:.3f})",
+        f"  limit {limit['limit_ms_per_mode']:.3f} ms/mode "
+        f"(CPU {limit['limit_cpu_ms_per_mode']:.3f}); "
+        f"lsm_ocp {limit['lsm_ocp_ms_per_verified']:.2f} ms/verified mode (CPU "
+        f"{limit['lsm_ocp_cpu_ms_per_verified']:.2f}); ratio lsm_ocp / limit "
+        f"{limit['ratio']:.1f} (CPU {limit['cpu_ratio']:.1f})",
+    ]
+
+
 def report(info, rows_by_key, fits, goals) -> str:
     lines = [f"{k}: {v}" for k, v in info.items()] + [""]
     families = rows_by_key.get("a", []) + rows_by_key.get("b", [])
@@ -533,6 +659,11 @@ def report(info, rows_by_key, fits, goals) -> str:
     if families:
         lines += ["Families: lsm_ocp against shooting (ratios to serial lsm_ocp)", ""]
         lines += [table(families, FAMILY_COLUMNS), ""]
+        lines.append("(build, solve, verify, locate, other: wall s; CPU s in total only)")
+        lines.append("")
+    for row in families:
+        if "limit" in row:
+            lines += [*limit_lines(row["workload"], row["limit"]), ""]
     for key, rows in scaling:
         size = "n (degrees of freedom)" if key == "c" else "N (mesh intervals)"
         lines += [f"Cost per mode, size = {size}", "", table(rows, SCALING_COLUMNS), ""]

@@ -82,7 +82,12 @@ class BranchPoints(Detector):
     change one step away from the shooting determinant's: the step before is checked
     at once, the step after when its mode arrives. Under pseudo-arclength a change next
     to a turn of E is a fold, not a branch point, which only the next mode shows: it is
-    decided one mode late."""
+    decided one mode late. Each mode's shooting determinant is integrated once per run
+    (`determinants`): a rejected change checks up to three steps, four modes, where
+    computing each step's two ends afresh integrated six (2n + 1 integrations each)."""
+
+    def __init__(self):
+        self.determinants: dict = {}  # shooting determinant per mode (`_shooting_determinant`)
 
     def before_accept(self, trace, candidate):
         state, modes = trace.family.state, trace.family.modes
@@ -123,12 +128,14 @@ class BranchPoints(Detector):
         state = trace.family.state
         if state["arclength"] or not state["signs"] or sign == state["signs"][-1]:
             return
-        if _shooting_sign_changed(trace, previous, mode):
+        if _shooting_sign_changed(trace, previous, mode, self.determinants):
             left = (previous.energy, previous.unknowns)
             energy, data = _regula_falsi(trace, problem, left, right, state["signs"][-1])
             energy, data = _refined_branch_point(trace, previous, mode, problem.mesh, energy, data)
             trace.add_point(PointKind.BRANCH_POINT, energy, data, (previous, mode))
-        elif before is not None and _shooting_sign_changed(trace, before, previous):
+        elif before is not None and _shooting_sign_changed(
+            trace, before, previous, self.determinants
+        ):
             self._locate_finer(trace, before, previous, problem.mesh)
         else:
             state["shooting_pending"] = mode.energy  # the shooting change may come next
@@ -138,7 +145,9 @@ class BranchPoints(Detector):
         confirm: where it changes here, the branch point is in this step."""
         state = trace.family.state
         pending, state["shooting_pending"] = state.get("shooting_pending"), None
-        if pending == previous.energy and _shooting_sign_changed(trace, previous, mode):
+        if pending == previous.energy and _shooting_sign_changed(
+            trace, previous, mode, self.determinants
+        ):
             self._locate_finer(trace, previous, mode, previous.mesh)
 
     def _locate_finer(self, trace, left: Mode, right: Mode, mesh):
@@ -165,7 +174,7 @@ class BranchPoints(Detector):
         steps = np.diff([m.energy for m in modes[max(later - 2, 0) : later + 2]])
         if np.any(steps[:-1] * steps[1:] < 0) or left.mesh != right.mesh:
             return  # E turns: a fold
-        if _shooting_sign_changed(trace, left, right):
+        if _shooting_sign_changed(trace, left, right, self.determinants):
             energy, data = _bisect_segment(trace, trace.problem(right.mesh), left, right, left_sign)
             trace.add_point(PointKind.BRANCH_POINT, energy, data, (left, right))
 
@@ -182,14 +191,24 @@ def _sign_bracket(trace, left: Mode, right: Mode, start, end, mesh):
     return (problem, ends, signs[0]) if signs[0] != signs[1] else None
 
 
-def _shooting_sign_changed(trace, left: Mode, right: Mode) -> bool:
-    determinants = [
-        brake_jacobian_determinant(
-            trace.system, m.q0, m.period / 2, trace.params, quarter=m.kind == "quarter"
+def _shooting_sign_changed(trace, left: Mode, right: Mode, determinants=None) -> bool:
+    """Does the shooting determinant (`brake_jacobian_determinant`) change sign from
+    `left` to `right`? `determinants`: a cache of it per mode, filled here."""
+    cache = {} if determinants is None else determinants
+    values = [_shooting_determinant(trace, m, cache) for m in (left, right)]
+    return bool(np.sign(values[0]) * np.sign(values[1]) < 0)
+
+
+def _shooting_determinant(trace, mode: Mode, cache: dict) -> float:
+    """The shooting determinant of `mode` at the trace's parameters, from `cache` (keyed by
+    the orbit: kind, period, q0 and the parameters) or integrated and stored there."""
+    params = np.asarray(trace.params, dtype=float)
+    key = (mode.kind, float(mode.period), np.asarray(mode.q0, float).tobytes(), params.tobytes())
+    if key not in cache:
+        cache[key] = brake_jacobian_determinant(
+            trace.system, mode.q0, mode.period / 2, params, quarter=mode.kind == "quarter"
         )
-        for m in (left, right)
-    ]
-    return bool(np.sign(determinants[0]) * np.sign(determinants[1]) < 0)
+    return cache[key]
 
 
 def _refined_branch_point(trace, left: Mode, right: Mode, mesh, energy, data):
