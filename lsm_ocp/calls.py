@@ -8,10 +8,26 @@ in the verification's sampling, the collocation's Newton iterations and shooting
 
 from __future__ import annotations
 
+import functools
+
 import casadi as cs
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
-__all__ = ["BufferedFunction", "adams_flow", "buffered"]
+__all__ = ["BufferedFunction", "adams_flow", "blas_single_threaded", "buffered"]
+
+
+@functools.cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def blas_single_threaded():
+    """A context in which BLAS runs on one thread. lsm_ocp's linear algebra is many small
+    blocks (the condensation inverts N blocks of d nx x d nx per Jacobian), which BLAS
+    threads slow down when the cores are busy: 10 blocks of 144 x 144 took 1065 ms on
+    two OpenBLAS threads on a loaded 2-core machine, 24 ms on one."""
+    return _blas().limit(limits=1, user_api="blas")
 
 
 def _densified(function: cs.Function) -> cs.Function:

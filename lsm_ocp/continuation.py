@@ -31,6 +31,7 @@ import numpy as np
 
 from . import interrupts
 from .analysis import analyze
+from .calls import blas_single_threaded
 from .collocation import Mesh
 from .errors import FileError, ModelError, SolveError
 from .events import detectors
@@ -351,21 +352,22 @@ class Trace:
         """Step until a stop rule, a failure or an interrupt ends the trace (a `stop`
         given ends it at once); the detectors finish, the family is saved and returned."""
         started = time.perf_counter() - sum(self.timings.values())
-        try:
-            if not self.family.modes and not interrupts.requested():
-                self.start()
-            while stop is None:  # a finished family is finished, whatever was asked after
-                stop = self.finished() or self.interrupted() or self.step()
-                if stop is not None and self.pending:
-                    stop = self.flush(stop)  # None where a rewind goes on from a mode
-        except SolveError as error:
-            stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
-        if self.pending:  # not verified: never saved
-            self.rewind(self.pending[0])
-        located = time.perf_counter()
-        for detector in self.detectors:
-            detector.finish(self, stop)
-        self.timings["locate"] += time.perf_counter() - located
+        with blas_single_threaded():
+            try:
+                if not self.family.modes and not interrupts.requested():
+                    self.start()
+                while stop is None:  # a finished family is finished, whatever was asked after
+                    stop = self.finished() or self.interrupted() or self.step()
+                    if stop is not None and self.pending:
+                        stop = self.flush(stop)  # None where a rewind goes on from a mode
+            except SolveError as error:
+                stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
+            if self.pending:  # not verified: never saved
+                self.rewind(self.pending[0])
+            located = time.perf_counter()
+            for detector in self.detectors:
+                detector.finish(self, stop)
+            self.timings["locate"] += time.perf_counter() - located
         self.family.stop = stop
         self.timings["total"] = time.perf_counter() - started
         self.family.timings = dict(self.timings)

@@ -31,6 +31,7 @@ import numpy as np
 import scipy.optimize
 
 from .analysis import analyze
+from .calls import blas_single_threaded
 from .collocation import Mesh
 from .errors import SolveError
 from .mode import Mode
@@ -103,8 +104,9 @@ def solve_mode(
         from .continuation import mode_by_continuation  # continuation builds on this module
 
         return mode_by_continuation(system, mode, energy, rosenberg, mesh)
-    result = _solve_direct(system, report, mode, energy, rosenberg, mesh, guess, solver_options)
-    result = replace(result, multipliers=multipliers_of(system, report, result))
+    with blas_single_threaded():  # many small blocks: see `calls.blas_single_threaded`
+        result = _solve_direct(system, report, mode, energy, rosenberg, mesh, guess, solver_options)
+        result = replace(result, multipliers=multipliers_of(system, report, result))
     return _with_membership(report, result, guess)
 
 
