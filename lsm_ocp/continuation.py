@@ -272,7 +272,6 @@ class Trace:
             "arclength": False,
             "signs": [],
             "sides": [],
-            "sign_change": None,  # [index, sign before]: under arclength, awaiting the next mode
         }
         self.recorder = recorder
         self.stepper = Stepper(self)

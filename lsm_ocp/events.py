@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import SolveError
-from .family import PointKind, Stop, StopKind, solution_between
+from .family import PointKind, Stop, solution_between
 from .mode import Mode
 from .shooting import brake_jacobian_determinant
 from .stability import multipliers_of_transfer, nontrivial
@@ -80,11 +80,11 @@ class BranchPoints(Detector):
     until the location settles. Signs compare on one mesh: across a refinement, on the
     coarser one (the candidate as first solved there). A coarse mesh can place its sign
     change one step away from the shooting determinant's: the step before is checked
-    at once, the step after when its mode arrives. Under pseudo-arclength a change next
-    to a turn of E is a fold, not a branch point, which only the next mode shows: it is
-    decided one mode late. Each mode's shooting determinant is integrated once per run
-    (`determinants`): a rejected change checks up to three steps, four modes, where
-    computing each step's two ends afresh integrated six (2n + 1 integrations each)."""
+    at once, the step after when its mode arrives. Under pseudo-arclength a change is a
+    branch point only where the branch index changes too (else it is a fold). Each
+    mode's shooting determinant is integrated once per run (`determinants`): a rejected
+    change checks up to three steps, four modes, where computing each step's two ends
+    afresh integrated six (2n + 1 integrations each)."""
 
     def __init__(self):
         self.determinants: dict = {}  # shooting determinant per mode (`_shooting_determinant`)
@@ -103,22 +103,19 @@ class BranchPoints(Detector):
         family, state = trace.family, trace.family.state
         modes = family.modes
         if len(modes) >= 2 and state["arclength"]:
-            pending, state["sign_change"] = state.get("sign_change"), None
+            pending, state["arclength_pending"] = state.get("arclength_pending"), None
+            if pending is not None and _shooting_sign_changed(
+                trace, modes[pending[0]], mode, self.determinants
+            ):
+                self._add_on_segment(trace, *pending)  # the shooting change came one step late
             if state["signs"] and sign != state["signs"][-1]:
-                state["sign_change"] = [len(modes) - 1, state["signs"][-1]]
-            if pending is not None:
-                self._decide(trace, *pending)
+                self._decide(trace, len(modes) - 1, state["signs"][-1])
         elif len(modes) >= 2:
             self._look_after(trace, modes[-2], mode)
             right = (mode.energy, mode.unknowns)
             before = modes[-3] if len(modes) >= 3 else None
             self._check(trace, trace.problem(), before, modes[-2], mode, right, sign)
         state["signs"].append(sign)
-
-    def finish(self, trace, stop):
-        pending = trace.family.state.get("sign_change")
-        if pending is not None and stop.kind is not StopKind.INTERRUPTED:
-            self._decide(trace, *pending)  # a change between the trace's last two modes
 
     def _check(self, trace, problem, before, previous: Mode, mode: Mode, right, sign):
         """Locate a branch point near the accepted `previous` and `mode` if the
@@ -167,16 +164,42 @@ class BranchPoints(Detector):
                 return
 
     def _decide(self, trace, later, left_sign):
-        """The sign change between modes `later` - 1 and `later` under arclength: a fold if
-        E turns at either (at the last mode of a trace, only the turn before it is known)."""
+        """The sign change between modes `later` - 1 and `later` under arclength: a fold
+        where the branch index (`ModeProblem.branch_index`, the sign of the bordered
+        determinant) keeps its sign; a branch point where it changes too and the shooting
+        determinant changes in this step, the one before or (decided with the next mode)
+        the one after, since steps near a branch point can be shorter than the mesh's
+        error in its location (pendulum-5-paper family 1 at 36.042 J: 2e-5 J). E turning
+        next to the change told the two apart before, but at a trace's last mode the turn
+        is not known yet (pendulum-5 family 1 to 46 J reported its fold at 46.14 J as a
+        branch point)."""
         modes = trace.family.modes
         left, right = modes[later - 1], modes[later]
-        steps = np.diff([m.energy for m in modes[max(later - 2, 0) : later + 2]])
-        if np.any(steps[:-1] * steps[1:] < 0) or left.mesh != right.mesh:
-            return  # E turns: a fold
-        if _shooting_sign_changed(trace, left, right, self.determinants):
-            energy, data = _bisect_segment(trace, trace.problem(right.mesh), left, right, left_sign)
-            trace.add_point(PointKind.BRANCH_POINT, energy, data, (left, right))
+        if left.mesh != right.mesh:
+            return
+        problem = trace.problem(right.mesh)
+        direction = np.r_[right.unknowns - left.unknowns, right.energy - left.energy]
+        indices = {
+            problem.branch_index(m.unknowns, trace.nlp_params(problem, m.energy), direction)
+            for m in (left, right)
+        }
+        if len(indices) == 1:
+            return  # a fold
+        earlier = modes[later - 2] if later >= 2 else None
+        if _shooting_sign_changed(trace, left, right, self.determinants) or (
+            earlier is not None and _shooting_sign_changed(trace, earlier, left, self.determinants)
+        ):
+            self._add_on_segment(trace, later, left_sign)
+        else:  # the shooting change may come in the next step
+            trace.family.state["arclength_pending"] = [later, left_sign]
+
+    def _add_on_segment(self, trace, later, left_sign):
+        """The branch point where the determinant changes sign between modes `later` - 1
+        and `later`, bisected along their segment."""
+        left, right = trace.family.modes[later - 1], trace.family.modes[later]
+        problem = trace.problem(right.mesh)
+        energy, data = _bisect_segment(trace, problem, left, right, left_sign)
+        trace.add_point(PointKind.BRANCH_POINT, energy, data, (left, right))
 
 
 def _sign_bracket(trace, left: Mode, right: Mode, start, end, mesh):
