@@ -53,6 +53,7 @@ from baseline_shooting import PLAIN_TOL, TIGHTER, TUNED_TOL, resolve, trace_shoo
 import lsm_ocp
 from lsm_ocp import continuation
 from lsm_ocp.problem import mode_problem
+from lsm_ocp.urdf import example_robot_urdf
 
 CLOSURE_TOL = 1e-8  # verified accuracy every mode of every method must reach
 STRENGTHS = ("plain", "tuned")
@@ -62,7 +63,6 @@ TARGET_EXPONENTS = {"c": 3.0, "d": 1.25}  # time per mode vs n: O(n^3); vs N: ab
 TARGET_BUILD_SECONDS, TARGET_BUILD_DOF = 2.0, 5  # solver build under 2 s for n <= 5
 PER_MODE_ACTIVITIES = ("build", "solve", "verify", "locate")  # of Family.timings, (c), (d)
 LIMIT_WORKLOAD = "a"  # the workload whose estimated limit per mode is reported
-UR5_URDF = "ur_description/urdf/ur5_robot.urdf"  # in the example-robot-data wheel
 UR5_SPRINGS = {  # as studies/robot_arm.py and tests/test_urdf.py: a family to 1 J
     "stiffness": [300.0, 600.0, 300.0, 40.0, 40.0, 10.0],
     "rest_angle": [0.0, -1.2, 1.2, 0.0, 0.0, 0.0],
@@ -460,7 +460,8 @@ def scaling_in_dof(key, sizes, energy_max, max_step, arm=False) -> list[dict]:
         )
         for n in sizes
     ]
-    path = ur5_urdf() if arm else None
+    extra = all(importlib.util.find_spec(name) for name in ("adam", "liecasadi"))
+    path = example_robot_urdf() if arm and extra else None
     if path is not None:
         row = per_mode_row(
             f"({key}) ur5 (URDF) 1 to {energy_max:g} J, Mesh()",
@@ -473,19 +474,6 @@ def scaling_in_dof(key, sizes, energy_max, max_step, arm=False) -> list[dict]:
         )
         rows.append(row)
     return rows
-
-
-def ur5_urdf() -> Path | None:
-    """The UR5 URDF of the example-robot-data wheel (files under cmeel.prefix/share), or
-    None where it or lsm_ocp[urdf] (adam-robotics, liecasadi) is not installed."""
-    if importlib.util.find_spec("adam") is None or importlib.util.find_spec("liecasadi") is None:
-        return None
-    try:
-        wheel = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-    path = Path(wheel.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{UR5_URDF}"))
-    return path if path.is_file() else None
 
 
 def scaling_in_mesh(key, sizes, energy_max, max_step) -> list[dict]:

@@ -14,6 +14,7 @@ k (N m / rad or N / m) and rest positions r, the parameters ``stiffness`` and
 from __future__ import annotations
 
 import copy
+import importlib.metadata
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
@@ -25,10 +26,23 @@ import numpy as np
 from .errors import ModelError
 from .system import MechanicalSystem
 
-__all__ = ["from_urdf"]
+__all__ = ["example_robot_urdf", "from_urdf"]
 
 _MOVABLE = ("revolute", "continuous", "prismatic")
+UR5 = "ur_description/urdf/ur5_robot.urdf"  # in the example-robot-data wheel
 _INSTALL = "pip install 'lsm_ocp[urdf]'"
+
+
+def example_robot_urdf(relative: str = UR5) -> Path | None:
+    """The path of a URDF of the example-robot-data wheel (`relative` to its robots
+    folder, the UR5 by default; a cmeel wheel keeps its files under cmeel.prefix/share),
+    or None where the wheel or that file is not installed."""
+    try:
+        wheel = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    path = Path(wheel.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{relative}"))
+    return path if path.is_file() else None
 
 
 def from_urdf(

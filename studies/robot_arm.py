@@ -18,7 +18,6 @@ rigid links along every drawn orbit.
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import sys
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from _common import Study, study_parser
 import lsm_ocp
 from lsm_ocp.animate import stroboscope_figure
 from lsm_ocp.plot import family_figure
+from lsm_ocp.urdf import example_robot_urdf
 
 MODES = (1, 2, 3)
 ENERGY = {False: (5.0, 0.1), True: (1.0, 0.25)}  # quick -> (energy_max, max_step), J
@@ -81,7 +81,6 @@ SPRINGS = {
     "arm3": ([20.0, 60.0, 25.0], [0.0, 0.6, 0.9]),
     "ur5": ([300.0, 600.0, 300.0, 40.0, 40.0, 10.0], [0.0, -1.2, 1.2, 0.0, 0.0, 0.0]),
 }
-UR5_PATH = "ur_description/urdf/ur5_robot.urdf"
 
 
 def parse(argv):
@@ -95,22 +94,11 @@ def parse(argv):
     return parser.parse_args(argv)
 
 
-def ur5_urdf() -> Path | None:
-    """The UR5 URDF of the example-robot-data wheel (a cmeel wheel: its files lie under
-    cmeel.prefix/share), or None when it is not installed."""
-    try:
-        wheel = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-    path = Path(wheel.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{UR5_PATH}"))
-    return path if path.is_file() else None
-
-
 def robot_urdf(study: Study, choice: str) -> tuple[str, Path]:
     """(robot, URDF path): the UR5 if asked for (or auto and installed), else arm3,
     written into the output folder."""
     if choice in ("auto", "ur5"):
-        path = ur5_urdf()
+        path = example_robot_urdf()
         if path is not None:
             return "ur5", path
         if choice == "ur5":

@@ -13,7 +13,7 @@ import pytest
 import lsm_ocp
 from lsm_ocp import library
 from lsm_ocp.errors import ModelError
-from lsm_ocp.urdf import from_urdf
+from lsm_ocp.urdf import example_robot_urdf, from_urdf
 
 # the tests that build a model need lsm_ocp[urdf]; the checks made before adam is used do not
 requires_adam = pytest.mark.skipif(
@@ -495,18 +495,10 @@ def test_urdf_points_travel_with_the_stored_model(write, tmp_path):
 
 
 def _example_robot(relative: str):
-    """A URDF of the example-robot-data wheel (a cmeel wheel: files under cmeel.prefix),
-    or skip when the wheel is absent."""
-    import importlib.metadata
-    from pathlib import Path
-
-    try:
-        wheel = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("the example-robot-data wheel is not installed")
-    path = Path(wheel.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{relative}"))
-    if not path.is_file():
-        pytest.skip(f"{relative} is not in this example-robot-data wheel")
+    """A URDF of the example-robot-data wheel, or skip when it is absent."""
+    path = example_robot_urdf(relative)
+    if path is None:
+        pytest.skip(f"{relative} of the example-robot-data wheel is not installed")
     return path
 
 
