@@ -294,7 +294,7 @@ class Stepper:
         is not on one continuous branch. The index changes at a branch point, never at a
         fold; it also changes where a step leaves its branch for a neighbouring one of
         the other index (pendulum-5 family 1 near 29 J: the return branch turns at a
-        sharp fold 0.09 rad from family 1 itself, and a step of 1 J cut the turn onto
+        sharp fold 0.06 rad from family 1 itself, and a step of 1 J cut the turn onto
         family 1). The change is bisected over the hyperplanes between the step's ends
         (normal to `normal`) down to 1 / INDEX_PIECES of the step; on one branch the last
         bracket's solutions lie as close as its hyperplanes (at most INDEX_GAP times
