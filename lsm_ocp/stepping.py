@@ -84,7 +84,9 @@ class Stepper:
         """Predict, correct and check one step of size `step` (J, or arclength); a Mode
         or a failure text. Under pseudo-arclength the step goes along the secant of the
         last step, and where that fails along the branch's tangent at the last mode
-        (`arclength_tangent`)."""
+        (`arclength_tangent`); a step that would rise past energy_max is first tried as a
+        natural step to it (pendulum-5 family 1 at max_step 0.5 overshot to 100.455 J,
+        where 256 intervals no longer verify)."""
         trace = self.trace
         family, state = trace.family, trace.family.state
         problem = trace.problem()
@@ -96,8 +98,11 @@ class Stepper:
             secant_w, secant_E = w_last - w_prev, last.energy - previous.energy
         else:
             secant_w, secant_E = _scaling_secant(problem, trace.report, w_last, last.energy)
-        if not state["arclength"]:
-            return self.natural_step(problem, step, w_last, secant_w, secant_E)
+        if not state["arclength"] or (secant_E > 0 and last.energy + step >= family.energy_max):
+            # under arclength too the last step lands on energy_max, where E rises
+            result = self.natural_step(problem, step, w_last, secant_w, secant_E)
+            if not state["arclength"] or isinstance(result, Mode):
+                return result
         secant = np.r_[secant_w, secant_E]
         result = self.arclength_step(problem, step, w_last, secant, secant / np.linalg.norm(secant))
         if isinstance(result, Mode):
