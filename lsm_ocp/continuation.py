@@ -349,24 +349,28 @@ class Trace:
 
     def run(self, stop: Stop | None = None) -> Family:
         """Step until a stop rule, a failure or an interrupt ends the trace (a `stop`
-        given ends it at once); the detectors finish, the family is saved and returned."""
-        started = time.perf_counter() - sum(self.timings.values())
+        given ends it at once); the detectors finish, the family is saved and returned.
+        BLAS runs on one thread meanwhile (`calls.blas_single_threaded`)."""
         with blas_single_threaded():
-            try:
-                if not self.family.modes and not interrupts.requested():
-                    self.start()
-                while stop is None:  # a finished family is finished, whatever was asked after
-                    stop = self.finished() or self.interrupted() or self.step()
-                    if stop is not None and self.pending:
-                        stop = self.flush(stop)  # None where a rewind goes on from a mode
-            except SolveError as error:
-                stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
-            if self.pending:  # not verified: never saved
-                self.rewind(self.pending[0])
-            located = time.perf_counter()
-            for detector in self.detectors:
-                detector.finish(self, stop)
-            self.timings["locate"] += time.perf_counter() - located
+            return self._run(stop)
+
+    def _run(self, stop: Stop | None) -> Family:
+        started = time.perf_counter() - sum(self.timings.values())
+        try:
+            if not self.family.modes and not interrupts.requested():
+                self.start()
+            while stop is None:  # a finished family is finished, whatever was asked after
+                stop = self.finished() or self.interrupted() or self.step()
+                if stop is not None and self.pending:
+                    stop = self.flush(stop)  # None where a rewind goes on from a mode
+        except SolveError as error:
+            stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
+        if self.pending:  # not verified: never saved
+            self.rewind(self.pending[0])
+        located = time.perf_counter()
+        for detector in self.detectors:
+            detector.finish(self, stop)
+        self.timings["locate"] += time.perf_counter() - located
         self.family.stop = stop
         self.timings["total"] = time.perf_counter() - started
         self.family.timings = dict(self.timings)

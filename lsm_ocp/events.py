@@ -214,11 +214,10 @@ def _sign_bracket(trace, left: Mode, right: Mode, start, end, mesh):
     return (problem, ends, signs[0]) if signs[0] != signs[1] else None
 
 
-def _shooting_sign_changed(trace, left: Mode, right: Mode, determinants=None) -> bool:
+def _shooting_sign_changed(trace, left: Mode, right: Mode, determinants: dict) -> bool:
     """Does the shooting determinant (`brake_jacobian_determinant`) change sign from
     `left` to `right`? `determinants`: a cache of it per mode, filled here."""
-    cache = {} if determinants is None else determinants
-    values = [_shooting_determinant(trace, m, cache) for m in (left, right)]
+    values = [_shooting_determinant(trace, m, determinants) for m in (left, right)]
     return bool(np.sign(values[0]) * np.sign(values[1]) < 0)
 
 
