@@ -87,7 +87,7 @@ def main() -> None:
     import distributed
 
     import lsm_ocp
-    from lsm_ocp.atlas import sweep
+    from lsm_ocp.scale.atlas import sweep
 
     spec = workload(args.quick)
     energy_max = spec["energy_max"]

@@ -30,12 +30,12 @@ import casadi as cs
 import numpy as np
 
 import lsm_ocp
-from lsm_ocp.analysis import analyze
-from lsm_ocp.calls import BufferedFunction
-from lsm_ocp.collocation import Mesh
-from lsm_ocp.events import duration_box
-from lsm_ocp.family import unknowns_on
-from lsm_ocp.problem import mode_problem
+from lsm_ocp.continuation.events import duration_box
+from lsm_ocp.continuation.family import unknowns_on
+from lsm_ocp.model.analysis import analyze
+from lsm_ocp.numerics.calls import BufferedFunction
+from lsm_ocp.numerics.collocation import Mesh
+from lsm_ocp.orbit.problem import mode_problem
 
 CASES = (("double-pendulum-s1", 1, 5.0, None), ("pendulum-5-paper", 1, 5.0, 40))
 REPEATS = 200

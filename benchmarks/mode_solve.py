@@ -16,7 +16,7 @@ import statistics
 import time
 
 import lsm_ocp
-from lsm_ocp.problem import mode_problem
+from lsm_ocp.orbit.problem import mode_problem
 
 SYSTEMS = ("double-pendulum-s1", "pendulum-5-paper")
 REPEATS = 5

@@ -51,9 +51,9 @@ import scipy
 from baseline_shooting import PLAIN_TOL, TIGHTER, TUNED_TOL, resolve, trace_shooting
 
 import lsm_ocp
-from lsm_ocp import continuation
-from lsm_ocp.problem import mode_problem
-from lsm_ocp.urdf import example_robot_urdf
+from lsm_ocp.continuation import trace as continuation
+from lsm_ocp.model.urdf import example_robot_urdf
+from lsm_ocp.orbit.problem import mode_problem
 
 CLOSURE_TOL = 1e-8  # verified accuracy every mode of every method must reach
 STRENGTHS = ("plain", "tuned")

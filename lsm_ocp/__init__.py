@@ -5,44 +5,55 @@ The public names are imported on first use (PEP 562), so that `import lsm_ocp` a
 """
 
 import importlib
+import importlib.abc
+import importlib.util
 import sys
-import types
 
 __version__ = "0.2.0"
 
 _EXPORTS = {
-    "Atlas": "atlas",
-    "Design": "design",
-    "Family": "family",
+    "Atlas": "scale.atlas",
+    "Design": "redesign.design",
+    "Family": "continuation.family",
     "FileError": "errors",
     "LsmOcpError": "errors",
-    "MechanicalSystem": "system",
-    "Mesh": "collocation",
-    "Mode": "mode",
-    "ModeTarget": "design",
+    "MechanicalSystem": "model.system",
+    "Mesh": "numerics.collocation",
+    "Mode": "orbit.mode",
+    "ModeTarget": "redesign.design",
     "ModelError": "errors",
-    "PointKind": "family",
-    "Report": "analysis",
+    "PointKind": "continuation.family",
+    "Report": "model.analysis",
     "SolveError": "errors",
-    "SpecialPoint": "family",
-    "Stop": "family",
-    "StopKind": "family",
-    "Verification": "verify",
-    "analyze": "analysis",
-    "animate_mode": "animate",
-    "design": "design",
-    "from_urdf": "urdf",
-    "load_atlas": "atlas",
-    "load_family": "family",
+    "SpecialPoint": "continuation.family",
+    "Stop": "continuation.family",
+    "StopKind": "continuation.family",
+    "Verification": "orbit.verify",
+    "analyze": "model.analysis",
+    "animate_mode": "viz.animate",
+    "design": "redesign.design",
+    "from_urdf": "model.urdf",
+    "load_atlas": "scale.atlas",
+    "load_family": "continuation.family",
     "solve_mode": "solve",
-    "sweep": "atlas",
-    "trace_branches": "branches",
-    "trace_families": "parallel",
-    "trace_family": "continuation",
-    "verify_orbit": "verify",
-    "verify_orbits": "verify",
+    "sweep": "scale.atlas",
+    "trace_branches": "continuation.branches",
+    "trace_families": "scale.parallel",
+    "trace_family": "continuation.trace",
+    "verify_orbit": "orbit.verify",
+    "verify_orbits": "orbit.verify",
 }
-_MODULES = ("animate", "library", "plot")
+# modules reached as attributes and by their former flat paths (`lsm_ocp.plot`,
+# `from lsm_ocp.atlas import sweep`): each name is the module at its place in the layers
+_MODULES = {
+    "animate": "viz.animate",
+    "atlas": "scale.atlas",
+    "branches": "continuation.branches",
+    "export": "io.export",
+    "library": "model.library",
+    "plot": "viz.plot",
+    "urdf": "model.urdf",
+}
 
 __all__ = sorted([*_EXPORTS, "library"])
 
@@ -51,7 +62,7 @@ def __getattr__(name):
     if name in _EXPORTS:
         value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
     elif name in _MODULES:
-        value = importlib.import_module(f".{name}", __name__)
+        value = importlib.import_module(f".{_MODULES[name]}", __name__)
     else:
         raise AttributeError(f"module 'lsm_ocp' has no attribute {name!r}")
     globals()[name] = value
@@ -62,14 +73,21 @@ def __dir__():
     return sorted([*globals(), *_EXPORTS, *_MODULES])
 
 
-class _Package(types.ModuleType):
-    """Keeps `lsm_ocp.design` the function: importing the submodule of the same name
-    would otherwise bind the module over it (the documented way to customise a module's
-    attribute access: set its __class__)."""
+class _ModuleAlias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Imports `lsm_ocp.<name>` of `_MODULES` as the module at its place in the layers
+    (the same module object, registered under both names)."""
 
-    def __setattr__(self, name, value):
-        if not (name in _EXPORTS and isinstance(value, types.ModuleType)):
-            super().__setattr__(name, value)
+    def find_spec(self, fullname, path=None, target=None):
+        package, _, name = fullname.rpartition(".")
+        if package == __name__ and name in _MODULES:
+            return importlib.util.spec_from_loader(fullname, self)
+        return None
+
+    def create_module(self, spec):
+        return importlib.import_module(f".{_MODULES[spec.name.rpartition('.')[2]]}", __name__)
+
+    def exec_module(self, module):
+        """The module is already executed under its own name."""
 
 
-sys.modules[__name__].__class__ = _Package
+sys.meta_path.insert(0, _ModuleAlias())

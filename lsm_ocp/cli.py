@@ -68,7 +68,7 @@ def _system(args):
                 f"URDF SYSTEM (path/to/robot.urdf); set the parameters of {spec} with --param "
                 "NAME=VALUE (e.g. --param stiffness=12)."
             )
-        from . import library
+        from .model import library
 
         system = library.load(spec)
     return _with_param_values(system, getattr(args, "param", None))
@@ -76,7 +76,7 @@ def _system(args):
 
 def _urdf_system(args):
     """`from_urdf` of the URDF SYSTEM with the URDF options of `args`."""
-    from .urdf import from_urdf
+    from .model.urdf import from_urdf
 
     if args.stiffness is None:
         raise ValueError(
@@ -143,7 +143,7 @@ def _given_flags(args, flags) -> list[str]:
 
 
 def _cmd_systems(args):
-    from . import library
+    from .model import library
 
     for name, text in library.describe().items():
         print(f"{name:<20} {text}")
@@ -151,7 +151,7 @@ def _cmd_systems(args):
 
 
 def _cmd_check(args):
-    from .analysis import analyze
+    from .model.analysis import analyze
 
     report = analyze(_system(args))
     if args.json:
@@ -164,8 +164,8 @@ def _cmd_check(args):
 def _mesh(args):
     """The Mesh of --intervals/--degree/--scheme, or None (the default mesh, refined where
     verification needs) when none is given."""
-    from .collocation import Mesh
-    from .problem import DEFAULT_MESH
+    from .numerics.collocation import Mesh
+    from .orbit.problem import DEFAULT_MESH
 
     if not (args.intervals or args.degree or args.scheme):
         return None
@@ -177,7 +177,7 @@ def _mesh(args):
 
 
 def _cmd_mode(args):
-    from .io import check_writable
+    from .io.files import check_writable
     from .solve import solve_mode
 
     system = _system(args)
@@ -192,7 +192,7 @@ def _cmd_mode(args):
     if args.save:
         mode.save(args.save, overwrite=args.force)
     if args.out:
-        from .export import write_trajectory
+        from .io.export import write_trajectory
 
         write_trajectory(mode, args.out, samples, overwrite=args.force)
     if args.json:
@@ -219,7 +219,7 @@ def _cmd_mode(args):
 def _trajectory_samples(args) -> int:
     """--samples (default 1001), after checking that --out may be written (before the
     work, not after)."""
-    from .export import check_trajectory_writable
+    from .io.export import check_trajectory_writable
 
     if args.out is None:
         if args.samples is not None:
@@ -254,7 +254,7 @@ def _family_json(family) -> dict:
 
 
 def _cmd_family(args):
-    from .io import locked
+    from .io.files import locked
 
     with locked(args.out):  # a second writer is refused before any work
         return _trace_family(args)
@@ -262,8 +262,8 @@ def _cmd_family(args):
 
 def _trace_family(args):
     from . import interrupts
-    from .continuation import trace_family
-    from .family import StopKind
+    from .continuation.family import StopKind
+    from .continuation.trace import trace_family
 
     system = _system(args)
     out = Path(args.out)
@@ -286,7 +286,7 @@ def _trace_family(args):
         )
         return interrupts.exit_code(interrupts.received())
     if args.plot:
-        from .plot import family_figure
+        from .viz.plot import family_figure
 
         family_figure(family, args.plot)
     if args.json:
@@ -300,8 +300,8 @@ def _trace_family(args):
 def _loaded_family(path, system=None):
     """The family in `path` (of its stored model; a `system` given must be that model),
     with at least one mode."""
+    from .continuation.family import load_family
     from .errors import FileError
-    from .family import load_family
 
     family = load_family(path, system)
     if not len(family):
@@ -310,7 +310,7 @@ def _loaded_family(path, system=None):
 
 
 def _cmd_export(args):
-    from .export import write_trajectory
+    from .io.export import write_trajectory
 
     samples = _trajectory_samples(args)
     family = _loaded_family(args.file, None)
@@ -324,7 +324,7 @@ def _cmd_export(args):
 
 
 def _cmd_verify(args):
-    from .verify import verify_orbit, verify_segments
+    from .orbit.verify import verify_orbit, verify_segments
 
     family = _loaded_family(args.file, _given_system(args))
     system = family.model()
@@ -376,7 +376,7 @@ def _cmd_verify(args):
 
 
 def _cmd_animate(args):
-    from .animate import animate_mode, check_animation_path
+    from .viz.animate import animate_mode, check_animation_path
 
     out = check_animation_path(args.out, args.force)  # before the work, not after
     mode, family = _animated_mode(args)
@@ -464,11 +464,11 @@ def _warned(call):
 
 
 def _cmd_plot(args):
-    from .plot import family_figure
+    from .viz.plot import family_figure
 
     if len(args.files) == 1 and Path(args.files[0]).is_dir():  # a tree of `lsm-ocp branches`
-        from .branches import load_branches
-        from .plot import plot_bifurcations
+        from .continuation.branches import load_branches
+        from .viz.plot import plot_bifurcations
 
         plot_bifurcations(load_branches(args.files[0]), args.out)
         print(f"wrote {args.out} (bifurcation diagram)")
@@ -487,8 +487,8 @@ def _cmd_branches(args):
     import os
 
     from . import interrupts
-    from .branches import trace_branches, tree_members
-    from .family import StopKind
+    from .continuation.branches import trace_branches, tree_members
+    from .continuation.family import StopKind
 
     path = Path(args.file)
     family = _loaded_family(path, None)
@@ -504,7 +504,7 @@ def _cmd_branches(args):
     )
     members = tree_members(root)[1:]
     if args.plot:
-        from .plot import plot_bifurcations
+        from .viz.plot import plot_bifurcations
 
         plot_bifurcations(root, args.plot)
     if args.json:
@@ -536,9 +536,9 @@ def _cmd_branches(args):
 
 
 def _cmd_design(args):
-    from .design import design, designed_families, read_design_spec
-    from .io import check_writable
-    from .plot import design_figure
+    from .io.files import check_writable
+    from .redesign.design import design, designed_families, read_design_spec
+    from .viz.plot import design_figure
 
     arguments, outputs = read_design_spec(args.spec)
     figure = Path(args.plot) if args.plot else outputs["figure"]
@@ -569,7 +569,7 @@ def _cmd_design(args):
 
 def _cmd_sweep(args):
     from . import interrupts
-    from .atlas import read_sweep_spec, sweep
+    from .scale.atlas import read_sweep_spec, sweep
 
     arguments, outputs = read_sweep_spec(args.spec)
     out = Path(args.out) if args.out else outputs["file"]
@@ -592,7 +592,7 @@ def _cmd_sweep(args):
         return interrupts.exit_code(interrupts.received())
     print(atlas.summary())
     if figure:
-        from .plot import atlas_figure
+        from .viz.plot import atlas_figure
 
         atlas_figure(atlas, figure)
     print(f"  wrote {out}" + (f", figure {figure}" if figure else ""))
@@ -600,7 +600,7 @@ def _cmd_sweep(args):
 
 
 def _cmd_atlas(args):
-    from .atlas import load_atlas
+    from .scale.atlas import load_atlas
 
     atlas = load_atlas(args.file)
     select = {
@@ -609,7 +609,7 @@ def _cmd_atlas(args):
     }
     print(atlas.summary())
     if args.plot:
-        from .plot import atlas_figure
+        from .viz.plot import atlas_figure
 
         quantities = [q.strip() for q in args.quantities.split(",")] if args.quantities else None
         atlas_figure(atlas, args.plot, energy=args.energy, select=select, quantities=quantities)

@@ -15,10 +15,10 @@ import sys
 from dataclasses import replace
 
 from _common import Study, study_parser
+from lsm_ocp.animate import animate_mode
 from PIL import Image
 
 import lsm_ocp
-from lsm_ocp.animate import animate_mode
 
 FRAMES = {False: 60, True: 8}  # quick -> frames per period
 DPI = {False: 100, True: 50}

@@ -33,11 +33,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import GAP_FLOOR, GAP_TOL, Study, paper_style, study_parser
+from lsm_ocp.atlas import journal_path, load_atlas, sample_mode, sweep
+from lsm_ocp.plot import branch_colours, hatch_cells
 from matplotlib.colors import LogNorm
 
 import lsm_ocp
-from lsm_ocp.atlas import journal_path, load_atlas, sample_mode, sweep
-from lsm_ocp.plot import branch_colours, hatch_cells
 
 SYSTEM = "double-pendulum-s1"
 FULL = {

@@ -31,10 +31,10 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Study, paper_style, study_parser
-
-import lsm_ocp
 from lsm_ocp.branches import label_of, tree_members
 from lsm_ocp.plot import plot_bifurcations
+
+import lsm_ocp
 
 CASES = {  # quick -> [(system, families, energy_max J, max_step J)]
     False: [

@@ -21,9 +21,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Study, study_parser
+from lsm_ocp.plot import branch_colours
 
 import lsm_ocp
-from lsm_ocp.plot import branch_colours
 
 ENERGY = 5.0  # J above the equilibrium
 PERIODS = {1: 3.3, 2: 1.05}  # s, wanted period of each mode at ENERGY

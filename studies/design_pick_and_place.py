@@ -21,9 +21,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Study, study_parser
+from lsm_ocp.plot import plot_generator, plot_oscillation
 
 import lsm_ocp
-from lsm_ocp.plot import plot_generator, plot_oscillation
 
 ENERGY = 2.0  # J above the equilibrium
 PICK, PLACE = 0.30, -1.00  # rad, shoulder angle q1 at the brake points q0 and q1

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import sys
 
+import lsm_ocp.plot as lplot
 import matplotlib.pyplot as plt
 from _common import PAPER_SYSTEMS, TWO_DOF_RANGE, Study, paper_style, study_parser, unit
 
 import lsm_ocp
-import lsm_ocp.plot as lplot
 
 
 def panel(ax, family, title: str, coordinate_unit: str) -> None:

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import sys
 
+import lsm_ocp.plot as lplot
 import matplotlib.pyplot as plt
 from _common import PAPER_SYSTEMS, Study, paper_style, study_parser
 
 import lsm_ocp
-import lsm_ocp.plot as lplot
 
 SYSTEM_STYLES = {  # (M_C, V_s1) dashed: both Rosenberg systems show on the zero line
     "double-pendulum-s1": ("tab:blue", "-"),

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import sys
 
+import lsm_ocp.plot as lplot
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Study, paper_style, study_parser
 
 import lsm_ocp
-import lsm_ocp.plot as lplot
 
 SYSTEM = "pendulum-5-paper"
 RANGE = {False: (100.0, 1.0), True: (5.0, 1.0)}  # quick -> (energy_max, max_step), J

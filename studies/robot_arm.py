@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 from _common import Study, study_parser
-
-import lsm_ocp
 from lsm_ocp.animate import stroboscope_figure
 from lsm_ocp.plot import family_figure
 from lsm_ocp.urdf import example_robot_urdf
+
+import lsm_ocp
 
 MODES = (1, 2, 3)
 ENERGY = {False: (5.0, 0.1), True: (1.0, 0.25)}  # quick -> (energy_max, max_step), J

@@ -13,9 +13,9 @@ import pytest
 
 import lsm_ocp
 from lsm_ocp import FileError
-from lsm_ocp.atlas import grid_axes, journal_path, load_atlas, sample_mode, sweep
 from lsm_ocp.cli import main
-from lsm_ocp.verify import floquet_multipliers
+from lsm_ocp.orbit.verify import floquet_multipliers
+from lsm_ocp.scale.atlas import grid_axes, journal_path, load_atlas, sample_mode, sweep
 
 xr = pytest.importorskip("xarray")
 distributed = pytest.importorskip("distributed")
@@ -147,7 +147,7 @@ def test_the_file_is_read_back_with_xarray(swept, tmp_path):
 def test_the_atlas_figure_draws_every_cell_it_is_given(swept, tmp_path):
     from matplotlib.patches import Rectangle
 
-    from lsm_ocp.plot import atlas_figure
+    from lsm_ocp.viz.plot import atlas_figure
 
     atlas, _ = swept
     ds = atlas.dataset
@@ -180,7 +180,7 @@ def test_grid_keys_name_parameters_and_entries_as_design_does():
         ("stiffness_2", "stiffness", 1),
         ("rest_angle", "rest_angle", None),
     ]
-    from lsm_ocp.atlas import cell_params
+    from lsm_ocp.scale.atlas import cell_params
 
     values = cell_params(pendulum, axes, (1, 0))
     assert values == {"stiffness": [20.0, 20.0, 20.0], "rest_angle": [0.0, 0.0, 0.0]}
@@ -201,7 +201,7 @@ def test_grid_keys_name_parameters_and_entries_as_design_does():
 
 KILLED = """
 import sys
-from lsm_ocp.atlas import sweep
+from lsm_ocp.scale.atlas import sweep
 
 if __name__ == "__main__":
     sweep("double-pendulum-s1", {"stiffness": [8.0, 10.0, 12.0]}, modes=[1, 2],

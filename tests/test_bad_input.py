@@ -188,7 +188,7 @@ def test_workers_that_cannot_start_fail_fast(tmp_path):
 def test_design_spec_paths_are_relative_to_the_spec(tmp_path, monkeypatch):
     """`system = "model.py:build"` and the [output] paths are read from the spec's own
     folder, whatever the working directory."""
-    from lsm_ocp.design import read_design_spec
+    from lsm_ocp.redesign.design import read_design_spec
 
     folder = tmp_path / "project"
     folder.mkdir()

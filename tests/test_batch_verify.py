@@ -12,8 +12,9 @@ import signal
 import numpy as np
 import pytest
 
-from lsm_ocp import StopKind, continuation, load_family, trace_family
-from lsm_ocp.verify import CLOSURE_TOL, verify_orbit, verify_orbits
+from lsm_ocp import StopKind, load_family, trace_family
+from lsm_ocp.continuation import trace as continuation
+from lsm_ocp.orbit.verify import CLOSURE_TOL, verify_orbit, verify_orbits
 
 FAMILIES = [("double-pendulum-s1", 1, 10.0, 0.1), ("pendulum-5-paper", 1, 10.0, 0.5)]
 CLOSURE_FLOOR = 3e-11  # the batch's own integration error (rtol = atol = 1e-12 / sqrt(K))

@@ -8,17 +8,16 @@ import pytest
 import scipy.linalg
 
 from lsm_ocp import MechanicalSystem, Mesh, ModeTarget
-from lsm_ocp.brake import (
+from lsm_ocp.orbit.brake import (
     KINDS,
     BrakeLayout,
     brake_collocation,
     brake_equations,
     closest_approach,
-    decode,
     seed,
 )
-from lsm_ocp.problem import SolverStats
-from lsm_ocp.verify import verify_orbit
+from lsm_ocp.orbit.mode import SolverStats, decode
+from lsm_ocp.orbit.verify import verify_orbit
 
 N_DOF = 3
 

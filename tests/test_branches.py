@@ -18,12 +18,12 @@ import pytest
 
 import lsm_ocp
 from lsm_ocp import PointKind, SpecialPoint, StopKind
-from lsm_ocp.branches import load_branches
-from lsm_ocp.continuation import Trace, trace_from_modes
-from lsm_ocp.events import duration_box
-from lsm_ocp.family import unknowns_on
-from lsm_ocp.plot import plot_bifurcations
-from lsm_ocp.recorder import Recorder
+from lsm_ocp.continuation.branches import load_branches
+from lsm_ocp.continuation.events import duration_box
+from lsm_ocp.continuation.family import unknowns_on
+from lsm_ocp.continuation.recorder import Recorder
+from lsm_ocp.continuation.trace import Trace, trace_from_modes
+from lsm_ocp.viz.plot import plot_bifurcations
 
 ENERGY_MAX = 9.0  # J
 MAX_STEP = 0.1  # J
@@ -287,7 +287,7 @@ def test_switch_directions_span_the_null_space(parent, point):
     two singular values vanish there (a simple branch point), both directions lie in
     that null space, and the residual off the parent along the new direction is of
     second order in the offset (its first order, A new, vanishes)."""
-    from lsm_ocp.branches import branch_directions, extended_jacobian, switch_mesh
+    from lsm_ocp.continuation.branches import branch_directions, extended_jacobian, switch_mesh
 
     directions = branch_directions(parent, point, switch_mesh(parent, point))
     problem, z = directions.problem, directions.point
@@ -492,7 +492,7 @@ def test_doubled_orbit_closes_only_after_the_doubled_period(doubling):
 
 
 def test_the_other_direction_is_the_doubled_orbit_from_its_other_brake_point(doubling_2):
-    from lsm_ocp.branches import start_modes
+    from lsm_ocp.continuation.branches import start_modes
 
     parent, _, point = doubling_2
     plus, _, _ = start_modes(parent, point, 1, parent.max_step)
@@ -530,8 +530,8 @@ def test_doubled_tree_folder_resumes(doubling_2, tmp_path):
 def test_separatrix_rules_compare_a_doubled_family_with_its_doubled_period(doubling):
     from types import SimpleNamespace
 
-    from lsm_ocp import stops
-    from lsm_ocp.family import Stop
+    from lsm_ocp.continuation import stops
+    from lsm_ocp.continuation.family import Stop
 
     _, tree, _ = doubling
     (branch,) = tree.branches

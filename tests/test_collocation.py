@@ -2,7 +2,7 @@ import casadi as cs
 import numpy as np
 import pytest
 
-from lsm_ocp.collocation import Collocation, Mesh, grid_tau, interpolate
+from lsm_ocp.numerics.collocation import Collocation, Mesh, grid_tau, interpolate
 
 
 @pytest.mark.parametrize("scheme", ["legendre", "radau"])

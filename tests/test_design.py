@@ -9,7 +9,7 @@ import pytest
 import lsm_ocp
 from lsm_ocp import Design, ModeTarget, design, solve_mode
 from lsm_ocp.cli import main
-from lsm_ocp.design import default_bounds, read_design_spec
+from lsm_ocp.redesign.design import default_bounds, read_design_spec
 
 ENERGY = 2.0  # J
 

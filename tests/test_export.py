@@ -17,7 +17,7 @@ import pytest
 import lsm_ocp
 from lsm_ocp.cli import main
 from lsm_ocp.errors import FileError
-from lsm_ocp.export import trajectory, write_trajectory
+from lsm_ocp.io.export import trajectory, write_trajectory
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_urdf import pendulum_urdf  # the URDF writer of the URDF tests

@@ -11,7 +11,7 @@ import pytest
 
 import lsm_ocp
 from lsm_ocp import FileError, Mode, load_family, trace_family
-from lsm_ocp.io import FORMAT_VERSION, check_writable, locked, read_records
+from lsm_ocp.io.files import FORMAT_VERSION, check_writable, locked, read_records
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +146,7 @@ def test_a_locked_checkpoint_is_refused_at_once(traced, tmp_path):
         [
             sys.executable,
             "-c",
-            "import sys, time\nfrom lsm_ocp.io import locked\n"
+            "import sys, time\nfrom lsm_ocp.io.files import locked\n"
             f"with locked({str(target)!r}):\n    print('held', flush=True)\n    time.sleep(30)",
         ],
         stdout=subprocess.PIPE,

@@ -7,9 +7,9 @@ import scipy.integrate
 
 import lsm_ocp
 from lsm_ocp import Mesh, SolveError, analyze, solve_mode
-from lsm_ocp.mode import Mode
-from lsm_ocp.problem import mode_problem
-from lsm_ocp.solve import linear_motion, solve_and_check
+from lsm_ocp.orbit.direct import linear_motion, solve_and_check
+from lsm_ocp.orbit.mode import Mode
+from lsm_ocp.orbit.problem import mode_problem
 
 TWO_DOF = [
     "coupled-masses-s1",

@@ -18,7 +18,7 @@ import pytest
 import scipy.linalg
 
 import lsm_ocp
-from lsm_ocp.plot import family_figure, plot_backbone, plot_generator
+from lsm_ocp.viz.plot import family_figure, plot_backbone, plot_generator
 
 ENERGY_MAX = 1.0  # J
 

@@ -7,8 +7,8 @@ import scipy.integrate
 
 import lsm_ocp
 from lsm_ocp import analyze, solve_mode, verify_orbit
-from lsm_ocp.calls import buffered
-from lsm_ocp.verify import (
+from lsm_ocp.numerics.calls import buffered
+from lsm_ocp.orbit.verify import (
     CLOSURE_TOL,
     SEGMENT_TOL,
     Verification,

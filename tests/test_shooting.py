@@ -3,7 +3,7 @@ import pytest
 import scipy.integrate
 
 from lsm_ocp import analyze, solve_mode, verify_orbit
-from lsm_ocp.shooting import brake_jacobian_determinant, polish_brake_point
+from lsm_ocp.numerics.shooting import brake_jacobian_determinant, polish_brake_point
 
 
 def test_polish_returns_a_perturbed_brake_point_to_the_orbit(systems):

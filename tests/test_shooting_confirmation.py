@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import lsm_ocp
-from lsm_ocp import events
+from lsm_ocp.continuation import events
 
 
 def test_each_modes_shooting_determinant_is_integrated_once(monkeypatch):

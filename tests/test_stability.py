@@ -11,7 +11,7 @@ import scipy.special
 
 import lsm_ocp
 from lsm_ocp import PointKind, solve_mode, trace_family
-from lsm_ocp.stability import nontrivial
+from lsm_ocp.orbit.stability import nontrivial
 
 
 def own_multipliers(system, q0, period):

@@ -13,7 +13,7 @@ import pytest
 import lsm_ocp
 from lsm_ocp import library
 from lsm_ocp.errors import ModelError
-from lsm_ocp.urdf import example_robot_urdf, from_urdf
+from lsm_ocp.model.urdf import example_robot_urdf, from_urdf
 
 # the tests that build a model need lsm_ocp[urdf]; the checks made before adam is used do not
 requires_adam = pytest.mark.skipif(

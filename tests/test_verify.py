@@ -14,7 +14,7 @@ import scipy.special
 
 import lsm_ocp
 from lsm_ocp import verify_orbit
-from lsm_ocp.verify import floquet_multipliers
+from lsm_ocp.orbit.verify import floquet_multipliers
 
 # -- a linear system: constant M, quadratic V about an equilibrium away from the origin
 

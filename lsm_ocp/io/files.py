@@ -23,11 +23,11 @@ import math
 import os
 import tempfile
 import warnings
-from importlib import metadata
 from pathlib import Path
 
-from .errors import FileError
-from .system import MechanicalSystem
+from .. import __version__
+from ..errors import FileError
+from ..model.system import MechanicalSystem
 
 __all__ = [
     "FORMAT_VERSION",
@@ -50,10 +50,8 @@ FORMAT_VERSION = 2  # 2: the model travels with the file
 
 
 def package_version() -> str:
-    try:
-        return metadata.version("lsm_ocp")
-    except metadata.PackageNotFoundError:
-        return "unknown"
+    """The version of the running lsm_ocp code (installed or not)."""
+    return __version__
 
 
 def _finite(value):

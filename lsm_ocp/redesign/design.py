@@ -37,18 +37,18 @@ from pathlib import Path
 import casadi as cs
 import numpy as np
 
-from .analysis import analyze
-from .brake import BrakeLayout, brake_collocation, brake_equations, closest_approach, decode, seed
-from .collocation import Mesh
-from .continuation import trace_family
-from .errors import LsmOcpError, ModelError, SolveError
-from .io import parse_record, read_document, stored_system, write_document
-from .mode import Mode
-from .problem import DEFAULT_MESH, IPOPT_OPTIONS, SolverStats, run_ipopt
-from .solve import solve_mode
-from .specs import read_spec, spec_outputs, spec_system, spec_value
-from .system import MechanicalSystem
-from .verify import CLOSURE_TOL, verify_orbit
+from ..continuation.trace import trace_family
+from ..errors import LsmOcpError, ModelError, SolveError
+from ..io.files import parse_record, read_document, stored_system, write_document
+from ..io.specs import read_spec, spec_outputs, spec_system, spec_value
+from ..model.analysis import analyze
+from ..model.system import MechanicalSystem
+from ..numerics.collocation import Mesh
+from ..orbit.brake import BrakeLayout, brake_collocation, brake_equations, closest_approach, seed
+from ..orbit.mode import Mode, SolverStats, decode
+from ..orbit.problem import DEFAULT_MESH, IPOPT_OPTIONS, run_ipopt
+from ..orbit.verify import CLOSURE_TOL, verify_orbit
+from ..solve import solve_mode
 
 __all__ = [
     "Design",

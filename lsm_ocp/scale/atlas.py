@@ -66,12 +66,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import interrupts, io, library
-from .analysis import analyze
-from .continuation import trace_family
-from .errors import FileError, LsmOcpError
-from .family import Family, PointKind, StopKind
-from .options import positive
+from .. import interrupts
+from ..checks import positive
+from ..continuation.family import Family, PointKind, StopKind
+from ..continuation.trace import trace_family
+from ..errors import FileError, LsmOcpError
+from ..io import files
+from ..io.specs import read_spec, spec_outputs, spec_system, spec_value
+from ..model import library
+from ..model.analysis import analyze
+from ..model.system import MechanicalSystem
 from .parallel import (
     StopRequest,
     _checked_modes,
@@ -80,8 +84,6 @@ from .parallel import (
     task_stop,
     worker_system,
 )
-from .specs import read_spec, spec_outputs, spec_system, spec_value
-from .system import MechanicalSystem
 
 __all__ = ["Atlas", "load_atlas", "read_sweep_spec", "sweep"]
 
@@ -336,7 +338,7 @@ def sample_family(family: Family, energies) -> tuple[dict, list]:
     """({variable: list over `energies`}, notes): period, brake points, potential gap,
     closure and Floquet stability of the family's mode at each energy (NaN beyond its
     reach or where the re-solve fails, with a note)."""
-    from .verify import floquet_multipliers
+    from ..orbit.verify import floquet_multipliers
 
     n = family.equilibrium.size
     nan, nans = math.nan, [math.nan] * n
@@ -379,7 +381,7 @@ def family_json(family: Family) -> str:
     """A family as JSON text without its model (the atlas holds that)."""
     header = family.header()
     header["model"] = None
-    return io.to_json({"header": header, "records": family.records()})
+    return files.to_json({"header": header, "records": family.records()})
 
 
 # -- the sweep -----------------------------------------------------------------------------
@@ -441,7 +443,7 @@ def sweep(
     out = None if out is None else _atlas_path(out)
     _require_for(out)  # before any work, not after
     sweep_ = _Sweep(system, axes, options)
-    with io.locked(out) if out is not None else contextlib.nullcontext():
+    with files.locked(out) if out is not None else contextlib.nullcontext():
         if out is not None:
             sweep_.open(out, resume, overwrite)
         sweep_.run(client, workers, progress)
@@ -532,7 +534,7 @@ class _Sweep:
             if out.exists():
                 self._adopt(_read_dataset(out), out)
             if self.journal.exists():
-                header, records = io.read_records(self.journal, "atlas journal")
+                header, records = files.read_records(self.journal, "atlas journal")
                 self._check_same(header["grid"], header["options"], header["model"], self.journal)
                 for record in records:
                     self._keep(record)
@@ -541,14 +543,14 @@ class _Sweep:
                 k: r for k, r in self.records.items() if not r["error"].startswith("KilledWorker")
             }
         else:
-            io.check_writable(out, overwrite)
+            files.check_writable(out, overwrite)
             if self.journal.exists() and not overwrite and _journaled(self.journal):
                 raise FileError(
                     f"{self.journal} holds the cells of a sweep into {out} that was stopped "
                     "before it finished; resume it (resume=True, CLI --resume), or replace "
                     "it (overwrite=True, --force)."
                 )
-        io.write_records(
+        files.write_records(
             self.journal, "atlas journal", self.header(), list(self.records.values()), True
         )
 
@@ -686,7 +688,7 @@ class _Sweep:
         record["cell"] = list(cell)
         self._keep(record)
         if self.journal is not None:
-            io.append_records(self.journal, [record])
+            files.append_records(self.journal, [record])
         meter.done(cell, record)
         if self.out is not None and time.monotonic() - self.written > SNAPSHOT_SECONDS:
             self.write()
@@ -705,7 +707,7 @@ class _Sweep:
 def _journaled(path) -> int:
     """How many records a journal holds (0 for a torn or foreign file)."""
     try:
-        return len(io.read_records(path, "atlas journal")[1])
+        return len(files.read_records(path, "atlas journal")[1])
     except (FileError, OSError, ValueError):
         return 0
 
@@ -885,7 +887,7 @@ def _dataset_attributes(system, axes, options, arrays) -> dict:
         "format": "lsm_ocp",
         "kind": "atlas",
         "format_version": FORMAT_VERSION,
-        "package_version": io.package_version(),
+        "package_version": files.package_version(),
         "system": system.name,
         "fingerprint": system.fingerprint,
         "grid": json.dumps([a.to_dict() for a in axes]),
@@ -1100,7 +1102,7 @@ class Atlas:
         text = str(self.dataset[_FAMILY].values[(*cell, self.modes.index(mode))])
         if not text:
             raise ValueError(f"the family of mode {mode} in that cell was not computed.")
-        data = io.from_json(text)
+        data = files.from_json(text)
         system = self.system_at(**values)
         header = dict(data["header"], model=system.serialize())
         return Family.from_records(header, data["records"], path="atlas", system=system)
@@ -1109,7 +1111,7 @@ class Atlas:
         """Write the atlas to `path` (.nc or .zarr), atomically; an existing file is
         replaced only with `overwrite=True`."""
         path = _atlas_path(path)
-        io.check_writable(path, overwrite)
+        files.check_writable(path, overwrite)
         write_dataset(self.dataset, path)
 
     def summary(self) -> str:
@@ -1165,7 +1167,7 @@ def load_atlas(path, system: MechanicalSystem | None = None) -> Atlas:
     """Read an atlas file (.nc or .zarr); its system is the model stored in it (`system`,
     if given, must be that model)."""
     dataset = _read_dataset(path)
-    system = io.stored_system(path, json.loads(str(dataset["model"].values.item())), system)
+    system = files.stored_system(path, json.loads(str(dataset["model"].values.item())), system)
     return Atlas(dataset, system, Path(path))
 
 

@@ -17,17 +17,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import ModelError
+from ..errors import ModelError
+from ..orbit.direct import modal_coordinates
+from ..orbit.mode import Mode
+from ..orbit.refine import MAX_INTERVALS, build_mode, refine_mesh
+from ..orbit.verify import CLOSURE_TOL
 from .events import duration_box
 from .family import Stop, StopKind, unknowns_on
-from .mode import Mode
-from .refine import MAX_INTERVALS, build_mode, refine_mesh
-from .solve import modal_coordinates
 from .stops import reference_period, separatrix
-from .verify import CLOSURE_TOL
 
 if TYPE_CHECKING:
-    from .continuation import Trace
+    from .trace import Trace
 
 __all__ = ["Stepper"]
 

@@ -227,7 +227,7 @@ def check_animation_path(path, overwrite: bool = False) -> Path:
     """`path` as a Path, after checking that an animation may be written there: ValueError
     for a suffix other than .gif / .mp4 or an MP4 without ffmpeg; FileError if it exists
     and `overwrite` is False."""
-    from .errors import FileError
+    from ..errors import FileError
 
     path = Path(path)
     _writer(path, 1)

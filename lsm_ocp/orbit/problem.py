@@ -29,22 +29,20 @@ from dataclasses import dataclass
 import casadi as cs
 import numpy as np
 
+from ..numerics.calls import BufferedFunction
+from ..numerics.collocation import Collocation, Mesh, Transfer
 from .brake import BrakeLayout, brake_collocation, brake_equations, seed
-from .calls import BufferedFunction
-from .collocation import Collocation, Mesh, Transfer
+from .mode import SolverStats
 
 __all__ = [
     "DEFAULT_MESH",
-    "FEASIBILITY_TOL",
     "IPOPT_OPTIONS",
     "CondensedJacobian",
     "ModeProblem",
-    "SolverStats",
     "mode_problem",
     "run_ipopt",
 ]
 
-FEASIBILITY_TOL = 1e-9  # largest constraint violation of an accepted solve
 DEFAULT_MESH = Mesh()
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0,
@@ -73,31 +71,6 @@ def run_ipopt(solver, residual, w0, P, lbx, ubx):
     g = np.array(residual(w, P)).ravel()
     violation = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("inf")
     return w, SolverStats(status, int(iterations), time.perf_counter() - started, violation)
-
-
-@dataclass
-class SolverStats:
-    """How a solve went: `status` as IPOPT returned it, `iterations`, `wall_time` (s),
-    `constraint_violation` (largest |g|), `method`; for Newton also the sign of the
-    fixed-energy Jacobian's determinant at the last factorisation (`jacobian_sign`)."""
-
-    status: str
-    iterations: int
-    wall_time: float
-    constraint_violation: float
-    method: str = "ipopt"
-    jacobian_sign: int | None = None
-
-    @property
-    def feasible(self) -> bool:
-        return bool(self.constraint_violation <= FEASIBILITY_TOL)
-
-    def to_dict(self) -> dict:
-        return {**self.__dict__, "feasible": self.feasible}
-
-    @classmethod
-    def from_dict(cls, data) -> SolverStats:
-        return cls(**{k: v for k, v in data.items() if k != "feasible"})
 
 
 # -- the NLP -----------------------------------------------------------------------------

@@ -46,11 +46,12 @@ import uuid
 import warnings
 from pathlib import Path
 
-from . import interrupts, library
-from .continuation import trace_family
-from .errors import LsmOcpError
-from .family import Family, StopKind
-from .system import MechanicalSystem
+from .. import interrupts
+from ..continuation.family import Family, StopKind
+from ..continuation.trace import trace_family
+from ..errors import LsmOcpError
+from ..model import library
+from ..model.system import MechanicalSystem
 
 __all__ = ["dask_client", "trace_families"]
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import casadi as cs
 import numpy as np
 
-from .errors import ModelError
+from ..errors import ModelError
 
 __all__ = ["MechanicalSystem"]
 

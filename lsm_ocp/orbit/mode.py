@@ -3,8 +3,8 @@
 A Mode holds what a solve found (brake points, period, the collocation unknowns, the
 solver's stats, the independent verification, the guards' problems, the Floquet
 multipliers) and evaluates its verified trajectory anywhere (`sample`, an independent
-integration) or its collocation polynomial (`collocation_sample`). It is built by
-`refine.build_mode` (through `brake.decode`), returned by `solve.solve_mode`, and
+integration) or its collocation polynomial (`collocation_sample`). It is built from the
+unknowns by `decode` (through `refine.build_mode`), returned by `solve.solve_mode`, and
 written and read with its model by `save`/`load` (`to_dict`/`from_dict` per record).
 """
 
@@ -15,15 +15,41 @@ from functools import cached_property
 
 import numpy as np
 
+from ..io.files import parse_record, read_document, stored_system, write_document
+from ..model.system import MechanicalSystem
+from ..numerics.collocation import Mesh, interpolate
 from . import stability
 from .brake import BrakeLayout, brake_layout
-from .collocation import Mesh, interpolate
-from .io import parse_record, read_document, stored_system, write_document
-from .problem import SolverStats
-from .system import MechanicalSystem
 from .verify import Verification, orbit_motion
 
-__all__ = ["Mode"]
+__all__ = ["FEASIBILITY_TOL", "Mode", "SolverStats", "decode"]
+
+FEASIBILITY_TOL = 1e-9  # largest constraint violation of an accepted solve
+
+
+@dataclass
+class SolverStats:
+    """How a solve went: `status` as IPOPT returned it, `iterations`, `wall_time` (s),
+    `constraint_violation` (largest |g|), `method`; for Newton also the sign of the
+    fixed-energy Jacobian's determinant at the last factorisation (`jacobian_sign`)."""
+
+    status: str
+    iterations: int
+    wall_time: float
+    constraint_violation: float
+    method: str = "ipopt"
+    jacobian_sign: int | None = None
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.constraint_violation <= FEASIBILITY_TOL)
+
+    def to_dict(self) -> dict:
+        return {**self.__dict__, "feasible": self.feasible}
+
+    @classmethod
+    def from_dict(cls, data) -> SolverStats:
+        return cls(**{k: v for k, v in data.items() if k != "feasible"})
 
 
 @dataclass
@@ -310,3 +336,40 @@ def _summary(mode: Mode) -> str:
         lines.append(f"  brake point polished by shooting (change {mode.polish_change:.1e})")
     lines += [f"  problem: {text}" for text in mode.problems]
     return "\n".join(lines)
+
+
+def decode(
+    layout: BrakeLayout,
+    w,
+    *,
+    system,
+    mode: int,
+    energy: float,
+    equilibrium,
+    params,
+    solver,
+    verification,
+):
+    """The `Mode` value of unknowns w in `layout`: q0, q1, period read from w, its
+    `unknowns` in the mode problem's layout of the same (n, mesh, kind) (the energy
+    appended where that holds it). energy (J above V(qbar)), equilibrium qbar (n,),
+    params (n_params,), solver (SolverStats) and verification (`verify.Verification`,
+    computed by the caller from `layout.q0(w)` and `layout.period(w)`) as given."""
+    qbar = np.asarray(equilibrium, dtype=float)
+    grids, durations, _ = layout.unpack(w)
+    unknowns = brake_layout(layout.n, layout.mesh, layout.kind).pack(grids, durations, energy)
+    return Mode(
+        system=system,
+        mode=mode,
+        energy=float(energy),
+        q0=layout.q0(w),
+        q1=layout.q1(w, qbar),
+        period=layout.period(w),
+        equilibrium=qbar.copy(),
+        params=np.asarray(params, dtype=float).copy(),
+        kind=layout.kind,
+        mesh=layout.mesh,
+        unknowns=unknowns,
+        solver=solver,
+        verification=verification,
+    )

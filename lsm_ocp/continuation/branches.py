@@ -55,12 +55,15 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from . import interrupts
-from .analysis import analyze
-from .brake import brake_layout, seed
-from .collocation import Mesh
-from .continuation import trace_from_modes
-from .errors import FileError, ModelError, SolveError
+from .. import interrupts
+from ..errors import FileError, ModelError, SolveError
+from ..io.files import read_document, write_document
+from ..model.analysis import analyze
+from ..numerics.collocation import Mesh
+from ..orbit.brake import brake_layout, seed
+from ..orbit.mode import Mode, SolverStats
+from ..orbit.refine import build_mode, multipliers_of
+from ..orbit.stability import STABILITY_TOL, nontrivial
 from .events import EVENT_TOL
 from .family import (
     Family,
@@ -71,11 +74,7 @@ from .family import (
     solution_between,
     unknowns_on,
 )
-from .io import read_document, write_document
-from .mode import Mode
-from .problem import SolverStats
-from .refine import build_mode, multipliers_of
-from .stability import STABILITY_TOL, nontrivial
+from .trace import trace_from_modes
 
 __all__ = [
     "DISTINCT_TOL",

@@ -23,7 +23,7 @@ from pathlib import Path
 import casadi as cs
 import numpy as np
 
-from .errors import ModelError
+from ..errors import ModelError
 from .system import MechanicalSystem
 
 __all__ = ["example_robot_urdf", "from_urdf"]

@@ -19,7 +19,6 @@ verified modes only.
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import itertools
 import time
@@ -29,26 +28,26 @@ from pathlib import Path
 
 import numpy as np
 
-from . import interrupts
-from .analysis import analyze
-from .calls import blas_single_threaded
-from .collocation import Mesh
-from .errors import FileError, ModelError, SolveError
+from .. import interrupts
+from ..checks import check_mesh, check_mode, positive, signal_name
+from ..errors import FileError, ModelError, SolveError
+from ..io.files import check_writable, locked
+from ..model.analysis import analyze
+from ..model.system import MechanicalSystem
+from ..numerics.calls import blas_single_threaded
+from ..numerics.collocation import Mesh
+from ..orbit.direct import solve_direct
+from ..orbit.mode import Mode
+from ..orbit.problem import DEFAULT_MESH, mode_problem
+from ..orbit.refine import multipliers_of
+from ..orbit.verify import CLOSURE_TOL, verify_orbit, verify_orbits
 from .events import detectors
 from .family import Family, PointKind, SpecialPoint, Stop, StopKind, load_family
-from .io import check_writable, locked
-from .mode import Mode
-from .options import check_mesh, check_mode, positive, signal_name
-from .problem import DEFAULT_MESH, mode_problem
 from .recorder import Recorder
-from .refine import multipliers_of
-from .solve import solve_mode
 from .stepping import Stepper
 from .stops import BEFORE_STEP, ON_CANDIDATE
-from .system import MechanicalSystem
-from .verify import CLOSURE_TOL, verify_orbit, verify_orbits
 
-__all__ = ["Trace", "mode_by_continuation", "trace_family", "trace_from_modes"]
+__all__ = ["Trace", "trace_family", "trace_from_modes"]
 
 _PATH = {"method": "continuation"}  # how the modes of a family were reached
 CHUNK_START, CHUNK_MAX = 1, 32  # provisional modes per chunk: doubled after a chunk that
@@ -389,22 +388,21 @@ class Trace:
         )
 
     def start(self):
-        """The first mode, near the linear limit, by a direct `solve_mode` from the linear
-        mode: at 1e-3 energy_max (or a tenth of the largest step), lowered tenfold (up to
+        """The first mode, near the linear limit, by the direct solve (`solve_direct`) from the
+        linear mode: at 1e-3 energy_max (or a tenth of the largest step), lowered tenfold (up to
         three times) while the period is not within NEAR_LINEAR of the linear one."""
         energy = min(1e-3 * self.family.energy_max, 0.1 * self.max_step)
-        problem = self.problem()  # the one solve_mode uses; its build is billed to "build"
+        problem = self.problem()  # the one solve_direct uses; its build is billed to "build"
         built, started = problem.build_time, time.perf_counter()
         for attempt in range(4):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore" if attempt < 3 else "default")
-                first = solve_mode(
+                first = solve_direct(
                     self.system,
                     self.family.mode,
                     energy,
                     self.kind == "quarter",
                     None if self.adaptive else self.mesh,
-                    method="direct",
                 )
             if first.on_family or first.problems or not first.verified:
                 break
@@ -615,41 +613,3 @@ def _index_of(modes, mode) -> int:
 
 def _energy_at(modes, between, index) -> float:
     return modes[index].energy if index < len(modes) else between[-1].energy
-
-
-# -- single modes by continuation -------------------------------------------------------------
-
-# coarse paths from the linear limit, by (model identity, mode, rosenberg, mesh), most
-# recent last: `solve_mode` arrives by continuation and repeated calls reuse the path
-_PATHS: collections.OrderedDict = collections.OrderedDict()
-_PATHS_KEPT = 32
-PATH_STEPS = 8  # the path's largest step is energy / PATH_STEPS
-
-
-def mode_by_continuation(system, mode: int, energy: float, rosenberg=False, mesh=None) -> Mode:
-    """The member of Eigenmanifold `mode` at `energy` (J), reached by continuation from
-    the linear limit (`trace_family`, largest step energy / PATH_STEPS, every guard);
-    the path is cached and extended as needed. SolveError if the family ends first."""
-    key = (system.fingerprint, tuple(system.param_vector()), mode, bool(rosenberg), mesh)
-    family = _PATHS.get(key)
-    if family is None or (family.energies.max() < energy and family.stop.kind is StopKind.REACHED):
-        family = trace_family(
-            system, mode, energy, rosenberg, mesh, max_step=energy / PATH_STEPS, progress=False
-        )
-        _PATHS[key] = family
-        while len(_PATHS) > _PATHS_KEPT:
-            _PATHS.popitem(last=False)
-    _PATHS.move_to_end(key)
-    if not len(family) or family.energies.max() < energy * (1 - 1e-12):
-        reached = family.energies.max() if len(family) else 0.0
-        raise SolveError(
-            f"{system.name}: the family of mode {mode} ends at E = {reached:.6g} J, below "
-            f"{energy:g} J ({family.stop_reason}). solve_mode(..., method='direct') tries a "
-            "cold solve, which may land on another family."
-        )
-    if energy < family.energies.min():  # below where the path starts: the linear limit
-        return solve_mode(system, mode, energy, rosenberg, mesh, method="direct")
-    last = family.modes[-1]
-    found = last if last.energy == energy else family.mode_at(energy)
-    path = {"method": "continuation", "modes": len(family), "max_step": family.max_step}
-    return replace(found, path=path, on_family=True)

@@ -13,13 +13,12 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..errors import ModelError
+from ..numerics.calls import BufferedFunction
+from ..numerics.shooting import polish_brake_point
 from . import stability
-from .brake import decode
-from .calls import BufferedFunction
-from .errors import ModelError
-from .mode import Mode
+from .mode import Mode, decode
 from .problem import mode_problem
-from .shooting import polish_brake_point
 from .verify import (
     CLOSURE_TOL,
     ESCALATION,

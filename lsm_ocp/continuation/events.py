@@ -18,15 +18,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import SolveError
+from ..errors import SolveError
+from ..numerics.shooting import brake_jacobian_determinant
+from ..orbit.mode import Mode
+from ..orbit.stability import multipliers_of_transfer, nontrivial
+from ..orbit.verify import floquet_multipliers
 from .family import PointKind, Stop, solution_between
-from .mode import Mode
-from .shooting import brake_jacobian_determinant
-from .stability import multipliers_of_transfer, nontrivial
-from .verify import floquet_multipliers
 
 if TYPE_CHECKING:
-    from .continuation import Trace
+    from .trace import Trace
 
 __all__ = [
     "BranchPoints",

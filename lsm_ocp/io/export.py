@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FileError
-from .io import write_atomically
+from ..errors import FileError
+from .files import write_atomically
 
 __all__ = ["SUFFIXES", "trajectory", "write_trajectory"]
 

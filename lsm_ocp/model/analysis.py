@@ -16,8 +16,8 @@ import casadi as cs
 import numpy as np
 import scipy.linalg
 
-from .calls import BufferedFunction
-from .errors import ModelError
+from ..errors import ModelError
+from ..numerics.calls import BufferedFunction
 from .system import MechanicalSystem
 
 __all__ = ["Report", "analyze"]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-from . import library
+from ..model import library
 
 __all__ = ["read_spec", "spec_outputs", "spec_system", "spec_value"]
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import sys
 
+from ..io.files import append_records
 from .family import Family
-from .io import append_records
 
 __all__ = ["Recorder"]
 

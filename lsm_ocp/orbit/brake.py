@@ -13,7 +13,7 @@ the time span scaled by free durations:
 
 `BrakeLayout` says where these numbers sit in an unknown vector, `BrakeVariables` are
 the same unknowns as CasADi symbols, `brake_equations` builds the constraints, `seed`
-samples unknowns from a known motion and `decode` makes the `Mode` value of a solution.
+samples unknowns from a known motion.
 What the unknowns must do beyond being a brake trajectory (an energy step, a design
 target) belongs to the problem that holds them.
 """
@@ -28,7 +28,7 @@ import casadi as cs
 import numpy as np
 import scipy.optimize
 
-from .collocation import Collocation, Mesh, grid_tau
+from ..numerics.collocation import Collocation, Mesh, grid_tau
 
 __all__ = [
     "KINDS",
@@ -39,7 +39,6 @@ __all__ = [
     "brake_equations",
     "brake_layout",
     "closest_approach",
-    "decode",
     "phase_mesh",
     "seed",
 ]
@@ -317,42 +316,3 @@ def seed(layout: BrakeLayout, state, period, qbar, energy=None) -> np.ndarray:
         grids.append(np.vstack([q.T, p.T]))
         durations.append(end - begin)
     return layout.pack(grids, durations, energy)
-
-
-def decode(
-    layout: BrakeLayout,
-    w,
-    *,
-    system,
-    mode: int,
-    energy: float,
-    equilibrium,
-    params,
-    solver,
-    verification,
-):
-    """The `Mode` value of unknowns w in `layout`: q0, q1, period read from w, its
-    `unknowns` in the mode problem's layout of the same (n, mesh, kind) (the energy
-    appended where that holds it). energy (J above V(qbar)), equilibrium qbar (n,),
-    params (n_params,), solver (SolverStats) and verification (`verify.Verification`,
-    computed by the caller from `layout.q0(w)` and `layout.period(w)`) as given."""
-    from .mode import Mode  # mode.py imports this module: the value class comes late
-
-    qbar = np.asarray(equilibrium, dtype=float)
-    grids, durations, _ = layout.unpack(w)
-    unknowns = brake_layout(layout.n, layout.mesh, layout.kind).pack(grids, durations, energy)
-    return Mode(
-        system=system,
-        mode=mode,
-        energy=float(energy),
-        q0=layout.q0(w),
-        q1=layout.q1(w, qbar),
-        period=layout.period(w),
-        equilibrium=qbar.copy(),
-        params=np.asarray(params, dtype=float).copy(),
-        kind=layout.kind,
-        mesh=layout.mesh,
-        unknowns=unknowns,
-        solver=solver,
-        verification=verification,
-    )

@@ -7,7 +7,7 @@ import math
 import numbers
 import signal
 
-from .collocation import Mesh
+from .numerics.collocation import Mesh
 
 __all__ = ["check_mesh", "check_mode", "positive", "signal_name"]
 

@@ -12,13 +12,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..orbit.mode import Mode
+from ..orbit.refine import MAX_INTERVALS
+from ..orbit.verify import SEGMENT_TOL, floquet_multipliers
 from .family import Stop, StopKind
-from .mode import Mode
-from .refine import MAX_INTERVALS
-from .verify import SEGMENT_TOL, floquet_multipliers
 
 if TYPE_CHECKING:
-    from .continuation import Trace
+    from .trace import Trace
 
 __all__ = ["BEFORE_STEP", "ON_CANDIDATE", "SEPARATRIX_RATIO", "reference_period", "separatrix"]
 

@@ -12,14 +12,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .analysis import analyze
-from .errors import FileError, SolveError
-from .io import package_version, parse_record, read_records, stored_system, write_records
-from .mode import Mode
-from .problem import DEFAULT_MESH, mode_problem
-from .refine import build_mode, multipliers_of, refine_mesh
-from .system import MechanicalSystem
-from .verify import CLOSURE_TOL
+from ..errors import FileError, SolveError
+from ..io.files import package_version, parse_record, read_records, stored_system, write_records
+from ..model.analysis import analyze
+from ..model.system import MechanicalSystem
+from ..orbit.mode import Mode
+from ..orbit.problem import DEFAULT_MESH, mode_problem
+from ..orbit.refine import build_mode, multipliers_of, refine_mesh
+from ..orbit.verify import CLOSURE_TOL
 
 __all__ = [
     "Family",

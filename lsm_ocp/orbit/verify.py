@@ -31,9 +31,9 @@ import casadi as cs
 import numpy as np
 import scipy.integrate
 
-from .calls import BufferedFunction, adams_flow, buffered, variational_flow
-from .errors import SolveError
-from .shooting import polish_segments
+from ..errors import SolveError
+from ..numerics.calls import BufferedFunction, adams_flow, buffered, variational_flow
+from ..numerics.shooting import polish_segments
 
 __all__ = [
     "CLOSURE_TOL",

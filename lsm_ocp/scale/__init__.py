@@ -1,0 +1,1 @@
+"""Many traces at once on dask.distributed, sweeps over parameter grids and the `Atlas`."""
