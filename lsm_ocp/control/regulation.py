@@ -1,0 +1,779 @@
+"""Periodic regulation: the real robot (the model plus viscous damping and a joint
+torque) driven onto a mode, simulated, and what it costs.
+
+The plant is
+
+    M(q) qddot + C(q, qdot) qdot + grad V(q) = u - D qdot
+
+(M, V of `plant`, default the model itself; D the joint damping, N m s/rad, or N s/m
+for a prismatic joint). Two controllers, both using the model `system` and D:
+
+* "orbit": orbital stabilisation, no time reference. With w = 2 pi / T of the mode, E
+  its energy (J above the equilibrium) and (q*, qdot*) the point of the target orbit
+  nearest to the state in the scaled phase norm (`reference.PhaseTable`),
+
+      u = D qdot                                    damping compensation
+          - k_E (w / E) (H(q, qdot) - E) M(q) qdot  energy regulation
+          - M(q) (k_p (q - q*) + k_d (qdot - qdot*))   attraction to the orbit
+
+  On the orbit of an exact model every term vanishes but D qdot: the steady torque
+  only replaces what the damping takes. Energy regulation alone pumps no energy from
+  exact rest at the equilibrium, where the nearest point of the orbit is not unique
+  either: such a start is refused (start slightly displaced, or use "tracking").
+* "tracking": computed torque on the time-indexed reference q_r(t) (starting at q0 at
+  t = 0),
+
+      u = M(q) (qddot_r - k_p (q - q_r) - k_d (qdot - qdot_r)) + C qdot + grad V + D qdot.
+
+Gains (`gains={"energy": k_E, "stiffness": k_p, "damping": k_d}`, any subset): k_E
+dimensionless, default 0.5 (H - E decays at about k_E w); k_p in 1/s^2, default w^2;
+k_d in 1/s, default 2 w (critically damped error dynamics at the mode's frequency).
+
+The closed loop is integrated by scipy's DOP853 at rtol = atol = 1e-11 (`RTOL`, `ATOL`),
+with events at the plant's brake points (qdot_j crossing zero downwards in
+sign(q0_j - q1_j) qdot_j, j the coordinate of largest swing: the plant passes q0's side)
+and, with a torque limit, where a joint's torque reaches or leaves it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import numbers
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import lsm_ocp
+
+from ..errors import FileError, ModelError, SolveError
+from .reference import REFERENCES, harmonic_table, natural_table
+from .terms import Terms
+
+__all__ = [
+    "ATOL",
+    "CONTROLLERS",
+    "RTOL",
+    "SETTLING_TOL",
+    "STEADY_PERIODS",
+    "Regulation",
+    "regulate",
+]
+
+CONTROLLERS = ("orbit", "tracking")
+RTOL = ATOL = 1e-11  # the closed-loop integration (DOP853)
+SETTLING_TOL = 1e-6  # distance (rad or m, scaled phase norm) below which the plant has settled
+STEADY_PERIODS = 5  # the steady-state figures are over the last 5 periods of the mode
+DEFAULT_ENERGY_GAIN = 0.5
+_GAINS = ("energy", "stiffness", "damping")
+
+
+def regulate(
+    system,
+    target,
+    damping,
+    controller: str = "orbit",
+    reference: str = "natural",
+    plant=None,
+    start=None,
+    periods: int = 20,
+    gains: dict | None = None,
+    torque_limit=None,
+    samples_per_period: int = 200,
+) -> Regulation:
+    """Simulate the plant regulated onto `target` and report what it costs.
+
+    Parameters
+    ----------
+    system : MechanicalSystem, the model the controller uses
+    target : a Mode of `system`, or (family, energy): `family.mode_at(energy)`
+    damping : the plant's viscous joint damping D: a number (D = d I), (n,) (diagonal) or
+        (n, n) symmetric positive semidefinite; N m s/rad (N s/m for a prismatic joint)
+    controller : "orbit" (orbital stabilisation, no time reference) or "tracking"
+        (computed torque on the time-indexed reference); see the module docstring
+    reference : "natural" (the mode) or "harmonic" (the sinusoid between the same brake
+        points with the same period; "tracking" only)
+    plant : MechanicalSystem with the same coordinates (e.g. `system.with_params(...)`):
+        what is simulated; default `system` (an exact model)
+    start : (q, qdot) of the plant at t = 0; default at rest at the brake point q0
+    periods : simulated time in periods of the mode
+    gains : {"energy": k_E, "stiffness": k_p (1/s^2), "damping": k_d (1/s)}, any subset;
+        defaults 0.5, w^2, 2 w with w = 2 pi / T
+    torque_limit : per-joint saturation |u_i| <= limit_i (N m or N), a number or (n,);
+        where it is hit is recorded (`saturation_events`, `saturated`)
+    samples_per_period : samples of the returned uniform time grid per period
+
+    Returns a `Regulation`. ValueError (TypeError for a non-number) for a bad option,
+    ModelError for a target or plant of another model, SolveError if the integration
+    fails (e.g. the plant diverges).
+    """
+    if not isinstance(system, lsm_ocp.MechanicalSystem):
+        raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {system!r}.")
+    mode = _target_mode(system, target)
+    controller = _choice("controller", controller, CONTROLLERS)
+    reference = _choice("reference", reference, REFERENCES)
+    if controller == "orbit" and reference == "harmonic":
+        raise ValueError(
+            "the harmonic reference is not a motion of the model: the orbit controller "
+            "(no time reference) cannot follow it. Use controller='tracking' with "
+            "reference='harmonic', or reference='natural'."
+        )
+    n = system.n
+    D = _damping(damping, n)
+    plant = _plant(system, plant)
+    w = 2 * np.pi / mode.period
+    gains = _gains(gains, w)
+    limit = _torque_limit(torque_limit, n)
+    periods = _count("periods", periods, 1)
+    samples = _count("samples_per_period", samples_per_period, 8)
+    q_start, qdot_start = _start(start, mode, n)
+
+    model = Terms(system)
+    plant_terms = None if plant is None else Terms(plant)
+    if reference == "natural":
+        table, harmonic = natural_table(mode, model), None
+    else:
+        table, harmonic = harmonic_table(mode)
+    floor = float(system.V(mode.equilibrium, system.param_vector()))
+    energy_target = (
+        float(np.mean([model(x[:n], x[n:])[2] for x in table.x])) - floor
+        if reference == "natural"
+        else mode.energy
+    )
+    if controller == "orbit":
+        _check_orbit_start(q_start, qdot_start, mode, table)
+        law = _orbit_law(model, table, D, gains, energy_target + floor, energy_target, w, n)
+    else:
+        law = _tracking_law(model, table, harmonic, D, gains, n)
+
+    def torque(t, x):
+        u, M, b = law(t, x[:n], x[n:])
+        return (u if limit is None else np.clip(u, -limit, limit)), u, M, b
+
+    def rhs(t, x):
+        u, _, M, b = torque(t, x)
+        q, qdot = x[:n], x[n:]
+        if plant_terms is not None:
+            M, b, _ = plant_terms(q, qdot)
+        return np.concatenate([qdot, np.linalg.solve(M, u - D @ qdot - b)])
+
+    events, j, sense = _events(mode, n, torque, limit)
+    duration = periods * mode.period
+    grid = np.linspace(0.0, duration, periods * samples + 1)
+    solution = solve_ivp(
+        rhs,
+        (0.0, duration),
+        np.concatenate([q_start, qdot_start]),
+        method="DOP853",
+        t_eval=grid,
+        rtol=RTOL,
+        atol=ATOL,
+        events=events,
+    )
+    if solution.status != 0 or not np.all(np.isfinite(solution.y)):
+        raise SolveError(
+            f"the closed-loop integration stopped at t = {solution.t[-1]:.6g} s of "
+            f"{duration:.6g} s: {solution.message}. The plant may diverge: lower the gains, "
+            "start nearer the orbit, or raise the torque limit."
+        )
+    x = solution.y.T
+    q, qdot = x[:, :n], x[:, n:]
+    applied = np.array([torque(t, state)[0] for t, state in zip(grid, x, strict=True)])
+    energy = np.array([model(a, b)[2] for a, b in zip(q, qdot, strict=True)]) - floor
+    distance = table.distances(x)
+    brake_times = np.asarray(solution.t_events[0], dtype=float)
+    brake_times = brake_times[brake_times > 0.25 * mode.period]  # not the start itself
+    return Regulation(
+        system=system,
+        plant=plant,
+        mode=mode,
+        controller=controller,
+        reference=reference,
+        damping=D,
+        gains=gains,
+        torque_limit=limit,
+        t=grid,
+        q=q,
+        qdot=qdot,
+        torque=applied,
+        energy=energy,
+        distance=distance,
+        brake_times=brake_times,
+        saturation_events=_saturation_events(solution, limit, system.coordinates, torque),
+        brake_coordinate=j,
+        brake_sense=sense,
+        evaluations=int(solution.nfev),
+    )
+
+
+# -- the controllers ---------------------------------------------------------------------
+
+
+def _orbit_law(model, table, D, gains, H_target, energy, w, n):
+    """u(t, q, qdot) of the orbit controller (module docstring); H_target absolute (J)."""
+    energy_gain = gains["energy"] * w / energy
+    k_p, k_d = gains["stiffness"], gains["damping"]
+
+    def law(t, q, qdot):
+        M, b, H = model(q, qdot)
+        _, nearest, _ = table.nearest(np.concatenate([q, qdot]))
+        pull = energy_gain * (H - H_target) * qdot + k_p * (q - nearest[:n])
+        u = D @ qdot - M @ (pull + k_d * (qdot - nearest[n:]))
+        return u, M, b
+
+    return law
+
+
+def _tracking_law(model, table, harmonic, D, gains, n):
+    k_p, k_d = gains["stiffness"], gains["damping"]
+
+    def law(t, q, qdot):
+        if harmonic is None:
+            x_r = table.evaluate(t)
+            q_r, qdot_r = x_r[:n], x_r[n:]
+            qddot_r = model.acceleration(q_r, qdot_r, 0.0)
+        else:
+            q_r, qdot_r, qddot_r = harmonic(t)
+        M, b, _ = model(q, qdot)
+        u = M @ (qddot_r - k_p * (q - q_r) - k_d * (qdot - qdot_r)) + b + D @ qdot
+        return u, M, b
+
+    return law
+
+
+# -- events --------------------------------------------------------------------------------
+
+
+def _events(mode, n, torque, limit):
+    """[brake event, saturation events...], the brake coordinate j and its sense."""
+    swing = np.asarray(mode.q0) - np.asarray(mode.q1)
+    j = int(np.argmax(np.abs(swing)))
+    sense = 1.0 if swing[j] >= 0 else -1.0
+
+    def brake(t, x):
+        return sense * x[n + j]
+
+    brake.direction = -1
+    events = [brake]
+    if limit is not None:
+        for i in range(n):
+
+            def saturation(t, x, i=i):
+                return limit[i] - abs(torque(t, x)[1][i])
+
+            events.append(saturation)
+    return events, j, sense
+
+
+def _saturation_events(solution, limit, coordinates, torque) -> list:
+    if limit is None:
+        return []
+    out = []
+    for i, (times, states) in enumerate(
+        zip(solution.t_events[1:], solution.y_events[1:], strict=True)
+    ):
+        for t, x in zip(times, states, strict=True):
+            # the limit is reached when |u| grows through it: just after, |u| > limit
+            rate = torque(t, x)[1][i]
+            out.append({"t": float(t), "joint": coordinates[i], "torque": float(rate)})
+    out.sort(key=lambda e: e["t"])
+    return out
+
+
+# -- checks of the arguments -------------------------------------------------------------
+
+
+def _target_mode(system, target):
+    if isinstance(target, lsm_ocp.Mode):
+        mode = target
+    elif isinstance(target, (tuple, list)) and len(target) == 2:
+        family, energy = target
+        if not isinstance(family, lsm_ocp.Family):
+            raise TypeError(f"target (family, energy): {family!r} is not a lsm_ocp.Family.")
+        energy = _positive("the target energy", energy, "J")
+        mode = family.mode_at(energy)
+    else:
+        raise TypeError(
+            f"target must be a lsm_ocp.Mode or (family, energy), got {type(target).__name__}."
+        )
+    if mode.system is None:
+        raise ModelError("the target mode carries no model (an old file): it cannot be checked.")
+    differences = mode.system.differences(system)
+    if differences:
+        raise ModelError(
+            f"the target is a mode of {mode.system.name}, not of the model given "
+            f"({system.name}): " + "; ".join(differences) + ". Regulate a mode of the "
+            "controller's model, and give the real robot as plant=..."
+        )
+    return mode
+
+
+def _choice(name, value, choices):
+    if value not in choices:
+        raise ValueError(
+            f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}."
+        )
+    return value
+
+
+def _positive(name, value, unit=""):
+    from ..options import positive
+
+    return positive(name, value, unit)
+
+
+def _damping(damping, n) -> np.ndarray:
+    try:
+        array = np.asarray(damping, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"damping must be a number, (n,) or (n, n) array, got {damping!r}."
+        ) from None
+    if array.ndim == 0:
+        array = np.full(n, float(array))
+    if array.shape == (n,):
+        array = np.diag(array)
+    if array.shape != (n, n):
+        raise ValueError(
+            f"damping must be a number, ({n},) or ({n}, {n}) for {n} coordinates, got shape "
+            f"{array.shape}."
+        )
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"damping has values that are NaN or infinite: {damping!r}.")
+    scale = max(1.0, float(np.max(np.abs(array))))
+    if np.max(np.abs(array - array.T)) > 1e-12 * scale:
+        raise ValueError(f"damping must be a symmetric matrix, got\n{array}.")
+    lowest = float(np.min(np.linalg.eigvalsh(array)))
+    if lowest < -1e-12 * scale:
+        raise ValueError(
+            f"damping must be positive semidefinite (a damper takes energy, it does not "
+            f"give it): its smallest eigenvalue is {lowest:.6g} N m s/rad."
+        )
+    return (array + array.T) / 2
+
+
+def _plant(system, plant):
+    if plant is None or plant is system:
+        return None
+    if not isinstance(plant, lsm_ocp.MechanicalSystem):
+        raise TypeError(f"plant must be a lsm_ocp.MechanicalSystem, got {plant!r}.")
+    if plant.n != system.n or tuple(plant.coordinates) != tuple(system.coordinates):
+        raise ModelError(
+            f"the plant {plant.name} has coordinates {list(plant.coordinates)}, the model "
+            f"{system.name} has {list(system.coordinates)}: the controller's torques and "
+            "states would not match. The plant must have the model's coordinates (e.g. "
+            "system.with_params(...))."
+        )
+    return None if not system.differences(plant) else plant
+
+
+def _gains(gains, w) -> dict:
+    out = {"energy": DEFAULT_ENERGY_GAIN, "stiffness": w**2, "damping": 2 * w}
+    if gains is None:
+        return out
+    if not isinstance(gains, dict):
+        raise TypeError(f"gains must be a dict with keys {list(_GAINS)}, got {gains!r}.")
+    unknown = sorted(set(gains) - set(_GAINS))
+    if unknown:
+        raise ValueError(f"gains: unknown key(s) {unknown}; the gains are {list(_GAINS)}.")
+    units = {"energy": "(dimensionless)", "stiffness": "1/s^2", "damping": "1/s"}
+    for key, value in gains.items():
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise TypeError(f"gains[{key!r}] must be a number {units[key]}, got {value!r}.")
+        if not math.isfinite(value) or value < 0:
+            raise ValueError(
+                f"gains[{key!r}] must be a finite number >= 0 {units[key]}, got {value!r}."
+            )
+        out[key] = float(value)
+    return out
+
+
+def _torque_limit(limit, n):
+    if limit is None:
+        return None
+    array = np.asarray(limit, dtype=float)
+    array = np.full(n, float(array)) if array.ndim == 0 else array
+    if array.shape != (n,) or not np.all(np.isfinite(array)) or np.any(array <= 0):
+        raise ValueError(
+            f"torque_limit must be a positive number or {n} positive numbers (N m or N), "
+            f"got {limit!r}."
+        )
+    return array
+
+
+def _count(name, value, least):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+        raise ValueError(f"{name} must be an integer >= {least}, got {value!r}.")
+    return int(value)
+
+
+def _start(start, mode, n):
+    if start is None:
+        return np.array(mode.q0, dtype=float), np.zeros(n)
+    try:
+        q, qdot = start
+        q, qdot = np.asarray(q, dtype=float), np.asarray(qdot, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"start must be (q, qdot), two arrays of {n} numbers.") from None
+    if q.shape != (n,) or qdot.shape != (n,) or not np.all(np.isfinite(np.r_[q, qdot])):
+        raise ValueError(f"start must be (q, qdot), two finite arrays of {n} numbers each.")
+    return q.copy(), qdot.copy()
+
+
+def _check_orbit_start(q, qdot, mode, table):
+    swing = float(np.max(np.abs(np.asarray(mode.q0) - mode.equilibrium)))
+    if np.all(qdot == 0) and np.max(np.abs(q - mode.equilibrium)) <= 1e-9 * swing:
+        raise ValueError(
+            "the orbit controller cannot start from exact rest at the equilibrium: there is "
+            "no velocity to pump energy through, and the nearest point of the orbit is not "
+            "unique. Start slightly displaced (e.g. start=(qbar + 0.01 * (mode.q0 - qbar), "
+            "0 * qbar)) or with a small velocity, or use controller='tracking'."
+        )
+
+
+# -- the result ------------------------------------------------------------------------------
+
+
+def _window(t, period):
+    """The samples of the last STEADY_PERIODS periods (all of a shorter run)."""
+    return t >= t[-1] - STEADY_PERIODS * period - 1e-9 * period
+
+
+def _mean(t, values):
+    """Time mean over t by the trapezoidal rule (spectral for periodic samples)."""
+    mean = np.trapezoid(values, t, axis=0) / (t[-1] - t[0])
+    return float(mean) if np.ndim(mean) == 0 else mean
+
+
+@dataclass
+class Regulation:
+    """A simulated regulation onto `mode` (see `regulate`).
+
+    On the uniform grid t (K,) (s): q, qdot (K, n) of the plant, torque (K, n) the
+    applied (saturated) joint torque u (N m or N), energy (K,) the model's H above the
+    equilibrium (J), distance (K,) to the reference orbit in the scaled phase norm
+    sqrt(|dq|^2 + |dqdot / w|^2), w = 2 pi / T (rad or m).
+    brake_times: the plant's brake points (integration events); saturation_events: where
+    a joint's torque crossed its limit ({"t", "joint", "torque"}); damping (n, n);
+    gains: the values used; plant: the simulated model (None: `system` itself).
+    """
+
+    system: object
+    plant: object
+    mode: object
+    controller: str
+    reference: str
+    damping: np.ndarray
+    gains: dict
+    torque_limit: np.ndarray | None
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    torque: np.ndarray
+    energy: np.ndarray
+    distance: np.ndarray
+    brake_times: np.ndarray
+    saturation_events: list = field(default_factory=list)
+    brake_coordinate: int = 0
+    brake_sense: float = 1.0
+    evaluations: int = 0
+
+    @property
+    def period(self) -> float:
+        return float(self.mode.period)
+
+    @property
+    def steady(self) -> np.ndarray:
+        """(K,) bool: the samples of the last 5 periods (`STEADY_PERIODS`)."""
+        return _window(self.t, self.period)
+
+    @property
+    def settling_time(self) -> float:
+        """First time from which the distance stays below SETTLING_TOL (1e-6) to the end
+        (s); NaN if it does not settle."""
+        above = np.nonzero(self.distance >= SETTLING_TOL)[0]
+        if above.size == 0:
+            return 0.0
+        if above[-1] == self.t.size - 1:
+            return float("nan")
+        return float(self.t[above[-1] + 1])
+
+    @property
+    def torque_rms(self) -> np.ndarray:
+        """(n,) RMS of each joint's torque over the last 5 periods (N m or N)."""
+        s = self.steady
+        return np.sqrt(_mean(self.t[s], self.torque[s] ** 2))
+
+    @property
+    def torque_rms_total(self) -> float:
+        """sqrt(mean |u|^2) over the last 5 periods (the joints together)."""
+        return float(np.sqrt(np.sum(self.torque_rms**2)))
+
+    @property
+    def torque_peak(self) -> np.ndarray:
+        """(n,) largest |torque| of each joint over the last 5 periods."""
+        return np.max(np.abs(self.torque[self.steady]), axis=0)
+
+    @property
+    def power_in(self) -> float:
+        """Mean of u . qdot over the last 5 periods (W)."""
+        s = self.steady
+        return _mean(self.t[s], np.einsum("ki,ki->k", self.torque[s], self.qdot[s]))
+
+    @property
+    def dissipated(self) -> float:
+        """Mean of qdot^T D qdot over the last 5 periods (W)."""
+        s = self.steady
+        qdot = self.qdot[s]
+        return _mean(self.t[s], np.einsum("ki,ij,kj->k", qdot, self.damping, qdot))
+
+    @property
+    def measured_period(self) -> float:
+        """Time between the plant's last two brake points (s); NaN with fewer than two."""
+        if self.brake_times.size < 2:
+            return float("nan")
+        return float(self.brake_times[-1] - self.brake_times[-2])
+
+    @property
+    def period_error(self) -> float:
+        """(measured_period - T) / T."""
+        return (self.measured_period - self.period) / self.period
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """(n,) share of the samples at which each joint's torque is at its limit."""
+        if self.torque_limit is None:
+            return np.zeros(self.q.shape[1])
+        return np.mean(np.abs(self.torque) >= self.torque_limit * (1 - 1e-12), axis=0)
+
+    def summary(self) -> str:
+        mode, coordinates = self.mode, self.system.coordinates
+        plant = "the model" if self.plant is None else f"{self.plant.name} ({_param_text(self)})"
+        D = np.diag(self.damping) if _diagonal(self.damping) else self.damping.ravel()
+        lines = [
+            f"{self.system.name} mode {mode.mode} at E = {mode.energy:.8g} J (T = "
+            f"{mode.period:.10g} s): {self.controller} controller, {self.reference} reference",
+            f"  plant {plant}, damping {_vector(D)}; gains k_E = {self.gains['energy']:.4g}, "
+            f"k_p = {self.gains['stiffness']:.4g} 1/s^2, k_d = {self.gains['damping']:.4g} 1/s",
+            f"  {self.t[-1] / self.period:.4g} periods; distance at the end "
+            f"{self.distance[-1]:.2e}, settling time (distance < {SETTLING_TOL:g}) "
+            + (
+                "not reached"
+                if math.isnan(self.settling_time)
+                else f"{self.settling_time:.4g} s ({self.settling_time / self.period:.3g} periods)"
+            ),
+            f"  over the last {STEADY_PERIODS} periods: torque RMS "
+            + ", ".join(f"{c} {v:.4g}" for c, v in zip(coordinates, self.torque_rms, strict=True))
+            + f" (total {self.torque_rms_total:.4g}), peak "
+            + ", ".join(f"{v:.4g}" for v in self.torque_peak),
+            f"  power in {self.power_in:.6g} W, dissipated {self.dissipated:.6g} W; per period "
+            f"{self.power_in * self.period:.6g} J in, {self.dissipated * self.period:.6g} J lost",
+            f"  energy at the end {self.energy[-1]:.10g} J; measured period "
+            f"{self.measured_period:.10g} s (error {self.period_error:.2e})",
+        ]
+        if self.torque_limit is not None:
+            lines.append(
+                f"  torque limit {_vector(self.torque_limit)}: {len(self.saturation_events)} "
+                "crossings, saturated share "
+                + ", ".join(
+                    f"{c} {v:.1%}" for c, v in zip(coordinates, self.saturated, strict=True)
+                )
+            )
+        return "\n".join(lines)
+
+    # -- files -----------------------------------------------------------------------------
+
+    _ARRAYS = ("damping", "t", "q", "qdot", "torque", "energy", "distance", "brake_times")
+
+    def to_dict(self) -> dict:
+        return {
+            "controller": self.controller,
+            "reference": self.reference,
+            "gains": dict(self.gains),
+            "torque_limit": None if self.torque_limit is None else self.torque_limit.tolist(),
+            **{name: np.asarray(getattr(self, name)).tolist() for name in self._ARRAYS},
+            "saturation_events": list(self.saturation_events),
+            "brake_coordinate": self.brake_coordinate,
+            "brake_sense": self.brake_sense,
+            "evaluations": self.evaluations,
+            "mode": self.mode.to_dict(),
+            "model": self.system.serialize(),
+            "plant": None if self.plant is None else self.plant.serialize(),
+        }
+
+    def save(self, path, overwrite: bool = False) -> Path:
+        """Write the regulation with its model, its plant and its target mode as one JSON
+        document (kind "regulation"), atomically; an existing file only with overwrite."""
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise FileError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it.")
+        document = {
+            "format": "lsm_ocp",
+            "kind": "regulation",
+            "format_version": 2,
+            "package_version": lsm_ocp.__version__,
+            "data": self.to_dict(),
+        }
+        _write(path, json.dumps(_finite(document)))
+        return path
+
+    @classmethod
+    def load(cls, path, system=None) -> Regulation:
+        """A regulation written by `save`, of the model stored with it; a `system` given
+        must be that model (FileError saying what differs)."""
+        path = Path(path)
+        try:
+            document = json.loads(path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise FileError(f"{path} is not an lsm_ocp file ({exc}).") from None
+        if not isinstance(document, dict) or document.get("format") != "lsm_ocp":
+            raise FileError(f"{path} is not an lsm_ocp file.")
+        if document.get("kind") != "regulation":
+            raise FileError(f"{path} holds a {document.get('kind')!r}, not a 'regulation'.")
+        data = _restore(document.get("data"))
+        try:
+            stored = lsm_ocp.MechanicalSystem.deserialize(data["model"])
+            plant = None
+            if data.get("plant") is not None:
+                plant = lsm_ocp.MechanicalSystem.deserialize(data["plant"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileError(f"{path}: the stored model is malformed ({exc}).") from None
+        if system is not None:
+            differences = stored.differences(system)
+            if differences:
+                raise FileError(
+                    f"{path} holds a regulation of {stored.name}, and the system given is "
+                    "not that model: " + "; ".join(differences) + ". Leave the system out "
+                    "to use the stored model."
+                )
+            stored = system
+        try:
+            arrays = {name: np.asarray(data[name], dtype=float) for name in cls._ARRAYS}
+            n = stored.n
+            for name in ("q", "qdot", "torque"):
+                arrays[name] = arrays[name].reshape(-1, n)
+            return cls(
+                system=stored,
+                plant=plant,
+                mode=lsm_ocp.Mode.from_dict(data["mode"], stored),
+                controller=data["controller"],
+                reference=data["reference"],
+                gains=dict(data["gains"]),
+                torque_limit=None
+                if data["torque_limit"] is None
+                else np.asarray(data["torque_limit"], float),
+                saturation_events=list(data["saturation_events"]),
+                brake_coordinate=int(data["brake_coordinate"]),
+                brake_sense=float(data["brake_sense"]),
+                evaluations=int(data.get("evaluations", 0)),
+                **arrays,
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileError(f"{path}: the regulation is malformed ({exc}).") from None
+
+    def trajectory(self) -> dict:
+        """The README's trajectory layout plus the torques: {"t", "q", "qdot", "p",
+        "energy", "u", "coordinates"}; p = M(q) qdot of the plant."""
+        plant = Terms(self.system if self.plant is None else self.plant)
+        p = np.array([plant(a, b)[0] @ b for a, b in zip(self.q, self.qdot, strict=True)])
+        return {
+            "t": self.t,
+            "q": self.q,
+            "qdot": self.qdot,
+            "p": p.reshape(self.q.shape),
+            "energy": self.energy,
+            "u": self.torque,
+            "coordinates": np.array(self.system.coordinates, dtype=str),
+        }
+
+    def export(self, path, overwrite: bool = False) -> Path:
+        """Write `trajectory()` as CSV (columns t, q_*, qdot_*, p_*, energy, u_*) or npz
+        (arrays of the same names), by the suffix of `path`."""
+        from lsm_ocp.export import check_trajectory_writable
+
+        path = Path(path)
+        check_trajectory_writable(path, overwrite)
+        data = self.trajectory()
+        if path.suffix.lower() == ".csv":
+            names = list(data["coordinates"])
+            header = ["t"]
+            for prefix in ("q", "qdot", "p"):
+                header += [f"{prefix}_{name}" for name in names]
+            header += ["energy", *(f"u_{name}" for name in names)]
+            table = np.column_stack(
+                [data["t"], data["q"], data["qdot"], data["p"], data["energy"], data["u"]]
+            )
+            text = io.StringIO()
+            csv.writer(text, lineterminator="\n").writerow(header)
+            text.writelines(",".join(f"{v:.17g}" for v in row) + "\n" for row in table.tolist())
+            _write(path, text.getvalue())
+        else:
+            buffer = io.BytesIO()
+            np.savez(buffer, **data)
+            _write(path, buffer.getvalue())
+        return path
+
+
+def load_regulation(path, system=None) -> Regulation:
+    return Regulation.load(path, system)
+
+
+# -- helpers -------------------------------------------------------------------------------
+
+
+def _write(path: Path, payload) -> None:
+    """Write to a temporary file beside `path` and rename it over `path`."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "wb" if isinstance(payload, bytes) else "w") as stream:
+            stream.write(payload)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def _finite(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _restore(value):
+    if isinstance(value, str) and value in ("nan", "inf", "-inf"):
+        return float(value)
+    if isinstance(value, dict):
+        return {k: _restore(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_restore(v) for v in value]
+    return value
+
+
+def _diagonal(matrix) -> bool:
+    return bool(np.all(matrix == np.diag(np.diag(matrix))))
+
+
+def _vector(values) -> str:
+    values = np.ravel(values)
+    return f"{values[0]:.4g}" if np.all(values == values[0]) else _fmt(values)
+
+
+def _fmt(values) -> str:
+    return "(" + ", ".join(f"{v:.4g}" for v in values) + ")"
+
+
+def _param_text(regulation) -> str:
+    ours, theirs = regulation.system.params, regulation.plant.params
+    changed = [k for k in theirs if not np.allclose(ours.get(k, np.nan), theirs[k])]
+    return ", ".join(f"{k} = {_vector(theirs[k])}" for k in changed) or "another model"
