@@ -615,3 +615,75 @@ def plot_bifurcations(family, path=None, coordinate=None, title=None):
         figure.savefig(path, dpi=150)
         plt.close(figure)
     return figure
+
+
+# -- regulation (lsm_ocp.regulate) --------------------------------------------------------
+
+
+def plot_regulation(regulations, path=None, joint=0, title=None):
+    """Regulations (`lsm_ocp.Regulation`, one or several, e.g. the natural and harmonic
+    references overlaid): distance to the target orbit and |H - E| against time (log),
+    the torque of every joint against time, and the phase portrait (q, qdot) of
+    coordinate `joint` with the target orbit. Saved to `path` if given; returns the
+    figure."""
+    runs = [regulations] if not isinstance(regulations, (list, tuple)) else list(regulations)
+    figure, axes = plt.subplots(2, 2, figsize=(10.0, 7.0), constrained_layout=True)
+    (distance_ax, energy_ax), (torque_ax, phase_ax) = axes
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    styles = ("-", "--", ":", "-.")
+    first = runs[0]
+    names, units = coordinate_names_units(first.system)
+    for number, run in enumerate(runs):
+        colour = colours[number % len(colours)]
+        label = f"{run.controller}, {run.reference}"
+        floor = np.finfo(float).tiny
+        distance_ax.semilogy(run.t, np.maximum(run.distance, floor), color=colour, label=label)
+        error = np.abs(run.energy - run.mode.energy)
+        energy_ax.semilogy(run.t, np.maximum(error, floor), color=colour, label=label)
+        for i, name in enumerate(names):
+            torque_ax.plot(
+                run.t,
+                run.torque[:, i],
+                color=colour,
+                ls=styles[i % len(styles)],
+                lw=1.0,
+                label=f"{label}: {name}",
+            )
+        phase_ax.plot(run.q[:, joint], run.qdot[:, joint], color=colour, lw=0.8, label=label)
+    times = np.linspace(0.0, first.mode.period, 400)
+    q, qdot, _ = first.mode.sample(times, velocities=True)
+    phase_ax.plot(q[:, joint], qdot[:, joint], "k--", lw=1.4, label="target mode")
+    if any(run.reference == "harmonic" for run in runs):
+        w = 2 * np.pi / first.mode.period
+        centre = (first.mode.q0[joint] + first.mode.q1[joint]) / 2
+        amplitude = (first.mode.q0[joint] - first.mode.q1[joint]) / 2
+        phase_ax.plot(
+            centre + amplitude * np.cos(w * times),
+            -amplitude * w * np.sin(w * times),
+            "k:",
+            lw=1.4,
+            label="harmonic reference",
+        )
+    distance_ax.set_ylabel("distance to the reference orbit")
+    energy_ax.set_ylabel("$|H - E|$ (J)")
+    torque_ax.set_ylabel("joint torque $u$ (N m or N)")
+    for ax in (distance_ax, energy_ax, torque_ax):
+        ax.set_xlabel("time $t$ (s)")
+    phase_ax.set_xlabel(coordinate_label(first.system, joint))
+    unit = units[joint]
+    phase_ax.set_ylabel(f"$\\dot q$ of {names[joint]} ({unit}/s)")
+    for ax in axes.ravel():
+        legend(ax, fontsize=7, loc="best")
+    distance_ax.set_title(
+        title
+        or f"{first.system.name} mode {first.mode.mode} at {first.mode.energy:g} J, "
+        f"D = {np.max(np.diag(first.damping)):g}",
+        fontsize=9,
+    )
+    if path is not None:
+        figure.savefig(path, dpi=150)
+        plt.close(figure)
+    return figure
+
+
+__all__.append("plot_regulation")  # appended with its block

@@ -221,3 +221,15 @@ def test_target_of_another_model(system, mode):
 def test_plant_with_other_coordinates(system, mode):
     with pytest.raises(ModelError, match="coordinates"):
         lsm_ocp.regulate(system, mode, 0.05, plant=lsm_ocp.library.get("pendulum-5"))
+
+
+def test_plot_regulation(tmp_path, system, mode, damped):
+    from lsm_ocp.plot import plot_regulation
+
+    harmonic = lsm_ocp.regulate(
+        system, mode, 0.05, controller="tracking", reference="harmonic", periods=2
+    )
+    path = tmp_path / "reg.png"
+    figure = plot_regulation([damped, harmonic], path)
+    assert path.stat().st_size > 10_000
+    assert len(figure.axes) == 4

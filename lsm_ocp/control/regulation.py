@@ -109,6 +109,10 @@ def regulate(
         where it is hit is recorded (`saturation_events`, `saturated`)
     samples_per_period : samples of the returned uniform time grid per period
 
+    With the default gains the double pendulum's mode 1 at 2 J (double-pendulum-s1, D =
+    0.01 .. 0.05) settles (distance < SETTLING_TOL) within 5 periods from rest at half
+    the brake point or from 1 % of it (tests/test_regulation.py).
+
     Returns a `Regulation`. ValueError (TypeError for a non-number) for a bad option,
     ModelError for a target or plant of another model, SolveError if the integration
     fails (e.g. the plant diverges).
@@ -718,10 +722,6 @@ class Regulation:
             np.savez(buffer, **data)
             _write(path, buffer.getvalue())
         return path
-
-
-def load_regulation(path, system=None) -> Regulation:
-    return Regulation.load(path, system)
 
 
 # -- helpers -------------------------------------------------------------------------------
