@@ -639,6 +639,98 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _cmd_regulate(args):
+    """The plant (the model, --plant-param changes, --damping) regulated onto the mode of
+    a family file at --energy, of a mode file, or of SYSTEM --mode at --energy."""
+    from . import Mode, regulate
+    from .export import check_trajectory_writable
+
+    if args.out:
+        check_trajectory_writable(args.out, args.force)  # before the work, not after
+    kind = _file_kind(args.system)
+    if kind is None:
+        from . import solve_mode
+
+        system = _system(args)
+        energy = 1.0 if args.energy is None else args.energy
+        target = _warned(lambda: solve_mode(system, args.mode, energy))
+    elif kind == "family":
+        if args.energy is None:
+            raise ValueError(f"{args.system} is a family file: give --energy (J).")
+        family = _loaded_family(args.system)
+        system, target = family.model(), _warned(lambda: family.mode_at(args.energy))
+    elif kind == "mode":
+        target = Mode.load(args.system)
+        system = target.system
+    else:
+        raise ValueError(f"{args.system} holds a {kind!r}: give a family or mode file or a SYSTEM.")
+    changes = _assignments(args.plant_param, "--plant-param", "stiffness=10.5")
+    plant = None
+    if changes:
+        plant = system.with_params(
+            **{k: _numbers(v, f"--plant-param {k}") for k, v in changes.items()}
+        )
+    limit = None if args.torque_limit is None else _numbers(args.torque_limit, "--torque-limit")
+    result = regulate(
+        system,
+        target,
+        _numbers(args.damping, "--damping"),
+        controller=args.controller,
+        reference=args.reference,
+        plant=plant,
+        periods=args.periods,
+        torque_limit=limit,
+        samples_per_period=args.samples_per_period,
+    )
+    print(result.summary())
+    if args.out:
+        result.export(args.out, overwrite=args.force)
+        print(f"  wrote {args.out} ({result.t.size} samples)")
+    if args.save:
+        result.save(args.save, overwrite=args.force)
+        print(f"  saved {args.save}")
+    if args.plot:
+        from .plot import plot_regulation
+
+        plot_regulation(result, args.plot)
+        print(f"  figure {args.plot}")
+    return 0
+
+
+def _add_regulate(commands):
+    regulate = commands.add_parser(
+        "regulate", help="simulate the damped robot regulated onto a mode, and its torque"
+    )
+    _add_system_options(
+        regulate, help="a family file (with --energy), a mode file, or a SYSTEM: " + SYSTEM_HELP
+    )
+    regulate.add_argument("--mode", type=_positive_int, default=1, help="linear mode of SYSTEM")
+    regulate.add_argument(
+        "--energy", type=_positive_float, help="J above the equilibrium (SYSTEM: default 1)"
+    )
+    regulate.add_argument(
+        "--damping", required=True, metavar="D[,D...]", help="joint damping, N m s/rad (or N s/m)"
+    )
+    regulate.add_argument("--controller", choices=["orbit", "tracking"], default="orbit")
+    regulate.add_argument("--reference", choices=["natural", "harmonic"], default="natural")
+    regulate.add_argument(
+        "--plant-param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="a parameter of the simulated robot that differs from the model (repeatable)",
+    )
+    regulate.add_argument("--periods", type=_positive_int, default=20, help="simulated periods")
+    regulate.add_argument(
+        "--samples-per-period", type=_positive_int, default=200, help="output samples per period"
+    )
+    regulate.add_argument("--torque-limit", metavar="U[,U...]", help="saturation, N m (or N)")
+    regulate.add_argument("--out", help="the run: .csv (t, q_*, qdot_*, p_*, energy, u_*) or .npz")
+    regulate.add_argument("--save", help="the Regulation with its model (JSON)")
+    regulate.add_argument("--plot", help="also write the figure (PNG or PDF)")
+    regulate.add_argument("--force", action="store_true", help="replace --out / --save files")
+    regulate.set_defaults(run=_cmd_regulate)
+
+
 def _tolerance(text: str) -> float:
     """argparse type: an integrator tolerance double precision can follow."""
     value = _positive_float(text)
@@ -890,6 +982,7 @@ def _parser():
         help="variables to draw (default period,reach,first_branch_point,stable_fraction)",
     )
     atlas.set_defaults(run=_cmd_atlas)
+    _add_regulate(commands)
     return parser
 
 

@@ -233,3 +233,24 @@ def test_plot_regulation(tmp_path, system, mode, damped):
     figure = plot_regulation([damped, harmonic], path)
     assert path.stat().st_size > 10_000
     assert len(figure.axes) == 4
+
+
+def test_cli_regulate(tmp_path, capsys):
+    from lsm_ocp.cli import main
+
+    out, saved = tmp_path / "reg.npz", tmp_path / "reg.json"
+    code = main(
+        [
+            "regulate", "double-pendulum-s1", "--energy", "2", "--damping", "0.05",
+            "--controller", "tracking", "--plant-param", "stiffness=10.5", "--periods", "3",
+            "--out", str(out), "--save", str(saved),
+        ]
+    )  # fmt: skip
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "tracking controller" in text and "stiffness = 10.5" in text and "power in" in text
+    assert np.load(out)["u"].shape == (601, 2)
+    back = lsm_ocp.Regulation.load(saved)
+    assert back.plant.params["stiffness"] == 10.5
+    assert main(["regulate", "double-pendulum-s1", "--damping=-0.05,0.1", "--periods", "1"]) == 2
+    assert "positive semidefinite" in capsys.readouterr().err

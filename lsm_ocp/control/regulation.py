@@ -572,7 +572,8 @@ class Regulation:
                 if math.isnan(self.settling_time)
                 else f"{self.settling_time:.4g} s ({self.settling_time / self.period:.3g} periods)"
             ),
-            f"  over the last {STEADY_PERIODS} periods: torque RMS "
+            f"  over the last {min(STEADY_PERIODS, round(self.t[-1] / self.period))} periods: "
+            "torque RMS "
             + ", ".join(f"{c} {v:.4g}" for c, v in zip(coordinates, self.torque_rms, strict=True))
             + f" (total {self.torque_rms_total:.4g}), peak "
             + ", ".join(f"{v:.4g}" for v in self.torque_peak),
