@@ -47,6 +47,9 @@ CASES = [  # (script and arguments, outputs); the 2-DoF families traced first ar
         ],
     ),
 ]
+CASES.append(
+    (["regulation.py"], ["regulation.md", "regulation.csv", "regulation_double-pendulum-s1_E2.png"])
+)
 NEEDS = {"robot_arm.py": ("adam", "liecasadi")}  # script -> modules it needs (lsm_ocp[urdf])
 
 
