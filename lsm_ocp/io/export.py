@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import FileError
 from .files import write_atomically
 
-__all__ = ["SUFFIXES", "trajectory", "write_trajectory"]
+__all__ = ["SUFFIXES", "trajectory", "write_table", "write_trajectory"]
 
 SUFFIXES = (".csv", ".npz")
 
@@ -65,9 +65,17 @@ def write_trajectory(mode, path, samples: int = 1001, overwrite: bool = False) -
     is replaced only with `overwrite=True` (FileError otherwise); the file is written
     atomically (a temporary file renamed over it). Returns the path."""
     path = Path(path)
+    check_trajectory_writable(path, overwrite)
+    return write_table(trajectory(mode, samples), path, overwrite)
+
+
+def write_table(data: dict, path, overwrite: bool = False) -> Path:
+    """Write arrays in the trajectory layout ({"t", "q", "qdot", "p", "energy",
+    "coordinates"}, and optionally "u" (K, n): joint torques, columns u_<name>) to `path`,
+    CSV or npz by its suffix, atomically. Returns the path."""
+    path = Path(path)
     suffix = _check_suffix(path)
     check_trajectory_writable(path, overwrite)
-    data = trajectory(mode, samples)
     if suffix == ".csv":
         payload = _csv(data).encode()
     else:
@@ -116,8 +124,10 @@ def _csv(data) -> str:
         + [f"qdot_{name}" for name in names]
         + [f"p_{name}" for name in names]
         + ["energy"]
+        + ([f"u_{name}" for name in names] if "u" in data else [])
     )
-    table = np.column_stack([data["t"], data["q"], data["qdot"], data["p"], data["energy"]])
+    columns = [data["t"], data["q"], data["qdot"], data["p"], data["energy"]]
+    table = np.column_stack(columns + ([data["u"]] if "u" in data else []))
     text = io.StringIO()
     csv.writer(text, lineterminator="\n").writerow(header)  # quotes a name with a comma
     text.writelines(",".join(f"{value:.17g}" for value in row) + "\n" for row in table.tolist())
