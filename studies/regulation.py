@@ -29,9 +29,9 @@ import sys
 
 import numpy as np
 from _common import Study, study_parser
+from lsm_ocp.plot import plot_regulation
 
 import lsm_ocp
-from lsm_ocp.plot import plot_regulation
 
 DAMPINGS = (0.01, 0.05)  # N m s/rad
 PERIODS = {False: 20, True: 8}
