@@ -234,13 +234,8 @@ class MechanicalSystem:
         """The drawn points of the mechanism (m, world frame, z up) at configuration q:
         (3, K) for q of shape (n,), (N, 3, K) for N configurations (N, n); `params`
         default the current values. ValueError if the system has no `points`."""
-        if not self.has_points:
-            raise ValueError(
-                f"{self.name} carries no kinematics (MechanicalSystem(..., points=...)); "
-                "its configurations cannot be drawn as a mechanism."
-            )
         params = self.param_vector() if params is None else np.asarray(params, dtype=float)
-        return _evaluated_points(self._core.functions["points"], q, params, self.n)
+        return _evaluated_points(self, q, params)
 
     def cached(self, owner: str, key, build):
         """The object `build()` made for module `owner` (its `__name__`) under `key`, built
@@ -253,14 +248,8 @@ class MechanicalSystem:
 
     def describe(self) -> dict:
         """JSON-ready identification: name, description and parameter values."""
-        return {
-            "name": self.name,
-            "description": self.description,
-            "n": self.n,
-            "params": {
-                k: np.ravel(v).tolist() if np.ndim(v) else v for k, v in self.params.items()
-            },
-        }
+        params = {k: np.ravel(v).tolist() if np.ndim(v) else v for k, v in self.params.items()}
+        return {"name": self.name, "description": self.description, "n": self.n, "params": params}
 
     # -- identity and the serialized form -------------------------------------------------
 
@@ -303,8 +292,14 @@ class MechanicalSystem:
         return f"MechanicalSystem(name={self.name!r}, n={self.n}, params={list(self.param_names)})"
 
 
-def _evaluated_points(function, q, params, n) -> np.ndarray:
+def _evaluated_points(system, q, params) -> np.ndarray:
     """`points` at q (n,) -> (3, K), or at rows of q (N, n) -> (N, 3, K), in one call."""
+    if not system.has_points:
+        raise ValueError(
+            f"{system.name} carries no kinematics (MechanicalSystem(..., points=...)); "
+            "its configurations cannot be drawn as a mechanism."
+        )
+    function, n = system.functions["points"], system.n
     q = np.asarray(q, dtype=float)
     if q.ndim == 1:
         return np.array(function(q, params))
