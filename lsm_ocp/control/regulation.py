@@ -115,6 +115,38 @@ def regulate(
     ModelError for a target or plant of another model, SolveError if the integration
     fails (e.g. the plant diverges).
     """
+    setup = _setup(
+        system, target, damping, controller, reference, plant, start, periods, gains,
+        torque_limit, samples_per_period,
+    )  # fmt: skip
+    solution, torque = _simulate(setup)
+    return _regulation(setup, solution, torque)
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """A checked request: the model, the plant (None: the model), the target mode, the
+    reference table, the control law u(t, q, qdot) -> (u, M, b), the damping D (n, n), the
+    saturation (n,) or None, the start state (2n,) and the time grid (K,) (s)."""
+
+    system: MechanicalSystem
+    plant: MechanicalSystem | None
+    mode: Mode
+    controller: str
+    reference: str
+    gains: dict
+    damping: np.ndarray
+    limit: np.ndarray | None
+    table: object
+    law: object
+    floor: float
+    start: np.ndarray
+    grid: np.ndarray
+
+
+def _setup(system, target, damping, controller, reference, plant, start, periods, gains,
+           torque_limit, samples_per_period) -> _Setup:  # fmt: skip
+    """Every argument of `regulate` checked, and the control law built."""
     if not isinstance(system, MechanicalSystem):
         raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {system!r}.")
     mode = _target_mode(system, target)
@@ -126,33 +158,36 @@ def regulate(
             "(no time reference) cannot follow it. Use controller='tracking' with "
             "reference='harmonic', or reference='natural'."
         )
-    n = system.n
-    D = _damping(damping, n)
-    plant = _plant(system, plant)
-    w = 2 * np.pi / mode.period
-    gains = _gains(gains, w)
-    limit = _torque_limit(torque_limit, n)
+    n, w = system.n, 2 * np.pi / mode.period
+    D, gains = _damping(damping, n), _gains(gains, w)
     periods = _count("periods", periods, 1)
     samples = _count("samples_per_period", samples_per_period, 8)
     q_start, qdot_start = _start(start, mode, n)
-
     model = Terms(system)
-    plant_terms = None if plant is None else Terms(plant)
     if reference == "natural":
         table, harmonic = natural_table(mode, model), None
     else:
         table, harmonic = harmonic_table(mode)
     floor = float(system.V(mode.equilibrium, system.param_vector()))
-    energy_target = (
-        float(np.mean([model(x[:n], x[n:])[2] for x in table.x])) - floor
-        if reference == "natural"
-        else mode.energy
-    )
     if controller == "orbit":
         _check_orbit_start(q_start, qdot_start, mode, table)
-        law = _orbit_law(model, table, D, gains, energy_target + floor, energy_target, w, n)
+        energy = float(np.mean([model(x[:n], x[n:])[2] for x in table.x])) - floor
+        law = _orbit_law(model, table, D, gains, energy + floor, energy, w, n)
     else:
         law = _tracking_law(model, table, harmonic, D, gains, n)
+    return _Setup(
+        system, _plant(system, plant), mode, controller, reference, gains, D,
+        _torque_limit(torque_limit, n), table, law, floor,
+        np.concatenate([q_start, qdot_start]),
+        np.linspace(0.0, periods * mode.period, periods * samples + 1),
+    )  # fmt: skip
+
+
+def _simulate(setup: _Setup):
+    """The closed loop integrated by DOP853 at RTOL/ATOL over the grid, with the brake
+    and saturation events: (scipy's solution, torque(t, x) -> (applied, commanded, M, b))."""
+    n, D, limit, law = setup.system.n, setup.damping, setup.limit, setup.law
+    plant_terms = None if setup.plant is None else Terms(setup.plant)
 
     def torque(t, x):
         u, M, b = law(t, x[:n], x[n:])
@@ -165,49 +200,48 @@ def regulate(
             M, b, _ = plant_terms(q, qdot)
         return np.concatenate([qdot, np.linalg.solve(M, u - D @ qdot - b)])
 
-    events, j, sense = _events(mode, n, torque, limit)
-    duration = periods * mode.period
-    grid = np.linspace(0.0, duration, periods * samples + 1)
+    events = _events(setup.mode, n, torque, limit)[0]
+    duration = setup.grid[-1]
     solution = solve_ivp(
-        rhs,
-        (0.0, duration),
-        np.concatenate([q_start, qdot_start]),
-        method="DOP853",
-        t_eval=grid,
-        rtol=RTOL,
-        atol=ATOL,
-        events=events,
-    )
+        rhs, (0.0, duration), setup.start, method="DOP853", t_eval=setup.grid,
+        rtol=RTOL, atol=ATOL, events=events,
+    )  # fmt: skip
     if solution.status != 0 or not np.all(np.isfinite(solution.y)):
         raise SolveError(
             f"the closed-loop integration stopped at t = {solution.t[-1]:.6g} s of "
             f"{duration:.6g} s: {solution.message}. The plant may diverge: lower the gains, "
             "start nearer the orbit, or raise the torque limit."
         )
+    return solution, torque
+
+
+def _regulation(setup: _Setup, solution, torque) -> Regulation:
+    """The `Regulation` of an integrated closed loop."""
+    system, mode, grid = setup.system, setup.mode, setup.grid
+    n, model = system.n, Terms(system)
     x = solution.y.T
     q, qdot = x[:, :n], x[:, n:]
     applied = np.array([torque(t, state)[0] for t, state in zip(grid, x, strict=True)])
-    energy = np.array([model(a, b)[2] for a, b in zip(q, qdot, strict=True)]) - floor
-    distance = table.distances(x)
+    energy = np.array([model(a, b)[2] for a, b in zip(q, qdot, strict=True)]) - setup.floor
     brake_times = np.asarray(solution.t_events[0], dtype=float)
-    brake_times = brake_times[brake_times > 0.25 * mode.period]  # not the start itself
+    _, j, sense = _events(mode, n, torque, setup.limit)
     return Regulation(
         system=system,
-        plant=plant,
+        plant=setup.plant,
         mode=mode,
-        controller=controller,
-        reference=reference,
-        damping=D,
-        gains=gains,
-        torque_limit=limit,
+        controller=setup.controller,
+        reference=setup.reference,
+        damping=setup.damping,
+        gains=setup.gains,
+        torque_limit=setup.limit,
         t=grid,
         q=q,
         qdot=qdot,
         torque=applied,
         energy=energy,
-        distance=distance,
-        brake_times=brake_times,
-        saturation_events=_saturation_events(solution, limit, system.coordinates, torque),
+        distance=setup.table.distances(x),
+        brake_times=brake_times[brake_times > 0.25 * mode.period],  # not the start itself
+        saturation_events=_saturation_events(solution, setup.limit, system.coordinates, torque),
         brake_coordinate=j,
         brake_sense=sense,
         evaluations=int(solution.nfev),
