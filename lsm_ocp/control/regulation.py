@@ -116,9 +116,18 @@ def regulate(
     fails (e.g. the plant diverges).
     """
     setup = _setup(
-        system, target, damping, controller, reference, plant, start, periods, gains,
-        torque_limit, samples_per_period,
-    )  # fmt: skip
+        system,
+        target,
+        damping,
+        controller,
+        reference,
+        plant,
+        start,
+        periods,
+        gains,
+        torque_limit,
+        samples_per_period,
+    )
     solution, torque = _simulate(setup)
     return _regulation(setup, solution, torque)
 
@@ -144,8 +153,19 @@ class _Setup:
     grid: np.ndarray
 
 
-def _setup(system, target, damping, controller, reference, plant, start, periods, gains,
-           torque_limit, samples_per_period) -> _Setup:  # fmt: skip
+def _setup(
+    system,
+    target,
+    damping,
+    controller,
+    reference,
+    plant,
+    start,
+    periods,
+    gains,
+    torque_limit,
+    samples_per_period,
+) -> _Setup:
     """Every argument of `regulate` checked, and the control law built."""
     if not isinstance(system, MechanicalSystem):
         raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {system!r}.")
@@ -176,11 +196,20 @@ def _setup(system, target, damping, controller, reference, plant, start, periods
     else:
         law = _tracking_law(model, table, harmonic, D, gains, n)
     return _Setup(
-        system, _plant(system, plant), mode, controller, reference, gains, D,
-        _torque_limit(torque_limit, n), table, law, floor,
+        system,
+        _plant(system, plant),
+        mode,
+        controller,
+        reference,
+        gains,
+        D,
+        _torque_limit(torque_limit, n),
+        table,
+        law,
+        floor,
         np.concatenate([q_start, qdot_start]),
         np.linspace(0.0, periods * mode.period, periods * samples + 1),
-    )  # fmt: skip
+    )
 
 
 def _simulate(setup: _Setup):
@@ -203,9 +232,15 @@ def _simulate(setup: _Setup):
     events = _events(setup.mode, n, torque, limit)[0]
     duration = setup.grid[-1]
     solution = solve_ivp(
-        rhs, (0.0, duration), setup.start, method="DOP853", t_eval=setup.grid,
-        rtol=RTOL, atol=ATOL, events=events,
-    )  # fmt: skip
+        rhs,
+        (0.0, duration),
+        setup.start,
+        method="DOP853",
+        t_eval=setup.grid,
+        rtol=RTOL,
+        atol=ATOL,
+        events=events,
+    )
     if solution.status != 0 or not np.all(np.isfinite(solution.y)):
         raise SolveError(
             f"the closed-loop integration stopped at t = {solution.t[-1]:.6g} s of "

@@ -456,10 +456,23 @@ class _AtlasGrid:
     def line_panel(self, ax, values, mode, name, label, legend):
         colour, rosenberg = branch_colours(mode)[0], self.rosenberg
         ax.plot(self.x, values, "-", color=colour, lw=1.4)
-        ax.plot(self.x[rosenberg], values[rosenberg], "o", color=colour, ms=4,
-                label="Rosenberg predicted")  # fmt: skip
-        ax.plot(self.x[~rosenberg], values[~rosenberg], "o", mfc="white", color=colour, ms=4,
-                label="not predicted")  # fmt: skip
+        ax.plot(
+            self.x[rosenberg],
+            values[rosenberg],
+            "o",
+            color=colour,
+            ms=4,
+            label="Rosenberg predicted",
+        )
+        ax.plot(
+            self.x[~rosenberg],
+            values[~rosenberg],
+            "o",
+            mfc="white",
+            color=colour,
+            ms=4,
+            label="not predicted",
+        )
         if name in _ATLAS_LOG and np.any(values > 0):
             ax.set_yscale("log")
         ax.set_ylabel(label)
@@ -497,8 +510,14 @@ class _AtlasGrid:
                 for i in np.nonzero(np.diff(np.sign(ratio - level)))[0]:
                     x0 = x[i] + (level - ratio[i]) * (x[i + 1] - x[i]) / (ratio[i + 1] - ratio[i])
                     ax.axvline(x0, color="k", ls="--", lw=0.8)
-                    ax.annotate(f"{int(level)}", (x0, 1.0), xycoords=("data", "axes fraction"),
-                                fontsize=7, ha="left", va="top")  # fmt: skip
+                    ax.annotate(
+                        f"{int(level)}",
+                        (x0, 1.0),
+                        xycoords=("data", "axes fraction"),
+                        fontsize=7,
+                        ha="left",
+                        va="top",
+                    )
         elif levels.size and x.size > 1 and y.size > 1:
             lines = ax.contour(
                 x, y, ratio.T, levels=levels, colors="k", linestyles="--", linewidths=0.8
@@ -630,50 +649,36 @@ def plot_regulation(regulations, path=None, joint=0, title=None):
     figure, axes = plt.subplots(2, 2, figsize=(10.0, 7.0), constrained_layout=True)
     (distance_ax, energy_ax), (torque_ax, phase_ax) = axes
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    styles = ("-", "--", ":", "-.")
-    first = runs[0]
-    names, units = coordinate_names_units(first.system)
+    names, units = coordinate_names_units(runs[0].system)
+    floor = np.finfo(float).tiny
     for number, run in enumerate(runs):
-        colour = colours[number % len(colours)]
-        label = f"{run.controller}, {run.reference}"
-        floor = np.finfo(float).tiny
-        distance_ax.semilogy(run.t, np.maximum(run.distance, floor), color=colour, label=label)
-        error = np.abs(run.energy - run.mode.energy)
-        energy_ax.semilogy(run.t, np.maximum(error, floor), color=colour, label=label)
+        style = {
+            "color": colours[number % len(colours)],
+            "label": f"{run.controller}, {run.reference}",
+        }
+        distance_ax.semilogy(run.t, np.maximum(run.distance, floor), **style)
+        energy_ax.semilogy(run.t, np.maximum(np.abs(run.energy - run.mode.energy), floor), **style)
         for i, name in enumerate(names):
             torque_ax.plot(
                 run.t,
                 run.torque[:, i],
-                color=colour,
-                ls=styles[i % len(styles)],
+                color=style["color"],
                 lw=1.0,
-                label=f"{label}: {name}",
+                ls=("-", "--", ":", "-.")[i % 4],
+                label=f"{style['label']}: {name}",
             )
-        phase_ax.plot(run.q[:, joint], run.qdot[:, joint], color=colour, lw=0.8, label=label)
-    times = np.linspace(0.0, first.mode.period, 400)
-    q, qdot, _ = first.mode.sample(times, velocities=True)
-    phase_ax.plot(q[:, joint], qdot[:, joint], "k--", lw=1.4, label="target mode")
-    if any(run.reference == "harmonic" for run in runs):
-        w = 2 * np.pi / first.mode.period
-        centre = (first.mode.q0[joint] + first.mode.q1[joint]) / 2
-        amplitude = (first.mode.q0[joint] - first.mode.q1[joint]) / 2
-        phase_ax.plot(
-            centre + amplitude * np.cos(w * times),
-            -amplitude * w * np.sin(w * times),
-            "k:",
-            lw=1.4,
-            label="harmonic reference",
-        )
+        phase_ax.plot(run.q[:, joint], run.qdot[:, joint], lw=0.8, **style)
+    _regulation_targets(phase_ax, runs, joint)
     distance_ax.set_ylabel("distance to the reference orbit")
     energy_ax.set_ylabel("$|H - E|$ (J)")
     torque_ax.set_ylabel("joint torque $u$ (N m or N)")
     for ax in (distance_ax, energy_ax, torque_ax):
         ax.set_xlabel("time $t$ (s)")
-    phase_ax.set_xlabel(coordinate_label(first.system, joint))
-    unit = units[joint]
-    phase_ax.set_ylabel(f"$\\dot q$ of {names[joint]} ({unit}/s)")
+    phase_ax.set_xlabel(coordinate_label(runs[0].system, joint))
+    phase_ax.set_ylabel(f"$\\dot q$ of {names[joint]} ({units[joint]}/s)")
     for ax in axes.ravel():
         legend(ax, fontsize=7, loc="best")
+    first = runs[0]
     distance_ax.set_title(
         title
         or f"{first.system.name} mode {first.mode.mode} at {first.mode.energy:g} J, "
@@ -684,6 +689,28 @@ def plot_regulation(regulations, path=None, joint=0, title=None):
         figure.savefig(path, dpi=150)
         plt.close(figure)
     return figure
+
+
+def _regulation_targets(ax, runs, joint):
+    """The target mode's phase curve of coordinate `joint`, and the harmonic reference's
+    where one of the runs tracked it."""
+    mode = runs[0].mode
+    times = np.linspace(0.0, mode.period, 400)
+    q, qdot, _ = mode.sample(times, velocities=True)
+    ax.plot(q[:, joint], qdot[:, joint], "k--", lw=1.4, label="target mode")
+    if any(run.reference == "harmonic" for run in runs):
+        w = 2 * np.pi / mode.period
+        centre, amplitude = (
+            (mode.q0[joint] + mode.q1[joint]) / 2,
+            (mode.q0[joint] - mode.q1[joint]) / 2,
+        )
+        ax.plot(
+            centre + amplitude * np.cos(w * times),
+            -amplitude * w * np.sin(w * times),
+            "k:",
+            lw=1.4,
+            label="harmonic reference",
+        )
 
 
 __all__.append("plot_regulation")  # appended with its block
