@@ -115,19 +115,7 @@ def regulate(
     ModelError for a target or plant of another model, SolveError if the integration
     fails (e.g. the plant diverges).
     """
-    setup = _setup(
-        system,
-        target,
-        damping,
-        controller,
-        reference,
-        plant,
-        start,
-        periods,
-        gains,
-        torque_limit,
-        samples_per_period,
-    )
+    setup = _setup(**locals())  # every argument, checked
     solution, torque = _simulate(setup)
     return _regulation(setup, solution, torque)
 
