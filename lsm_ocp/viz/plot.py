@@ -650,7 +650,7 @@ def plot_regulation(regulations, path=None, joint=0, title=None):
     (distance_ax, energy_ax), (torque_ax, phase_ax) = axes
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     names, units = coordinate_names_units(runs[0].system)
-    floor = np.finfo(float).tiny
+    floor = 1e-15  # below this the log axes show round-off only (rad or m, J)
     for number, run in enumerate(runs):
         style = {
             "color": colours[number % len(colours)],
@@ -669,6 +669,9 @@ def plot_regulation(regulations, path=None, joint=0, title=None):
             )
         phase_ax.plot(run.q[:, joint], run.qdot[:, joint], lw=0.8, **style)
     _regulation_targets(phase_ax, runs, joint)
+    steady = max(float(np.max(np.abs(run.torque[run.steady]))) for run in runs)
+    if steady > 0:  # the steady torque readable beside a large transient
+        torque_ax.set_yscale("symlog", linthresh=steady)
     distance_ax.set_ylabel("distance to the reference orbit")
     energy_ax.set_ylabel("$|H - E|$ (J)")
     torque_ax.set_ylabel("joint torque $u$ (N m or N)")
