@@ -669,7 +669,7 @@ def plot_regulation(regulations, path=None, joint=0, title=None):
             )
         phase_ax.plot(run.q[:, joint], run.qdot[:, joint], lw=0.8, **style)
     _regulation_targets(phase_ax, runs, joint)
-    steady = max(float(np.max(np.abs(run.torque[run.steady]))) for run in runs)
+    steady = min(float(np.max(np.abs(run.torque[run.steady]))) for run in runs)
     if steady > 0:  # the steady torque readable beside a large transient
         torque_ax.set_yscale("symlog", linthresh=steady)
     distance_ax.set_ylabel("distance to the reference orbit")
