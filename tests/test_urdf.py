@@ -371,16 +371,6 @@ def test_joint_without_mass(write):
 
 
 @requires_adam
-def test_mimic_joint_must_be_held(write):
-    text = pendulum_urdf(2).replace(
-        '<child link="link2"/>', '<child link="link2"/><mimic joint="joint1"/>'
-    )
-    with pytest.raises(ModelError, match=r"'joint2' mimics joint 'joint1'.*locked"):
-        from_urdf(write(text), stiffness=1.0)
-    assert from_urdf(write(text), stiffness=1.0, locked={"joint2": 0.0}).n == 1
-
-
-@requires_adam
 def test_name_and_description(write):
     system = from_urdf(write(pendulum_urdf(2)), stiffness=1.0)
     assert system.name == "pendulum-2-urdf"

@@ -8,14 +8,19 @@ M(q) and the centre of mass with adam-robotics (CasADi SX, an optional dependenc
 
 with gravity g along -z of the root link's frame, the total mass m, per-joint stiffness
 k (N m / rad or N / m) and rest positions r, the parameters ``stiffness`` and
-``rest_angle``. SI units throughout.
+``rest_angle``. A joint with ``<mimic joint= multiplier= offset=>`` follows its leader,
+q_j = m q_i + o: it is no coordinate, and M, V and the points follow by the chain rule.
+SI units throughout.
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import copy
 import importlib.metadata
 import math
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
@@ -24,19 +29,53 @@ import casadi as cs
 import numpy as np
 
 from ..errors import ModelError
+from .limits import limit_midpoints
 from .system import MechanicalSystem
 
-__all__ = ["example_robot_urdf", "from_urdf"]
+__all__ = ["PANDA", "UR5", "URDFError", "URDFParserWarning", "example_robot_urdf", "from_urdf"]
 
 _MOVABLE = ("revolute", "continuous", "prismatic")
 UR5 = "ur_description/urdf/ur5_robot.urdf"  # in the example-robot-data wheel
+PANDA = "panda_description/urdf/panda.urdf"  # 7 revolute joints, two fingers (one mimics)
 _INSTALL = "pip install 'lsm_ocp[urdf]'"
+
+
+class URDFError(ModelError):
+    """A ModelError whose suggested actions are given in two forms: `str(error)` with
+    Python keywords (``locked={'j': 0.0}``), `error.cli` with lsm-ocp flags
+    (``--lock j=0``). Each keyword `fixes` name=(python, cli) replaces the marker
+    ``{name}`` of `text`."""
+
+    def __init__(self, text: str, **fixes: tuple[str, str]):
+        python, cli = text, text
+        for marker, (in_python, in_cli) in fixes.items():
+            python = python.replace("{" + marker + "}", in_python)
+            cli = cli.replace("{" + marker + "}", in_cli)
+        super().__init__(python)
+        self.cli = cli
+
+
+class URDFParserWarning(UserWarning):
+    """The URDF parser's complaints about one file (unknown attributes, ...) as one
+    warning: its text counts them by kind; `messages` holds each one in full."""
+
+    def __init__(self, text: str, messages: list[str]):
+        super().__init__(text)
+        self.messages = list(messages)
+
+
+_HOLD = ("locked={name: value}", "--lock NAME=VALUE")  # how to hold joints, (python, cli)
+
+
+def _lock_fix(joint, value=0.0):
+    """(python, cli) forms of "hold `joint` at `value`"."""
+    return f"locked={{{joint!r}: {float(value)!r}}}", f"--lock {joint}={float(value):g}"
 
 
 def example_robot_urdf(relative: str = UR5) -> Path | None:
     """The path of a URDF of the example-robot-data wheel (`relative` to its robots
-    folder, the UR5 by default; a cmeel wheel keeps its files under cmeel.prefix/share),
-    or None where the wheel or that file is not installed."""
+    folder: `UR5` by default, `PANDA` for the Franka Panda; a cmeel wheel keeps its files
+    under cmeel.prefix/share), or None where the wheel or that file is not installed."""
     try:
         wheel = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError:
@@ -70,8 +109,10 @@ def from_urdf(
         vertical axis is not moved by gravity); k = 0 only where gravity moves the joint
         (a revolute joint whose axis is not vertical).
     joints : sequence of str, the joints that move, in this order; default every movable
-        joint of the URDF in file order, less those in `locked`. Others are held at 0.
-    rest_angle : the spring rest positions r (rad or m), given as `stiffness`; default 0
+        joint of the URDF in file order, less those in `locked` and the mimic joints
+        (which follow their leaders). Others are held at 0.
+    rest_angle : the spring rest positions r (rad or m), given as `stiffness`, or "mid":
+        the midpoints of the joints' limits (0 for an unlimited joint); default 0
     gravity : gravitational acceleration in m / s^2 along -z (0 for none)
     locked : mapping joint name -> value, joints held at these positions (rad or m)
     name : the system's name; default the URDF's robot name
@@ -79,38 +120,33 @@ def from_urdf(
     Returns the system with `coordinates` the joint names, `limits` the URDF's joint
     limits (+-inf for continuous joints), `periodic` True for continuous joints, the
     vector parameters ``stiffness`` and ``rest_angle``, and a description of which joints
-    are held and where. Raises ModelError if adam-robotics or liecasadi is missing, the
-    file is missing or not a URDF, the robot has a floating or planar joint or a mimic
-    joint among the coordinates, a joint moves no mass, or V cannot have a strict minimum
-    (a joint with zero stiffness that gravity does not move; a negative stiffness);
-    ValueError for unknown joint names in `joints` or `locked`, or `stiffness` /
-    `rest_angle` with the wrong number of values.
+    are held or follow which. Raises ModelError (`URDFError` where it suggests an action)
+    if adam-robotics or liecasadi is missing, the file is missing or not a URDF, the robot
+    has a floating or planar joint, a mimic joint is given in `joints` or held apart from
+    its leader, a joint moves no mass, or V cannot have a strict minimum (a joint with
+    zero stiffness that gravity does not move; a negative stiffness); ValueError for
+    unknown joint names, or `stiffness` / `rest_angle` with the wrong number of values.
+    The URDF parser's complaints come as one `URDFParserWarning`.
     """
     path = Path(path)
     root = _read_urdf(path)
     urdf_joints = _movable_joints(root, path)
+    followers = _mimic_rules(path, urdf_joints)
     locked = dict(locked or {})
-    free = _free_joints(path, urdf_joints, joints, locked)
-    held = _held_joints(urdf_joints, free, locked)
+    free = _free_joints(path, urdf_joints, joints, locked, followers)
+    held = _held_joints(path, urdf_joints, free, locked, followers)
     k_values = _per_joint("stiffness", stiffness, free, required=True)
-    r_values = _per_joint("rest_angle", 0.0 if rest_angle is None else rest_angle, free)
+    r_values = _rest_positions(rest_angle, free, urdf_joints)
     gravity = _finite("gravity", gravity)
-    _reject_mimic_joints(path, urdf_joints, free)
-    q, M, V_gravity, points = _gravity_model(path, root, urdf_joints, free, held, gravity)
+    q, M, V_gravity, points = _gravity_model(
+        path, root, urdf_joints, (free, held, followers), gravity
+    )
     _check_inertia(path, q, M, free, urdf_joints)
     _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity)
     robot = root.get("name") or path.stem
-    description = _description(robot, path, free, held, gravity)
+    description = _description(robot, path, free, held, followers, gravity)
     return _elastic_system(
-        q,
-        M,
-        V_gravity,
-        free,
-        urdf_joints,
-        (k_values, r_values),
-        name or robot,
-        description,
-        points=points,
+        q, M, V_gravity, free, urdf_joints, (k_values, r_values), name or robot, description, points
     )
 
 
@@ -191,16 +227,12 @@ def _movable_joints(root: ET.Element, path: Path) -> dict:
             lower = float(limit.get("lower", -math.inf))
             upper = float(limit.get("upper", math.inf))
             if not lower < upper:
-                raise ModelError(
+                raise URDFError(
                     f"{path.name}: joint {joint!r} has limits [{lower}, {upper}], so it cannot "
-                    f"move. Hold it: locked={{{joint!r}: {lower}}}."
+                    "move. Hold it: {fix}.",
+                    fix=_lock_fix(joint, lower),
                 )
-        mimic = element.find("mimic")
-        out[joint] = {
-            "type": kind,
-            "limits": [lower, upper],
-            "mimic": None if mimic is None else mimic.get("joint"),
-        }
+        out[joint] = {"type": kind, "limits": [lower, upper], "mimic": _mimic(path, element)}
     if not out:
         raise ModelError(
             f"{path.name} has no revolute, continuous or prismatic joint: there is nothing to move."
@@ -208,9 +240,54 @@ def _movable_joints(root: ET.Element, path: Path) -> dict:
     return out
 
 
-def _free_joints(path, urdf_joints, joints, locked):
-    """The joints of q, in order, from `joints` and `locked`; ValueError for unknown,
-    repeated, both moving and held, or no joints left."""
+def _mimic(path, element):
+    """A joint element's <mimic> as (leader, multiplier, offset), or None."""
+    mimic = element.find("mimic")
+    if mimic is None:
+        return None
+    try:
+        rule = (
+            mimic.get("joint"),
+            float(mimic.get("multiplier", 1)),
+            float(mimic.get("offset", 0)),
+        )
+    except ValueError:
+        rule = (None, math.nan, math.nan)
+    if not rule[0] or not all(math.isfinite(v) for v in rule[1:]):
+        raise ModelError(
+            f"{path.name}: joint {element.get('name')!r} has a <mimic> without a joint name or "
+            "with a multiplier or offset that is not a finite number."
+        )
+    return rule
+
+
+def _mimic_rules(path, urdf_joints) -> dict:
+    """follower -> (leader, m, o): each mimic joint as q_follower = m q_leader + o (rad or
+    m) in terms of a joint that mimics none (chains of mimics composed); ModelError for
+    a leader that is not a movable joint, or a cycle."""
+    rules = {}
+    for joint, data in urdf_joints.items():
+        if data["mimic"] is None:
+            continue
+        leader, m, o = data["mimic"]
+        seen = {joint}
+        while leader in urdf_joints and urdf_joints[leader]["mimic"] and leader not in seen:
+            seen.add(leader)
+            up, m_up, o_up = urdf_joints[leader]["mimic"]
+            leader, m, o = up, m * m_up, m * o_up + o
+        if leader not in urdf_joints or leader in seen:
+            raise ModelError(
+                f"{path.name}: joint {joint!r} mimics {data['mimic'][0]!r}, which "
+                + ("mimics it back (a cycle)" if leader in seen else "is not a movable joint")
+                + "; a mimic joint must follow a revolute, continuous or prismatic joint."
+            )
+        rules[joint] = (leader, m, o)
+    return rules
+
+
+def _free_joints(path, urdf_joints, joints, locked, followers):
+    """The joints of q, in order, from `joints` and `locked` (never a mimic joint);
+    ValueError for unknown, repeated, both moving and held, or no joints left."""
     movable = list(urdf_joints)
     for label, names in (("joints", [] if joints is None else list(joints)), ("locked", locked)):
         unknown = [j for j in names if j not in urdf_joints]
@@ -220,7 +297,7 @@ def _free_joints(path, urdf_joints, joints, locked):
                 f"revolute, continuous and prismatic joints are {movable}."
             )
     if joints is None:
-        free = [j for j in movable if j not in locked]
+        free = [j for j in movable if j not in locked and j not in followers]
     else:
         free = [str(j) for j in joints]
         repeated = sorted({j for j in free if free.count(j) > 1})
@@ -232,36 +309,53 @@ def _free_joints(path, urdf_joints, joints, locked):
                 f"joint(s) {both} are both in joints and in locked; a joint either moves or "
                 "is held."
             )
+        mimics = [f"{j} (follows {followers[j][0]})" for j in free if j in followers]
+        if mimics:
+            raise ValueError(
+                f"joints lists mimic joint(s) {', '.join(mimics)}; a mimic joint moves with "
+                "its leader: list the leader instead."
+            )
     if not free:
         raise ValueError(
-            f"no joint of {path.name} is left to move (all of {movable} are locked); "
-            "leave at least one out of locked."
+            f"no joint of {path.name} is left to move (all of {movable} are locked or mimic "
+            "others); leave at least one out of locked."
         )
     return free
 
 
-def _held_joints(urdf_joints, free, locked):
-    """Joints not in q: name -> (value (rad or m), why)."""
+def _held_joints(path, urdf_joints, free, locked, followers):
+    """Joints neither in q nor mimics: name -> (value (rad or m), why). A mimic joint may
+    be in `locked` only with its leader held where the rule puts it (URDFError else)."""
     held = {}
     for joint in urdf_joints:
-        if joint in free:
+        if joint in free or joint in followers:
             continue
         if joint in locked:
             held[joint] = (_finite(f"locked[{joint!r}]", locked[joint]), "locked")
         else:
             held[joint] = (0.0, "not in joints")
+    for joint in (j for j in locked if j in followers):
+        leader, m, o = followers[joint]
+        value = _finite(f"locked[{joint!r}]", locked[joint])
+        if leader in held and abs(m * held[leader][0] + o - value) <= 1e-12 * (1 + abs(value)):
+            continue
+        target = (value - o) / m if m else 0.0
+        raise URDFError(
+            f"{path.name}: joint {joint!r} mimics {leader!r} ({joint} = {m:g} * {leader} "
+            f"{o:+g}), so it is held by holding {leader!r}: {{fix}}.",
+            fix=_lock_fix(leader, target),
+        )
     return held
 
 
-def _reject_mimic_joints(path, urdf_joints, free) -> None:
-    """ModelError if a joint of q mimics another (from_urdf does not model the coupling)."""
-    for joint in free:
-        if urdf_joints[joint]["mimic"]:
-            raise ModelError(
-                f"{path.name}: joint {joint!r} mimics joint "
-                f"{urdf_joints[joint]['mimic']!r}, which from_urdf does not model (it "
-                f"would move independently). Hold it instead: locked={{{joint!r}: 0.0}}."
-            )
+def _rest_positions(rest_angle, free, urdf_joints):
+    """The spring rest positions (n,) (rad or m): `rest_angle` as `_per_joint` reads it
+    (default 0), or "mid", the midpoints of the joints' limits (0 where unlimited)."""
+    if isinstance(rest_angle, str) and rest_angle.strip().lower() == "mid":
+        return limit_midpoints([urdf_joints[j]["limits"] for j in free])
+    if isinstance(rest_angle, str):
+        raise ValueError(f'rest_angle must be numbers or "mid", got {rest_angle!r}.')
+    return _per_joint("rest_angle", 0.0 if rest_angle is None else rest_angle, free)
 
 
 def _per_joint(label, value, free, required=False):
@@ -318,24 +412,31 @@ def _finite(label, value):
 # -- the rigid-body model through adam --------------------------------------------------
 
 
-def _gravity_model(path, root, urdf_joints, free, held, gravity):
-    """(q, M(q), m g z_com(q), points(q)): the SX symbols q (n, 1) of the `free` joints,
+def _gravity_model(path, root, urdf_joints, joints, gravity):
+    """(q, M(q), m g z_com(q), points(q)): the SX symbols q (n, 1) of the free joints,
     the inertia matrix (n, n; kg m^2 or kg), the gravity potential (J) and the drawn
-    points (3, K; m, `_joint_points`) by adam-robotics, with the `held` joints at their
-    values and gravity g (m / s^2) along -z."""
+    points (3, K; m, `_joint_points`) by adam-robotics, for `joints` = (free, held,
+    followers): the held joints at their values, each follower at m q_leader + o, and
+    gravity g (m / s^2) along -z. M = J^T M_joints J with J the constant Jacobian of
+    every movable joint's position with respect to q."""
+    free, held, followers = joints
     movable = list(urdf_joints)
     kindyn = _kindyn(path, root, movable)
-    n = len(free)
-    q = cs.SX.sym("q", n)
-    positions = cs.vertcat(*[q[free.index(j)] if j in free else cs.SX(held[j][0]) for j in movable])
-    M_full = _sx(path, kindyn, "mass_matrix", positions)
+    q = cs.SX.sym("q", len(free))
+
+    def position(joint):
+        if joint in followers:
+            leader, m, o = followers[joint]
+            return m * position(leader) + o
+        return q[free.index(joint)] if joint in free else cs.SX(held[joint][0])
+
+    positions = cs.vertcat(*[position(j) for j in movable])
+    M_joints = _sx(path, kindyn, "mass_matrix", positions)[6:, 6:]  # after the base's 6
+    J = cs.jacobian(positions, q)
+    M = cs.mtimes(J.T, cs.mtimes(M_joints, J))
+    M = 0.5 * (M + M.T)  # exactly symmetric
     com = _sx(path, kindyn, "CoM_position", positions)
     total_mass = float(kindyn.get_total_mass())
-    columns = [6 + movable.index(j) for j in free]  # after the base's 6 coordinates
-    M = cs.SX(n, n)
-    for a in range(n):
-        for b in range(a, n):
-            M[a, b] = M[b, a] = M_full[columns[a], columns[b]]
     # m g z_com = g sum_i m_i z_i (adam's CoM divides by the total mass)
     V_gravity = total_mass * gravity * com[2] if total_mass > 0 else cs.SX(0)
     return q, M, V_gravity, _joint_points(path, root, kindyn, positions)
@@ -400,7 +501,8 @@ def _kindyn(path, root, movable):
     # the parsed tree as text (adam takes a path only if it ends in .urdf)
     text = ET.tostring(_normalised(root, path), encoding="unicode")
     try:
-        kindyn = KinDynComputations(text, list(movable))
+        with _parser_messages(path):
+            kindyn = KinDynComputations(text, list(movable))
     except Exception as exc:  # urdf_parser_py and adam raise many kinds
         raise ModelError(
             f"adam-robotics cannot build the rigid-body model of {path.name}: {exc!r}. "
@@ -409,6 +511,42 @@ def _kindyn(path, root, movable):
         ) from None
     _repair_prismatic_subspaces(path, kindyn)
     return kindyn
+
+
+@contextlib.contextmanager
+def _parser_messages(path):
+    """Collect what urdf_parser_py reports while parsing (it writes each complaint to
+    stderr through `xml_reflection.core.on_error`) and issue them as one
+    `URDFParserWarning` at the end: the count by kind, each message in `messages`."""
+    try:
+        from urdf_parser_py.xml_reflection import core
+    except ImportError:  # another parser: its output is left as it is
+        yield
+        return
+    messages = []
+    previous, core.on_error = core.on_error, messages.append
+    try:
+        yield
+    finally:
+        core.on_error = previous
+    if messages:
+        warnings.warn(URDFParserWarning(_parser_summary(path, messages), messages), stacklevel=4)
+
+
+def _parser_summary(path, messages) -> str:
+    """One line counting the URDF parser's `messages` by kind (the attribute or tag named
+    in quotes, e.g. 5 x "mu_coulomb")."""
+    kinds = collections.Counter()
+    for message in messages:
+        head, _, rest = message.partition('"')
+        name = rest.partition('"')[0]
+        kinds[f"{head.strip().lower()} {name}".strip()] += 1
+    counted = ", ".join(f"{count} x {kind}" for kind, count in kinds.most_common())
+    return (
+        f"{path.name}: the URDF parser ignored {len(messages)} entr"
+        f"{'y' if len(messages) == 1 else 'ies'} it does not know ({counted}); they do not "
+        "enter the model"
+    )
 
 
 def _normalised(root, path):
@@ -503,11 +641,12 @@ def _repair_prismatic_subspaces(path, kindyn):
     per_node = getattr(algorithms, "_joints_per_node", None)
     subspaces = getattr(algorithms, "_motion_subspaces", None)
     if per_node is None or subspaces is None:
-        raise ModelError(
+        raise URDFError(
             f"{path.name}: the installed adam-robotics models the prismatic joint(s) "
             f"{[j.name for j in broken]} wrongly (motion subspace of shape "
-            f"{_shape(broken[0].motion_subspace())}); hold them with locked={{name: value}}, "
-            f"or install the version of {_INSTALL}."
+            f"{_shape(broken[0].motion_subspace())}); hold them with {{hold}}, "
+            f"or install the version of {_INSTALL}.",
+            hold=_HOLD,
         )
     math_ = algorithms.math
     for joint in broken:
@@ -544,10 +683,11 @@ def _sx(path, kindyn, method, positions, *leading):
             function = function.expand()
         return cs.SX(function(base, positions))
     except Exception as exc:
-        raise ModelError(
+        raise URDFError(
             f"adam-robotics cannot compute the {method} of {path.name} as CasADi SX: "
             f"{exc!r}. Install the version of {_INSTALL}, or hold the joints it fails on "
-            "with locked={name: value}."
+            "with {hold}.",
+            hold=_HOLD,
         ) from None
 
 
@@ -575,18 +715,20 @@ def _check_inertia(path, q, M, free, urdf_joints):
         scale = max(1e-300, float(np.max(np.abs(np.diag(matrix)))))
         still = [j for j, d in zip(free, np.diag(matrix), strict=True) if d <= 1e-12 * scale]
         if still:
-            raise ModelError(
+            raise URDFError(
                 f"{path.name}: joint(s) {still} move no mass (the links after them have no "
                 "inertial, or zero mass and inertia), so M(q) is singular. Hold them, e.g. "
-                f"locked={{{still[0]!r}: 0.0}}, or give those links their inertia."
+                "{fix}, or give those links their inertia.",
+                fix=_lock_fix(still[0]),
             )
         eigenvalues = np.linalg.eigvalsh(0.5 * (matrix + matrix.T))
         if eigenvalues[0] <= 1e-12 * max(scale, abs(eigenvalues[-1])):
-            raise ModelError(
+            raise URDFError(
                 f"{path.name}: the inertia matrix of joints {free} is not positive definite "
                 f"at q = {np.round(sample, 3).tolist()} (eigenvalues "
                 f"{np.array2string(eigenvalues, precision=3)}): two joints move the same "
-                "mass the same way; hold one of them with locked."
+                "mass the same way; hold one of them with {hold}.",
+                hold=_HOLD,
             )
 
 
@@ -616,17 +758,20 @@ def _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity):
             )
             flat.append(f"{joint!r} (gravity does not move it: {why})")
     if flat:
-        suggestion = np.where(k_values > 0, k_values, 10.0)
-        raise ModelError(
+        suggestion = np.round(np.where(k_values > 0, k_values, 10.0), 6).tolist()
+        raise URDFError(
             f"{path.name}: V(q) has no strict minimum: joint(s) {', '.join(flat)} have "
             "stiffness 0. Nonlinear normal modes spring from a strict minimum of V, so those "
-            "joints need a spring: give stiffness a positive value for them (e.g. stiffness="
-            f"{np.round(suggestion, 6).tolist()}), or hold them with locked={{name: value}}."
+            "joints need a spring: give them a positive stiffness (e.g. {stiffness}), or "
+            "hold them with {hold}.",
+            stiffness=(f"stiffness={suggestion}", "--stiffness " + ",".join(map(str, suggestion))),
+            hold=_HOLD,
         )
 
 
-def _description(robot, path, free, held, gravity):
-    """The system's one-line description: robot, file, joints, gravity, held joints."""
+def _description(robot, path, free, held, followers, gravity):
+    """The system's one-line description: robot, file, joints, gravity, held joints and
+    the mimic joints' rules."""
     text = (
         f"{robot} from {path.name}: {len(free)} elastic joints ({', '.join(free)}), "
         f"gravity {gravity:g} m/s^2 along -z"
@@ -634,4 +779,7 @@ def _description(robot, path, free, held, gravity):
     if held:
         parts = [f"{j} = {value:g} ({why})" for j, (value, why) in held.items()]
         text += "; held: " + ", ".join(parts)
+    if followers:
+        parts = [f"{j} = {m:g} * {leader} {o:+g}" for j, (leader, m, o) in followers.items()]
+        text += "; mimic: " + ", ".join(parts)
     return text
