@@ -75,8 +75,10 @@ def _system(args):
 
 
 def _urdf_system(args):
-    """`from_urdf` of the URDF SYSTEM with the URDF options of `args`."""
-    from .model.urdf import from_urdf
+    """`from_urdf` of the URDF SYSTEM with the URDF options of `args`; its suggestions
+    of what to do in the form of flags, the URDF parser's complaints on one line (each
+    one with --verbose)."""
+    from .model.urdf import URDFError, URDFParserWarning, from_urdf
 
     if args.stiffness is None:
         raise ValueError(
@@ -94,15 +96,30 @@ def _urdf_system(args):
         for name, value in _assignments(args.lock, "--lock", "elbow=0.5").items()
     }
     gravity = 9.81 if args.gravity is None else _numbers(args.gravity, "--gravity", True)
-    rest = None if args.rest_angle is None else _numbers(args.rest_angle, "--rest-angle")
-    return from_urdf(
-        args.system,
-        stiffness=_numbers(args.stiffness, "--stiffness"),
-        joints=joints,
-        rest_angle=rest,
-        gravity=gravity,
-        locked=locked,
-    )
+    rest = args.rest_angle
+    if rest is not None and rest.strip().lower() != "mid":
+        rest = _numbers(rest, "--rest-angle")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", URDFParserWarning)
+        try:
+            system = from_urdf(
+                args.system,
+                stiffness=_numbers(args.stiffness, "--stiffness"),
+                joints=joints,
+                rest_angle=rest,
+                gravity=gravity,
+                locked=locked,
+            )
+        except URDFError as exc:
+            raise URDFError(exc.cli) from None  # the suggestion as flags
+    for w in caught:
+        if not isinstance(w.message, URDFParserWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        elif getattr(args, "verbose", False):
+            print("\n".join(f"urdf: {text}" for text in w.message.messages), file=sys.stderr)
+        else:
+            print(f"warning: {w.message} (--verbose lists them)", file=sys.stderr)
+    return system
 
 
 def _with_param_values(system, items):
@@ -152,12 +169,17 @@ def _cmd_systems(args):
 
 def _cmd_check(args):
     from .model.analysis import analyze
+    from .model.limits import equilibrium_limit_problems
 
-    report = analyze(_system(args))
+    system = _system(args)
+    report = analyze(system)
+    outside = equilibrium_limit_problems(system, report.equilibrium, cli=True)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(json.dumps({**report.to_dict(), "joint_limit_problems": outside}, indent=2))
     else:
         print(report)
+        for text in outside:
+            print(f"  joint limits: {text}")
     return 0
 
 
@@ -285,6 +307,9 @@ def _trace_family(args):
             f"lsm-ocp family: {family.stop_reason}: {len(family)} modes in {out}", file=sys.stderr
         )
         return interrupts.exit_code(interrupts.received())
+    if not len(family):
+        return _no_family(system, family, out)
+    _print_limit_problems(system, family.equilibrium)
     if args.plot:
         from .viz.plot import family_figure
 
@@ -295,6 +320,26 @@ def _trace_family(args):
         print(family.summary())
         print(f"  saved {out}" + (f", figure {args.plot}" if args.plot else ""))
     return 0 if family.all_verified and len(family) else 1
+
+
+def _no_family(system, family, out) -> int:
+    """Say why a family has no mode (the joint limits first, where the equilibrium
+    leaves them), write no figure; exit code 1."""
+    _print_limit_problems(system, family.equilibrium)
+    print(
+        f"lsm-ocp family: no mode of family {family.mode}: {family.stop_reason}; no figure "
+        f"written (the header is in {out})",
+        file=sys.stderr,
+    )
+    return 1
+
+
+def _print_limit_problems(system, equilibrium) -> None:
+    """The equilibrium's problems against the joint limits, on stderr (nothing if none)."""
+    from .model.limits import equilibrium_limit_problems
+
+    for text in equilibrium_limit_problems(system, equilibrium, cli=True):
+        print(f"lsm-ocp family: joint limits: {text}", file=sys.stderr)
 
 
 def _loaded_family(path, system=None):
@@ -777,7 +822,10 @@ def _add_system_options(parser, option=False, help=SYSTEM_HELP):
         help="joint stiffness in N m/rad (N/m if prismatic): one value, or one per joint; required",
     )
     urdf.add_argument(
-        "--rest-angle", metavar="R[,R...]", help="spring rest positions in rad or m (default 0)"
+        "--rest-angle",
+        metavar="R[,R...]",
+        help="spring rest positions in rad or m, or mid: the midpoints of the joint limits "
+        "(default 0)",
     )
     urdf.add_argument(
         "--joints", metavar="A,B,...", help="the joints that move (the others are held at 0)"
@@ -789,6 +837,9 @@ def _add_system_options(parser, option=False, help=SYSTEM_HELP):
         help="hold a joint at VALUE (rad or m; repeatable)",
     )
     urdf.add_argument("--gravity", metavar="G", help="m/s^2 along -z (default 9.81)")
+    urdf.add_argument(
+        "--verbose", action="store_true", help="print each complaint of the URDF parser"
+    )
 
 
 def _add_trajectory_options(parser, required=False):

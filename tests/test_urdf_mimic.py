@@ -50,7 +50,7 @@ def test_mimic_joint_follows_by_the_chain_rule(write):
     m, o = -0.5, 0.1
     system = from_urdf(write(_mimic_pendulum(m, o)), stiffness=7.0)
     assert system.coordinates == ("joint1",)
-    assert "joint2 = -0.5 * joint1 +0.1" in system.description
+    assert "mimic: joint2 = -0.5 joint1 + 0.1" in system.description
     full = library.n_link_pendulum(2, stiffness=[7.0, 0.0])
     theta, theta_full, J = system.param_vector(), full.param_vector(), np.array([[1.0], [m]])
     for (q1,) in _random_configurations(10, 1, seed=2):

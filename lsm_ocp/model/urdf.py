@@ -341,11 +341,17 @@ def _held_joints(path, urdf_joints, free, locked, followers):
             continue
         target = (value - o) / m if m else 0.0
         raise URDFError(
-            f"{path.name}: joint {joint!r} mimics {leader!r} ({joint} = {m:g} * {leader} "
-            f"{o:+g}), so it is held by holding {leader!r}: {{fix}}.",
+            f"{path.name}: joint {joint!r} mimics {leader!r} ({_rule_text(joint, leader, m, o)}), "
+            f"so it is held by holding {leader!r}: {{fix}}.",
             fix=_lock_fix(leader, target),
         )
     return held
+
+
+def _rule_text(follower, leader, m, o) -> str:
+    """A mimic rule as text: "b = a", "b = -0.5 a + 0.1"."""
+    scaled = leader if m == 1 else f"{m:g} {leader}"
+    return f"{follower} = {scaled}" + (f" {'+' if o > 0 else '-'} {abs(o):g}" if o else "")
 
 
 def _rest_positions(rest_angle, free, urdf_joints):
@@ -780,6 +786,6 @@ def _description(robot, path, free, held, followers, gravity):
         parts = [f"{j} = {value:g} ({why})" for j, (value, why) in held.items()]
         text += "; held: " + ", ".join(parts)
     if followers:
-        parts = [f"{j} = {m:g} * {leader} {o:+g}" for j, (leader, m, o) in followers.items()]
+        parts = [_rule_text(j, *rule) for j, rule in followers.items()]
         text += "; mimic: " + ", ".join(parts)
     return text
