@@ -14,6 +14,7 @@ coordinate on its own rail, at x = q_i.
 
 from __future__ import annotations
 
+import subprocess
 from pathlib import Path
 
 import matplotlib
@@ -21,7 +22,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+from matplotlib.animation import FFMpegWriter
+from PIL import Image
 
 from .plot import (
     branch_colours,
@@ -188,39 +190,75 @@ def animate_mode(
     Left: the mechanism (`poses`) with the trail of its last point; right: with a
     `family` of two or more coordinates, the mode's path over the family's generator in
     the (q1, q2) plane, else every coordinate against time; a marker follows the mode.
-    Returns the path. ValueError for another suffix, MP4 without ffmpeg, or a mode
-    without its model."""
+    The poses are computed once as arrays; the still parts are drawn once and only the
+    moving lines are drawn over them in each frame. Returns the path. ValueError for
+    another suffix, MP4 without ffmpeg, or a mode without its model."""
     path = Path(path)
-    writer = _writer(path, fps)
+    _check_writable_suffix(path)
     frames = int(frames)
     if frames < 1:
         raise ValueError(f"frames must be a positive number, got {frames}.")
     times = np.linspace(0.0, mode.period, _SUBSTEPS * frames, endpoint=False)
     x, y, plane = mode_poses(mode, times, plane)
-    figure, (left, right) = plt.subplots(1, 2, figsize=(6.4, 3.2), constrained_layout=True)
-    mechanism = _Mechanism(left, mode, x, y, plane)
-    follow = _right_panel(right, mode, family, times)
-    figure.suptitle(
-        title
-        or f"{mode.system.name}, mode {mode.mode} at {mode.energy:.4g} J above the "
-        f"equilibrium, T = {mode.period:.4g} s",
-        fontsize=8,
-    )
-
-    def frame(index):
-        mechanism.draw(_SUBSTEPS * index)
-        follow(_SUBSTEPS * index)
-        return ()
-
-    figure.canvas.draw()
-    figure.set_layout_engine("none")  # the layout is fixed: do not redo it every frame
-    animation = FuncAnimation(figure, frame, frames=frames)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    figure, (left, right) = plt.subplots(1, 2, figsize=(6.4, 3.2), dpi=dpi, constrained_layout=True)
     try:
-        animation.save(path, writer=writer, dpi=dpi)
+        mechanism = _Mechanism(left, mode, x, y, plane)
+        follow = _right_panel(right, mode, family, times)
+        figure.suptitle(
+            title
+            or f"{mode.system.name}, mode {mode.mode} at {mode.energy:.4g} J above the "
+            f"equilibrium, T = {mode.period:.4g} s",
+            fontsize=8,
+        )
+        indices = _SUBSTEPS * np.arange(frames)
+        images = _rendered_frames(figure, [mechanism.draw, follow], indices)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _write_frames(path, images, fps)
     finally:
         plt.close(figure)
     return path
+
+
+def _rendered_frames(figure, updates, indices) -> list[np.ndarray]:
+    """The RGBA images (H, W, 4) of `figure` at each sample of `indices`: the still
+    artists drawn once, then per frame each update(index) moves the animated artists,
+    which are drawn over a copy of the still image."""
+    canvas = figure.canvas
+    canvas.draw()  # the layout, once
+    figure.set_layout_engine("none")
+    canvas.draw()  # the still image, without the animated artists
+    still = canvas.copy_from_bbox(figure.bbox)
+    moving = [artist for artist in figure.findobj() if artist.get_animated()]
+    images = []
+    for index in indices:
+        canvas.restore_region(still)
+        for update in updates:
+            update(int(index))
+        for artist in moving:
+            artist.axes.draw_artist(artist)
+        images.append(np.asarray(canvas.buffer_rgba()).copy())
+    return images
+
+
+def _write_frames(path, images, fps) -> None:
+    """Write RGBA `images` (H, W, 4) as a GIF (Pillow) or an MP4 (ffmpeg) at `fps`."""
+    if path.suffix.lower() == ".gif":
+        frames = [Image.fromarray(image) for image in images]
+        frames[0].save(
+            path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0
+        )
+        return
+    height, width = images[0].shape[:2]
+    command = [
+        matplotlib.rcParams["animation.ffmpeg_path"], "-y", "-loglevel", "error",
+        "-f", "rawvideo", "-pix_fmt", "rgba", "-s", f"{width}x{height}", "-r", str(fps),
+        "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p", str(path),
+    ]  # fmt: skip
+    result = subprocess.run(
+        command, input=b"".join(i.tobytes() for i in images), capture_output=True
+    )
+    if result.returncode:
+        raise OSError(f"ffmpeg could not write {path}: {result.stderr.decode(errors='replace')}")
 
 
 def check_animation_path(path, overwrite: bool = False) -> Path:
@@ -230,7 +268,7 @@ def check_animation_path(path, overwrite: bool = False) -> Path:
     from ..errors import FileError
 
     path = Path(path)
-    _writer(path, 1)
+    _check_writable_suffix(path)
     if path.exists() and not overwrite:
         raise FileError(
             f"{path} exists; refusing to overwrite it. Pass overwrite=True (CLI: --force) to "
@@ -239,19 +277,16 @@ def check_animation_path(path, overwrite: bool = False) -> Path:
     return path
 
 
-def _writer(path, fps):
-    """The matplotlib writer for the suffix of `path`."""
+def _check_writable_suffix(path) -> None:
+    """ValueError unless `path` ends in .gif, or in .mp4 with ffmpeg on the PATH."""
     suffix = path.suffix.lower()
-    if suffix == ".gif":
-        return PillowWriter(fps=fps)
-    if suffix == ".mp4":
-        if not FFMpegWriter.isAvailable():
-            raise ValueError(
-                f"{path}: an MP4 needs ffmpeg on the PATH, and there is none; install ffmpeg "
-                "or write a .gif."
-            )
-        return FFMpegWriter(fps=fps)
-    raise ValueError(f"{path}: an animation is a {' or '.join(SUFFIXES)} file.")
+    if suffix not in SUFFIXES:
+        raise ValueError(f"{path}: an animation is a {' or '.join(SUFFIXES)} file.")
+    if suffix == ".mp4" and not FFMpegWriter.isAvailable():
+        raise ValueError(
+            f"{path}: an MP4 needs ffmpeg on the PATH, and there is none; install ffmpeg "
+            "or write a .gif."
+        )
 
 
 class _Mechanism:
@@ -264,9 +299,9 @@ class _Mechanism:
         plot_pose(rest_x[0], rest_y[0], ax, colour="0.75", lw=0.8, joints=False, rails=rails)
         _frame_axes(ax, np.vstack([x, rest_x]), np.vstack([y, rest_y]), mode.system, plane)
         style = {"ms": 8, "lw": 0.8, "mfc": "tab:blue"} if rails else {"ms": 4, "lw": 2.0}
-        (self.links,) = ax.plot([], [], "-s" if rails else "-o", color="k", **style)
+        (self.links,) = ax.plot([], [], "-s" if rails else "-o", color="k", animated=True, **style)
         colour = branch_colours(mode.mode)[0]
-        (self.trail,) = ax.plot([], [], "--", color=colour, lw=1.0)
+        (self.trail,) = ax.plot([], [], "--", color=colour, lw=1.0, animated=True)
         self.rails = rails
 
     def draw(self, index):
@@ -282,7 +317,7 @@ def _right_panel(ax, mode, family, times):
         plot_generator(family, ax, label=False)
         plot_oscillation(mode, ax)
         ax.set_title(f"generator of family {family.mode}", fontsize=8)
-        (point,) = ax.plot([], [], "ko", ms=5)
+        (point,) = ax.plot([], [], "ko", ms=5, animated=True)
         return lambda index: point.set_data([q[index, 0]], [q[index, 1]])
     units = coordinate_names_units(mode)[1]
     for k in range(q.shape[1]):
@@ -292,5 +327,5 @@ def _right_panel(ax, mode, family, times):
     ax.set_ylabel(f"joint positions ({', '.join(sorted(set(units)))})")
     legend(ax, fontsize=6, loc="upper right")
     no_offset(ax)
-    cursor = ax.axvline(0.0, color="k", lw=0.8)
+    cursor = ax.axvline(0.0, color="k", lw=0.8, animated=True)
     return lambda index: cursor.set_xdata([times[index], times[index]])
