@@ -1,10 +1,12 @@
 """A robot arm with elastic joints: its check report, first Eigenmanifolds and poses.
 
 The arm is read from a URDF with `lsm_ocp.from_urdf` (pip install 'lsm_ocp[urdf]'): the
-UR5 of the example-robot-data wheel when it is installed (--robot ur5, or auto), else a
-3-joint spatial arm (pan, shoulder, elbow; --robot arm3) whose URDF the study writes
-into the output folder. A spring sits in every joint. The study prints and writes the
-`lsm-ocp check` report, traces the first three Eigenmanifolds from the linear limit,
+UR5 of the example-robot-data wheel when it is installed (--robot ur5, or auto), the
+Franka Panda of that wheel (--robot panda: 7 joints, springs at its ready pose, the
+fingers held closed), else a 3-joint spatial arm (pan, shoulder, elbow; --robot arm3)
+whose URDF the study writes into the output folder. A spring sits in every joint. The
+study prints and writes the `lsm-ocp check` report (and whether the equilibrium lies
+within the joint limits), traces the first three Eigenmanifolds from the linear limit,
 draws them (`family_figure`, joint names and units on the axes) and draws the
 oscillation of each family's top mode as stroboscopic arm poses over half a period
 (side and top view, `lsm_ocp.animate.stroboscope_figure`). Self-checks: M(q) and V(q)
@@ -12,22 +14,24 @@ against pinocchio's rigid-body algorithms when the `pin` wheel is there, the the
 three Eigenmanifolds, every mode verified, brake points within the joint limits, and
 rigid links along every drawn orbit.
 
-    python studies/robot_arm.py [--quick] [--robot auto|arm3|ur5] [--out DIR]
+    python studies/robot_arm.py [--quick] [--robot auto|arm3|ur5|panda] [--out DIR]
 """
 
 from __future__ import annotations
 
 import hashlib
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 from _common import Study, study_parser
 from lsm_ocp.animate import stroboscope_figure
 from lsm_ocp.plot import family_figure
-from lsm_ocp.urdf import example_robot_urdf
+from lsm_ocp.urdf import PANDA, UR5, URDFParserWarning, example_robot_urdf
 
 import lsm_ocp
+from lsm_ocp.model.limits import equilibrium_limit_problems
 
 MODES = (1, 2, 3)
 ENERGY = {False: (5.0, 0.1), True: (1.0, 0.25)}  # quick -> (energy_max, max_step), J
@@ -76,18 +80,24 @@ ARM3_URDF = """<?xml version="1.0"?>
 </robot>
 """
 
-# robot -> joint stiffness (N m/rad) and spring rest angles (rad), one per joint
+# robot -> joint stiffness (N m/rad), spring rest angles (rad), one per joint, held joints
 SPRINGS = {
-    "arm3": ([20.0, 60.0, 25.0], [0.0, 0.6, 0.9]),
-    "ur5": ([300.0, 600.0, 300.0, 40.0, 40.0, 10.0], [0.0, -1.2, 1.2, 0.0, 0.0, 0.0]),
+    "arm3": ([20.0, 60.0, 25.0], [0.0, 0.6, 0.9], {}),
+    "ur5": ([300.0, 600.0, 300.0, 40.0, 40.0, 10.0], [0.0, -1.2, 1.2, 0.0, 0.0, 0.0], {}),
+    "panda": (
+        [100.0] * 7,
+        [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],  # its ready pose
+        {"panda_finger_joint1": 0.0},  # finger 2 mimics finger 1: both closed
+    ),
 }
+WHEEL = {"ur5": UR5, "panda": PANDA}  # robot -> its URDF in example-robot-data
 
 
 def parse(argv):
     parser = study_parser(__doc__)
     parser.add_argument(
         "--robot",
-        choices=["auto", "arm3", "ur5"],
+        choices=["auto", "arm3", "ur5", "panda"],
         default="auto",
         help="the UR5 of example-robot-data if installed (auto), or the written 3-joint arm",
     )
@@ -95,14 +105,15 @@ def parse(argv):
 
 
 def robot_urdf(study: Study, choice: str) -> tuple[str, Path]:
-    """(robot, URDF path): the UR5 if asked for (or auto and installed), else arm3,
-    written into the output folder."""
-    if choice in ("auto", "ur5"):
-        path = example_robot_urdf()
+    """(robot, URDF path): the UR5 or the Panda if asked for (the UR5 if auto and
+    installed), else arm3, written into the output folder."""
+    if choice in ("auto", "ur5", "panda"):
+        robot = "ur5" if choice == "auto" else choice
+        path = example_robot_urdf(WHEEL[robot])
         if path is not None:
-            return "ur5", path
-        if choice == "ur5":
-            raise SystemExit("--robot ur5 needs the example-robot-data wheel (not installed)")
+            return robot, path
+        if choice != "auto":
+            raise SystemExit(f"--robot {choice} needs the example-robot-data wheel (not installed)")
     path = study.out / "robot_arm.urdf"
     path.write_text(ARM3_URDF)
     print(f"  wrote {path}")
@@ -112,9 +123,17 @@ def robot_urdf(study: Study, choice: str) -> tuple[str, Path]:
 def build(robot: str, path: Path):
     """The elastic arm, named with a digest of its URDF and springs (so that a changed
     model is never read from the family cache)."""
-    stiffness, rest = SPRINGS[robot]
-    digest = hashlib.sha256(f"{path.read_text()}{stiffness}{rest}".encode()).hexdigest()[:8]
-    return lsm_ocp.from_urdf(path, stiffness=stiffness, rest_angle=rest, name=f"{robot}-{digest}")
+    stiffness, rest, locked = SPRINGS[robot]
+    text = f"{path.read_text()}{stiffness}{rest}{locked}"
+    digest = hashlib.sha256(text.encode()).hexdigest()[:8]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", URDFParserWarning)
+        system = lsm_ocp.from_urdf(
+            path, stiffness=stiffness, rest_angle=rest, locked=locked, name=f"{robot}-{digest}"
+        )
+    for warning in caught:
+        print(f"  ({warning.message})")
+    return system
 
 
 def check_against_pinocchio(study: Study, system, path: Path) -> None:
@@ -169,6 +188,8 @@ def check_report(study: Study, system) -> None:
         report.inertia_positive_definite and report.hessian_positive_definite,
         "M(qbar) and the Hessian of V at qbar are positive definite (a strict minimum)",
     )
+    outside = equilibrium_limit_problems(system, report.equilibrium)
+    study.check(not outside, "the equilibrium lies within the joint limits" + "".join(outside))
     study.check(
         report.guaranteed_eigenmanifolds >= len(MODES),
         f"the theorem guarantees {report.guaranteed_eigenmanifolds} Eigenmanifolds "
