@@ -165,3 +165,44 @@ def test_panda_family_from_its_ready_pose():
     assert family.stop.kind is lsm_ocp.StopKind.REACHED and family.all_verified, family.summary()
     assert len(family) > 10 and np.max(family.closures) <= 1e-8
     print(f"Panda family 1 to 2 J: {len(family)} verified modes in {seconds:.1f} s")
+
+
+# -- the lsm-ocp command on the Panda ------------------------------------------------------
+
+
+def _run(capsys, *argv):
+    from lsm_ocp.cli import main
+
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@requires_adam
+def test_cli_check_of_the_panda(capsys):
+    path = _panda()
+    code, out, err = _run(capsys, "check", path, "--stiffness", "100")
+    assert code == 0 and "System panda (n = 8)" in out
+    assert err.count("\n") == 1 and "28 entries" in err and "--verbose" in err
+    assert "panda_joint4 = 0.02444 rad outside [-3.072, -0.0698]" in out
+    assert "--rest-angle mid" in out and "rest_angle=" not in out
+    code, out, err = _run(
+        capsys, "check", path, "--stiffness", "100", "--verbose", "--rest-angle", "mid"
+    )
+    assert code == 0 and err.count("Unknown attribute") == 28 and "joint limits" not in out
+    # holding the mimic finger alone: the fix as a flag
+    code, _, err = _run(
+        capsys, "check", path, "--stiffness", "100", "--lock", "panda_finger_joint2=0"
+    )
+    assert code == 2 and "--lock panda_finger_joint1=0" in err and "locked=" not in err
+
+
+@requires_adam
+def test_cli_family_outside_the_limits_draws_no_figure(tmp_path, capsys):
+    figure = tmp_path / "family.png"
+    argv = ["family", _panda(), "--stiffness", "100", "--lock", "panda_finger_joint1=0"]
+    argv += ["--energy-max", "1", "--out", tmp_path / "family.jsonl", "--plot", figure]
+    code, _, err = _run(capsys, *argv)
+    assert code == 1 and not figure.exists()
+    lines = [line for line in err.splitlines() if line.startswith("lsm-ocp family")]
+    assert "joint limits: the equilibrium lies outside" in lines[0] and "no mode" in lines[-1]
