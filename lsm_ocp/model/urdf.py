@@ -102,12 +102,10 @@ def from_urdf(
     plus a spring in every joint, 1/2 sum_i k_i (q_i - r_i)^2.
 
     path : str or Path, the URDF file (plain URDF; run xacro first on a .xacro file)
-    stiffness : float, sequence or mapping: the joint stiffness k (N m / rad, N / m for a
-        prismatic joint), one value for every joint, one per joint in the order of the
-        coordinates, or a mapping joint name -> value covering every joint. Required: a
-        robot without springs has, in general, no strict minimum of V (a joint on a
-        vertical axis is not moved by gravity); k = 0 only where gravity moves the joint
-        (a revolute joint whose axis is not vertical).
+    stiffness : the joint stiffness k (N m / rad, N / m if prismatic): one value for all,
+        one per coordinate, or a mapping joint -> value covering every joint. Required (a
+        robot without springs has in general no strict minimum of V); k = 0 only where
+        gravity moves the joint (a revolute joint whose axis is not vertical).
     joints : sequence of str, the joints that move, in this order; default every movable
         joint of the URDF in file order, less those in `locked` and the mimic joints
         (which follow their leaders). Others are held at 0.
@@ -126,8 +124,7 @@ def from_urdf(
     its leader, a joint moves no mass, or V cannot have a strict minimum (a joint with
     zero stiffness that gravity does not move; a negative stiffness); ValueError for
     unknown joint names, or `stiffness` / `rest_angle` with the wrong number of values.
-    The URDF parser's complaints come as one `URDFParserWarning`.
-    """
+    The URDF parser's complaints come as one `URDFParserWarning`."""
     path = Path(path)
     root = _read_urdf(path)
     urdf_joints = _movable_joints(root, path)
@@ -138,9 +135,8 @@ def from_urdf(
     k_values = _per_joint("stiffness", stiffness, free, required=True)
     r_values = _rest_positions(rest_angle, free, urdf_joints)
     gravity = _finite("gravity", gravity)
-    q, M, V_gravity, points = _gravity_model(
-        path, root, urdf_joints, (free, held, followers), gravity
-    )
+    joint_roles = (free, held, followers)
+    q, M, V_gravity, points = _gravity_model(path, root, urdf_joints, joint_roles, gravity)
     _check_inertia(path, q, M, free, urdf_joints)
     _check_minimum(path, q, V_gravity, free, urdf_joints, k_values, gravity)
     robot = root.get("name") or path.stem
