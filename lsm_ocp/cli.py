@@ -308,6 +308,8 @@ def _trace_family(args):
         )
         return interrupts.exit_code(interrupts.received())
     if not len(family):
+        if args.json:
+            print(json.dumps(_family_json(family), indent=2))
         return _no_family(system, family, out)
     _print_limit_problems(system, family.equilibrium)
     if args.plot:
@@ -326,9 +328,10 @@ def _no_family(system, family, out) -> int:
     """Say why a family has no mode (the joint limits first, where the equilibrium
     leaves them), write no figure; exit code 1."""
     _print_limit_problems(system, family.equilibrium)
+    reason = family.stop_reason.rstrip(".")
     print(
-        f"lsm-ocp family: no mode of family {family.mode}: {family.stop_reason}; no figure "
-        f"written (the header is in {out})",
+        f"lsm-ocp family: no mode of family {family.mode}: {reason}; no figure written (the "
+        f"header is in {out})",
         file=sys.stderr,
     )
     return 1

@@ -224,9 +224,8 @@ def _rendered_frames(figure, updates, indices) -> list[np.ndarray]:
     artists drawn once, then per frame each update(index) moves the animated artists,
     which are drawn over a copy of the still image."""
     canvas = figure.canvas
-    canvas.draw()  # the layout, once
+    canvas.draw()  # the layout, then the still image (a draw leaves animated artists out)
     figure.set_layout_engine("none")
-    canvas.draw()  # the still image, without the animated artists
     still = canvas.copy_from_bbox(figure.bbox)
     moving = [artist for artist in figure.findobj() if artist.get_animated()]
     images = []
