@@ -864,15 +864,41 @@ def _parser():
         description="Nonlinear normal modes (Eigenmanifolds) of conservative mechanical systems.",
     )
     commands = parser.add_subparsers(dest="command", required=True)
+    for add in (
+        _add_systems,
+        _add_check,
+        _add_mode,
+        _add_family,
+        _add_export,
+        _add_verify,
+        _add_animate,
+        _add_plot,
+        _add_branches,
+        _add_design,
+        _add_sweep,
+        _add_atlas,
+        _add_regulate,
+    ):
+        add(commands)
+    return parser
 
+
+def _add_systems(commands):
+    """The `systems` command."""
     systems = commands.add_parser("systems", help="list the built-in systems")
     systems.set_defaults(run=_cmd_systems)
 
+
+def _add_check(commands):
+    """The `check` command."""
     check = commands.add_parser("check", help="theorem conditions at the equilibrium")
     _add_system_options(check)
     check.add_argument("--json", action="store_true", help="print JSON instead of a table")
     check.set_defaults(run=_cmd_check)
 
+
+def _add_mode(commands):
+    """The `mode` command."""
     mode = commands.add_parser("mode", help="one brake trajectory, verified independently")
     _add_system_options(mode)
     mode.add_argument("--mode", type=_positive_int, default=1, help="linear mode (1 = lowest)")
@@ -896,6 +922,9 @@ def _parser():
     mode.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     mode.set_defaults(run=_cmd_mode)
 
+
+def _add_family(commands):
+    """The `family` command."""
     family = commands.add_parser("family", help="trace a family (Eigenmanifold) in energy")
     _add_system_options(family)
     family.add_argument("--mode", type=_positive_int, default=1, help="linear mode (1 = lowest)")
@@ -914,6 +943,9 @@ def _parser():
     family.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     family.set_defaults(run=_cmd_family)
 
+
+def _add_export(commands):
+    """The `export` command."""
     export = commands.add_parser(
         "export", help="the trajectory of a stored family's mode at one energy (CSV or npz)"
     )
@@ -925,6 +957,9 @@ def _parser():
     export.add_argument("--force", action="store_true", help="replace an existing --out file")
     export.set_defaults(run=_cmd_export)
 
+
+def _add_verify(commands):
+    """The `verify` command."""
     verify = commands.add_parser("verify", help="re-verify every mode of a family file")
     verify.add_argument("file")
     _add_system_options(
@@ -936,6 +971,9 @@ def _parser():
     )
     verify.set_defaults(run=_cmd_verify)
 
+
+def _add_animate(commands):
+    """The `animate` command."""
     animate = commands.add_parser(
         "animate", help="a GIF (or MP4) of one period of a mode: the mechanism and its path"
     )
@@ -963,6 +1001,9 @@ def _parser():
     animate.add_argument("--force", action="store_true", help="replace an existing --out file")
     animate.set_defaults(run=_cmd_animate)
 
+
+def _add_plot(commands):
+    """The `plot` command."""
     plot = commands.add_parser(
         "plot", help="generator and backbone of family files, or a branches folder's diagram"
     )
@@ -972,6 +1013,9 @@ def _parser():
     plot.add_argument("--j", type=int, default=2, help="coordinate on the vertical axis")
     plot.set_defaults(run=_cmd_plot)
 
+
+def _add_branches(commands):
+    """The `branches` command."""
     branches = commands.add_parser(
         "branches", help="switch at a family file's branch points and trace the branches"
     )
@@ -988,6 +1032,9 @@ def _parser():
     branches.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     branches.set_defaults(run=_cmd_branches)
 
+
+def _add_design(commands):
+    """The `design` command."""
     design = commands.add_parser("design", help="choose parameters of V so that modes meet targets")
     design.add_argument("spec", help="TOML: system, parameters, bounds, [[targets]], [output]")
     design.add_argument("--out", help="design file (JSON); default [output] file of the spec")
@@ -996,6 +1043,9 @@ def _parser():
     design.add_argument("--json", action="store_true", help="print JSON instead of a table")
     design.set_defaults(run=_cmd_design)
 
+
+def _add_sweep(commands):
+    """The `sweep` command."""
     sweep = commands.add_parser(
         "sweep", help="an atlas: families over a grid of parameters, on a dask cluster"
     )
@@ -1016,6 +1066,9 @@ def _parser():
     _add_force(sweep, "the atlas file")
     sweep.set_defaults(run=_cmd_sweep)
 
+
+def _add_atlas(commands):
+    """The `atlas` command."""
     atlas = commands.add_parser("atlas", help="summary and figure of an atlas file")
     atlas.add_argument("file", help="atlas file (.nc or .zarr)")
     atlas.add_argument(
@@ -1036,8 +1089,6 @@ def _parser():
         help="variables to draw (default period,reach,first_branch_point,stable_fraction)",
     )
     atlas.set_defaults(run=_cmd_atlas)
-    _add_regulate(commands)
-    return parser
 
 
 def main(argv=None) -> int:
