@@ -82,7 +82,7 @@ def measure(name, mode, energy, intervals, jit) -> None:
     problem = mode_problem(system, mesh)
     P = problem.nlp_params(energy, report.equilibrium_energy, report.equilibrium, found.params)
     w = unknowns_on(problem, report, found)
-    w, _ = problem.newton(w, P, duration_box(problem, w))
+    w = problem.newton(w, P, duration_box(problem, w)).unknowns
     collocation = problem.collocation
     (X,), durations, _ = problem.unpack(w)
     theta = found.params
@@ -134,15 +134,14 @@ def compare_rootfinder(problem, w, P) -> None:
     `ModeProblem.newton` (chord steps on the Jacobian kept from the last solve) against
     CasADi's compiled Newton (`casadi.rootfinder`, plugin "newton": the sparse Jacobian of
     the whole square system, factorised by CasADi each iteration)."""
-    target = P.copy()
-    target[0] *= 1.01
+    target = P.with_energy(1.01 * P.energy)
     box = duration_box(problem, w)
     ours = per_call(lambda: problem.newton(w, target, box, reuse=True), repeats=20)
     started = time.perf_counter()
     rootfinder = cs.rootfinder("brake", "newton", problem.residual, {"abstol": 1e-10})
     build = time.perf_counter() - started
-    theirs = per_call(lambda: rootfinder(w, target), repeats=20)
-    residual = np.array(problem.residual(rootfinder(w, target), target)).ravel()
+    theirs = per_call(lambda: rootfinder(w, target.vector()), repeats=20)
+    residual = np.array(problem.residual(rootfinder(w, target.vector()), target.vector())).ravel()
     print(
         f"  correction of a 1 % energy step: ModeProblem.newton {ours:.2f} ms, "
         f"casadi.rootfinder 'newton' {theirs:.2f} ms ({ours / theirs:.2f}x; its residual "

@@ -13,6 +13,7 @@ __version__ = "0.2.0"
 
 _EXPORTS = {
     "Atlas": "scale.atlas",
+    "BrakeKind": "orbit.brake",
     "Design": "redesign.design",
     "Family": "continuation.family",
     "FileError": "errors",

@@ -2,14 +2,16 @@
 design target residual evaluated numerically and symbolically. Expected numbers come from
 the definitions and from the analytic linear mode of a linear system."""
 
+import json
+
 import casadi as cs
 import numpy as np
 import pytest
 import scipy.linalg
 
-from lsm_ocp import MechanicalSystem, Mesh, ModeTarget
+import lsm_ocp
+from lsm_ocp import BrakeKind, MechanicalSystem, Mesh, ModeTarget
 from lsm_ocp.orbit.brake import (
-    KINDS,
     BrakeLayout,
     brake_collocation,
     brake_equations,
@@ -17,6 +19,7 @@ from lsm_ocp.orbit.brake import (
     seed,
 )
 from lsm_ocp.orbit.mode import SolverStats, decode
+from lsm_ocp.orbit.problem import NlpParameters, mode_problem
 from lsm_ocp.orbit.verify import verify_orbit
 
 N_DOF = 3
@@ -30,7 +33,7 @@ def _random_unknowns(layout, rng):
 
 
 @pytest.mark.parametrize("energy_unknown", [None, False])
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", list(BrakeKind))
 def test_layout_round_trips(kind, energy_unknown):
     mesh = Mesh(intervals=5, degree=3)
     layout = BrakeLayout(N_DOF, mesh, kind, energy_unknown)
@@ -94,6 +97,50 @@ def test_layout_is_a_value():
     )
     with pytest.raises(ValueError, match="kind"):
         BrakeLayout(2, Mesh(), "third")
+
+
+def test_brake_kind_is_its_string():
+    """Members equal and serialise as the strings files hold; a bad kind names the kinds."""
+    assert [BrakeKind(k) for k in ("half", "quarter", "through_equilibrium")] == list(BrakeKind)
+    assert BrakeKind.QUARTER == "quarter" and json.dumps(BrakeKind.HALF) == '"half"'
+    assert BrakeLayout(2, Mesh(), "quarter").kind is BrakeKind.QUARTER
+    assert BrakeLayout(2, Mesh(), "half") == BrakeLayout(2, Mesh(), BrakeKind.HALF)
+    message = "kind must be one of 'half', 'quarter', 'through_equilibrium', got 'third'"
+    with pytest.raises(ValueError, match=message):
+        BrakeKind("third")
+
+
+def test_nlp_parameters_are_a_value():
+    P = np.array([1.5, -0.25, 0.1, 0.2, 3.0, 4.0, 5.0])
+    parameters = NlpParameters.from_vector(P, 2)
+    assert parameters.energy == 1.5 and parameters.reference_potential == -0.25
+    np.testing.assert_array_equal(parameters.equilibrium, [0.1, 0.2])
+    np.testing.assert_array_equal(parameters.params, [3.0, 4.0, 5.0])
+    np.testing.assert_array_equal(parameters.vector(), P)
+    np.testing.assert_array_equal(np.asarray(parameters), P)
+    assert parameters == NlpParameters(1.5, -0.25, [0.1, 0.2], [3.0, 4.0, 5.0])
+    moved = parameters.with_energy(2.0)
+    assert moved != parameters and moved.vector()[0] == 2.0 and parameters.energy == 1.5
+    with pytest.raises(ValueError):
+        parameters.vector()[0] = 0.0  # read-only
+
+
+@pytest.mark.parametrize("kind", [BrakeKind.HALF, BrakeKind.QUARTER])
+def test_numeric_rows_are_the_symbolic_brake_equations(kind):
+    """The Newton residual (`ModeProblem._residual`, numpy: collocation, rest, end and
+    energy rows) equals `brake_equations` stacked (CasADi, what IPOPT solves) at random
+    unknowns, energies, equilibria and parameters."""
+    system = lsm_ocp.library.get("double-pendulum-a")
+    problem = mode_problem(system, Mesh(intervals=4), kind)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        w = rng.normal(size=problem.n_unknowns)
+        w[problem.duration_index()] = rng.uniform(0.5, 2.0)
+        theta = system.param_vector() * rng.uniform(0.5, 1.5, system.n_params)
+        parameters = NlpParameters(rng.normal(), rng.normal(), rng.normal(size=2), theta)
+        numeric, _, _ = problem._residual(w, parameters, parameters.energy)
+        symbolic = np.array(problem.residual(w, parameters.vector())).ravel()
+        np.testing.assert_allclose(numeric, symbolic, rtol=0.0, atol=1e-14)
 
 
 TARGETS = [
@@ -183,7 +230,7 @@ def _equations(system, params, layout, energy):
 
 
 @pytest.mark.parametrize("degree", [2, 3])
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", list(BrakeKind))
 def test_seed_of_the_linear_mode_satisfies_the_constraints_to_the_order(linear, kind, degree):
     """Sampled at the grid times, the exact motion leaves collocation residuals of order
     h^(d+1) (the interpolant's derivative errs as h^d, times h) and meets the boundary

@@ -19,10 +19,10 @@ import pytest
 import lsm_ocp
 from lsm_ocp import PointKind, SpecialPoint, StopKind
 from lsm_ocp.continuation.branches import load_branches
-from lsm_ocp.continuation.events import duration_box
 from lsm_ocp.continuation.family import unknowns_on
 from lsm_ocp.continuation.recorder import Recorder
 from lsm_ocp.continuation.trace import Trace, trace_from_modes
+from lsm_ocp.orbit.problem import duration_box
 from lsm_ocp.viz.plot import plot_bifurcations
 
 ENERGY_MAX = 9.0  # J
@@ -75,11 +75,9 @@ def test_the_arclength_guard_passes_a_branch_point_and_refuses_a_jump(system, pa
     def solution(family, energy):  # (w, E) of its mode nearest `energy`, solved on `mesh`
         mode = min(family.modes, key=lambda m: abs(m.energy - energy))
         w = unknowns_on(problem, trace.report, mode)
-        w, stats = problem.newton(
-            w, trace.nlp_params(problem, mode.energy), duration_box(problem, w)
-        )
-        assert stats.feasible
-        return np.r_[w, mode.energy]
+        solved = problem.newton(w, trace.nlp_params(problem, mode.energy), duration_box(problem, w))
+        assert solved.stats.feasible
+        return np.r_[solved.unknowns, mode.energy]
 
     def guard(start, end):
         direction = end - start
@@ -305,7 +303,7 @@ def test_switch_directions_span_the_null_space(parent, point):
 
     def residual(h):
         y = z + h * directions.new
-        return np.linalg.norm(np.array(problem.residual(y[:-1], np.r_[y[-1], P[1:]])))
+        return np.linalg.norm(np.array(problem.residual(y[:-1], P.with_energy(y[-1]).vector())))
 
     assert residual(1e-3) / residual(5e-4) == pytest.approx(4.0, rel=0.05)
 

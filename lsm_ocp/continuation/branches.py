@@ -60,8 +60,9 @@ from ..errors import FileError, ModelError, SolveError
 from ..io.files import read_document, write_document
 from ..model.analysis import analyze
 from ..numerics.collocation import Mesh
-from ..orbit.brake import brake_layout, seed
-from ..orbit.mode import Mode, SolverStats
+from ..orbit.brake import BrakeKind, brake_layout, seed
+from ..orbit.mode import Mode
+from ..orbit.problem import NlpParameters, duration_box
 from ..orbit.refine import build_mode, multipliers_of
 from ..orbit.stability import STABILITY_TOL, nontrivial
 from .events import EVENT_TOL
@@ -156,16 +157,16 @@ LOCATION_TOL = 1e-6  # J: a location on a mesh this close to the final one is on
 
 
 def _extended_jacobian(system, problem):
-    """The CasADi Function (w, E, P without E) -> (dg/dw, dg/dE) of `problem`'s
-    fixed-energy residual, built once per problem."""
+    """The CasADi Function (w, E, P) -> (dg/dw, dg/dE) of `problem`'s fixed-energy
+    residual at energy E (P's own energy unused), built once per problem."""
 
     def build():
         w = cs.MX.sym("w", problem.n_unknowns)
         energy = cs.MX.sym("E")
-        rest = cs.MX.sym("P", problem.residual.size1_in(1) - 1)
-        g = problem.residual(w, cs.vertcat(energy, rest))
+        P, (_, Vbar, qbar, theta) = NlpParameters.symbols(system.n, system.n_params)
+        g = problem.residual(w, cs.vertcat(energy, Vbar, qbar, theta))
         return cs.Function(
-            "extended_jacobian", [w, energy, rest], [cs.jacobian(g, w), cs.jacobian(g, energy)]
+            "extended_jacobian", [w, energy, P], [cs.jacobian(g, w), cs.jacobian(g, energy)]
         )
 
     return system.cached(__name__, ("extended_jacobian", problem.kind, problem.mesh), build)
@@ -173,8 +174,10 @@ def _extended_jacobian(system, problem):
 
 def extended_jacobian(system, problem, z, P) -> scipy.sparse.csc_matrix:
     """A = [dg/dw, dg/dE] (sparse, n_unknowns x n_unknowns + 1) of `problem`'s
-    fixed-energy residual g at z = (w, E); P the NLP parameters (P[0] is replaced by E)."""
-    dg_dw, dg_dE = _extended_jacobian(system, problem)(z[:-1], z[-1], P[1:])
+    fixed-energy residual g at z = (w, E); P the NLP parameters (their energy replaced
+    by E)."""
+    vector = problem.parameters(P).vector()
+    dg_dw, dg_dE = _extended_jacobian(system, problem)(z[:-1], z[-1], vector)
     return scipy.sparse.hstack([dg_dw.sparse(), dg_dE.sparse()]).tocsc()
 
 
@@ -258,7 +261,7 @@ def doubled_mode(mode: Mode, start: int = 0, mesh=None) -> Mode:
     def state(times):
         return mode.collocation_sample(np.asarray(times, dtype=float) + shift)
 
-    layout = brake_layout(mode.n, mesh, "half")
+    layout = brake_layout(mode.n, mesh, BrakeKind.HALF)
     w = seed(layout, state, 2 * mode.period, mode.equilibrium)
     rest = np.array(mode.q1 if start else mode.q0, dtype=float)
     return replace(
@@ -266,7 +269,7 @@ def doubled_mode(mode: Mode, start: int = 0, mesh=None) -> Mode:
         q0=rest,
         q1=rest.copy(),
         period=2 * mode.period,
-        kind="half",
+        kind=BrakeKind.HALF,
         mesh=mesh,
         unknowns=w,
         multipliers=None,
@@ -300,28 +303,6 @@ def _directions(system, a: Mode, b: Mode, energy: float, mesh) -> Directions:
 
 
 # -- the first modes of a branch ---------------------------------------------------------------
-
-
-def _corrected(system, problem, P, anchor, direction, tol=1e-10, max_iter=15):
-    """(z, iterations) solving g(w, E) = 0 and direction . (z - anchor) = 0 by Newton on
-    the bordered Jacobian (sparse LU) from z = anchor; None where it does not converge."""
-    z = anchor.copy()
-    for iteration in range(max_iter + 1):
-        residual = np.array(problem.residual(z[:-1], np.r_[z[-1], P[1:]])).ravel()
-        g = np.r_[residual, direction @ (z - anchor)]
-        if not np.all(np.isfinite(g)):
-            return None
-        if np.max(np.abs(g)) <= tol:
-            return z, iteration
-        if iteration == max_iter:
-            return None
-        A = extended_jacobian(system, problem, z, P)
-        bordered = scipy.sparse.vstack([A, scipy.sparse.csr_matrix(direction)]).tocsc()
-        try:
-            z = z - scipy.sparse.linalg.splu(bordered).solve(g)
-        except RuntimeError:  # exactly singular
-            return None
-    return None
 
 
 def _distance_to_parent(family: Family, mode: Mode, doubled: bool = False) -> float:
@@ -435,26 +416,23 @@ def _start_point(family, report, directions: Directions, sign, offset, timings):
     it."""
     system, problem = family.model(), directions.problem
     direction = sign * directions.new
+    anchor = directions.point + offset * direction
     P = problem.nlp_params(
-        directions.point[-1], report.equilibrium_energy, report.equilibrium, system.param_vector()
+        anchor[-1], report.equilibrium_energy, report.equilibrium, system.param_vector()
     )
     started = time.perf_counter()
-    found = _corrected(system, problem, P, directions.point + offset * direction, direction)
-    elapsed = time.perf_counter() - started
-    timings["solve"] += elapsed
-    if found is None:
-        raise SolveError(f"the corrector failed at a brake-point offset of {offset:g}.")
-    z, iterations = found
-    params = np.r_[z[-1], P[1:]]
-    violation = float(np.max(np.abs(np.array(problem.residual(z[:-1], params)))))
-    stats = SolverStats(
-        "converged", iterations, elapsed, violation, "newton (bordered, branch switching)"
-    )
+    box = duration_box(problem, anchor[:-1])
+    solved = problem.newton(anchor[:-1], P, box, max_iter=15, arclength=(direction, anchor))
+    timings["solve"] += time.perf_counter() - started
+    stats = replace(solved.stats, method="newton (bordered, branch switching)")
     if not stats.feasible:
-        raise SolveError(f"start point at offset {offset:g}: violation {violation:.1e}.")
+        raise SolveError(
+            f"the corrector failed at a brake-point offset of {offset:g} ({stats.status})."
+        )
     started = time.perf_counter()
     try:
-        mode = build_mode(system, report, problem, family.mode, z[:-1], params, stats)
+        at_energy = P.with_energy(solved.energy)
+        mode = build_mode(system, report, problem, family.mode, solved.unknowns, at_energy, stats)
     except ModelError as error:
         raise SolveError(str(error)) from None
     doubled = directions.doubled_from is not None

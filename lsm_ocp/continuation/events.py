@@ -271,7 +271,8 @@ def _bisect_segment(trace, problem, left: Mode, right: Mode, left_sign):
         anchor = start + middle * chord
         P = trace.nlp_params(problem, anchor[-1])
         box = duration_box(problem, anchor[:-1])
-        w, energy, stats = problem.newton(anchor[:-1], P, box, arclength=(tangent, anchor))
+        solved = problem.newton(anchor[:-1], P, box, arclength=(tangent, anchor))
+        w, energy, stats = solved.unknowns, solved.energy, solved.stats
         if not stats.feasible:
             break
         estimate = energy
@@ -299,7 +300,8 @@ def _regula_falsi(trace, problem, left, right, left_sign):
                 target = energy_from + (energy - energy_from) * k / substeps
                 seed = w + chord * (target - reached)
                 P = trace.nlp_params(problem, target)
-                w, stats = problem.newton(seed, P, duration_box(problem, seed), reuse=True)
+                solved = problem.newton(seed, P, duration_box(problem, seed), reuse=True)
+                w, stats = solved.unknowns, solved.stats
                 if not stats.feasible:
                     break
                 reached = target
@@ -763,7 +765,8 @@ def _bisect_stability(trace, left: Mode, right: Mode, start, end, kind, mesh):
     while abs(b - a) > STABILITY_LOCATE_TOL:
         middle, seed = 0.5 * (a + b), 0.5 * (w_a + w_b)
         P = trace.nlp_params(problem, middle)  # chord steps on the last midpoint's Jacobian
-        w, stats = problem.newton(seed, P, duration_box(problem, seed), reuse=True)
+        solved = problem.newton(seed, P, duration_box(problem, seed), reuse=True)
+        w, stats = solved.unknowns, solved.stats
         if not stats.feasible:  # the average is too far: solve between the stored modes
             _, w, _, _ = solution_between(trace.system, left, right, middle, mesh)
         here, multipliers = signature(middle, w)

@@ -123,7 +123,8 @@ class Stepper:
         box = duration_box(problem, predicted_w)
         # Newton only: a failed step is halved (IPOPT, slow to build on fine meshes, was
         # tried here and cost a minute on the 5-link pendulum before a fold it can't pass)
-        w, stats = problem.newton(predicted_w, trace.nlp_params(problem, energy), box, reuse=True)
+        solved = problem.newton(predicted_w, trace.nlp_params(problem, energy), box, reuse=True)
+        w, stats = solved.unknowns, solved.stats
         trace.timings["solve"] += time.perf_counter() - started
         if not stats.feasible:
             return f"corrector: {stats.status}"
@@ -151,7 +152,8 @@ class Stepper:
         predicted_w = anchor[:-1]
         P = trace.nlp_params(problem, float(anchor[-1]))
         box = duration_box(problem, predicted_w)
-        w, energy, stats = problem.newton(predicted_w, P, box, arclength=(direction, anchor))
+        solved = problem.newton(predicted_w, P, box, arclength=(direction, anchor))
+        w, energy, stats = solved.unknowns, solved.energy, solved.stats
         trace.timings["solve"] += time.perf_counter() - started
         if not stats.feasible:
             return f"corrector: {stats.status}"
@@ -333,10 +335,10 @@ class Stepper:
         """The solution (w, E) on the hyperplane through `anchor` normal to `normal`,
         Newton from `seed` (both (w, E)), or None where Newton fails."""
         P = self.trace.nlp_params(problem, anchor[-1])
-        w, energy, stats = problem.newton(
+        solved = problem.newton(
             seed[:-1], P, duration_box(problem, seed[:-1]), arclength=(normal, anchor)
         )
-        return np.r_[w, energy] if stats.feasible else None
+        return np.r_[solved.unknowns, solved.energy] if solved.stats.feasible else None
 
     def arclength_tangent(self, problem, w, energy, secant) -> np.ndarray:
         """The unit tangent (dw/dE, 1) / norm of the branch at the solution (w, E), the
@@ -364,7 +366,8 @@ class Stepper:
         for energy in np.linspace(start, end, WALK_PIECES + 1)[1:]:
             predicted = w + tangent * (energy - start)
             P = nlp_params(problem, energy)
-            corrected, stats = problem.newton(predicted, P, duration_box(problem, predicted))
+            solved = problem.newton(predicted, P, duration_box(problem, predicted))
+            corrected, stats = solved.unknowns, solved.stats
             if not stats.feasible or self.branch_guard(problem, corrected, predicted, w):
                 return None
             if depth and stats.jacobian_sign not in (None, sign):

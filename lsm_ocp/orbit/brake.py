@@ -20,6 +20,7 @@ target) belongs to the problem that holds them.
 
 from __future__ import annotations
 
+import enum
 import functools
 import math
 from dataclasses import dataclass, field
@@ -31,8 +32,8 @@ import scipy.optimize
 from ..numerics.collocation import Collocation, Mesh, grid_tau
 
 __all__ = [
-    "KINDS",
     "BrakeEquations",
+    "BrakeKind",
     "BrakeLayout",
     "BrakeVariables",
     "brake_collocation",
@@ -43,20 +44,35 @@ __all__ = [
     "seed",
 ]
 
-KINDS = ("half", "quarter", "through_equilibrium")
+
+class BrakeKind(enum.StrEnum):
+    """The transcription of a brake trajectory (see the module docstring). Members equal
+    (and serialise as) their strings, so `BrakeKind(value)` accepts "half", "quarter" and
+    "through_equilibrium" from users and files; anything else is a ValueError."""
+
+    HALF = "half"
+    QUARTER = "quarter"
+    THROUGH_EQUILIBRIUM = "through_equilibrium"
+
+    @classmethod
+    def _missing_(cls, value):
+        kinds = ", ".join(repr(kind.value) for kind in cls)
+        raise ValueError(f"kind must be one of {kinds}, got {value!r}.")
 
 
-def phase_mesh(mesh: Mesh, kind: str) -> Mesh:
+def phase_mesh(mesh: Mesh, kind: BrakeKind | str) -> Mesh:
     """The mesh of each phase: the half period uses `mesh`, quarter and two-phase half of
     its intervals (rounded up)."""
-    return mesh if kind == "half" else mesh.with_intervals(math.ceil(mesh.intervals / 2))
+    if BrakeKind(kind) is BrakeKind.HALF:
+        return mesh
+    return mesh.with_intervals(math.ceil(mesh.intervals / 2))
 
 
-def _ends(kind: str, n: int, grids, durations, qbar):
+def _ends(kind: BrakeKind, n: int, grids, durations, qbar):
     """(q0, q1, period) of grids and durations, numeric (numpy) or symbolic (CasADi)
     alike: indexing and arithmetic only. q1 is None for a quarter without qbar."""
     q0 = grids[0][:n, 0]
-    if kind == "quarter":
+    if kind is BrakeKind.QUARTER:
         return q0, (None if qbar is None else 2 * qbar - q0), 4 * durations[0]
     return q0, grids[-1][:n, -1], 2 * sum(durations)
 
@@ -65,9 +81,9 @@ def _ends(kind: str, n: int, grids, durations, qbar):
 class BrakeLayout:
     """Where one brake trajectory sits in an unknown vector w (a value).
 
-    n : degrees of freedom; mesh : the collocation mesh of a half period; kind : one of
-    `KINDS`; energy_unknown : whether w ends with the energy E (J above V(qbar)); by
-    default as the mode problem has it (``through_equilibrium`` only).
+    n : degrees of freedom; mesh : the collocation mesh of a half period; kind : a
+    `BrakeKind` (or its string); energy_unknown : whether w ends with the energy E (J
+    above V(qbar)); by default as the mode problem has it (``through_equilibrium`` only).
 
     w = (vec X_1, ..., vec X_phases, durations (phases,) in s, [E]), each grid X of shape
     (2n, size) holding (q, p) at the times `tau` of its phase, stored column by column
@@ -77,7 +93,7 @@ class BrakeLayout:
 
     n: int
     mesh: Mesh
-    kind: str = "half"
+    kind: BrakeKind = BrakeKind.HALF
     energy_unknown: bool | None = None
     phases: int = field(init=False, repr=False, compare=False)
     phase_mesh: Mesh = field(init=False, repr=False, compare=False)
@@ -87,12 +103,12 @@ class BrakeLayout:
     length: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}.")
         set_ = object.__setattr__
+        set_(self, "kind", BrakeKind(self.kind))
+        two_phase = self.kind is BrakeKind.THROUGH_EQUILIBRIUM
         if self.energy_unknown is None:
-            set_(self, "energy_unknown", self.kind == "through_equilibrium")
-        set_(self, "phases", 2 if self.kind == "through_equilibrium" else 1)
+            set_(self, "energy_unknown", two_phase)
+        set_(self, "phases", 2 if two_phase else 1)
         set_(self, "phase_mesh", phase_mesh(self.mesh, self.kind))
         tau = grid_tau(self.phase_mesh)
         tau.setflags(write=False)  # shared by every user of this layout
@@ -139,7 +155,7 @@ class BrakeLayout:
 
     def q1(self, w, qbar=None) -> np.ndarray:
         """The brake point at t = T/2, (n,); a quarter needs the equilibrium qbar (n,)."""
-        if self.kind == "quarter" and qbar is None:
+        if self.kind is BrakeKind.QUARTER and qbar is None:
             raise ValueError("q1 of a quarter-period layout needs the equilibrium qbar.")
         grids, durations, _ = self.unpack(w)
         qbar = None if qbar is None else np.asarray(qbar, dtype=float)
@@ -169,10 +185,10 @@ class BrakeLayout:
 
 
 @functools.lru_cache(maxsize=256)
-def brake_layout(n: int, mesh: Mesh, kind: str) -> BrakeLayout:
+def brake_layout(n: int, mesh: Mesh, kind: BrakeKind | str) -> BrakeLayout:
     """`BrakeLayout(n, mesh, kind)` (the mode problem's layout), built once per arguments:
     for readers of many stored unknowns, e.g. `Mode.sample`."""
-    return BrakeLayout(n, mesh, kind)
+    return BrakeLayout(n, mesh, BrakeKind(kind))
 
 
 @dataclass(frozen=True)
@@ -197,7 +213,7 @@ class BrakeVariables:
 
     def q1(self, qbar=None) -> cs.MX:
         """q(T/2) (n, 1); a quarter needs qbar."""
-        if self.layout.kind == "quarter" and qbar is None:
+        if self.layout.kind is BrakeKind.QUARTER and qbar is None:
             raise ValueError("q1 of a quarter-period layout needs the equilibrium qbar.")
         return _ends(self.layout.kind, self.layout.n, self.grids, self.durations, qbar)[1]
 
@@ -277,7 +293,7 @@ def brake_equations(
         collocation=phases,
         continuity=continuity,
         rest=start[n:],
-        end=end[:n] - qbar if layout.kind == "quarter" else end[n:],
+        end=end[:n] - qbar if layout.kind is BrakeKind.QUARTER else end[n:],
         energy=system.V(start[:n], theta) - Vbar - energy,
         miss=miss,
         objective=objective,
@@ -305,11 +321,11 @@ def seed(layout: BrakeLayout, state, period, qbar, energy=None) -> np.ndarray:
     (quarter), or [0, t*] and [t*, T/2] with t* its closest approach to qbar (n,)
     (two-phase); `energy` (J) where the layout holds it. A `Mode`'s `sample` is such a
     motion."""
-    if layout.kind == "through_equilibrium":
+    if layout.kind is BrakeKind.THROUGH_EQUILIBRIUM:
         t_star = closest_approach(state, period, qbar)[0]
         pieces = [(0.0, t_star), (t_star, period / 2)]
     else:
-        pieces = [(0.0, period / 2 if layout.kind == "half" else period / 4)]
+        pieces = [(0.0, period / 2 if layout.kind is BrakeKind.HALF else period / 4)]
     grids, durations = [], []
     for begin, end in pieces:
         q, p = state(begin + (end - begin) * layout.tau)

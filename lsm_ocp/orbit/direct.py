@@ -30,8 +30,9 @@ import scipy.optimize
 from ..errors import SolveError
 from ..model.analysis import analyze
 from ..numerics.calls import blas_single_threaded
+from .brake import BrakeKind
 from .mode import Mode
-from .problem import DEFAULT_MESH, mode_problem
+from .problem import DEFAULT_MESH, duration_box, mode_problem
 from .refine import build_mode, multipliers_of, refine_mesh
 
 __all__ = [
@@ -58,10 +59,11 @@ def solve_direct(
     report = analyze(system)
     adaptive, mesh = mesh is None, mesh or DEFAULT_MESH
     with blas_single_threaded():  # many small blocks: see `calls.blas_single_threaded`
-        problem = mode_problem(system, mesh, "quarter" if rosenberg else "half", solver_options)
+        kind = BrakeKind.QUARTER if rosenberg else BrakeKind.HALF
+        problem = mode_problem(system, mesh, kind, solver_options)
         state, period = _seed_motion(system, report, mode, energy, guess)
         w0 = problem.seed(state, period, report.equilibrium, energy)
-        bounds = _duration_box(w0[problem.duration_index()][0])
+        bounds = duration_box(problem, w0, 0.5, 1.9)
         result = solve_and_check(system, report, problem, mode, energy, w0, bounds, guess)
         path = {"method": "direct", "guess_energy": None if guess is None else guess.energy}
         result = replace(result, path=path)
@@ -111,7 +113,7 @@ def solve_and_check(
     one), build the Mode, run the guards and the verification."""
     params = system.param_vector()
     P = problem.nlp_params(energy, report.equilibrium_energy, report.equilibrium, params)
-    if problem.kind == "through_equilibrium":
+    if problem.kind is BrakeKind.THROUGH_EQUILIBRIUM:
         w, stats = problem.solve(w0, P, bounds, energy_bounds)
     else:
         w, stats = problem.correct(w0, P, bounds)
@@ -162,10 +164,6 @@ def _seed_motion(system, report, mode, energy, guess):
     if not isinstance(guess, Mode):
         raise ValueError(f"guess must be a Mode, got {type(guess).__name__}.")
     return guess.collocation_sample, guess.period
-
-
-def _duration_box(predicted, low=0.5, high=1.9):
-    return (low * predicted, high * predicted)
 
 
 def modal_coordinates(report, q):
@@ -223,7 +221,7 @@ def _guard_problems(report, problem, result, w, bounds, guess):
 
 def _solve_through_equilibrium(system, report, base, mesh, solver_options):
     """Isolated mode through qbar near `base.energy` (two-phase problem, energy free)."""
-    problem = mode_problem(system, mesh, "through_equilibrium", solver_options)
+    problem = mode_problem(system, mesh, BrakeKind.THROUGH_EQUILIBRIUM, solver_options)
     w0 = problem.seed(base.collocation_sample, base.period, report.equilibrium, base.energy)
     _grids, durations, _ = problem.unpack(w0)
     total = float(np.sum(durations))

@@ -19,7 +19,7 @@ from ..io.files import parse_record, read_document, stored_system, write_documen
 from ..model.system import MechanicalSystem
 from ..numerics.collocation import Mesh, interpolate
 from . import stability
-from .brake import BrakeLayout, brake_layout
+from .brake import BrakeKind, BrakeLayout, brake_layout
 from .verify import Verification, orbit_motion
 
 __all__ = ["FEASIBILITY_TOL", "Mode", "SolverStats", "decode"]
@@ -76,7 +76,7 @@ class Mode:
     period: float
     equilibrium: np.ndarray
     params: np.ndarray
-    kind: str
+    kind: BrakeKind  # a string of one is accepted and normalised
     mesh: Mesh
     unknowns: np.ndarray  # the NLP solution: collocation grid(s) and duration(s)
     solver: SolverStats
@@ -88,6 +88,9 @@ class Mode:
     on_family: bool | None = None  # reached along Eigenmanifold `mode` from the linear limit
     path: dict = field(default_factory=dict)  # how it was reached ("method" and details)
     anchors: np.ndarray | None = None  # (2n, K) orbit states at k T / K (segment polish)
+
+    def __post_init__(self):
+        self.kind = BrakeKind(self.kind)
 
     @property
     def stable(self) -> bool | None:
@@ -147,7 +150,7 @@ class Mode:
             states.append(X)
             offset += duration
         t, X = np.concatenate(times), np.hstack(states)
-        if self.kind == "quarter":
+        if self.kind is BrakeKind.QUARTER:
             t = np.r_[t, self.period / 2 - t[-2::-1]]
             mirrored = np.vstack([2 * self.equilibrium[:, None] - X[:n, -2::-1], X[n:, -2::-1]])
             X = np.hstack([X, mirrored])
@@ -197,7 +200,7 @@ class Mode:
 
     def _half_period_state(self, s):
         n, mesh = self.n, self.layout.phase_mesh
-        if self.kind == "quarter":
+        if self.kind is BrakeKind.QUARTER:
             quarter = self.period / 4
             mirrored = s > quarter
             r = np.where(mirrored, self.period / 2 - s, s)

@@ -24,14 +24,14 @@ from __future__ import annotations
 import functools
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as cs
 import numpy as np
 
 from ..numerics.calls import BufferedFunction
 from ..numerics.collocation import Collocation, Mesh, Transfer
-from .brake import BrakeLayout, brake_collocation, brake_equations, seed
+from .brake import BrakeKind, BrakeLayout, brake_collocation, brake_equations, seed
 from .mode import SolverStats
 
 __all__ = [
@@ -39,6 +39,9 @@ __all__ = [
     "IPOPT_OPTIONS",
     "CondensedJacobian",
     "ModeProblem",
+    "NewtonResult",
+    "NlpParameters",
+    "duration_box",
     "mode_problem",
     "run_ipopt",
 ]
@@ -76,6 +79,76 @@ def run_ipopt(solver, residual, w0, P, lbx, ubx):
 # -- the NLP -----------------------------------------------------------------------------
 
 
+@dataclass(frozen=True, eq=False)
+class NlpParameters:
+    """The NLP parameters of a mode problem (a value): the energy E (J above V(qbar)), the
+    reference potential V(qbar) (J), the equilibrium qbar (n,) and the system's
+    parameters (n_params,). `vector()` is CasADi's parameter vector P = (E, V(qbar),
+    qbar, params), built once; `np.asarray(value)` gives it too. Equal values have equal
+    vectors."""
+
+    energy: float
+    reference_potential: float
+    equilibrium: np.ndarray
+    params: np.ndarray
+    _vector: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        equilibrium = np.array(self.equilibrium, dtype=float).ravel()
+        params = np.array(self.params, dtype=float).ravel()
+        vector = np.r_[float(self.energy), float(self.reference_potential), equilibrium, params]
+        for array in (equilibrium, params, vector):
+            array.setflags(write=False)
+        set_ = object.__setattr__
+        set_(self, "energy", float(self.energy))
+        set_(self, "reference_potential", float(self.reference_potential))
+        set_(self, "equilibrium", equilibrium)
+        set_(self, "params", params)
+        set_(self, "_vector", vector)
+
+    @classmethod
+    def from_vector(cls, P, n: int) -> NlpParameters:
+        """The value of a parameter vector P = (E, V(qbar), qbar (n), params)."""
+        P = np.asarray(P, dtype=float).ravel()
+        return cls(P[0], P[1], P[2 : 2 + n], P[2 + n :])
+
+    @staticmethod
+    def symbols(n: int, n_params: int):
+        """(P, (E, V(qbar), qbar, params)): a CasADi MX symbol P of the vector's size and
+        its parts, in the order of `vector`."""
+        P = cs.MX.sym("P", 2 + n + n_params)
+        return P, (P[0], P[1], P[2 : 2 + n], P[2 + n :])
+
+    def vector(self) -> np.ndarray:
+        """P = (E, V(qbar), qbar, params), read-only."""
+        return self._vector
+
+    def with_energy(self, energy: float) -> NlpParameters:
+        """The same parameters at another energy (J above V(qbar))."""
+        return NlpParameters(energy, self.reference_potential, self.equilibrium, self.params)
+
+    def __array__(self, dtype=None, copy=None):
+        return self._vector if dtype is None else self._vector.astype(dtype)
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, NlpParameters):
+            return NotImplemented
+        return np.array_equal(self._vector, other._vector)
+
+    __hash__ = None
+
+
+@dataclass(frozen=True)
+class NewtonResult:
+    """What `ModeProblem.newton` ends with: the unknowns w (n_unknowns,), the energy (J
+    above V(qbar): the given one at fixed energy, the solved one under arclength) and the
+    `SolverStats` (converged or why not)."""
+
+    unknowns: np.ndarray
+    energy: float
+    stats: SolverStats
+
+
 @dataclass
 class CondensedJacobian:
     """The fixed-energy Jacobian at one point, the collocation points eliminated: the
@@ -91,7 +164,7 @@ class CondensedJacobian:
     sign: int
     log_determinant: float
     point: np.ndarray  # the w of the linearisation
-    params: np.ndarray  # the NLP parameters P there
+    params: np.ndarray  # the system's parameters there (J depends on E, V(qbar), qbar not)
     collocation: Collocation
     layout: BrakeLayout
 
@@ -147,20 +220,20 @@ class CondensedJacobian:
 class ModeProblem:
     """The brake-trajectory NLP of one system, mesh and kind (see module docstring).
 
-    NLP parameters P = (E, V(qbar), qbar (n), system params). The unknowns w are laid
-    out by `layout` (`brake.BrakeLayout`: the collocation grid(s) X of shape (2n, size)
-    column by column, then the duration(s), and for ``through_equilibrium`` the energy);
-    the constraints are `brake.brake_equations`.
+    NLP parameters: `NlpParameters` (energy, V(qbar), qbar, system params; the methods
+    accept the value or its vector P). The unknowns w are laid out by `layout`
+    (`brake.BrakeLayout`: the collocation grid(s) X of shape (2n, size) column by column,
+    then the duration(s), and for ``through_equilibrium`` the energy); the constraints
+    are `brake.brake_equations`.
     """
 
-    def __init__(self, system, mesh: Mesh, kind: str, solver_options=None):
+    def __init__(self, system, mesh: Mesh, kind: BrakeKind | str, solver_options=None):
         started = time.perf_counter()
-        self.layout = BrakeLayout(system.n, mesh, kind)
-        self.kind, self.mesh, self.n = kind, mesh, system.n
+        self.layout = BrakeLayout(system.n, mesh, BrakeKind(kind))
+        self.kind, self.mesh, self.n = self.layout.kind, mesh, system.n
         self.collocation = brake_collocation(system, self.layout)
         n = system.n
-        P = cs.MX.sym("P", 2 + n + system.n_params)
-        energy, Vbar, qbar, theta = P[0], P[1], P[2 : 2 + n], P[2 + n :]
+        P, (energy, Vbar, qbar, theta) = NlpParameters.symbols(n, system.n_params)
         variables = self.layout.symbols()
         fixed_energy = None if self.layout.energy_unknown else energy
         equations = brake_equations(
@@ -206,39 +279,46 @@ class ModeProblem:
 
     # -- solving ----------------------------------------------------------------------
 
+    def parameters(self, P) -> NlpParameters:
+        """`P` as an `NlpParameters` value: itself, or read from its vector."""
+        return P if isinstance(P, NlpParameters) else NlpParameters.from_vector(P, self.n)
+
     def solve(self, w0, P, duration_bounds, energy_bounds=None):
         """Solve from w0 with the durations boxed; returns (w, SolverStats)."""
         lbx = np.full(self.n_unknowns, -np.inf)
         ubx = np.full(self.n_unknowns, np.inf)
         box = self.duration_index()
         lbx[box], ubx[box] = duration_bounds[0], duration_bounds[1]
-        if self.kind == "through_equilibrium":
+        if self.kind is BrakeKind.THROUGH_EQUILIBRIUM:
             lbx[-1], ubx[-1] = energy_bounds
-        return run_ipopt(self.solver, self.residual, w0, P, lbx, ubx)
+        return run_ipopt(self.solver, self.residual, w0, self.parameters(P).vector(), lbx, ubx)
 
     # -- the square system at fixed energy: residual, sparse Jacobian, Newton -----------
 
-    def _residual(self, w, P):
+    def _residual(self, w, parameters: NlpParameters, energy: float):
         """(g, collocation defects (N, d nx), continuity (N, nx)) of the fixed-energy
-        system at w; g stacks them with p(0), the end condition and the energy."""
+        system at w and `energy` (J above V(qbar)); g stacks them with p(0), the end
+        condition and the energy row: the numbers of `brake.brake_equations`' rows."""
         n = self.n
         (X,), durations, _ = self.unpack(w)
-        defects, continuity = self.collocation.residuals(X, durations[0], P[2 + n :])
-        end = X[:n, -1] - P[2 : 2 + n] if self.kind == "quarter" else X[n:, -1]
-        potential = self._potential(X[:n, 0], P[2 + n :])[0]
-        energy = [potential[0] - P[1] - P[0]]
-        g = np.concatenate([defects.ravel(), continuity.ravel(), X[n:, 0], end, energy])
+        theta = parameters.params
+        defects, continuity = self.collocation.residuals(X, durations[0], theta)
+        end = X[:n, -1] - parameters.equilibrium if self.kind is BrakeKind.QUARTER else X[n:, -1]
+        potential = self._potential(X[:n, 0], theta)[0]
+        energy_row = [potential[0] - parameters.reference_potential - energy]
+        g = np.concatenate([defects.ravel(), continuity.ravel(), X[n:, 0], end, energy_row])
         return g, defects, continuity
 
     def linearized(self, w, P) -> CondensedJacobian:
         """The fixed-energy Jacobian at w, condensed (`Collocation.condense`) to a (2n + 1)
-        system in (dx_0, dT) with the boundary conditions."""
+        system in (dx_0, dT) with the boundary conditions; it depends on the system's
+        parameters of `P` only, not on its energy, V(qbar) or qbar."""
         n, nx = self.n, 2 * self.n
         (X,), durations, _ = self.unpack(w)
-        theta = P[2 + n :]
+        theta = self.parameters(P).params
         transfer = self.collocation.condense(self.collocation.linearize(X, durations[0], theta))
         Phi, Psi = transfer.accumulate()
-        end_rows = slice(0, n) if self.kind == "quarter" else slice(n, nx)
+        end_rows = slice(0, n) if self.kind is BrakeKind.QUARTER else slice(n, nx)
         reduced = np.zeros((nx + 1, nx + 1))
         reduced[:n, n:nx] = np.eye(n)
         reduced[n:nx, :nx], reduced[n:nx, nx] = Phi[-1][end_rows], Psi[-1][end_rows]
@@ -253,7 +333,7 @@ class ModeProblem:
             int(sign),
             log_determinant,
             np.array(w),
-            np.array(P),
+            theta,
             self.collocation,
             self.layout,
         )
@@ -261,11 +341,12 @@ class ModeProblem:
     def newton_step(self, jacobian: CondensedJacobian, z, P, arclength=None, tol=0.0):
         """(g at z, the step -J^-1 g with J = `jacobian`; None if J is singular or if
         max |g| <= tol already), by `CondensedJacobian.newton_step`. z is w, or (w, E)
-        with `arclength` = (tangent, anchor): then the residual is taken at energy E (P
-        with P[0] = E; `P` itself is not changed) and g gains the arclength row."""
-        if arclength is not None:
-            P = np.r_[z[-1], P[1:]]
-        return jacobian.newton_step(self._residual(z[: self.n_unknowns], P), z, arclength, tol)
+        with `arclength` = (tangent, anchor): then the residual is taken at the energy E
+        of z, not at P's, and g gains the arclength row."""
+        parameters = self.parameters(P)
+        energy = parameters.energy if arclength is None else z[-1]
+        residual = self._residual(z[: self.n_unknowns], parameters, energy)
+        return jacobian.newton_step(residual, z, arclength, tol)
 
     def tangent(self, w, P) -> np.ndarray:
         """dw/dE at a solution w of the fixed-energy problem, on the Jacobian there: the
@@ -276,7 +357,7 @@ class ModeProblem:
         return self._jacobian.energy_response
 
     def branch_index(self, w, P, direction) -> int:
-        """sign det J * sign(dE/ds) at the solution w (energy P[0]), s the arclength along
+        """sign det J * sign(dE/ds) at the solution w (energy P's), s the arclength along
         `direction` (size n_unknowns + 1, over (w, E)): the sign of the bordered
         determinant det [J, dg/dE; tangent], which keeps its sign through folds and
         changes it at branch points (J^-1 dg/dE = -dw/dE, the tangent being (dw/dE, 1))."""
@@ -285,43 +366,46 @@ class ModeProblem:
         return int(sign * np.sign(direction[:-1] @ response + direction[-1]))
 
     def _kept_at(self, w, P) -> bool:
-        """Is the kept Jacobian linearised at exactly (w, P)?"""
+        """Is the kept Jacobian linearised at exactly w and P's system parameters?"""
         kept = self._jacobian
-        return kept is not None and np.array_equal(kept.point, w) and np.array_equal(kept.params, P)
+        return (
+            kept is not None
+            and np.array_equal(kept.point, w)
+            and np.array_equal(kept.params, self.parameters(P).params)
+        )
 
-    def newton(self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None, reuse=False):
-        """Newton's method on the square fixed-energy system; returns (w, SolverStats).
+    def newton(
+        self, w0, P, duration_bounds, tol=1e-10, max_iter=10, arclength=None, reuse=False
+    ) -> NewtonResult:
+        """Newton's method on the square fixed-energy system (P: `NlpParameters` or its
+        vector), by condensation (`linearized`, `newton_step`); a `NewtonResult`.
 
-        Steps are solved by condensation (`linearized`, `newton_step`), and a Jacobian
-        serves as long as it contracts: each step's residual must fall 4x below the last
-        (2x for a step on a Jacobian linearised at its own start), else the step is
-        retaken on a fresh Jacobian. With `reuse` the first Jacobian is the one kept from
-        this problem's previous converged solve (continuation steps start close to it);
-        the Jacobian at the solution is always fresh, its determinant sign goes into the
-        stats and it is kept for the next `reuse`.
-        With `arclength` = (tangent, anchor), both of size n_unknowns + 1 over (w, E), the
-        energy P[0] becomes an unknown too and the row tangent . ((w, E) - anchor) = 0
-        closes the system (pseudo-arclength, for passing folds in E), and the result is
-        (w, E, stats).
+        A Jacobian serves as long as it contracts: each step's residual must fall 4x
+        below the last (2x for a step on a Jacobian linearised at its own start), else
+        the step is retaken on a fresh Jacobian. With `reuse` the first Jacobian is the
+        one kept from this problem's previous converged solve (continuation steps start
+        close to it); the Jacobian at the solution is always fresh, its determinant sign
+        goes into the stats and it is kept for the next `reuse`.
+        With `arclength` = (tangent, anchor), both of size n_unknowns + 1 over (w, E), E is
+        an unknown too (from P's) and tangent . ((w, E) - anchor) = 0 closes the system:
+        the one bordered corrector (pseudo-arclength past folds, branch switching).
         Stops when max |g| <= tol; fails (status says why) on a singular Jacobian, a
         duration leaving its box, a residual that stops decreasing, or after `max_iter`
         Jacobians or 3 `max_iter` steps.
         """
         started = time.perf_counter()
+        parameters = self.parameters(P)
         z = np.asarray(w0, dtype=float).copy()
-        P = np.asarray(P, dtype=float).copy()
         if arclength is not None:
-            z = np.r_[z, P[0]]
+            z = np.r_[z, parameters.energy]
 
-        def linearize(z):  # at the energy of z under arclength
-            return self.linearized(
-                z[: self.n_unknowns], P if arclength is None else np.r_[z[-1], P[1:]]
-            )
+        def linearize(z):  # J does not depend on the energy
+            return self.linearized(z[: self.n_unknowns], parameters)
 
         def inside(z):  # the duration in its box
             return duration_bounds[0] < z[box][0] < duration_bounds[1]
 
-        solve = functools.partial(self.newton_step, P=P, arclength=arclength, tol=tol)
+        solve = functools.partial(self.newton_step, P=parameters, arclength=arclength, tol=tol)
         box = self.duration_index()
         kept = self._jacobian if reuse else None
         jacobian = linearize(z) if kept is None else kept
@@ -334,17 +418,17 @@ class ModeProblem:
             self._jacobian = jacobian if fresh else linearize(z)
             sign = self._jacobian.sign
         stats = SolverStats(status, steps, time.perf_counter() - started, error, "newton", sign)
-        if arclength is not None:
-            return z[:-1], float(z[-1]), stats
-        return z, stats
+        if arclength is None:
+            return NewtonResult(z, parameters.energy, stats)
+        return NewtonResult(z[:-1], float(z[-1]), stats)
 
     def correct(self, w0, P, duration_bounds, method="auto"):
         """Solve from w0 by `method`: "newton" (the square system only), "ipopt", or "auto"
         (Newton, then IPOPT where Newton fails); returns (w, SolverStats)."""
-        if method in ("newton", "auto") and self.kind != "through_equilibrium":
-            w, stats = self.newton(w0, P, duration_bounds)
-            if stats.feasible or method == "newton":
-                return w, stats
+        if method in ("newton", "auto") and self.kind is not BrakeKind.THROUGH_EQUILIBRIUM:
+            result = self.newton(w0, P, duration_bounds)
+            if result.stats.feasible or method == "newton":
+                return result.unknowns, result.stats
         return self.solve(w0, P, duration_bounds)
 
     def half_period_transfer(self, w, P) -> np.ndarray:
@@ -353,11 +437,11 @@ class ModeProblem:
         the kept Jacobian if it is at (w, P)). For the quarter kind the half period
         follows from the quarter by the reversing symmetry K (q, p) -> (2 qbar - q, p),
         which fixes x(T/4): A(T/2) = K A(T/4)^-1 K A(T/4)."""
-        if self.kind == "through_equilibrium":
+        if self.kind is BrakeKind.THROUGH_EQUILIBRIUM:
             raise ValueError("the two-phase problem has no single transfer matrix.")
         jacobian = self._jacobian if self._kept_at(w, P) else self.linearized(w, P)
         transfer = jacobian.Phi[-1]
-        if self.kind == "quarter":
+        if self.kind is BrakeKind.QUARTER:
             K = np.diag(np.r_[-np.ones(self.n), np.ones(self.n)])
             transfer = K @ np.linalg.solve(transfer, K @ transfer)
         return transfer
@@ -379,16 +463,27 @@ class ModeProblem:
         (`brake.seed`)."""
         return seed(self.layout, state, period, qbar, energy)
 
-    def nlp_params(self, energy, Vbar, qbar, params) -> np.ndarray:
-        return np.r_[float(energy), float(Vbar), np.asarray(qbar, dtype=float), params]
+    def nlp_params(self, energy, Vbar, qbar, params) -> NlpParameters:
+        """The `NlpParameters` at `energy` (J above `Vbar`), `Vbar` = V(qbar) (J), the
+        equilibrium `qbar` (n,) and the system's parameters `params` (n_params,)."""
+        return NlpParameters(energy, Vbar, qbar, params)
 
 
-def mode_problem(system, mesh: Mesh | None = None, kind: str = "half", solver_options=None):
+def mode_problem(
+    system, mesh: Mesh | None = None, kind: BrakeKind | str = BrakeKind.HALF, solver_options=None
+):
     """The `ModeProblem` of this system, mesh and kind, built on first use and cached."""
-    mesh = mesh or DEFAULT_MESH
+    mesh, kind = mesh or DEFAULT_MESH, BrakeKind(kind)
     options = json.dumps(solver_options, sort_keys=True) if solver_options else ""
     key = ("mode_problem", kind, mesh, options)
     return system.cached(__name__, key, lambda: ModeProblem(system, mesh, kind, solver_options))
+
+
+def duration_box(problem: ModeProblem, w, low=0.8, high=1.25) -> tuple[float, float]:
+    """Bounds (s) on the first duration of `problem`'s unknowns for a solve from `w`:
+    (low, high) times the duration in w."""
+    predicted = w[problem.duration_index()][0]
+    return (low * predicted, high * predicted)
 
 
 def _chord_iterations(solve, linearize, inside, z, jacobian, fresh, tol, max_iter):

@@ -17,8 +17,9 @@ from ..errors import ModelError
 from ..numerics.calls import BufferedFunction
 from ..numerics.shooting import polish_brake_point
 from . import stability
+from .brake import BrakeKind
 from .mode import Mode, decode
-from .problem import mode_problem
+from .problem import duration_box, mode_problem
 from .verify import (
     CLOSURE_TOL,
     ESCALATION,
@@ -42,14 +43,15 @@ MAX_INTERVALS = 256  # the finest mesh of the ladder (intervals per half period)
 
 
 def build_mode(system, report, problem, mode, w, P, stats, verify: bool = True) -> Mode:
-    """The `Mode` value of an NLP solution `w` (with its independent verification; with
-    `verify` False, `verify.unverified()`: a trace verifies its candidates in chunks)."""
+    """The `Mode` value of an NLP solution `w` at the NLP parameters `P` (`NlpParameters`
+    or its vector), with its independent verification (with `verify` False,
+    `verify.unverified()`: a trace verifies its candidates in chunks)."""
     grids, _durations, free_energy = problem.unpack(w)
-    n = system.n
-    energy = float(P[0]) if free_energy is None else free_energy
+    n, parameters = system.n, problem.parameters(P)
+    energy = parameters.energy if free_energy is None else free_energy
     qbar = report.equilibrium
     q0, period = problem.layout.q0(w), problem.layout.period(w)
-    params = np.asarray(P[2 + n :])
+    params = parameters.params
     check_inertia(system, np.hstack([X[:n] for X in grids]).T, params, mode, energy)
     verification = verify_orbit(system, q0, period, qbar, params) if verify else unverified()
     decoded = decode(
@@ -120,7 +122,7 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
     of integrators (the Verification then keeps the segment figures, and the closure
     decides).
     """
-    if result.kind == "through_equilibrium":
+    if result.kind is BrakeKind.THROUGH_EQUILIBRIUM:
         return result
     result = _refined(system, report, result, solver_options, max_intervals)
     for method, tol in ESCALATION[1:]:  # maybe the check was short: tighter CVODES is cheap
@@ -144,8 +146,7 @@ def _resolved(system, report, result: Mode, intervals, solver_options) -> Mode |
     P = problem.nlp_params(
         result.energy, report.equilibrium_energy, report.equilibrium, system.param_vector()
     )
-    predicted = w0[problem.duration_index()][0]
-    w, stats = problem.correct(w0, P, (0.9 * predicted, 1.1 * predicted))
+    w, stats = problem.correct(w0, P, duration_box(problem, w0, 0.9, 1.1))
     if not stats.feasible:
         return None
     finer = build_mode(system, report, problem, result.mode, w, P, stats)
@@ -282,7 +283,7 @@ def _polish_by_single_shooting(system, report, result: Mode) -> Mode:
             report.equilibrium,
             report.equilibrium_energy,
             best.params,
-            quarter=best.kind == "quarter",
+            quarter=best.kind is BrakeKind.QUARTER,
             method=method,
         )
         if outcome is not None:
@@ -311,7 +312,7 @@ def multipliers_of(system, report, mode: Mode) -> np.ndarray:
     """(2n,) complex Floquet multipliers of `mode`: from the collocation's own half-period
     transfer matrix (`stability`), or, for the two-phase kind, by integrating the
     variational equations."""
-    if mode.kind == "through_equilibrium":
+    if mode.kind is BrakeKind.THROUGH_EQUILIBRIUM:
         return stability.ordered(floquet_multipliers(system, mode.q0, mode.period, mode.params))
     problem = mode_problem(system, mode.mesh, mode.kind)
     P = problem.nlp_params(mode.energy, report.equilibrium_energy, report.equilibrium, mode.params)

@@ -34,6 +34,7 @@ import scipy.integrate
 from ..errors import SolveError
 from ..numerics.calls import BufferedFunction, adams_flow, buffered, variational_flow
 from ..numerics.shooting import polish_segments
+from .brake import BrakeKind
 
 __all__ = [
     "CLOSURE_TOL",
@@ -451,7 +452,7 @@ def segment_check(
     qbar,
     energy: float | None = None,
     params=None,
-    kind: str = "half",
+    kind: BrakeKind | str = BrakeKind.HALF,
     segments: int | None = None,
     multiplier: float | None = None,
     closure: Verification | None = None,
@@ -479,7 +480,7 @@ def segment_check(
     drift, rest points, potential gap and symmetry errors (integrated values), go into
     the Verification with decided_by = "segments".
     """
-    _check_segment_options(kind, method)
+    kind = _checked_segment_kind(kind, method)
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
     qbar = np.asarray(qbar, dtype=float)
     q_first = np.asarray(sample(np.zeros(1))[0], dtype=float)[0]
@@ -490,7 +491,7 @@ def segment_check(
     defects = _defects(starts, ends, _state_scale(starts))
     Vbar = _potential(system, qbar, params)
     energy = _potential(system, q_first, params) - Vbar if energy is None else float(energy)
-    brake = (qbar, energy, Vbar, kind == "quarter")
+    brake = (qbar, energy, Vbar, kind is BrakeKind.QUARTER)
     polish = _polished_orbit(system, starts, period, brake, params, method, rtol, atol)
     if closure is None:
         q0 = q_first if polish.states is None else polish.states[: system.n, 0]
@@ -508,12 +509,15 @@ def verify_segments(system, sample, period: float, qbar, **options) -> Verificat
     return segment_check(system, sample, period, qbar, **options).verification
 
 
-def _check_segment_options(kind, method) -> None:
-    """ValueError unless kind is "half" or "quarter" and method "cvodes" or "dop853"."""
-    if kind not in ("half", "quarter"):
-        raise ValueError(f"kind must be 'half' or 'quarter', got {kind!r}.")
+def _checked_segment_kind(kind, method) -> BrakeKind:
+    """`BrakeKind(kind)`; ValueError unless it is half or quarter and method "cvodes" or
+    "dop853"."""
+    kind = BrakeKind(kind)
+    if kind not in (BrakeKind.HALF, BrakeKind.QUARTER):
+        raise ValueError(f"kind must be 'half' or 'quarter', got {kind.value!r}.")
     if method not in ("cvodes", "dop853"):
         raise ValueError(f"method must be 'cvodes' or 'dop853', got {method!r}.")
+    return kind
 
 
 def _segment_plan(system, q0, period, params, segments, multiplier):

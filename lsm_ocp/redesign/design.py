@@ -44,7 +44,14 @@ from ..io.specs import read_spec, spec_outputs, spec_system, spec_value
 from ..model.analysis import analyze
 from ..model.system import MechanicalSystem
 from ..numerics.collocation import Mesh
-from ..orbit.brake import BrakeLayout, brake_collocation, brake_equations, closest_approach, seed
+from ..orbit.brake import (
+    BrakeKind,
+    BrakeLayout,
+    brake_collocation,
+    brake_equations,
+    closest_approach,
+    seed,
+)
 from ..orbit.mode import Mode, SolverStats, decode
 from ..orbit.problem import DEFAULT_MESH, IPOPT_OPTIONS, run_ipopt
 from ..orbit.verify import CLOSURE_TOL, verify_orbit
@@ -157,9 +164,9 @@ class ModeTarget:
             )
 
     @property
-    def kind(self) -> str:
-        """The block's transcription: "half", or "through_equilibrium" (two phases)."""
-        return "through_equilibrium" if self.through_equilibrium else "half"
+    def kind(self) -> BrakeKind:
+        """The block's transcription: half, or through the equilibrium (two phases)."""
+        return BrakeKind.THROUGH_EQUILIBRIUM if self.through_equilibrium else BrakeKind.HALF
 
     def _coordinates(self, point):
         mask = getattr(self, f"{point}_mask")
@@ -462,16 +469,11 @@ def design(
     result reports the best compromise (every target soft) and which target it misses
     by how much (`Design.unmet`, `Design.problems`) instead of raising.
 
-    Raises
-    ------
-    ValueError for malformed requests; SolveError when the nominal family of a targeted
-    mode does not reach its target energy (nothing to start the design from).
+    Raises ValueError for malformed requests, SolveError when the nominal family of a
+    targeted mode does not reach its target energy (nothing to start the design from).
     """
     started = time.perf_counter()
-    targets = _check_targets(system, targets)
-    free = _free_parameters(system, parameters, bounds)
-    if not (np.isfinite(regularization) and regularization > 0):
-        raise ValueError(f"regularization must be positive, got {regularization!r}.")
+    targets, free = _checked_request(system, parameters, targets, bounds, regularization)
     mesh = mesh or DEFAULT_MESH
     report, timings = analyze(system), {}
     starts = _warm_starts(system, targets)
@@ -480,9 +482,7 @@ def design(
     mark = time.perf_counter()
     problem = design_problem(system, mesh, free, posed)
     timings["build"] = time.perf_counter() - mark
-    seeds = [b.seed(s, report.equilibrium) for b, s in zip(problem.blocks, starts, strict=True)]
-    w0 = problem.unknowns(free.nominal, report.equilibrium, seeds)
-    box = _unknown_box(problem, free, targets, starts)
+    w0, box = _start_unknowns(problem, free, targets, starts, report.equilibrium)
     nlp_params = _target_schedule(problem, system, targets, posed, starts, regularization)
     mark = time.perf_counter()
     w, solves, feasible = _solve_targets(
@@ -497,6 +497,24 @@ def design(
     result.notes = notes + result.notes
     result.timings, result.regularization, result.mesh = timings, float(regularization), mesh
     return result
+
+
+def _checked_request(system, parameters, targets, bounds, regularization):
+    """(targets as a list, the free parameters) of a `design` request; ValueError for a
+    malformed one."""
+    targets = _check_targets(system, targets)
+    free = _free_parameters(system, parameters, bounds)
+    if not (np.isfinite(regularization) and regularization > 0):
+        raise ValueError(f"regularization must be positive, got {regularization!r}.")
+    return targets, free
+
+
+def _start_unknowns(problem, free, targets, starts, qbar):
+    """(w0, box): the design unknowns at the nominal parameters and the warm starts, and
+    their bounds (lbx, ubx)."""
+    seeds = [b.seed(s, qbar) for b, s in zip(problem.blocks, starts, strict=True)]
+    w0 = problem.unknowns(free.nominal, qbar, seeds)
+    return w0, _unknown_box(problem, free, targets, starts)
 
 
 def _target_schedule(problem, system, targets, posed, starts, regularization):
