@@ -311,3 +311,26 @@ def test_decode_makes_the_mode_of_the_unknowns(linear):
     np.testing.assert_allclose(q, exact_q, atol=1e-8)
     np.testing.assert_allclose(p, exact_p, atol=1e-8)
     assert mode.verification.closure_error <= 1e-8
+
+
+@pytest.mark.parametrize("kind", [BrakeKind.HALF, BrakeKind.QUARTER])
+def test_condensed_jacobian_is_the_symbolic_one(kind):
+    """`CondensedJacobian.product` is A = [dg/dw, dg/dE] of the CasADi constraints, and
+    `bordered` solves [A; border] y = right, at random unknowns and parameters."""
+    system = lsm_ocp.library.get("double-pendulum-a")
+    problem = mode_problem(system, Mesh(intervals=4), kind)
+    rng = np.random.default_rng(3)
+    w = rng.normal(size=problem.n_unknowns)
+    w[problem.duration_index()] = 1.3
+    parameters = NlpParameters(0.5, 0.1, rng.normal(size=2), system.param_vector())
+    jacobian = problem.linearized(w, parameters)
+    W, E = cs.MX.sym("w", w.size), cs.MX.sym("E")
+    P = cs.vertcat(E, parameters.reference_potential, parameters.equilibrium, parameters.params)
+    g = problem.residual(W, P)
+    extended = cs.horzcat(cs.jacobian(g, W), cs.jacobian(g, E))
+    A = np.array(cs.Function("A", [W, E], [extended])(w, parameters.energy))
+    v, border, right = rng.normal(size=(3, w.size + 1))
+    scale = np.max(np.abs(A))
+    np.testing.assert_allclose(jacobian.product(v), A @ v, rtol=0, atol=1e-14 * scale)
+    y = jacobian.bordered(right, border)
+    np.testing.assert_allclose(np.r_[A @ y, border @ y], right, rtol=0, atol=1e-13 * scale)

@@ -285,14 +285,23 @@ def test_switch_directions_span_the_null_space(parent, point):
     two singular values vanish there (a simple branch point), both directions lie in
     that null space, and the residual off the parent along the new direction is of
     second order in the offset (its first order, A new, vanishes)."""
-    from lsm_ocp.continuation.branches import branch_directions, extended_jacobian, switch_mesh
+    import casadi as cs
+
+    from lsm_ocp.continuation.branches import branch_directions, switch_mesh
 
     directions = branch_directions(parent, point, switch_mesh(parent, point))
     problem, z = directions.problem, directions.point
     report = lsm_ocp.analyze(parent.system)
     P = problem.nlp_params(z[-1], report.equilibrium_energy, report.equilibrium,
                            parent.system.param_vector())  # fmt: skip
-    A = extended_jacobian(parent.system, problem, z, P).toarray()
+    # A = [dg/dw, dg/dE] of the CasADi constraints, independent of the condensed solves
+    w, energy = cs.MX.sym("w", problem.n_unknowns), cs.MX.sym("E")
+    g = problem.residual(w, cs.vertcat(energy, P.reference_potential, P.equilibrium, P.params))
+    extended = cs.horzcat(cs.jacobian(g, w), cs.jacobian(g, energy))
+    A = np.array(cs.Function("A", [w, energy], [extended])(z[:-1], z[-1]))
+    np.testing.assert_allclose(
+        problem.linearized(z[:-1], P).product(directions.new), A @ directions.new, atol=1e-9
+    )
     _, singular, rows = np.linalg.svd(A)
     assert singular[-1] < 1e-8 * singular[0] and singular[-2] > 1e-4 * singular[0]
     null = rows[-2:].T  # with the structural null vector of the m x (m + 1) matrix

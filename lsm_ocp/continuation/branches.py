@@ -5,7 +5,8 @@ the square collocation system singular, located by `events.BranchPoints`) the Ja
 extended by the energy column, [J_w, dg/dE], has a two-dimensional null space: the
 parent's tangent and the direction of the emanating branch. Both are null vectors of
 square bordered matrices at the parent's solution there (re-solved with
-`family.solution_between`), found by inverse iteration on their sparse LU: the new
+`family.solution_between`), found by inverse iteration on the condensed fixed-energy
+Jacobian (`orbit.problem.CondensedJacobian.bordered`, the mode problem's own): the new
 direction is the null vector orthogonal to the secant of the two stored modes around
 the point, the parent's tangent the one orthogonal to that (exact at the pitchfork of a
 broken mirror symmetry, where the new direction is the antisymmetric null vector; at a
@@ -50,10 +51,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import casadi as cs
 import numpy as np
-import scipy.sparse
-import scipy.sparse.linalg
 
 from .. import interrupts
 from ..errors import FileError, ModelError, SolveError
@@ -62,7 +60,7 @@ from ..model.analysis import analyze
 from ..numerics.collocation import Mesh
 from ..orbit.brake import BrakeKind, brake_layout, seed
 from ..orbit.mode import Mode
-from ..orbit.problem import NlpParameters, duration_box
+from ..orbit.problem import CondensedJacobian, duration_box
 from ..orbit.refine import build_mode, multipliers_of
 from ..orbit.stability import STABILITY_TOL, nontrivial
 from .events import EVENT_TOL
@@ -84,7 +82,6 @@ __all__ = [
     "branch_directions",
     "doubled_mode",
     "doubling_directions",
-    "extended_jacobian",
     "file_name",
     "label_of",
     "load_branches",
@@ -156,44 +153,19 @@ NULL_TOL = 1e-5  # |A v| of a unit null vector at most this: a branch point on t
 LOCATION_TOL = 1e-6  # J: a location on a mesh this close to the final one is on the branch point
 
 
-def _extended_jacobian(system, problem):
-    """The CasADi Function (w, E, P) -> (dg/dw, dg/dE) of `problem`'s fixed-energy
-    residual at energy E (P's own energy unused), built once per problem."""
-
-    def build():
-        w = cs.MX.sym("w", problem.n_unknowns)
-        energy = cs.MX.sym("E")
-        P, (_, Vbar, qbar, theta) = NlpParameters.symbols(system.n, system.n_params)
-        g = problem.residual(w, cs.vertcat(energy, Vbar, qbar, theta))
-        return cs.Function(
-            "extended_jacobian", [w, energy, P], [cs.jacobian(g, w), cs.jacobian(g, energy)]
-        )
-
-    return system.cached(__name__, ("extended_jacobian", problem.kind, problem.mesh), build)
-
-
-def extended_jacobian(system, problem, z, P) -> scipy.sparse.csc_matrix:
-    """A = [dg/dw, dg/dE] (sparse, n_unknowns x n_unknowns + 1) of `problem`'s
-    fixed-energy residual g at z = (w, E); P the NLP parameters (their energy replaced
-    by E)."""
-    vector = problem.parameters(P).vector()
-    dg_dw, dg_dE = _extended_jacobian(system, problem)(z[:-1], z[-1], vector)
-    return scipy.sparse.hstack([dg_dw.sparse(), dg_dE.sparse()]).tocsc()
-
-
-def _null_vector(A, border) -> tuple[np.ndarray, float]:
-    """(v, |A v|): the unit vector with A v = 0 and border . v = 0 (the null vector of the
-    square bordered matrix [A; border]) by inverse iteration on its sparse LU."""
-    bordered = scipy.sparse.vstack([A, scipy.sparse.csr_matrix(border)]).tocsc()
-    try:
-        factors = scipy.sparse.linalg.splu(bordered)
-    except RuntimeError as error:  # exactly singular
-        raise SolveError(f"the bordered Jacobian could not be factorised ({error}).") from None
-    v = np.random.default_rng(0).standard_normal(bordered.shape[0])
+def _null_vector(jacobian: CondensedJacobian, border) -> tuple[np.ndarray, float]:
+    """(v, |A v|): the unit vector with A v = 0 and border . v = 0, A = [J, dg/dE] the
+    energy-extended fixed-energy Jacobian (the null vector of the square bordered
+    matrix [A; border]), by inverse iteration on the condensed J."""
+    if jacobian.sign == 0:
+        raise SolveError("the fixed-energy Jacobian is exactly singular there.")
+    v = np.random.default_rng(0).standard_normal(jacobian.point.size + 1)
     for _ in range(3):
-        v = factors.solve(v)
+        v = jacobian.bordered(v, border)
         v /= np.linalg.norm(v)
-    return v, float(np.linalg.norm(A @ v))
+    if not np.all(np.isfinite(v)):
+        raise SolveError("the bordered Jacobian is singular there.")
+    return v, float(np.linalg.norm(jacobian.product(v)))
 
 
 def _bracket(family: Family, point: SpecialPoint) -> tuple[Mode, Mode]:
@@ -283,17 +255,17 @@ def _directions(system, a: Mode, b: Mode, energy: float, mesh) -> Directions:
     problem, w, P, _ = solution_between(system, a, b, energy, mesh)
     report = analyze(system)
     z = np.r_[w, energy]
-    A = extended_jacobian(system, problem, z, P)
+    jacobian = problem.linearized(w, P)
     w_a, w_b = unknowns_on(problem, report, a), unknowns_on(problem, report, b)
     secant = np.r_[w_b - w_a, b.energy - a.energy]
     secant /= np.linalg.norm(secant)
-    new, new_residual = _null_vector(A, secant)
+    new, new_residual = _null_vector(jacobian, secant)
     if new_residual > NULL_TOL:
         raise SolveError(
             f"no second null vector at E = {energy:.6g} J on {problem.mesh.intervals} "
             f"intervals (|A v| = {new_residual:.1e}): not a branch point there."
         )
-    parent, parent_residual = _null_vector(A, new)
+    parent, parent_residual = _null_vector(jacobian, new)
     new = new / np.linalg.norm(_brake_part(problem.layout, new[:-1]))
     q0 = problem.layout.q0(new[:-1])
     if q0[np.argmax(np.abs(q0))] < 0:

@@ -283,6 +283,18 @@ class Collocation:
         step[:, self._point_columns] = points.reshape(N * d, nx).T
         return step
 
+    def product(self, lin: Linearization, step, duration_step):
+        """(defects (N, d nx), continuity (N, nx)): the linearised collocation equations
+        `lin` applied to a grid step (nx, size) and a duration step (the Jacobian of
+        `residuals` times the step)."""
+        nx, d, N, w = self.nx, self.mesh.degree, self.mesh.intervals, self.width
+        blocks = step[:, : N * w].reshape(nx, N, w)
+        knots = blocks[:, :, 0].T
+        points = blocks[:, :, 1:].transpose(1, 2, 0).reshape(N, d * nx)  # point-major
+        defects = (lin.knot @ knots[:, :, None] + lin.interior @ points[:, :, None])[:, :, 0]
+        continuity = step[:, w::w].T - np.einsum("ikr,r->ki", blocks, self.end_weights)
+        return defects + lin.duration * duration_step, continuity
+
     def residuals(self, X, duration, params):
         """(defects (N, d nx), continuity (N, nx)) at grid X: the residuals of `linearize`
         without the derivatives."""

@@ -30,7 +30,7 @@ import casadi as cs
 import numpy as np
 
 from ..numerics.calls import BufferedFunction
-from ..numerics.collocation import Collocation, Mesh, Transfer
+from ..numerics.collocation import Collocation, Linearization, Mesh, Transfer
 from .brake import BrakeKind, BrakeLayout, brake_collocation, brake_equations, seed
 from .mode import SolverStats
 
@@ -151,11 +151,13 @@ class NewtonResult:
 
 @dataclass
 class CondensedJacobian:
-    """The fixed-energy Jacobian at one point, the collocation points eliminated: the
+    """The fixed-energy Jacobian J at one point, the collocation points eliminated: the
     knot transfer (Phi_k, Psi_k) and the (2n + 1) reduced matrix in (dx_0, dT) with
     the boundary rows (p(0), the end condition, the energy), and its determinant; with
-    the `collocation` and `layout` it was built on, it solves Newton's equations."""
+    the `collocation` and `layout` it was built on, it solves Newton's equations, and
+    the systems bordered by the energy column dg/dE = -e_E and one row (`bordered`)."""
 
+    linearization: Linearization
     transfer: Transfer
     Phi: np.ndarray  # (N + 1, 2n, 2n)
     Psi: np.ndarray  # (N + 1, 2n)
@@ -191,6 +193,31 @@ class CondensedJacobian:
         defects = np.zeros((N, self.collocation.mesh.degree * nx))
         return self.solve(defects, np.zeros((N, nx)), boundary)
 
+    def product(self, v) -> np.ndarray:
+        """A v (n_unknowns,) for A = [J, dg/dE] and v = (dw, dE) (n_unknowns + 1,)."""
+        nx = self.Psi.shape[1]
+        n = nx // 2
+        (V,), durations, _ = self.layout.unpack(v[:-1])
+        defects, continuity = self.collocation.product(self.linearization, V, durations[0])
+        energy = self.reduced[nx, :n] @ V[:n, 0] - v[-1]
+        rows = [defects.ravel(), continuity.ravel(), V[n:, 0], V[self.end_rows, -1], [energy]]
+        return np.concatenate(rows)
+
+    def bordered(self, right, border) -> np.ndarray:
+        """y (n_unknowns + 1,) solving [A; border] y = right, A = [J, dg/dE]: by the
+        condensation, y = (J^-1 r + e J^-1 e_E, e) for right = (r, s)."""
+        N, nx = self.transfer.psi.shape
+        split = np.cumsum([N * self.collocation.mesh.degree * nx, N * nx])
+        defects, continuity, boundary = np.split(right[:-1], split)
+        x = -self.solve(defects.reshape(N, -1), continuity.reshape(N, nx), boundary)
+        return self._bordered(x, right[-1], border)
+
+    def _bordered(self, x, s, border) -> np.ndarray:
+        """(x + e J^-1 e_E, e) with e from the border row border . y = s, x = J^-1 r."""
+        response = self.energy_response
+        e = (s - border[:-1] @ x) / (border[:-1] @ response + border[-1])
+        return np.r_[x + response * e, e]
+
     def newton_step(self, residual, z, arclength=None, tol=0.0):
         """(g, the step -J^-1 g; None if J is singular or if max |g| <= tol already, where
         no step is needed) for `residual` = (g, defects, continuity), the fixed-energy
@@ -212,9 +239,7 @@ class CondensedJacobian:
         step = self.solve(defects, continuity, g[-(self.Psi.shape[1] + 1) :])
         if arclength is None:
             return g, step
-        response = self.energy_response
-        energy_step = -(border + tangent[:-1] @ step) / (tangent[:-1] @ response + tangent[-1])
-        return g_full, np.r_[step + response * energy_step, energy_step]
+        return g_full, self._bordered(step, -border, tangent)
 
 
 class ModeProblem:
@@ -316,15 +341,15 @@ class ModeProblem:
         n, nx = self.n, 2 * self.n
         (X,), durations, _ = self.unpack(w)
         theta = self.parameters(P).params
-        transfer = self.collocation.condense(self.collocation.linearize(X, durations[0], theta))
+        linearization = self.collocation.linearize(X, durations[0], theta)
+        transfer = self.collocation.condense(linearization)
         Phi, Psi = transfer.accumulate()
         end_rows = slice(0, n) if self.kind is BrakeKind.QUARTER else slice(n, nx)
-        reduced = np.zeros((nx + 1, nx + 1))
-        reduced[:n, n:nx] = np.eye(n)
-        reduced[n:nx, :nx], reduced[n:nx, nx] = Phi[-1][end_rows], Psi[-1][end_rows]
-        reduced[nx, :n] = self._potential(X[:n, 0], theta)[1]
+        gradient = self._potential(X[:n, 0], theta)[1]
+        reduced = _reduced_matrix(Phi[-1][end_rows], Psi[-1][end_rows], gradient)
         sign, log_determinant = np.linalg.slogdet(reduced)
         return CondensedJacobian(
+            linearization,
             transfer,
             Phi,
             Psi,
@@ -484,6 +509,18 @@ def duration_box(problem: ModeProblem, w, low=0.8, high=1.25) -> tuple[float, fl
     (low, high) times the duration in w."""
     predicted = w[problem.duration_index()][0]
     return (low * predicted, high * predicted)
+
+
+def _reduced_matrix(end_transfer, end_slope, gradient) -> np.ndarray:
+    """The (2n + 1) condensed fixed-energy Jacobian in (dx_0, dT): rows p(0) (n), the end
+    condition (n; `end_transfer` (n, 2n) and `end_slope` (n,): its rows of Phi_N and
+    Psi_N) and the energy (dV/dq0 = `gradient`, (n,))."""
+    n = end_slope.size
+    reduced = np.zeros((2 * n + 1, 2 * n + 1))
+    reduced[:n, n : 2 * n] = np.eye(n)
+    reduced[n : 2 * n, : 2 * n], reduced[n : 2 * n, 2 * n] = end_transfer, end_slope
+    reduced[2 * n, :n] = gradient
+    return reduced
 
 
 def _chord_iterations(solve, linearize, inside, z, jacobian, fresh, tol, max_iter):
