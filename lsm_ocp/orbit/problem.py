@@ -94,14 +94,15 @@ class NlpParameters:
     _vector: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
+        energy, reference = float(self.energy), float(self.reference_potential)
         equilibrium = np.array(self.equilibrium, dtype=float).ravel()
         params = np.array(self.params, dtype=float).ravel()
-        vector = np.r_[float(self.energy), float(self.reference_potential), equilibrium, params]
+        vector = np.concatenate(([energy, reference], equilibrium, params))
         for array in (equilibrium, params, vector):
-            array.setflags(write=False)
+            array.flags.writeable = False
         set_ = object.__setattr__
-        set_(self, "energy", float(self.energy))
-        set_(self, "reference_potential", float(self.reference_potential))
+        set_(self, "energy", energy)
+        set_(self, "reference_potential", reference)
         set_(self, "equilibrium", equilibrium)
         set_(self, "params", params)
         set_(self, "_vector", vector)
