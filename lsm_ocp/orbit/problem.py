@@ -231,8 +231,8 @@ class CondensedJacobian:
         g, defects, continuity = residual
         if arclength is not None:
             tangent, anchor = arclength
-            border = tangent @ (z - anchor)
-            g_full = np.r_[g, border if self.sign else np.inf]
+            row = tangent @ (z - anchor)
+            g_full = np.r_[g, row if self.sign else np.inf]
         else:
             g_full = g
         if self.sign == 0 or _max_abs(g_full) <= tol:
@@ -240,7 +240,7 @@ class CondensedJacobian:
         step = self.solve(defects, continuity, g[-(self.Psi.shape[1] + 1) :])
         if arclength is None:
             return g, step
-        return g_full, self._bordered(step, -border, tangent)
+        return g_full, self._bordered(step, -row, tangent)
 
 
 class ModeProblem:
