@@ -19,10 +19,10 @@ import pytest
 import lsm_ocp
 from lsm_ocp import PointKind, SpecialPoint, StopKind
 from lsm_ocp.continuation.branches import load_branches
-from lsm_ocp.continuation.events import duration_box
 from lsm_ocp.continuation.family import unknowns_on
 from lsm_ocp.continuation.recorder import Recorder
 from lsm_ocp.continuation.trace import Trace, trace_from_modes
+from lsm_ocp.orbit.problem import duration_box
 from lsm_ocp.viz.plot import plot_bifurcations
 
 ENERGY_MAX = 9.0  # J
@@ -75,11 +75,9 @@ def test_the_arclength_guard_passes_a_branch_point_and_refuses_a_jump(system, pa
     def solution(family, energy):  # (w, E) of its mode nearest `energy`, solved on `mesh`
         mode = min(family.modes, key=lambda m: abs(m.energy - energy))
         w = unknowns_on(problem, trace.report, mode)
-        w, stats = problem.newton(
-            w, trace.nlp_params(problem, mode.energy), duration_box(problem, w)
-        )
-        assert stats.feasible
-        return np.r_[w, mode.energy]
+        solved = problem.newton(w, trace.nlp_params(problem, mode.energy), duration_box(problem, w))
+        assert solved.stats.feasible
+        return np.r_[solved.unknowns, mode.energy]
 
     def guard(start, end):
         direction = end - start
@@ -287,14 +285,23 @@ def test_switch_directions_span_the_null_space(parent, point):
     two singular values vanish there (a simple branch point), both directions lie in
     that null space, and the residual off the parent along the new direction is of
     second order in the offset (its first order, A new, vanishes)."""
-    from lsm_ocp.continuation.branches import branch_directions, extended_jacobian, switch_mesh
+    import casadi as cs
+
+    from lsm_ocp.continuation.branches import branch_directions, switch_mesh
 
     directions = branch_directions(parent, point, switch_mesh(parent, point))
     problem, z = directions.problem, directions.point
     report = lsm_ocp.analyze(parent.system)
     P = problem.nlp_params(z[-1], report.equilibrium_energy, report.equilibrium,
                            parent.system.param_vector())  # fmt: skip
-    A = extended_jacobian(parent.system, problem, z, P).toarray()
+    # A = [dg/dw, dg/dE] of the CasADi constraints, independent of the condensed solves
+    w, energy = cs.MX.sym("w", problem.n_unknowns), cs.MX.sym("E")
+    g = problem.residual(w, cs.vertcat(energy, P.reference_potential, P.equilibrium, P.params))
+    extended = cs.horzcat(cs.jacobian(g, w), cs.jacobian(g, energy))
+    A = np.array(cs.Function("A", [w, energy], [extended])(z[:-1], z[-1]))
+    np.testing.assert_allclose(
+        problem.linearized(z[:-1], P).product(directions.new), A @ directions.new, atol=1e-9
+    )
     _, singular, rows = np.linalg.svd(A)
     assert singular[-1] < 1e-8 * singular[0] and singular[-2] > 1e-4 * singular[0]
     null = rows[-2:].T  # with the structural null vector of the m x (m + 1) matrix
@@ -305,7 +312,7 @@ def test_switch_directions_span_the_null_space(parent, point):
 
     def residual(h):
         y = z + h * directions.new
-        return np.linalg.norm(np.array(problem.residual(y[:-1], np.r_[y[-1], P[1:]])))
+        return np.linalg.norm(np.array(problem.residual(y[:-1], P.with_energy(y[-1]).vector())))
 
     assert residual(1e-3) / residual(5e-4) == pytest.approx(4.0, rel=0.05)
 
