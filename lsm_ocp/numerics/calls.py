@@ -24,9 +24,9 @@ def _blas() -> ThreadpoolController:
 
 def blas_single_threaded():
     """A context in which BLAS runs on one thread. lsm_ocp's linear algebra is many small
-    blocks (the condensation inverts N blocks of d nx x d nx per Jacobian), which BLAS
-    threads slow down when the cores are busy: 10 blocks of 144 x 144 took 1065 ms on
-    two OpenBLAS threads on a loaded 2-core machine, 24 ms on one."""
+    blocks (the condensation inverts N blocks of d nx x d nx per Jacobian), for which
+    several BLAS threads only add synchronisation, and much of it when the cores are
+    busy (benchmarks/README.md has the measurement)."""
     return _blas().limit(limits=1, user_api="blas")
 
 

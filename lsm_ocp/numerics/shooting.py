@@ -1,12 +1,12 @@
 """Polishing a brake point by shooting, beyond the collocation's rounding floor.
 
-On strongly unstable orbits (Floquet multipliers of 10^2 to 10^3 on the 5-link pendulum
-above about 20 J) the collocation pins q0 only to ~1e-10: its residual cannot go below
+On strongly unstable orbits (largest Floquet multiplier |mu| >> 1) the collocation pins
+q0 only to about rounding times the BVP's condition: its residual cannot go below
 rounding and the BVP amplifies that. One period of integration amplifies the same
-error by the multiplier, so the closure check fails although the mesh has converged.
+error by |mu|, so the closure check can fail although the mesh has converged.
 Newton's method on the shooting residual, started from the collocation answer and
 integrated with CVODES (Adams) at 1e-13 together with the sensitivities to q0, brings
-q0 and T to ~1e-13 (DOP853 at 3e-14 does as well, 3-4x slower on the 5-link pendulum).
+q0 and T to about the integrator's tolerance.
 
 Half period: unknowns (q0, T/2), residual (p(T/2), V(q0) - V(qbar) - E).
 Quarter period (Rosenberg): unknowns (q0, T/4), residual (q(T/4) - qbar, same energy).

@@ -10,7 +10,7 @@ every 4th sample, and rest points and the potential gap refined by cubic Hermite
 interpolation between samples (states and slopes known).
 
 On strongly unstable orbits one period amplifies any error by the largest Floquet
-multiplier (1e5 to 1e10 on the 5-link pendulum above 30 J), and no closure test in
+multiplier |mu|, and once |mu| eps exceeds the closure tolerance no closure test in
 double precision can pass. The segment test (`segment_check`) is well conditioned: the
 orbit's states at K equally spaced times (K from the multipliers, |mu|^(1/K) <= 10) are
 integrated segment by segment, compared at the segment ends, then polished by multiple
