@@ -40,3 +40,17 @@ def test_mesh_validation():
         Mesh(intervals=0)
     with pytest.raises(ValueError, match="scheme"):
         Mesh(scheme="chebyshev")
+
+
+def test_blas_runs_on_one_thread_inside_the_small_block_context():
+    """Regression (a loaded 2-core machine): two OpenBLAS threads made the condensation's
+    10 inversions of 144 x 144 blocks take 1065 ms instead of 24 ms; lsm_ocp's linear
+    algebra runs inside `blas_single_threaded`, where every BLAS library has one thread."""
+    from threadpoolctl import threadpool_info
+
+    from lsm_ocp.numerics.calls import blas_single_threaded
+
+    with blas_single_threaded():
+        blas = [pool for pool in threadpool_info() if pool["user_api"] == "blas"]
+        assert blas, "numpy's BLAS is not seen by threadpoolctl"
+        assert all(pool["num_threads"] == 1 for pool in blas)
