@@ -312,15 +312,16 @@ def test_switch_directions_span_the_null_space(parent, point):
 
 # -- period doubling: the doubled family --------------------------------------------------------
 #
-# double-pendulum-s2 (M_DP, V_s2: two springs, no gravity) has period doublings on family 1
-# at 4.1711728 J and on family 2 at 0.5778133 J (the trace tables). Expected values come
-# from the equations of motion written out below and integrated by scipy's DOP853 (the
-# -1 eigenvector of a monodromy by finite differences, closures, rest), and from the
-# parent's own members (`Family.mode_at`).
+# double-pendulum-s2 (M_DP, V_s2: two springs, no gravity) has a period doubling on family
+# 1 (near 4.17 J) and on family 2 (near 0.578 J). Expected values come from the equations
+# of motion written out below and integrated by scipy's DOP853 (the -1 eigenvector of a
+# monodromy by finite differences, closures, rest), from the parent's own members
+# (`Family.mode_at`), and the energy of the doubling from their multipliers by the
+# variational equations (`minus_one_crossing`, at the end of this file).
 
-DOUBLINGS = {  # family: (energy_max J, max_step J, the trace tables' period doubling J)
-    1: (4.6, 0.1, 4.1711728),
-    2: (0.8, 0.05, 0.5778133),
+DOUBLINGS = {  # family: (energy_max J, max_step J)
+    1: (4.6, 0.1),
+    2: (0.8, 0.05),
 }
 QBAR_S2 = np.array([0.0, math.pi / 2])  # V_s2 = k/2 q1^2 + k/2 (q2 - pi/2)^2 is least there
 
@@ -354,7 +355,7 @@ def s2_flow(x0, duration, dense=False):
 @functools.cache
 def _doubling(mode):
     """(parent, tree, the period doubling) of double-pendulum-s2 family `mode` (1 or 2)."""
-    energy_max, max_step, _ = DOUBLINGS[mode]
+    energy_max, max_step = DOUBLINGS[mode]
     system = lsm_ocp.library.get("double-pendulum-s2")
     parent = lsm_ocp.trace_family(system, mode, energy_max, max_step=max_step, progress=False)
     tree = lsm_ocp.trace_branches(parent, energy_max=energy_max, progress=False)
@@ -381,7 +382,7 @@ def _brake_pairs(mode):
 
 def test_doubled_family_switched_at_the_period_doubling(doubling):
     parent, tree, point = doubling
-    assert point.energy == pytest.approx(DOUBLINGS[parent.mode][2], abs=1e-5)
+    assert point.energy == pytest.approx(minus_one_crossing(parent, point.energy), abs=1e-6)
     (branch,) = tree.branches
     assert branch.origin == point and branch.parent is tree
     assert branch.parent_info["period_multiple"] == 2 and branch.parent_info["label"] == "1+"
@@ -554,10 +555,11 @@ def test_separatrix_rules_compare_a_doubled_family_with_its_doubled_period(doubl
 
 def test_a_period_doubling_on_a_branch_is_switched_at_depth_2():
     """pendulum-5 family 2: a branch point at 6.615 J, and on each of its two branches a
-    period doubling at 9.235 J. With depth 2 each branch gets its own doubled family,
-    whose parent is the branch, born at twice the branch's period, every orbit verified;
-    the two doubled families are mirror images (q -> -q) of each other, as their
-    parents are."""
+    period doubling near 9.235 J (where its members' multipliers by the variational
+    equations pass -1, `minus_one_crossing`). With depth 2 each branch gets its own
+    doubled family, whose parent is the branch, born at twice the branch's period, every
+    orbit verified; the two doubled families are mirror images (q -> -q) of each other,
+    as their parents are."""
     system = lsm_ocp.library.get("pendulum-5")
     family = lsm_ocp.trace_family(system, 2, 9.6, max_step=0.5, progress=False)
     tree = lsm_ocp.trace_branches(family, depth=2, energy_max=9.6, progress=False)
@@ -566,7 +568,8 @@ def test_a_period_doubling_on_a_branch_is_switched_at_depth_2():
     for branch in tree.branches:
         [child] = branch.branches
         assert child.parent is branch and child.origin.kind is PointKind.PERIOD_DOUBLING
-        assert child.origin.energy == pytest.approx(9.2354, abs=1e-3)
+        independent = minus_one_crossing(branch, child.origin.energy)
+        assert child.origin.energy == pytest.approx(independent, abs=1e-6)
         assert child.parent_info["period_multiple"] == 2 and child.all_verified
         first, at_origin = child.modes[0], branch.mode_at(child.origin.energy)
         assert first.period == pytest.approx(2 * at_origin.period, rel=1e-3)
@@ -578,3 +581,23 @@ def test_a_period_doubling_on_a_branch_is_switched_at_depth_2():
             np.linalg.norm(np.r_[a.q0, a.q1] + np.r_[b.q1, b.q0]),
         )
         assert mirrored <= 1e-7
+
+
+def minus_one_crossing(family, near, width=0.02):
+    """The energy (J) within `width` of `near` where a multiplier pair of `family`'s
+    orbits (`Family.mode_at`) passes -1, located by brentq to 1e-9 J on mu + 1/mu + 2
+    of the multiplier closest to -1 (linear in E through the crossing, and stationary in
+    mu at -1, so blind to the square-root splitting of the pair there). The multipliers
+    are the eigenvalues of a monodromy of the variational equations by CVODES
+    (`verify.floquet_multipliers`), not of the collocation's transfer."""
+    from scipy.optimize import brentq
+
+    from lsm_ocp.orbit.verify import floquet_multipliers
+
+    def excess(energy):
+        mode = family.mode_at(energy)
+        multipliers = floquet_multipliers(family.system, mode.q0, mode.period)
+        mu = multipliers[np.argmin(np.abs(multipliers + 1.0))]
+        return float((mu + 1.0 / mu).real) + 2.0
+
+    return brentq(excess, near - width, near + width, xtol=1e-9)
