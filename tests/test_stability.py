@@ -7,6 +7,7 @@ import casadi as cs
 import numpy as np
 import pytest
 import scipy.integrate
+import scipy.optimize
 import scipy.special
 
 import lsm_ocp
@@ -219,8 +220,9 @@ def test_a_narrow_krein_bubble_is_seen_at_every_step(systems):
 def test_marginal_stability_events_are_told_from_clear_ones(systems):
     """pendulum-5-paper family 2 to 2.5 J: two Krein bubbles barely leave the circle and are
     flagged marginal (our own monodromy inside them: 1e-4 < |mu| - 1 < 1e-3); the pair that
-    leaves at the branch point 1.9834 J and returns at 2.0296 J is one clear stability
-    change, not also one at the branch point (our own monodromy between: |mu| - 1 > 1e-3)."""
+    leaves at the branch point 1.9834 J and returns near 2.0296 J (where the variational
+    equations' multipliers say, `plus_one_crossing`) is one clear stability change, not
+    also one at the branch point (our own monodromy between: |mu| - 1 > 1e-3)."""
     system = systems("pendulum-5-paper")
     family = trace_family(
         system, 2, 2.5, max_step=0.5, mesh=lsm_ocp.Mesh(intervals=10), progress=False
@@ -233,7 +235,10 @@ def test_marginal_stability_events_are_told_from_clear_ones(systems):
         assert 1e-4 < np.max(own) - 1 < 1e-3
     [branch_point] = family.branch_points
     changes = [p for p in family.special_points if p.kind is PointKind.STABILITY_CHANGE]
-    assert [round(p.energy, 4) for p in changes] == [2.0296]
+    assert len(changes) == 1
+    assert changes[0].energy == pytest.approx(
+        plus_one_crossing(family, changes[0].energy), abs=1e-5
+    )
     assert not changes[0].data["marginal"] and changes[0].data["counts"] == [1, 0]
     between = family.mode_at(0.5 * (branch_point + changes[0].energy))
     own = nontrivial(own_multipliers(system, between.q0, between.period))
@@ -303,3 +308,22 @@ def test_every_library_family_has_the_same_points_at_every_step(systems):
             for step in (0.5, 0.1)
         ]
         _assert_same_points([_points(f) for f in families])
+
+
+def plus_one_crossing(family, near, width=0.01):
+    """The energy (J) within `width` of `near` where a nontrivial multiplier pair of
+    `family`'s orbits (`Family.mode_at`) passes +1, by brentq to 1e-9 J on the sum of
+    the multipliers within 0.1 of +1 minus their count: mu + 1/mu - 2 of the pair (the
+    trivial pair adds 2 whichever way rounding splits it), smooth through the crossing.
+    The multipliers come from a monodromy of the variational equations by CVODES
+    (`verify.floquet_multipliers`), not from the collocation's transfer."""
+    from lsm_ocp.orbit.verify import floquet_multipliers
+
+    def excess(energy):
+        mode = family.mode_at(energy)
+        multipliers = floquet_multipliers(family.system, mode.q0, mode.period)
+        cluster = multipliers[np.abs(multipliers - 1.0) < 0.1]
+        assert cluster.size == 4  # the trivial pair and the crossing one
+        return float(np.sum(cluster).real) - cluster.size
+
+    return scipy.optimize.brentq(excess, near - width, near + width, xtol=1e-9)
