@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 import scipy.integrate
+import scipy.optimize
 
 import lsm_ocp
 from lsm_ocp import load_family, trace_family
@@ -90,15 +91,13 @@ def test_mode_at_re_solves_between_stored_modes(dp_s1_family):
     assert family.energies.min() < 3.333 < family.energies.max()
 
 
-@pytest.mark.parametrize(
-    ("name", "expected"), [("double-pendulum-a", 8.43), ("coupled-masses-a", 8.55)]
-)
-def test_isolated_modes_through_the_equilibrium(name, expected):
+@pytest.mark.parametrize("name", ["double-pendulum-a", "coupled-masses-a"])
+def test_isolated_modes_through_the_equilibrium(name):
     system = lsm_ocp.library.get(name)
     family = trace_family(system, 1, 9.0, max_step=0.25, progress=False)
     assert len(family.equilibrium_crossings) == 1
     energy = family.equilibrium_crossings[0]
-    assert energy == pytest.approx(expected, abs=0.01)
+    assert energy == pytest.approx(equilibrium_crossing_by_dop853(family, energy), abs=1e-7)
     # the independent integration of the mode at that energy touches qbar
     assert family.mode_at(energy).verification.potential_gap <= 1e-8
     # elsewhere the potential gap is positive (no Rosenberg manifold)
@@ -204,14 +203,16 @@ def test_cli_run_killed_midway_resumes_to_the_same_family(tmp_path):
 
 
 def test_fold_in_energy_is_passed_by_pseudo_arclength():
-    """pendulum-5 (K = 20 I) family 1 folds: E peaks near 45.86 J and the branch comes back
-    down (to fold again near 30.9 J and rise past 46 J, where this trace stops). Two
-    verified brake orbits of the family then share an energy below the first fold."""
+    """pendulum-5 (K = 20 I) family 1 folds: E peaks near 45.86 J (at the largest energy of
+    the brake orbits shot at fixed half periods, `fold_energy_by_shooting`) and the branch
+    comes back down (to fold again near 30.9 J and rise past 46 J, where this trace
+    stops). Two verified brake orbits of the family then share an energy below the first
+    fold."""
     system = lsm_ocp.library.get("pendulum-5")
     family = trace_family(system, 1, 46.0, max_step=1.0, progress=False)
-    assert family.folds[0] == pytest.approx(45.857, abs=0.01)
     energies = family.energies
     peak = int(np.argmax(np.diff(energies) < 0))  # the first turn
+    assert family.folds[0] == pytest.approx(fold_energy_by_shooting(family, peak), abs=1e-5)
     assert 0 < peak < len(energies) - 3 and np.min(energies[peak:]) < energies[peak] - 1.0
     periods = family.periods
     rising = np.interp(44.0, energies[: peak + 1], periods[: peak + 1])
@@ -249,7 +250,8 @@ def test_the_folded_family_is_followed_to_100_J_without_leaving_it(max_step):
     energies = np.asarray(family.energies)
     turns = np.flatnonzero(np.diff(energies[:-1]) * np.diff(energies[1:]) < 0) + 1
     assert len(turns) >= 8
-    assert energies[turns[0]] == pytest.approx(45.857, abs=0.01)
+    fold = fold_energy_by_shooting(family, turns[0])
+    assert energies[turns[0]] == pytest.approx(fold, abs=0.01)
     assert np.min(energies[turns[0] :]) > 1.0  # not back to the linear limit
     rising = slice(0, turns[0] + 1)
     brake = np.array([m.q0 for m in family.modes])
@@ -295,3 +297,67 @@ def test_a_resumed_trace_repeats_the_steps_of_a_watched_family(tmp_path):
     found = [(p.kind, round(p.energy, 9)) for p in resumed.special_points]
     assert found == [(p.kind, round(p.energy, 9)) for p in complete.special_points]
     assert len(found) == 2
+
+
+def fold_energy_by_shooting(family, index, relative=1e-5):
+    """The largest energy (J) of `family`'s brake orbits near its member `index` (at a
+    turn in energy), as a function of the half period h: each orbit shot from rest at
+    fixed h, Newton on p(h) = 0 in q0 from the member's q0 with d p(h) / d q0 from the
+    variational equations (CVODES, `calls.variational_flow`, no collocation); the
+    maximum of E(h) from a parabola through h0 (1 - relative, 1, 1 + relative), h0 the
+    member's, and E shot once more at its vertex."""
+    from lsm_ocp.numerics.calls import variational_flow
+
+    system, start = family.system, family.modes[index]
+    n, params = system.n, system.param_vector()
+    flow = variational_flow(system, 1e-12)
+    potential = lsm_ocp.analyze(system).equilibrium_energy
+
+    def energy(half_period):
+        q0 = np.array(start.q0, dtype=float)
+        for _ in range(10):
+            x0 = np.r_[q0, np.zeros(n), np.eye(2 * n).ravel(order="F")]
+            y = flow(x0=x0, p=np.r_[half_period, params])[0]
+            if np.max(np.abs(y[n : 2 * n])) < 1e-11:
+                return float(system.V(q0, params)) - potential
+            transfer = y[2 * n :].reshape(2 * n, 2 * n, order="F")
+            q0 = q0 - np.linalg.solve(transfer[n:, :n], y[n : 2 * n])
+        raise AssertionError(f"no brake orbit shot at h = {half_period} s")
+
+    h0, step = start.period / 2, relative * start.period / 2
+    low, middle, high = (energy(h0 + k * step) for k in (-1, 0, 1))
+    vertex = h0 - step * (high - low) / (2 * (high - 2 * middle + low))
+    assert high - 2 * middle + low < 0 and abs(vertex - h0) < step  # a maximum, inside
+    return energy(vertex)
+
+
+def equilibrium_crossing_by_dop853(family, near, width=0.02):
+    """The energy (J) within `width` of `near` where `family`'s orbits (`Family.mode_at`,
+    2 DoF) pass through qbar, by brentq to 1e-8 J on the signed distance of qbar from the
+    orbit's path: cross(qdot, q - qbar) / |qdot| where q(t) comes closest to qbar, the
+    orbit integrated from (q0, 0) over T/2 by scipy's DOP853 at rtol = atol = 1e-12."""
+    system = family.system
+    params, n = system.param_vector(), system.n
+    qbar = lsm_ocp.analyze(system).equilibrium
+
+    def field(_, x):
+        return np.array(system.f(x, params)).ravel()
+
+    def signed_distance(energy):
+        mode = family.mode_at(energy)
+        motion = scipy.integrate.solve_ivp(
+            field, (0.0, mode.period / 2), np.r_[mode.q0, np.zeros(n)], method="DOP853",
+            rtol=1e-12, atol=1e-12, dense_output=True,
+        ).sol  # fmt: skip
+        times = np.linspace(0.0, mode.period / 2, 401)
+        k = int(np.argmin(np.linalg.norm(motion(times)[:n] - qbar[:, None], axis=0)))
+        closest = scipy.optimize.minimize_scalar(
+            lambda t: np.linalg.norm(motion(t)[:n] - qbar),
+            bounds=(times[max(k - 1, 0)], times[min(k + 1, times.size - 1)]),
+            method="bounded", options={"xatol": 1e-12},
+        ).x  # fmt: skip
+        x = motion(closest)
+        velocity, offset = field(0.0, x)[:n], x[:n] - qbar
+        return float(velocity[0] * offset[1] - velocity[1] * offset[0]) / np.linalg.norm(velocity)
+
+    return scipy.optimize.brentq(signed_distance, near - width, near + width, xtol=1e-8)
