@@ -27,7 +27,7 @@ from lsm_ocp.viz.plot import plot_bifurcations
 
 ENERGY_MAX = 9.0  # J
 MAX_STEP = 0.1  # J
-BRANCH_POINT = 7.758  # J (the paper's table; `tests/test_continuation.py` checks it by shooting)
+BRANCH_POINT = 7.758  # J, near family 1's branch point (`shooting_branch_point`)
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +103,7 @@ def test_the_arclength_guard_passes_a_branch_point_and_refuses_a_jump(system, pa
 
 
 def test_both_directions_switched_and_traced(tree, parent, point):
-    assert point.energy == pytest.approx(BRANCH_POINT, abs=1e-3)
+    assert point.energy == pytest.approx(shooting_branch_point(parent, point.energy), abs=1e-6)
     assert len(tree.branches) == 2 and not tree.unswitched
     assert sorted(b.parent_info["direction"] for b in tree.branches) == [-1, 1]
     for branch in tree.branches:
@@ -601,3 +601,22 @@ def minus_one_crossing(family, near, width=0.02):
         return float((mu + 1.0 / mu).real) + 2.0
 
     return brentq(excess, near - width, near + width, xtol=1e-9)
+
+
+def shooting_branch_point(family, near, width=0.02):
+    """The energy (J) within `width` of `near` where the shooting Jacobian
+    d(p(T/2), V(q0)) / d(q0, T/2) of `family`'s orbits (`Family.mode_at`) is singular,
+    by brentq to 1e-9 J on its determinant (`shooting.brake_jacobian_determinant`: CVODES
+    flows, no collocation). On this symmetric family the multipliers only touch +1
+    there, so they give no sign change to locate."""
+    from scipy.optimize import brentq
+
+    from lsm_ocp.numerics.shooting import brake_jacobian_determinant
+
+    params = family.system.param_vector()
+
+    def determinant(energy):
+        mode = family.mode_at(energy)
+        return brake_jacobian_determinant(family.system, mode.q0, mode.period / 2, params)
+
+    return brentq(determinant, near - width, near + width, xtol=1e-9)
