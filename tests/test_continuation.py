@@ -61,7 +61,7 @@ def test_branch_point_near_7_76_matches_shooting(dp_s1_family):
     system, family = dp_s1_family
     assert len(family.branch_points) == 1
     energy = family.branch_points[0]
-    assert energy == pytest.approx(7.76, abs=0.01)
+    assert energy == pytest.approx(shooting_root(family, energy), abs=1e-6)
     below, above = family.mode_at(energy - 0.005), family.mode_at(energy + 0.005)
     signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)]
     assert signs[0] == -signs[1]
@@ -361,3 +361,15 @@ def equilibrium_crossing_by_dop853(family, near, width=0.02):
         return float(velocity[0] * offset[1] - velocity[1] * offset[0]) / np.linalg.norm(velocity)
 
     return scipy.optimize.brentq(signed_distance, near - width, near + width, xtol=1e-8)
+
+
+def shooting_root(family, near, width=0.01):
+    """The energy (J) within `width` of `near` where `shooting_determinant` (this file's
+    scipy DOP853 variational equations) of `family`'s orbits (`Family.mode_at`) is zero,
+    by brentq to 1e-8 J."""
+
+    def determinant(energy):
+        mode = family.mode_at(energy)
+        return shooting_determinant(family.system, mode.q0, mode.period / 2)
+
+    return scipy.optimize.brentq(determinant, near - width, near + width, xtol=1e-8)
