@@ -305,7 +305,8 @@ def fold_energy_by_shooting(family, index, relative=1e-5):
     fixed h, Newton on p(h) = 0 in q0 from the member's q0 with d p(h) / d q0 from the
     variational equations (CVODES, `calls.variational_flow`, no collocation); the
     maximum of E(h) from a parabola through h0 (1 - relative, 1, 1 + relative), h0 the
-    member's, and E shot once more at its vertex."""
+    member's (or the last vertex while the vertex lies outside), and E shot once more at
+    its vertex."""
     from lsm_ocp.numerics.calls import variational_flow
 
     system, start = family.system, family.modes[index]
@@ -324,11 +325,15 @@ def fold_energy_by_shooting(family, index, relative=1e-5):
             q0 = q0 - np.linalg.solve(transfer[n:, :n], y[n : 2 * n])
         raise AssertionError(f"no brake orbit shot at h = {half_period} s")
 
-    h0, step = start.period / 2, relative * start.period / 2
-    low, middle, high = (energy(h0 + k * step) for k in (-1, 0, 1))
-    vertex = h0 - step * (high - low) / (2 * (high - 2 * middle + low))
-    assert high - 2 * middle + low < 0 and abs(vertex - h0) < step  # a maximum, inside
-    return energy(vertex)
+    vertex, step = start.period / 2, relative * start.period / 2
+    for _ in range(4):  # recentred on the vertex until it falls inside the three shots
+        h0 = vertex
+        low, middle, high = (energy(h0 + k * step) for k in (-1, 0, 1))
+        assert high - 2 * middle + low < 0  # a maximum
+        vertex = h0 - step * (high - low) / (2 * (high - 2 * middle + low))
+        if abs(vertex - h0) < step:
+            return energy(vertex)
+    raise AssertionError(f"no maximum of E(h) found near h = {start.period / 2} s")
 
 
 def equilibrium_crossing_by_dop853(family, near, width=0.02):
