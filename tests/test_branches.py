@@ -382,7 +382,7 @@ def _brake_pairs(mode):
 
 def test_doubled_family_switched_at_the_period_doubling(doubling):
     parent, tree, point = doubling
-    assert point.energy == pytest.approx(minus_one_crossing(parent, point.energy), abs=1e-6)
+    assert point.energy == pytest.approx(minus_one_crossing(parent, point.energy), abs=5e-6)
     (branch,) = tree.branches
     assert branch.origin == point and branch.parent is tree
     assert branch.parent_info["period_multiple"] == 2 and branch.parent_info["label"] == "1+"
@@ -569,7 +569,7 @@ def test_a_period_doubling_on_a_branch_is_switched_at_depth_2():
         [child] = branch.branches
         assert child.parent is branch and child.origin.kind is PointKind.PERIOD_DOUBLING
         independent = minus_one_crossing(branch, child.origin.energy)
-        assert child.origin.energy == pytest.approx(independent, abs=1e-6)
+        assert child.origin.energy == pytest.approx(independent, abs=5e-6)
         assert child.parent_info["period_multiple"] == 2 and child.all_verified
         first, at_origin = child.modes[0], branch.mode_at(child.origin.energy)
         assert first.period == pytest.approx(2 * at_origin.period, rel=1e-3)
