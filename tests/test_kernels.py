@@ -52,7 +52,7 @@ def casadi_jacobians(problem):
     function = cs.Function("jacobians", [w, P], [g, cs.jacobian(g, w), cs.jacobian(g, P)])
 
     def evaluate(w0, P0):
-        return [np.array(cs.DM(out)) for out in function(w0, P0)]
+        return [np.array(cs.DM(out)) for out in function(w0, np.asarray(P0, dtype=float))]
 
     return evaluate
 
@@ -107,10 +107,10 @@ def test_arclength_step_is_the_bordered_full_jacobian_step(half):
     """Under pseudo-arclength the step solves [J, dg/dE; tangent] (dz) = -(g, border)."""
     problem, w, P = half
     rng = np.random.default_rng(3)
-    z = np.r_[perturbed(w, seed=4), P[0] + 1e-3]
+    z = np.r_[perturbed(w, seed=4), P.energy + 1e-3]
     tangent = rng.standard_normal(z.size)
     anchor = z + 1e-4 * rng.standard_normal(z.size)
-    at = np.r_[z[-1], P[1:]]
+    at = P.with_energy(z[-1])
     g, J, dP = casadi_jacobians(problem)(z[:-1], at)
     bordered = np.block([[J, dP[:, :1]], [tangent[None, :]]])
     right = np.r_[g.ravel(), tangent @ (z - anchor)]
