@@ -1,11 +1,11 @@
 """Atlases: `lsm_ocp.atlas.sweep` on dask.distributed, its file, the CLI `sweep`/`atlas`."""
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -302,54 +302,110 @@ def test_sigint_stops_the_cli_sweep_keeping_finished_cells_and_resume_completes_
     assert "another sweep" in capsys.readouterr().err
 
 
-def test_a_worker_that_dies_does_not_stop_the_sweep(tmp_path):
-    """A worker killed while the sweep runs (its task and the results it held are lost,
-    a cluster that does not retry them itself): the tasks run again elsewhere."""
+KILLED_CELL = {"stiffness": 9.0, "mode": 1}  # the cell whose first run kills its worker
+FRAGILE_GRID = {"stiffness": [8.0, 9.0, 10.0, 11.0]}
+FRAGILE_OPTIONS = {"modes": [1, 2], "energy_max": 0.5, "max_step": 0.02, "energies": [0.5]}
+
+
+@contextlib.contextmanager
+def fragile_cluster(deaths_allowed):
+    """A LocalCluster of 2 workers whose scheduler runs a task again after its worker
+    died `deaths_allowed` times, each worker holding only the task it runs (so that a
+    death costs that task alone); yields (address, client)."""
     import dask
 
+    settings = {
+        "distributed.scheduler.allowed-failures": deaths_allowed,
+        "distributed.scheduler.worker-saturation": 1.0,
+    }
     with (
-        dask.config.set({"distributed.scheduler.allowed-failures": 0}),
+        dask.config.set(settings),
         distributed.LocalCluster(
             n_workers=2,
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
             dashboard_address=None,
-        ) as fragile,
-        distributed.Client(fragile) as client,
+        ) as cluster,
+        distributed.Client(cluster) as client,
     ):
-        pids = client.run(os.getpid)  # worker address -> process id
-        out = tmp_path / "killed-worker.nc"
-        killed = []
+        yield cluster.scheduler_address, client
 
-        def kill_one():
-            """Once a record is in, kill a worker that is running a task."""
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and not killed:
-                path = journal_path(out)
-                if path.exists() and len(path.read_text().splitlines()) > 1:
-                    busy = [w for w, keys in client.processing().items() if keys and w in pids]
-                    if busy:
-                        os.kill(pids[busy[0]], signal.SIGKILL)
-                        killed.append(pids[busy[0]])
-                time.sleep(0.02)
 
-        killer = threading.Thread(target=kill_one)
-        killer.start()
+def kill_worker_on_first_run(client, marker, stiffness, mode):
+    """In every worker of `client`: the task of (stiffness, mode) kills its own worker
+    process, inside its trace, the first time it runs (it creates `marker`, holding the
+    process id; later runs find it and trace as usual)."""
+
+    def install():
+        from lsm_ocp.scale import cell
+
+        traced = getattr(cell.trace_family, "__wrapped__", cell.trace_family)
+
+        def trace_family(system, traced_mode, *args, **kwargs):
+            if traced_mode == mode and float(system.params["stiffness"]) == stiffness:
+                try:
+                    with open(marker, "x") as file:
+                        file.write(str(os.getpid()))
+                except FileExistsError:
+                    pass
+                else:
+                    os.kill(os.getpid(), signal.SIGKILL)
+            return traced(system, traced_mode, *args, **kwargs)
+
+        trace_family.__wrapped__ = traced
+        cell.trace_family = trace_family
+
+    client.run(install)
+
+
+def test_a_cell_whose_worker_dies_is_recorded_as_such_and_resume_computes_it(tmp_path):
+    """On a cluster that does not run a task again: the cell is a WORKER_DIED failure
+    (one try), the sweep goes on, and a resume computes that cell alone."""
+    from lsm_ocp.scale.cell import FailureKind
+
+    out, marker = tmp_path / "died.nc", tmp_path / "killed"
+    with fragile_cluster(0) as (address, client):
+        kill_worker_on_first_run(client, marker, **KILLED_CELL)
         atlas = sweep(
-            SYSTEM,
-            {"stiffness": [8.0, 9.0, 10.0, 11.0]},
-            modes=[1, 2],
-            energy_max=0.5,
-            max_step=0.02,
-            energies=[0.5],
-            client=fragile.scheduler_address,
-            out=out,
-            progress=False,
+            SYSTEM, FRAGILE_GRID, client=address, out=out, progress=False, **FRAGILE_OPTIONS
         )
-        killer.join()
-        assert killed and killed[0] not in client.run(os.getpid).values()  # replaced
-    assert atlas.retried >= 1, "the worker was killed between tasks: nothing to run again"
+        assert marker.exists() and atlas.complete and atlas.retried == 0
+        for failures in (atlas.failures, load_atlas(out).failures):
+            assert len(failures) == 1, failures
+            [failure] = failures
+            assert (failure["params"], failure["mode"]) == ({"stiffness": 9.0}, 1)
+            assert failure["failure"].kind is FailureKind.WORKER_DIED
+            assert failure["failure"].attempts == 1
+            assert failure["error"].startswith("KilledWorker")
+        resumed = sweep(
+            SYSTEM,
+            FRAGILE_GRID,
+            client=address,
+            out=out,
+            resume=True,
+            progress=False,
+            **FRAGILE_OPTIONS,
+        )
+    assert resumed.complete and not resumed.failures
+    seconds = resumed.dataset["seconds"]
+    before = atlas.dataset["seconds"]
+    assert np.isfinite(seconds.sel(stiffness=9.0, mode=1)).item()
+    kept = (before != seconds).sum().item()  # only the failed cell was computed again
+    assert kept == 1
+
+
+def test_a_worker_that_dies_does_not_stop_the_sweep(tmp_path):
+    """A worker killed while it runs a task (its task lost): dask's scheduler runs the
+    task again on another worker, and the atlas is complete."""
+    out, marker = tmp_path / "killed-worker.nc", tmp_path / "killed"
+    with fragile_cluster(1) as (address, client):
+        kill_worker_on_first_run(client, marker, **KILLED_CELL)
+        atlas = sweep(
+            SYSTEM, FRAGILE_GRID, client=address, out=out, progress=False, **FRAGILE_OPTIONS
+        )
+        assert int(marker.read_text()) not in client.run(os.getpid).values()  # replaced
+    assert atlas.retried == 1
     assert atlas.complete and not atlas.failures
 
 

@@ -90,7 +90,7 @@ def trace_families(system, modes=None, workers=None, client=None, **trace_option
             "system must be a MechanicalSystem, a built-in name or 'path/to/file.py:function', "
             f"got {type(system).__name__}."
         )
-    modes = _checked_modes(modes, system.n)
+    modes = checked_modes(modes, system.n)
     workers = check_workers(workers)
     workers = min(len(modes), int(workers or os.cpu_count() or 1))
     options = {mode: _mode_options(trace_options, system.name, mode) for mode in modes}
@@ -129,11 +129,11 @@ def _trace_on_cluster(system, modes, options, workers, client) -> dict:
             for mode in modes
         }
         try:
-            for future in completed(futures, stop):
-                try:
-                    family = future.result()
-                except distributed.KilledWorker:
-                    raise LsmOcpError(_died("trace_families", "workers=1 to trace")) from None
+            for future, family in completed(futures, stop):
+                if isinstance(family, distributed.KilledWorker):
+                    raise LsmOcpError(_died("trace_families", "workers=1 to trace"))
+                if isinstance(family, BaseException):  # with its notes, naming the mode
+                    raise family.with_traceback(future.traceback())
                 if family is not None:
                     finished[futures[future]] = family
         finally:
@@ -141,20 +141,32 @@ def _trace_on_cluster(system, modes, options, workers, client) -> dict:
     return finished
 
 
-def completed(futures, stop: StopRequest | None = None):
-    """The futures as they finish; on a stop request (`interrupts.requested()`) the
-    `stop` Event is set once and the futures still running are awaited (they end at
-    their next step)."""
+def completed(futures, stop: StopRequest | None = None, cancel_on_stop: bool = False):
+    """(future, result) as the futures finish (`distributed.as_completed` with their
+    results): the task's value, or the exception of a task that erred (KilledWorker
+    for one whose workers died) or was cancelled (CancelledError). The value is kept
+    as it came: a result lost with its worker later is not waited for again. On a stop
+    request (`interrupts.requested()`) the `stop` Event is set once; then the futures
+    still running are awaited (they end at their next step), or, with `cancel_on_stop`,
+    cancelled and left out."""
     import distributed
 
     futures = list(futures)
-    loop = futures[0].client.loop if futures else None  # not the default client's
-    pending = distributed.as_completed(futures, loop=loop)
+    if not futures:
+        return
+    client = futures[0].client  # its loop, not the default client's
+    pending = distributed.as_completed(
+        futures, loop=client.loop, with_results=True, raise_errors=False
+    )
     while not pending.is_empty():
         batch = pending.next_batch(block=False)
-        yield from batch
+        for future, result in batch:
+            yield future, future.exception() if future.status == "error" else result
         if interrupts.requested() and stop is not None and not stop.is_set():
             stop.set()
+            if cancel_on_stop:
+                client.cancel([f for f in futures if not f.done()])
+                return
         if not batch:
             time.sleep(_POLL)
 
@@ -172,12 +184,14 @@ def check_workers(workers):
 
 
 @contextlib.contextmanager
-def dask_client(client=None, workers=None, caller="lsm_ocp"):
+def dask_client(client=None, workers=None, caller="lsm_ocp", deaths_allowed=0):
     """A dask.distributed Client for the block: `client` itself (a Client, left open),
     one connected to the scheduler address `client` (closed at the end), or, for None,
     a new LocalCluster of `workers` single-threaded worker processes on 127.0.0.1
-    (default os.cpu_count()), without a dashboard, shut down at the end. LsmOcpError if
-    the cluster cannot be started or reached."""
+    (default os.cpu_count()), without a dashboard, shut down at the end, whose scheduler
+    runs a task again after its worker died up to `deaths_allowed` times (dask's
+    `allowed-failures`; a given cluster keeps its own). LsmOcpError if the cluster
+    cannot be started or reached."""
     import distributed
 
     if isinstance(client, distributed.Client):
@@ -203,7 +217,7 @@ def dask_client(client=None, workers=None, caller="lsm_ocp"):
         raise TypeError(
             f"client must be a distributed.Client or a scheduler address, got {client!r}."
         )
-    with _local_cluster(workers or os.cpu_count() or 1, caller) as cluster:
+    with _local_cluster(workers or os.cpu_count() or 1, caller, deaths_allowed) as cluster:
         connected = distributed.Client(cluster)
         try:
             yield connected
@@ -212,13 +226,13 @@ def dask_client(client=None, workers=None, caller="lsm_ocp"):
 
 
 @contextlib.contextmanager
-def _local_cluster(workers: int, caller: str):
+def _local_cluster(workers: int, caller: str, deaths_allowed: int):
     import dask
     import distributed
 
     settings = {
-        # a task whose worker dies is not retried elsewhere: the caller decides
-        "distributed.scheduler.allowed-failures": 0,
+        # a task whose worker died runs again elsewhere this many times, then KilledWorker
+        "distributed.scheduler.allowed-failures": int(deaths_allowed),
         # a worker holds the task it runs and no queued one, so that a dying worker takes
         # only its own task with it
         "distributed.scheduler.worker-saturation": 1.0,
@@ -366,7 +380,7 @@ def _trace_task(model_json: str, mode: int, options: dict, stop_name: str | None
 # -- shared with the in-process path ------------------------------------------------------------
 
 
-def _checked_modes(modes, n) -> list[int]:
+def checked_modes(modes, n) -> list[int]:
     modes = list(range(1, n + 1)) if modes is None else list(modes)
     if not modes:
         raise ValueError("modes is empty: give at least one mode number.")
