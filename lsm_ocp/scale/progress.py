@@ -12,7 +12,9 @@ __all__ = ["Progress"]
 
 class Progress:
     """Families done, failures and an ETA on stderr: one line rewritten on a terminal,
-    else a line every twentieth of the work (and at the end)."""
+    else a line every twentieth of the work (and at the end). `sweep` is the running
+    sweep (its system, axes, options, cells, tasks and the records it holds); `todo`
+    the tasks still to compute."""
 
     def __init__(self, sweep, todo: int, enabled: bool):
         self.sweep, self.todo, self.enabled = sweep, todo, bool(enabled) and todo > 0

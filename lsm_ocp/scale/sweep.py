@@ -190,11 +190,7 @@ class _Sweep:
                 self._check_same(header["grid"], header["options"], header["model"], self.journal)
                 for record in records:
                     self._keep(record)
-            self.records = {
-                k: r
-                for k, r in self.records.items()
-                if not getattr(CellFailure.of(r), "recomputable", False)
-            }
+            self.records = {k: r for k, r in self.records.items() if not _recomputable(r)}
         else:
             files.check_writable(out, overwrite)
             if self.journal.exists() and not overwrite and _journaled(self.journal):
@@ -337,6 +333,12 @@ class _Sweep:
 
     def atlas(self) -> Atlas:
         return Atlas(self.dataset(), self.system, self.out, self.interrupted, self.retried)
+
+
+def _recomputable(record) -> bool:
+    """Whether a resume computes the cell of `record` again (its worker died)."""
+    failure = CellFailure.of(record)
+    return failure is not None and failure.recomputable
 
 
 def _journaled(path) -> int:
