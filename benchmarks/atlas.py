@@ -78,66 +78,73 @@ def started_cluster(distributed, workers: int):
     return cluster
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="6 x 2 cells to 1 J")
-    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
-    args = parser.parse_args()
-
-    import distributed
-
-    import lsm_ocp
-    from lsm_ocp.scale.atlas import sweep
-
-    spec = workload(args.quick)
+def sweep_options(spec: dict) -> dict:
     energy_max = spec["energy_max"]
-    options = {
+    return {
         "modes": spec["modes"],
         "energy_max": energy_max,
         "max_step": spec["max_step"],
         "energies": [energy_max * f for f in (0.25, 0.5, 0.75, 1.0)],
         "progress": False,
     }
-    cells = int(np.prod([len(v) for v in spec["grid"].values()]))
-    families = cells * len(spec["modes"])
-    rows = []
 
-    def row(name, wall, start=None, atlas=None, workers=1):
-        busy = None  # share of the workers' wall time spent inside tasks
+
+class Rows:
+    """The measured rows of one workload: wall time, cells and families per second, the
+    cluster's start-up and the share of the workers' wall time spent inside tasks."""
+
+    def __init__(self, spec: dict):
+        self.cells = int(np.prod([len(v) for v in spec["grid"].values()]))
+        self.families = self.cells * len(spec["modes"])
+        self.rows = []
+
+    def add(self, name, wall, start=None, atlas=None, workers=1) -> None:
+        busy = None
         if atlas is not None:
             busy = float(np.nansum(atlas.dataset["seconds"].values)) / (workers * wall)
-        rows.append(
+        self.rows.append(
             {
                 "row": name,
                 "wall_s": wall,
-                "cells_per_s": cells / wall,
-                "families_per_s": families / wall,
+                "cells_per_s": self.cells / wall,
+                "families_per_s": self.families / wall,
                 "cluster_start_s": start,
                 "workers_busy": busy,
             }
         )
 
-    system = lsm_ocp.library.get(spec["system"])
-    lsm_ocp.trace_family(system, 1, 0.05, progress=False)  # load CasADi's plugins first
+    def wall(self, name) -> float:
+        return next(r["wall_s"] for r in self.rows if r["row"] == name)
+
+
+def measure(spec: dict) -> Rows:
+    """Every row of the module docstring, on `spec`'s grid."""
+    import distributed
+
+    import lsm_ocp
+    from lsm_ocp.scale.atlas import sweep
+
+    options, rows, name = sweep_options(spec), Rows(spec), spec["system"]
+    lsm_ocp.trace_family(lsm_ocp.library.get(name), 1, 0.05, progress=False)  # CasADi plugins
 
     def direct():
-        fresh = lsm_ocp.library.get(spec["system"])
+        fresh = lsm_ocp.library.get(name)
         for k in spec["grid"]["stiffness"]:
             for r in spec["grid"]["rest_angle"]:
                 cell = fresh.with_params(stiffness=k, rest_angle=r)
                 for mode in spec["modes"]:
                     lsm_ocp.trace_family(
-                        cell, mode, energy_max, max_step=spec["max_step"], progress=False
+                        cell, mode, spec["energy_max"], max_step=spec["max_step"], progress=False
                     )
 
-    row("direct trace_family", timed(direct)[1])
-    fresh = lsm_ocp.library.get(spec["system"])
+    rows.add("direct trace_family", timed(direct)[1])
+    fresh = lsm_ocp.library.get(name)
     reference, wall = timed(lambda: sweep(fresh, spec["grid"], workers=1, **options))
-    row("in-process sweep", wall)
+    rows.add("in-process sweep", wall)
     for workers in (1, 2):
         cluster, start = timed(lambda n=workers: started_cluster(distributed, n))
         with cluster:
-            fresh = lsm_ocp.library.get(spec["system"])
+            fresh = lsm_ocp.library.get(name)
             atlas, wall = timed(
                 lambda a=cluster.scheduler_address, s=fresh: sweep(
                     s, spec["grid"], client=a, **options
@@ -147,47 +154,63 @@ def main() -> None:
             atlas.dataset["period"].values, reference.dataset["period"].values, equal_nan=True
         )
         assert same, "the cluster's atlas differs from the in-process one"
-        row(f"{workers} worker{'s' if workers > 1 else ''} (address)", wall, start, atlas, workers)
-    fresh = lsm_ocp.library.get(spec["system"])
-    row("default (own cluster)", timed(lambda: sweep(fresh, spec["grid"], **options))[1])
+        rows.add(
+            f"{workers} worker{'s' if workers > 1 else ''} (address)", wall, start, atlas, workers
+        )
+    fresh = lsm_ocp.library.get(name)
+    rows.add("default (own cluster)", timed(lambda: sweep(fresh, spec["grid"], **options))[1])
+    measure_tiny(spec, options, rows)
+    return rows
 
-    # the engine alone: the same grid with families of a few modes (to 1 % of energy_max)
-    tiny = dict(options, energy_max=0.01 * energy_max, max_step=None, energies=[0.01 * energy_max])
+
+def measure_tiny(spec: dict, options: dict, rows: Rows) -> None:
+    """The engine alone: the same grid with families of a few modes (to 1 % of
+    energy_max), in this process and on one worker."""
+    import distributed
+
+    import lsm_ocp
+    from lsm_ocp.scale.atlas import sweep
+
+    top = 0.01 * spec["energy_max"]
+    tiny = dict(options, energy_max=top, max_step=None, energies=[top])
     fresh = lsm_ocp.library.get(spec["system"])
-    here = timed(lambda: sweep(fresh, spec["grid"], workers=1, **tiny))[1]
+    rows.add(
+        "tiny families, in-process", timed(lambda: sweep(fresh, spec["grid"], workers=1, **tiny))[1]
+    )
     with started_cluster(distributed, 1) as cluster:
         fresh = lsm_ocp.library.get(spec["system"])
-        there = timed(lambda: sweep(fresh, spec["grid"], client=cluster.scheduler_address, **tiny))[
-            1
-        ]
-    row("tiny families, in-process", here)
-    row("tiny families, 1 worker", there)
+        address = cluster.scheduler_address
+        there = timed(lambda: sweep(fresh, spec["grid"], client=address, **tiny))[1]
+    rows.add("tiny families, 1 worker", there)
 
-    by = {r["row"]: r for r in rows}
-    one, two = by["1 worker (address)"], by["2 workers (address)"]
-    summary = {
-        "speedup_2_workers": one["wall_s"] / two["wall_s"],
-        "overhead_per_family_s": (one["wall_s"] - by["in-process sweep"]["wall_s"]) / families,
-        "overhead_tiny_per_family_s": (there - here) / families,
-        "record_work_per_family_s": (
-            by["in-process sweep"]["wall_s"] - by["direct trace_family"]["wall_s"]
-        )
-        / families,
-        "cells": cells,
-        "families": families,
+
+def summary_of(rows: Rows) -> dict:
+    one, two, here = (
+        rows.wall("1 worker (address)"),
+        rows.wall("2 workers (address)"),
+        rows.wall("in-process sweep"),
+    )
+    tiny = rows.wall("tiny families, 1 worker") - rows.wall("tiny families, in-process")
+    return {
+        "speedup_2_workers": one / two,
+        "overhead_per_family_s": (one - here) / rows.families,
+        "overhead_tiny_per_family_s": tiny / rows.families,
+        "record_work_per_family_s": (here - rows.wall("direct trace_family")) / rows.families,
+        "cells": rows.cells,
+        "families": rows.families,
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
         "load_average": os.getloadavg(),
     }
-    if args.json:
-        print(json.dumps({"workload": spec, "rows": rows, "summary": summary}, indent=2))
-        return
+
+
+def print_table(spec: dict, rows: Rows, summary: dict) -> None:
     print(
-        f"{spec['system']}: {cells} cells x {len(spec['modes'])} modes = {families} families "
-        f"to {energy_max:g} J (max_step {spec['max_step']:g}); {summary['machine']}, "
-        f"load average {summary['load_average'][0]:.2f}"
+        f"{spec['system']}: {rows.cells} cells x {len(spec['modes'])} modes = {rows.families} "
+        f"families to {spec['energy_max']:g} J (max_step {spec['max_step']:g}); "
+        f"{summary['machine']}, load average {summary['load_average'][0]:.2f}"
     )
     print(f"{'':28} {'wall (s)':>9} {'cells/s':>8} {'families/s':>10} {'start (s)':>9} {'busy':>5}")
-    for r in rows:
+    for r in rows.rows:
         start = f"{r['cluster_start_s']:.2f}" if r["cluster_start_s"] is not None else "-"
         busy = f"{r['workers_busy']:.2f}" if r["workers_busy"] is not None else "-"
         print(
@@ -201,6 +224,20 @@ def main() -> None:
         f"{1e3 * summary['record_work_per_family_s']:.0f} ms per family; engine alone (tiny "
         f"families) {1e3 * summary['overhead_tiny_per_family_s']:.0f} ms per family"
     )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--quick", action="store_true", help="6 x 2 cells to 1 J")
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    args = parser.parse_args()
+    spec = workload(args.quick)
+    rows = measure(spec)
+    summary = summary_of(rows)
+    if args.json:
+        print(json.dumps({"workload": spec, "rows": rows.rows, "summary": summary}, indent=2))
+    else:
+        print_table(spec, rows, summary)
 
 
 if __name__ == "__main__":
