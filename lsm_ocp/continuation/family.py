@@ -1,8 +1,11 @@
 """The traced family of one linear mode (an Eigenmanifold) as a value, and its file.
 
 A family file is JSON lines (`io.write_records`): a header with the fields fixed when the
-trace starts, the serialized model among them, then one record per accepted mode and an
-"update" record with what changed (special points, stop, timings, continuation state).
+trace starts (the serialized model and the `ContinuationOptions` among them), then one
+record per accepted mode and an "update" record with what changed (special points,
+stop, timings, the `ContinuationState` in its versioned form). Files written before the
+options and the versioned state existed read with the default options (and the file's
+max_step) and their state dict.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from ..orbit.mode import Mode
 from ..orbit.problem import DEFAULT_MESH, mode_problem
 from ..orbit.refine import build_mode, multipliers_of, refine_mesh
 from ..orbit.verify import CLOSURE_TOL
+from .options import ContinuationOptions
+from .state import ContinuationState
 
 __all__ = [
     "Family",
@@ -121,7 +126,9 @@ class Family:
         passes through qbar
     stop : a `Stop` (kind, message, energy); stop_reason : its message
     mesh, adaptive : the mesh the trace started on and whether it was refined as needed
-    timings : seconds spent per activity; state : continuation state for resume
+    timings : seconds spent per activity; state : the `ContinuationState` a resume
+        goes on from (None before the trace starts); options : the
+        `ContinuationOptions` it was traced with (max_step, min_step resolved)
     origin : for a branch switched at a special point of another family (`branches.
         trace_branches`), that `SpecialPoint` (of the parent); None for a family from
         the linear limit. parent_info : the parent named in the file ("name", "file" if
@@ -136,7 +143,6 @@ class Family:
     mode: int
     rosenberg: bool
     energy_max: float
-    max_step: float
     equilibrium: np.ndarray
     linear_period: float
     mesh: dict
@@ -145,7 +151,8 @@ class Family:
     special_points: list = field(default_factory=list)
     stop: Stop = field(default_factory=Stop)
     timings: dict = field(default_factory=dict)
-    state: dict = field(default_factory=dict)
+    state: ContinuationState | None = None
+    options: ContinuationOptions = field(default_factory=ContinuationOptions)
     package_version: str = field(default_factory=package_version)
     origin: SpecialPoint | None = None
     parent_info: dict = field(default_factory=dict)
@@ -154,6 +161,11 @@ class Family:
     unswitched: list = field(default_factory=list, repr=False, compare=False)
 
     # -- arrays -------------------------------------------------------------------------
+
+    @property
+    def max_step(self) -> float:
+        """The largest energy step (J) of the trace."""
+        return self.options.max_step
 
     @property
     def stop_reason(self) -> str:
@@ -274,7 +286,6 @@ class Family:
     # -- files --------------------------------------------------------------------------
 
     _HEADER = ("mode", "rosenberg", "energy_max", "max_step", "linear_period", "mesh", "adaptive")
-    _UPDATE = ("timings", "state")
 
     def header(self) -> dict:
         """The fields fixed when a trace starts (first line of the file), with the model."""
@@ -286,12 +297,14 @@ class Family:
             "package_version": self.package_version,
             "origin": None if self.origin is None else self.origin.to_dict(),
             "parent": self.parent_info,
+            "options": self.options.to_dict(),
         }
 
     def update(self) -> dict:
         """The fields that change as the trace goes on."""
         return {
-            **{name: getattr(self, name) for name in self._UPDATE},
+            "timings": self.timings,
+            "state": None if self.state is None else self.state.to_dict(),
             "special_points": [point.to_dict() for point in self.special_points],
             "stop": self.stop.to_dict(),
         }
@@ -304,42 +317,10 @@ class Family:
     def from_records(cls, header, records, path="family", system=None) -> Family:
         """The family of a file's (header, records); `system` as in `stored_system`."""
         system = stored_system(path, header.get("model"), system)
-        family = parse_record(path, "the header", lambda: cls._from_header(header, system))
+        family = parse_record(path, "the header", lambda: _family_of(cls, header, system))
         for number, record in enumerate(records, start=2):
-            parse_record(path, f"line {number}", lambda r=record: family._read(r))
+            parse_record(path, f"line {number}", lambda r=record: _read_record(family, r))
         return family
-
-    @classmethod
-    def _from_header(cls, header, system) -> Family:
-        return cls(
-            system=system,
-            system_info=dict(header["system"]),
-            mode=int(header["mode"]),
-            rosenberg=bool(header["rosenberg"]),
-            energy_max=float(header["energy_max"]),
-            max_step=float(header["max_step"]),
-            linear_period=float(header["linear_period"]),
-            mesh=dict(header.get("mesh") or DEFAULT_MESH.to_dict()),  # before it was stored
-            adaptive=bool(header.get("adaptive", True)),
-            equilibrium=np.array(header["equilibrium"], dtype=float),
-            package_version=str(header.get("package_version", "unknown")),
-            origin=SpecialPoint.from_dict(header["origin"]) if header.get("origin") else None,
-            parent_info=dict(header.get("parent") or {}),
-        )
-
-    def _read(self, record: dict) -> None:
-        if "mode" in record:
-            self.modes.append(Mode.from_dict(record["mode"], self.system))
-            return
-        update = record["update"]
-        for name in self._UPDATE:
-            setattr(self, name, update[name])
-        if "stop" in update:
-            self.stop = Stop.from_dict(update["stop"])
-            self.special_points = [SpecialPoint.from_dict(p) for p in update["special_points"]]
-        else:  # files of lsm_ocp 0.1: energies by kind, stop reasons as text
-            self.stop = Stop(StopKind.UNKNOWN, str(update["stop_reason"]))
-            self.special_points = _points_of_energies(self.energies, update)
 
     def records(self, start=0) -> list:
         """File records: the modes from index `start`, then the current update."""
@@ -360,6 +341,46 @@ class Family:
     def summary(self) -> str:
         """A few lines for people: span, stop, verification, period, special points, time."""
         return _summary(self)
+
+
+def _family_of(cls, header, system) -> Family:
+    """The Family (no modes yet) of a file's header."""
+    max_step = float(header["max_step"])
+    options = header.get("options")  # absent before options were stored: the defaults
+    options = ContinuationOptions.from_dict(options) if options else ContinuationOptions()
+    return cls(
+        system=system,
+        system_info=dict(header["system"]),
+        mode=int(header["mode"]),
+        rosenberg=bool(header["rosenberg"]),
+        energy_max=float(header["energy_max"]),
+        linear_period=float(header["linear_period"]),
+        mesh=dict(header.get("mesh") or DEFAULT_MESH.to_dict()),  # before it was stored
+        adaptive=bool(header.get("adaptive", True)),
+        equilibrium=np.array(header["equilibrium"], dtype=float),
+        package_version=str(header.get("package_version", "unknown")),
+        origin=SpecialPoint.from_dict(header["origin"]) if header.get("origin") else None,
+        parent_info=dict(header.get("parent") or {}),
+        options=replace(options, max_step=max_step).resolved(float(header["energy_max"])),
+    )
+
+
+def _read_record(family: Family, record: dict) -> None:
+    """Add a file record to `family`: a mode, or an update."""
+    if "mode" in record:
+        family.modes.append(Mode.from_dict(record["mode"], family.system))
+        return
+    update = record["update"]
+    family.timings = update["timings"]
+    state = update["state"]
+    chunk = family.options.chunk_start
+    family.state = ContinuationState.from_dict(state, chunk) if state else None
+    if "stop" in update:
+        family.stop = Stop.from_dict(update["stop"])
+        family.special_points = [SpecialPoint.from_dict(p) for p in update["special_points"]]
+    else:  # files of lsm_ocp 0.1: energies by kind, stop reasons as text
+        family.stop = Stop(StopKind.UNKNOWN, str(update["stop_reason"]))
+        family.special_points = _points_of_energies(family.energies, update)
 
 
 def load_family(path, system: MechanicalSystem | None = None) -> Family:

@@ -52,7 +52,7 @@ def _print_progress(family: Family):
     bar = "#" * int(30 * fraction) + "-" * (30 - int(30 * fraction))
     text = (
         f"\r{family.system.name} mode {family.mode} [{bar}] E = {last.energy:.4g}/"
-        f"{family.energy_max:g} J, {len(family)} modes, step {family.state['step']:.3g} J, "
+        f"{family.energy_max:g} J, {len(family)} modes, step {family.state.step:.3g} J, "
         f"closure {last.verification.closure_error:.1e}"
     )
     stream = sys.stderr

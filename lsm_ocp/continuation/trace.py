@@ -7,8 +7,10 @@ event detectors (events.py) record special points, and the `Recorder` (recorder.
 checkpoints and reports progress. With a checkpoint file the family is saved after
 every accepted step and a killed run resumes exactly.
 
-Candidates are verified in chunks: each joins the family and the stepper on the
-collocation's word, provisionally, and the chunk's orbits are integrated together
+The trace owns the `ContinuationState` and the options; the stepper, detectors and stop
+rules read a `TraceView` and return values. Candidates are verified in chunks: each
+joins the stepper's view on the collocation's word, provisionally (the family holds
+verified modes only), and the chunk's orbits are integrated together
 (`verify.verify_orbits`); the stop rules on candidates, the detectors, the checkpoint
 and the progress then see each verified mode in trace order, with the family as it was
 when the mode was found, as if it had been verified alone. A mode that fails there is
@@ -20,11 +22,11 @@ verified modes only.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -40,25 +42,19 @@ from ..orbit.direct import solve_direct
 from ..orbit.mode import Mode
 from ..orbit.problem import DEFAULT_MESH, mode_problem
 from ..orbit.refine import multipliers_of
-from ..orbit.verify import CLOSURE_TOL, verify_orbit, verify_orbits
+from ..orbit.verify import verify_orbit, verify_orbits
 from .events import detectors
-from .family import Family, PointKind, SpecialPoint, Stop, StopKind, load_family
+from .family import Family, SpecialPoint, Stop, StopKind, load_family
+from .options import ContinuationOptions
 from .recorder import Recorder
-from .stepping import Stepper
+from .state import ContinuationState
+from .stepping import Stepper, StepperMemory
 from .stops import BEFORE_STEP, ON_CANDIDATE
+from .view import Detection, TraceView
 
 __all__ = ["Trace", "trace_family", "trace_from_modes"]
 
 _PATH = {"method": "continuation"}  # how the modes of a family were reached
-CHUNK_START, CHUNK_MAX = 1, 32  # provisional modes per chunk: doubled after a chunk that
-# verifies, back to CHUNK_START after a rewind or where the last closure exceeds
-# CHUNK_RISK x CLOSURE_TOL (a failure, then a rewind, may come soon: each rewind re-solves
-# the modes it drops; on pendulum-5-paper family 2 to 100 J, where most orbits need the
-# segment test, restarting at 4 cost 18 s of solves); CHUNK_MAX <= 1 verifies each mode
-# alone (`verify.verify_orbit`) before it is accepted
-CHUNK_RISK = 0.1
-_STEPPER_KEYS = ("step", "arclength")  # the stepper's keys of Family.state (the others
-# are the detectors', and they see verified modes only)
 
 
 # -- tracing ---------------------------------------------------------------------------------
@@ -75,6 +71,7 @@ def trace_family(
     resume=None,
     progress=True,
     overwrite: bool = False,
+    options: ContinuationOptions | None = None,
 ) -> Family:
     """Trace the family of `mode` from the linear limit up to `energy_max` J above qbar.
 
@@ -85,15 +82,17 @@ def trace_family(
     energy_max : J above the equilibrium
     rosenberg : trace with the quarter-period problem (Rosenberg systems only)
     mesh : fixed collocation mesh; by default `Mesh()`, doubled where verification needs
-    max_step : largest energy step, J (default energy_max / 25; on resume, the file's)
+    max_step : largest energy step, J (default options.max_step, else energy_max / 25;
+        on resume, the file's)
     checkpoint : path rewritten (atomically) after every accepted step, locked against
         other writers while the trace runs; a file there that holds modes is replaced
         only with `overwrite=True` (or when it is the `resume` file)
     resume : path of a checkpoint of the same run to continue: the same model (name,
-        expressions, parameter values), mode, `rosenberg`, mesh options and `max_step`,
-        else FileError naming the difference. A higher `energy_max` extends the family;
-        the result equals an uninterrupted run.
+        expressions, parameter values), mode, `rosenberg`, mesh options and options
+        (max_step among them), else FileError naming the difference. A higher
+        `energy_max` extends the family; the result equals an uninterrupted run.
     progress : True prints a progress line to stderr; a callable receives the Family
+    options : `ContinuationOptions` (default: the defaults; on resume, the file's)
 
     Returns a `Family`; its `stop` says why the trace ended (`StopKind`: reached
     energy_max, repeated solver failure, separatrix, rest points no longer 2,
@@ -101,11 +100,9 @@ def trace_family(
     current step and returns (and saves) what was computed, stop kind INTERRUPTED; a
     second SIGINT raises KeyboardInterrupt at once.
     """
-    if not isinstance(system, MechanicalSystem):
-        raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {type(system).__name__}.")
+    _check_system(system)
     mode = check_mode(mode, system)
     energy_max = positive("energy_max", energy_max, "J")
-    max_step = None if max_step is None else positive("max_step", max_step, "J")
     mesh = None if mesh is None else check_mesh(mesh)
     with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
         saved = None
@@ -113,12 +110,15 @@ def trace_family(
             if not Path(resume).is_file():
                 raise FileError(f"cannot resume: {resume} does not exist.")
             saved = load_family(resume, system)
-            max_step = _check_same_run(saved, resume, mode, rosenberg, mesh, max_step, energy_max)
+            run = (mode, rosenberg, mesh, energy_max)
+            options = _check_same_run(saved, resume, run, options, max_step)
+        else:
+            options = _requested(options, max_step)
         if checkpoint is not None and not _same_file(checkpoint, resume):
             check_writable(checkpoint, overwrite)
         with interrupts.deferred():
             recorder = Recorder(checkpoint, progress)
-            trace = Trace(system, mode, energy_max, rosenberg, mesh, max_step, recorder)
+            trace = Trace(system, mode, energy_max, rosenberg, mesh, None, recorder, options)
             if saved is not None:
                 trace.resume(saved)
             return trace.run()
@@ -136,6 +136,7 @@ def trace_from_modes(
     progress=True,
     overwrite: bool = False,
     timings: dict | None = None,
+    options: ContinuationOptions | None = None,
 ) -> Family:
     """Trace a family on from given first `modes` instead of the linear limit, with the
     machinery of `trace_family` (step control, branch guard, verification, special
@@ -149,22 +150,20 @@ def trace_from_modes(
     origin, parent_info : the `Family` fields of a branch (kept in the file's header)
     timings : seconds already spent on `modes` (keys "solve", "verify", "locate")
     The other arguments as in `trace_family`; a `resume` file must hold the same run
-    (model, mode, kind, max_step, origin), and then `modes` are not used.
+    (model, mode, kind, options, origin), and then `modes` are not used.
     """
-    if not isinstance(system, MechanicalSystem):
-        raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {type(system).__name__}.")
+    _check_system(system)
     modes = list(modes)
     energy_max = positive("energy_max", energy_max, "J")
-    max_step = None if max_step is None else positive("max_step", max_step, "J")
     with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
-        saved, mode, rosenberg, max_step = _first_modes(
-            system, modes, resume, origin, max_step, energy_max
+        saved, mode, rosenberg, options = _first_modes(
+            system, modes, resume, origin, _requested(options, max_step, keep_none=True), energy_max
         )
         if checkpoint is not None and not _same_file(checkpoint, resume):
             check_writable(checkpoint, overwrite)
         with interrupts.deferred():
             recorder = Recorder(checkpoint, progress)
-            trace = Trace(system, mode, energy_max, rosenberg, None, max_step, recorder)
+            trace = Trace(system, mode, energy_max, rosenberg, None, None, recorder, options)
             trace.family.origin, trace.family.parent_info = origin, dict(parent_info or {})
             if saved is not None:
                 trace.resume(saved)
@@ -180,8 +179,22 @@ def trace_from_modes(
             return trace.run()
 
 
-def _first_modes(system, modes, resume, origin, max_step, energy_max):
-    """(saved Family or None, mode number, rosenberg, max_step) of `trace_from_modes`:
+def _check_system(system) -> None:
+    if not isinstance(system, MechanicalSystem):
+        raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {type(system).__name__}.")
+
+
+def _requested(options, max_step, keep_none: bool = False):
+    """The options asked for: `options` (the defaults if None, or None with
+    `keep_none`) with the `max_step` keyword (J) over its own."""
+    if max_step is not None:
+        max_step = positive("max_step", max_step, "J")
+        return replace(options or ContinuationOptions(), max_step=max_step)
+    return options if options is not None or keep_none else ContinuationOptions()
+
+
+def _first_modes(system, modes, resume, origin, options, energy_max):
+    """(saved Family or None, mode number, rosenberg, options) of `trace_from_modes`:
     the `resume` file's run, checked to be the same, or the given `modes`, checked."""
     saved = None
     if resume is not None and Path(resume).is_file():
@@ -192,31 +205,35 @@ def _first_modes(system, modes, resume, origin, max_step, energy_max):
     first = saved.modes[0] if saved is not None else modes[0]
     mode, rosenberg = first.mode, first.kind == "quarter"
     if saved is not None:
-        max_step = _check_same_run(saved, resume, mode, rosenberg, None, max_step, energy_max)
+        options = _check_same_run(saved, resume, (mode, rosenberg, None, energy_max), options)
         if saved.origin != origin:
             raise FileError(f"cannot resume {resume}: it is a branch of another origin.")
-    return saved, mode, rosenberg, max_step
+    return saved, mode, rosenberg, options
 
 
 def _same_file(a, b) -> bool:
     return b is not None and Path(a).resolve() == Path(b).resolve()
 
 
-def _check_same_run(saved: Family, path, mode, rosenberg, mesh, max_step, energy_max) -> float:
-    """The max_step to resume `saved` with; FileError naming what makes the request
-    another run (the model is checked when the file is loaded)."""
-    wanted_mesh = (mesh or DEFAULT_MESH).to_dict()
+def _check_same_run(saved: Family, path, run, options, max_step=None) -> ContinuationOptions:
+    """The options to resume `saved` with (the file's where none are asked for); FileError
+    naming what makes the request another run: `run` (mode, rosenberg, mesh, energy_max)
+    or the options, compared as one value (the model is checked when the file is loaded)."""
+    mode, rosenberg, mesh, energy_max = run
+    asked = _requested(options or saved.options, max_step)
+    if asked.max_step is None:
+        asked = replace(asked, max_step=saved.max_step)
+    asked = asked.resolved(energy_max)
     differences = [
         f"{label} {theirs} instead of {mine}"
         for label, mine, theirs in (
             ("mode", saved.mode, mode),
             ("rosenberg", saved.rosenberg, bool(rosenberg)),
-            ("mesh", saved.mesh, wanted_mesh),
+            ("mesh", saved.mesh, (mesh or DEFAULT_MESH).to_dict()),
             ("adaptive mesh", saved.adaptive, mesh is None),
-            ("max_step", saved.max_step, saved.max_step if max_step is None else max_step),
         )
         if mine != theirs
-    ]
+    ] + saved.options.differences(asked)
     if differences:
         raise FileError(
             f"cannot resume {path}: it is another run (asked for "
@@ -230,15 +247,46 @@ def _check_same_run(saved: Family, path, mode, rosenberg, mesh, max_step, energy
             f"{reached:.6g} J. Ask for energy_max >= {reached:.6g} J to extend it, or read it "
             "with load_family."
         )
-    return saved.max_step
+    return asked
+
+
+def first_mode(view: TraceView) -> Mode:
+    """The first mode, near the linear limit, by the direct solve (`solve_direct`) from the
+    linear mode: at 1e-3 energy_max (or a tenth of the largest step), lowered tenfold (up to
+    three times) while the period is not within NEAR_LINEAR of the linear one. Its build,
+    solve and verify seconds are billed to the view."""
+    energy = min(1e-3 * view.energy_max, 0.1 * view.options.max_step)
+    problem = view.problem()  # the one solve_direct uses; its build is billed to "build"
+    built, started = problem.build_time, time.perf_counter()
+    for attempt in range(4):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore" if attempt < 3 else "default")
+            mesh = None if view.adaptive else view.mesh
+            first = solve_direct(view.system, view.mode, energy, view.kind == "quarter", mesh)
+        if first.on_family or first.problems or not first.verified:
+            break
+        energy /= 10
+    ipopt_build = problem.build_time - built  # where Newton failed and IPOPT was built
+    view.bill("build", ipopt_build)
+    view.bill("solve", first.solver.wall_time)
+    view.bill("verify", time.perf_counter() - started - first.solver.wall_time - ipopt_build)
+    if not first.verified or first.problems or not first.on_family:
+        raise SolveError(
+            f"the first mode at E = {energy:g} J did not verify or is not near the linear "
+            f"limit (closure {first.verification.closure_error:.1e}, period "
+            f"{first.period:.6g} s against {view.linear_period:.6g} s; "
+            f"{first.problems})."
+        )
+    return first
 
 
 class Trace:
-    """One trace: its family (whose `state` holds all a resume needs), the shared
-    problem builder and NLP parameters, and the parts that do the work: `stepper`,
-    `detectors`, `recorder`."""
+    """One trace: its family (verified modes, special points), its `ContinuationState`
+    (`state`, owned here), its options, the provisional modes of the chunk being
+    verified (`pending`), and the parts that do the work: `stepper`, `detectors`,
+    `recorder`. The parts read `view()` and return values; only the trace writes."""
 
-    def __init__(self, system, mode, energy_max, rosenberg, mesh, max_step, recorder: Recorder):
+    def __init__(self, system, mode, energy_max, rosenberg, mesh, max_step, recorder, options=None):
         self.system, self.report = system, analyze(system)
         if rosenberg and not self.report.rosenberg_predicted:
             raise ModelError(
@@ -247,54 +295,70 @@ class Trace:
                 "modes through the equilibrium are located along the way "
                 "(Family.equilibrium_crossings)."
             )
+        options = options or ContinuationOptions()
+        options = replace(options, max_step=max_step or options.max_step).resolved(energy_max)
+        self.options, self.adaptive = options, mesh is None
         self.kind = "quarter" if rosenberg else "half"
-        self.adaptive = mesh is None
-        self.max_step = float(max_step or energy_max / 25)
-        self.min_step = 1e-6 * self.max_step
         self.params = system.param_vector()
-        start_mesh = (mesh or DEFAULT_MESH).to_dict()
+        start_mesh = mesh or DEFAULT_MESH
         self.family = Family(
             system=system,
             system_info=system.describe(),
             mode=mode,
             rosenberg=bool(rosenberg),
             energy_max=energy_max,
-            max_step=self.max_step,
             equilibrium=self.report.equilibrium.copy(),
             linear_period=float(self.report.linear_periods[mode - 1]),
-            mesh=start_mesh,
+            mesh=start_mesh.to_dict(),
             adaptive=self.adaptive,
+            options=options,
         )
-        self.family.state = {
-            "mesh": start_mesh,
-            "step": min(self.max_step, 1e-2 * energy_max),
-            "arclength": False,
-            "signs": [],
-            "sides": [],
-        }
+        first_step = min(options.max_step, options.first_step_ratio * energy_max)
+        self.state = ContinuationState(first_step, start_mesh, chunk=options.chunk_start)
         self.recorder = recorder
-        self.stepper = Stepper(self)
-        self.detectors = detectors(self)
-        self.chunked = CHUNK_MAX > 1
-        self.chunk = CHUNK_START
+        self.stepper = Stepper(self.view)
+        self.detectors = detectors(self.report, system.n)
         self.pending: list[_Provisional] = []  # the provisional modes, in trace order
 
-    # -- shared by the parts --------------------------------------------------------------
+    # -- what the parts see ----------------------------------------------------------------
 
     @property
     def timings(self) -> dict:
         return self.recorder.timings
 
-    @property
-    def mesh(self) -> Mesh:
-        """The continuation's current mesh."""
-        return Mesh(**self.family.state["mesh"])
+    def view(self, provisional: bool = True) -> TraceView:
+        """The trace as its parts see it: the accepted modes with the `provisional` ones
+        of the chunk (the stepper's and the step rules' view) or without them (the
+        family as it is: the detectors' and the candidate rules' view)."""
+        family = self.family
+        modes = tuple(family.modes)
+        if provisional:
+            modes += tuple(entry.mode for entry in self.pending)
+        return TraceView(
+            system=self.system,
+            report=self.report,
+            params=self.params,
+            mode=family.mode,
+            kind=self.kind,
+            adaptive=self.adaptive,
+            energy_max=family.energy_max,
+            linear_period=family.linear_period,
+            period_multiple=int(family.parent_info.get("period_multiple", 1)),
+            options=self.options,
+            modes=modes,
+            special_points=tuple(family.special_points),
+            state=self.state,
+            unrefined=self.stepper.unrefined,
+            timings=MappingProxyType(self.timings),
+            build=self.problem,
+            bill=self._bill,
+        )
 
     def problem(self, mesh=None, kind=None):
         """The mode problem on `mesh` (default the current one), built once per system."""
         started = time.perf_counter()
-        problem = mode_problem(self.system, mesh or self.mesh, kind or self.kind)
-        self.timings["build"] += time.perf_counter() - started
+        problem = mode_problem(self.system, mesh or self.state.mesh, kind or self.kind)
+        self._bill("build", time.perf_counter() - started)
         return problem
 
     def nlp_params(self, problem, energy: float) -> np.ndarray:
@@ -304,27 +368,19 @@ class Trace:
             energy, report.equilibrium_energy, report.equilibrium, self.params
         )
 
+    def _bill(self, activity: str, seconds: float) -> None:
+        self.timings[activity] += seconds
+
     def stopped(self, kind: StopKind, message: str) -> Stop:
         """A Stop at the last accepted mode."""
-        modes = self.family.modes
-        return Stop(kind, message, modes[-1].energy if modes else None)
-
-    def add_point(self, kind: PointKind, energy: float, data: dict, between=None) -> None:
-        """Record a special point found between two modes (`between`, default the last
-        two): its index is the nearer one's (one not accepted yet gets the next index)."""
-        modes = self.family.modes
-        if between is None:
-            between = modes[-2:]
-        indices = [_index_of(modes, m) for m in between] or [0]
-        index = min(indices, key=lambda i: abs(_energy_at(modes, between, i) - energy))
-        self.family.special_points.append(SpecialPoint(kind, float(energy), index, data))
+        return self.view().stopped(kind, message)
 
     # -- the loop -------------------------------------------------------------------------
 
     def resume(self, saved: Family):
         """Continue `saved` (checked to be the same run by `_check_same_run`)."""
-        for name in ("modes", "special_points", "state"):
-            setattr(self.family, name, getattr(saved, name))
+        self.family.modes, self.family.special_points = saved.modes, saved.special_points
+        self.state = saved.state
         for mode in self.family.modes:
             mode.system = self.system
         self.timings.update({k: v for k, v in saved.timings.items() if k in self.timings})
@@ -337,14 +393,15 @@ class Trace:
         """Start from given first `modes` (verified, in trace order, on one mesh) instead
         of the linear limit: each accepted as a step would be; `timings` (s) spent on
         them are added to the trace's."""
-        self.family.state["mesh"] = modes[0].mesh.to_dict()
+        self.state = replace(self.state, mesh=modes[0].mesh)
         for name, seconds in (timings or {}).items():
             if name in self.timings:
                 self.timings[name] += seconds
         for mode in modes:
             self.accept(mode)
         last_step = abs(modes[-1].energy - modes[-2].energy)
-        self.family.state["step"] = min(self.max_step, max(last_step, self.min_step))
+        step = min(self.options.max_step, max(last_step, self.options.min_step))
+        self.state = replace(self.state, step=step)
 
     def run(self, stop: Stop | None = None) -> Family:
         """Step until a stop rule, a failure or an interrupt ends the trace (a `stop`
@@ -357,7 +414,7 @@ class Trace:
         started = time.perf_counter() - sum(self.timings.values())
         try:
             if not self.family.modes and not interrupts.requested():
-                self.start()
+                self.accept(first_mode(self.view()))
             while stop is None:  # a finished family is finished, whatever was asked after
                 stop = self.finished() or self.interrupted() or self.step()
                 if stop is not None and self.pending:
@@ -365,12 +422,14 @@ class Trace:
         except SolveError as error:
             stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
         if self.pending:  # not verified: never saved
-            self.rewind(self.pending[0])
+            self.rewind()
         located = time.perf_counter()
         for detector in self.detectors:
-            detector.finish(self, stop)
+            points = detector.finish(self.view(), stop)
+            if points is not None:
+                self.family.special_points = list(points)
         self.timings["locate"] += time.perf_counter() - located
-        self.family.stop = stop
+        self.family.stop, self.family.state = stop, self.state
         self.timings["total"] = time.perf_counter() - started
         self.family.timings = dict(self.timings)
         self.recorder.save(self.family)
@@ -387,64 +446,24 @@ class Trace:
             StopKind.INTERRUPTED, f"interrupted{by}; every accepted mode is kept (resume it)"
         )
 
-    def start(self):
-        """The first mode, near the linear limit, by the direct solve (`solve_direct`) from the
-        linear mode: at 1e-3 energy_max (or a tenth of the largest step), lowered tenfold (up to
-        three times) while the period is not within NEAR_LINEAR of the linear one."""
-        energy = min(1e-3 * self.family.energy_max, 0.1 * self.max_step)
-        problem = self.problem()  # the one solve_direct uses; its build is billed to "build"
-        built, started = problem.build_time, time.perf_counter()
-        for attempt in range(4):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore" if attempt < 3 else "default")
-                first = solve_direct(
-                    self.system,
-                    self.family.mode,
-                    energy,
-                    self.kind == "quarter",
-                    None if self.adaptive else self.mesh,
-                )
-            if first.on_family or first.problems or not first.verified:
-                break
-            energy /= 10
-        ipopt_build = problem.build_time - built  # where Newton failed and IPOPT was built
-        self.timings["build"] += ipopt_build
-        self.timings["solve"] += first.solver.wall_time
-        self.timings["verify"] += (
-            time.perf_counter() - started - first.solver.wall_time - ipopt_build
-        )
-        if not first.verified or first.problems or not first.on_family:
-            raise SolveError(
-                f"the first mode at E = {energy:g} J did not verify or is not near the linear "
-                f"limit (closure {first.verification.closure_error:.1e}, period "
-                f"{first.period:.6g} s against {self.family.linear_period:.6g} s; "
-                f"{first.problems})."
-            )
-        self.accept(first)
-
     def finished(self) -> Stop | None:
         """The Stop of a stop rule on the last accepted mode (energy_max reached, ...)."""
-        last = self.family.modes[-1]
-        for rule in BEFORE_STEP:
-            stop = rule(self, last)
-            if stop is not None:
-                return stop
-        return None
+        view = self.view()
+        return next((s for rule in BEFORE_STEP if (s := rule(view, view.modes[-1]))), None)
 
     def step(self) -> Stop | None:
         """One continuation step; a Stop, or None to go on. Verifying in chunks, the
         candidate is accepted provisionally, and a full chunk verified (`flush`)."""
-        candidate = self.stepper.next_mode()
-        if isinstance(candidate, Stop):
-            return candidate
-        if not self.chunked:
-            return self.settle(candidate)
-        entry = _Provisional(self.snapshot())
-        self.stepper.adapt(candidate)
-        self.accept(candidate, provisional=True)
-        entry.after = {key: self.family.state[key] for key in _STEPPER_KEYS}
-        self.pending.append(entry)
-        return self.flush() if len(self.pending) >= self.chunk else None
+        result = self.stepper.next_mode()
+        self.state = replace(self.state, step=result.step, arclength=result.arclength)
+        if isinstance(result.outcome, Stop):
+            return result.outcome
+        if not self.options.chunked:
+            return self.settle(result.outcome)
+        before = self.snapshot()
+        self.state = replace(self.state, step=self.stepper.adapt(result.outcome))
+        self.accept(result.outcome, provisional=before)
+        return self.flush() if len(self.pending) >= self.state.chunk else None
 
     def settle(self, candidate: Mode) -> Stop | None:
         """A verified `candidate` through the stop rules, the detectors' `before_accept`,
@@ -453,118 +472,132 @@ class Trace:
         if stop is not None:
             return stop
         self.detect_before(candidate)
-        self.stepper.adapt(candidate)
+        self.state = replace(self.state, step=self.stepper.adapt(candidate))
         self.accept(candidate)
         return None
 
     def candidate_stop(self, candidate: Mode) -> Stop | None:
         """The Stop of the first stop rule on a verified candidate (ON_CANDIDATE), or None."""
-        for rule in ON_CANDIDATE:
-            stop = rule(self, candidate)
-            if stop is not None:
-                return stop
-        return None
+        view = self.view(provisional=False)
+        return next((s for rule in ON_CANDIDATE if (s := rule(view, candidate))), None)
 
     def flush(self, stop: Stop | None = None) -> Stop | None:
         """Verify the provisional modes together (`verify.verify_orbits`), then take them
         in trace order as a trace verifying each alone would: the stop rules and the
-        detectors (`detect_before`, `detect`) see each verified mode with the family as
-        it was then, and it is checkpointed and reported. At a mode that fails (refined
-        by `Stepper.refined`) or where a stop rule ends the trace, the trace is rewound to
-        it (the later provisional modes dropped) and goes on from there. A stop request
-        arriving while a mode is reported keeps the modes up to it. Returns `stop` (the
-        trace's, found after the last provisional mode) if all pass, else the Stop of
-        the rewound step or None."""
-        pending, family = list(self.pending), self.family
-        everything = family.modes
-        first = len(everything) - len(pending)
-        live = {key: family.state[key] for key in _STEPPER_KEYS}
-        started = time.perf_counter()
-        checks = verify_orbits(
-            self.system,
-            [m.q0 for m in everything[first:]],
-            [m.period for m in everything[first:]],
-            self.report.equilibrium,
-            self.params,
-            alone=False,
-        )
-        self.timings["verify"] += time.perf_counter() - started
-        asked = interrupts.requested()
-        for index, entry, check in zip(itertools.count(first), pending, checks, strict=False):
-            mode = everything[index]
-            if check is None:  # not clearly passing together: alone, as build_mode would
-                started = time.perf_counter()
-                check = verify_orbit(
-                    self.system, mode.q0, mode.period, self.report.equilibrium, self.params
-                )
-                self.timings["verify"] += time.perf_counter() - started
-            candidate = replace(mode, verification=check)
-            family.modes = everything[:index]  # the family as the candidate found it
-            family.state.update(entry.before["stepper"])
-            if check.closure_error > CLOSURE_TOL:
-                self.rewind(entry)
+        detectors see each verified mode with the family as it was then, and it is
+        checkpointed and reported. At a mode that fails (refined by `Stepper.refined`)
+        or where a stop rule ends the trace, the trace is rewound to it (the later
+        provisional modes dropped) and goes on from there. A stop request arriving
+        while a mode is reported keeps the modes up to it. Returns `stop` (the trace's,
+        found after the last provisional mode) if all pass, else the Stop of the
+        rewound step or None."""
+        live, asked = self.state, interrupts.requested()
+        for entry, check in zip(list(self.pending), self._chunk_checks(), strict=True):
+            candidate = replace(entry.mode, verification=check or self._verified_alone(entry.mode))
+            self.state = replace(
+                self.state, step=entry.before.step, arclength=entry.before.arclength
+            )
+            if check_failed(candidate, self.options):
+                self.rewind()
                 return self.settle(self.stepper.refined(candidate))
             rule_stop = self.candidate_stop(candidate)
             if rule_stop is not None:
-                self.rewind(entry)
+                self.rewind()
                 return rule_stop
             self.detect_before(candidate)
-            everything[index] = candidate
-            family.modes = everything[: index + 1]
-            self.detect(candidate, self.stepper.signs[index])
-            family.state.update(entry.after)
             del self.pending[0]  # verified
-            self.recorder.save(family)
-            self.recorder.report(family)
+            self.family.modes.append(candidate)
+            self.detect(candidate, self.stepper.signs[len(self.family.modes) - 1])
+            self.state = replace(self.state, step=entry.after.step, arclength=entry.after.arclength)
+            self._save()
             if interrupts.requested() and not asked and self.pending:
-                self.rewind(self.pending[0])  # asked while reporting: stop after this mode
-                family.state.update(entry.after)
+                after = self.state
+                self.rewind()  # asked while reporting: stop after this mode
+                self.state = replace(self.state, step=after.step, arclength=after.arclength)
                 return None
-        family.modes = everything
-        family.state.update(live)
+        self.state = replace(self.state, step=live.step, arclength=live.arclength)
         # the detectors' solves replaced the Jacobian kept for the next step's chord steps
-        self.stepper.keep_tangent(len(everything) - 1, self.problem())
-        risky = everything[-1].verification.closure_error > CHUNK_RISK * CLOSURE_TOL
-        self.chunk = CHUNK_START if risky else min(2 * self.chunk, CHUNK_MAX)
+        self.stepper.keep_tangent(len(self.family.modes) - 1, self.problem())
+        closure = self.family.modes[-1].verification.closure_error
+        risky = closure > self.options.chunk_risk * self.options.verify.closure_tol
+        chunk = (
+            self.options.chunk_start if risky else min(2 * self.state.chunk, self.options.chunk_max)
+        )
+        self.state = replace(self.state, chunk=chunk)
         return stop
 
-    def snapshot(self) -> dict:
-        """What a rewind to the next candidate restores: the number of modes, the
-        stepper's keys of the family's state and its tangents, signs and unrefined
-        candidate (the detectors see verified modes only: nothing of theirs to undo)."""
-        stepper = self.stepper
-        return {
-            "modes": len(self.family.modes),
-            "stepper": {key: self.family.state[key] for key in _STEPPER_KEYS},
-            "tangents": dict(stepper.tangents),
-            "signs": dict(stepper.signs),
-            "unrefined": stepper.unrefined,
-        }
+    def _chunk_checks(self) -> list:
+        """The provisional modes' Verifications from one batch (`verify_orbits`), None
+        where not clearly passing together."""
+        started = time.perf_counter()
+        modes = [entry.mode for entry in self.pending]
+        checks = verify_orbits(
+            self.system,
+            [m.q0 for m in modes],
+            [m.period for m in modes],
+            self.report.equilibrium,
+            self.params,
+            alone=False,
+            options=self.options.verify,
+        )
+        self._bill("verify", time.perf_counter() - started)
+        return checks
 
-    def rewind(self, entry: _Provisional) -> None:
-        """Back to just before the provisional mode of `entry` (the first of `pending`)
-        was accepted: it and the later ones are dropped."""
-        saved, stepper = entry.before, self.stepper
-        del self.family.modes[saved["modes"] :]
-        self.family.state.update(saved["stepper"])
-        stepper.tangents, stepper.signs = saved["tangents"], saved["signs"]
-        stepper.unrefined = saved["unrefined"]
+    def _verified_alone(self, mode: Mode):
+        """The Verification of `mode` integrated alone, as build_mode would."""
+        started = time.perf_counter()
+        tol = self.options.verify.tol
+        check = verify_orbit(
+            self.system, mode.q0, mode.period, self.report.equilibrium, self.params, tol, tol
+        )
+        self._bill("verify", time.perf_counter() - started)
+        return check
+
+    def snapshot(self) -> ContinuationState:
+        """The state a rewind to the next candidate restores the stepper's part of (step
+        and arclength mode; the detectors see verified modes only: nothing to undo)."""
+        return self.state
+
+    def rewind(self) -> None:
+        """Back to just before the first provisional mode was accepted: it and the
+        later ones are dropped, the stepper's memory and its part of the state restored,
+        the chunk back to chunk_start."""
+        first = self.pending[0]
+        self.stepper.restore(first.memory)
+        before = first.before
+        chunk = self.options.chunk_start
+        self.state = replace(self.state, step=before.step, arclength=before.arclength, chunk=chunk)
         self.pending = []
-        self.chunk = CHUNK_START
 
     def detect_before(self, candidate: Mode) -> None:
-        """The detectors' `before_accept` on a verified candidate (timed as locate)."""
+        """The detectors' `before_accept` on a verified candidate (timed as locate);
+        then the continuation moves to the candidate's mesh (refined)."""
         started = time.perf_counter()
         for detector in self.detectors:
-            detector.before_accept(self, candidate)
-        self.timings["locate"] += time.perf_counter() - started
+            self._record(detector.before_accept(self.view(provisional=False), candidate))
+        if candidate.mesh != self.state.mesh:
+            self.state = replace(self.state, mesh=candidate.mesh)
+        self._bill("locate", time.perf_counter() - started)
 
     def detect(self, mode: Mode, sign: int) -> None:
         """The detectors' `accepted` on the verified last mode (timed as locate)."""
         started = time.perf_counter()
         for detector in self.detectors:
-            detector.accepted(self, mode, sign)
-        self.timings["locate"] += time.perf_counter() - started
+            self._record(detector.accepted(self.view(provisional=False), mode, sign))
+        self._bill("locate", time.perf_counter() - started)
+
+    def _record(self, detection: Detection) -> None:
+        """A detector's points into the family (each at the index of the nearer of its
+        two modes; one not accepted yet gets the next index), its changes into the state."""
+        modes = self.family.modes
+        for found in detection.points:
+            indices = [_index_of(modes, m) for m in found.between] or [0]
+            energy = found.energy
+            index = min(indices, key=lambda i: abs(_energy_at(modes, found.between, i) - energy))
+            self.family.special_points.append(
+                SpecialPoint(found.kind, float(energy), index, found.data)
+            )
+        self.state = self.state.with_detected(dict(detection.changes))
 
     def _sign_of(self, problem, mode: Mode) -> int:
         """The fixed-energy determinant's sign of an accepted `mode` on `problem`'s mesh
@@ -574,36 +607,52 @@ class Trace:
             sign = problem.jacobian_sign(mode.unknowns, self.nlp_params(problem, mode.energy))[0]
         return sign
 
-    def accept(self, mode: Mode, provisional: bool = False):
+    def accept(self, mode: Mode, provisional: ContinuationState | None = None):
         """Append `mode` (with its multipliers), let the detectors see it, checkpoint and
-        report; a `provisional` mode only joins the family and the stepper (`flush` does
-        the rest once it is verified)."""
-        family = self.family
+        report; a `provisional` mode (given the state `snapshot` before it) only joins
+        the chunk and the stepper (`flush` does the rest once it is verified)."""
         problem = self.problem()
         multipliers = multipliers_of(self.system, self.report, mode)
         mode = replace(mode, multipliers=multipliers, on_family=True, path=_PATH)
-        family.modes.append(mode)
+        index = len(self.family.modes) + len(self.pending)
+        if provisional is None:
+            self.family.modes.append(mode)
+        else:
+            memory = self.stepper.memory()
+            self.pending.append(_Provisional(mode, provisional, self.state, memory))
         started = time.perf_counter()
         sign = self._sign_of(problem, mode)
-        self.stepper.signs[len(family.modes) - 1] = sign
-        self.timings["locate"] += time.perf_counter() - started
-        if not provisional:
+        self.stepper.signs[index] = sign
+        self._bill("locate", time.perf_counter() - started)
+        if provisional is None:
             self.detect(mode, sign)
         # after the detectors, whose solves replace the problem's kept Jacobian: the next
         # step then starts from the Jacobian at this mode, as a resumed trace does
-        self.stepper.keep_tangent(len(family.modes) - 1, problem)
-        if not provisional:
-            self.recorder.save(family)
-            self.recorder.report(family)
+        self.stepper.keep_tangent(index, problem)
+        if provisional is None:
+            self._save()
+
+    def _save(self) -> None:
+        """Checkpoint and report the family with the current state."""
+        self.family.state = self.state
+        self.recorder.save(self.family)
+        self.recorder.report(self.family)
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Provisional:
-    """A provisional mode of a chunk: `before`, the trace's `snapshot` just before it
-    was accepted; `after`, the stepper's keys of the family's state just after."""
+    """A provisional mode of a chunk: the `mode`, the state `before` it was accepted
+    (its `snapshot`) and just `after`, and the stepper's `memory` just before it."""
 
-    before: dict
-    after: dict = field(default_factory=dict)
+    mode: Mode
+    before: ContinuationState
+    after: ContinuationState
+    memory: StepperMemory
+
+
+def check_failed(candidate: Mode, options: ContinuationOptions) -> bool:
+    """The closure of a verified candidate exceeds the closure tolerance."""
+    return candidate.verification.closure_error > options.verify.closure_tol
 
 
 def _index_of(modes, mode) -> int:

@@ -43,6 +43,7 @@ __all__ = [
     "SEGMENT_TOL",
     "SegmentCheck",
     "Verification",
+    "VerifyOptions",
     "floquet_multipliers",
     "orbit_motion",
     "segment_check",
@@ -80,6 +81,35 @@ _STACK_LIMIT = 4096  # instructions of the stacked vector field expanded in SX
 _SAMPLES = 1024  # per period, a multiple of 4 so that T/4 and T/2 are samples
 _STRIDE = 4  # energies on every 4th sample; their minima are refined on all samples
 _ZOOM_POINTS, _ZOOMS = 33, 3
+
+
+@dataclass(frozen=True)
+class VerifyOptions:
+    """How a trace verifies its modes (a value, stored in family files).
+
+    closure_tol : largest closure |x(T) - x(0)| of a verified mode
+    segment_tol : largest polished defect and polish distance (relative) of the segment test
+    segment_growth : K segments with |mu_max|^(1/K) at most this
+    tol : rtol = atol of the CVODES integration of a closure
+    batch_margin : a batched closure passes clearly at most this x closure_tol
+    """
+
+    closure_tol: float = CLOSURE_TOL
+    segment_tol: float = SEGMENT_TOL
+    segment_growth: float = SEGMENT_GROWTH
+    tol: float = 1e-12
+    batch_margin: float = BATCH_MARGIN
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data) -> VerifyOptions:
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown verify options {unknown}")
+        return cls(**{k: float(v) for k, v in data.items()})
 
 
 @dataclass
@@ -207,7 +237,14 @@ def unverified() -> Verification:
 
 
 def verify_orbits(
-    system, q0s, periods, qbar, params=None, tol: float = 1e-12, alone: bool = True
+    system,
+    q0s,
+    periods,
+    qbar,
+    params=None,
+    tol: float | None = None,
+    alone: bool = True,
+    options: VerifyOptions | None = None,
 ) -> list[Verification | None]:
     """`verify_orbit` of K orbits at once: each (q0_k, 0) integrated over its T_k (s).
 
@@ -230,8 +267,11 @@ def verify_orbits(
     path's; with `alone` False it gets None instead (for a caller that verifies alone
     only up to the first failure). Batches of several orbits are padded to a multiple of
     8 (copies of the first); one integrator is built per system, padded size and
-    tolerance.
+    tolerance. `options` (default `VerifyOptions()`) give tol (unless `tol` is given),
+    closure_tol and batch_margin.
     """
+    options = options or VerifyOptions()
+    tol = options.tol if tol is None else tol
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
     q0s = np.atleast_2d(np.asarray(q0s, dtype=float))
     periods = np.atleast_1d(np.asarray(periods, dtype=float))
@@ -260,7 +300,7 @@ def verify_orbits(
                 atol=batch_tol,
                 batch=size,
             )
-            if sure and check.passed and closure <= BATCH_MARGIN * CLOSURE_TOL:
+            if sure and check.passed and closure <= options.batch_margin * options.closure_tol:
                 found[k] = check
     if not alone:
         return found

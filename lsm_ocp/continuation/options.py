@@ -1,0 +1,121 @@
+"""The settings of a continuation as one value: `ContinuationOptions`.
+
+A trace is the problem (system, mode, kind, mesh), these options and its state. The
+options are frozen, stored in the family file's header (`to_dict`, versioned) and
+compared as one value when a file is resumed (`differences`). A header without options
+(files written before they existed) reads as the defaults with the file's max_step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+
+from ..orbit.verify import VerifyOptions
+
+__all__ = ["OPTIONS_VERSION", "ContinuationOptions"]
+
+OPTIONS_VERSION = 1  # of the form `to_dict` writes
+
+
+@dataclass(frozen=True)
+class ContinuationOptions:
+    """How a family is traced. Energies in J; None where the default depends on the run.
+
+    Steps: max_step (default energy_max / 25), min_step (default min_step_ratio x
+        max_step; below it the trace switches to pseudo-arclength, then stops),
+        first_step_ratio (the first step is min(max_step, this x energy_max)).
+    Chunking: chunk_start, chunk_max provisional modes per chunk, doubled after a chunk
+        that verifies, back to chunk_start after a rewind or where the last closure
+        exceeds chunk_risk x verify.closure_tol; chunk_max <= 1 verifies each mode alone.
+    Branch guard: period_tol (|T/2 / predicted - 1|), similarity_tol (modal-content
+        cosine with the predictor), confirm_tol (a step walked in pieces reaches the same
+        unknowns, relative), walk_pieces and walk_depth (pieces of a step whose
+        determinant changes sign, levels of pieces of pieces), tangent_tol (cosine of the
+        secant with the tangents at both ends), index_pieces (an index change is bisected
+        to this fraction of its step), index_gap (largest jump |dz| / |d anchor| across
+        an index change).
+    Location: locate_tol (J, bracket width of branch points and crossings),
+        locate_max_intervals (finest mesh of a location), stability_locate_tol (J,
+        bracket width of a stability event), coincide_tol (J: a stability change this
+        close to a branch point is its pair at +1), locate_budget (s of stability-event
+        location per trace beyond its solve and verify time).
+    Watch: event_tol (|mu| > 1 + event_tol is off the unit circle), marginal_ratio (an
+        event not further off than marginal_ratio x event_tol is marginal),
+        near_critical (a multiplier this close to +-1 or another pair: the step is
+        watched), substeps (samples of a watched step), refine_levels (bisections around
+        a closest approach), separatrix_ratio (period / linear period beyond which the
+        family is near a separatrix).
+    verify : the `VerifyOptions` of every mode.
+    """
+
+    max_step: float | None = None
+    min_step: float | None = None
+    min_step_ratio: float = 1e-6
+    first_step_ratio: float = 1e-2
+    chunk_start: int = 1
+    chunk_max: int = 32
+    chunk_risk: float = 0.1
+    period_tol: float = 0.05
+    similarity_tol: float = 0.99
+    confirm_tol: float = 1e-7
+    walk_pieces: int = 8
+    walk_depth: int = 2
+    tangent_tol: float = 0.5
+    index_pieces: int = 64
+    index_gap: float = 4.0
+    locate_tol: float = 1e-7
+    locate_max_intervals: int = 80
+    stability_locate_tol: float = 1e-6
+    coincide_tol: float = 1e-5
+    locate_budget: float = 10.0
+    event_tol: float = 1e-4
+    marginal_ratio: float = 10.0
+    near_critical: float = 0.1
+    substeps: int = 8
+    refine_levels: int = 5
+    separatrix_ratio: float = 10.0
+    verify: VerifyOptions = field(default_factory=VerifyOptions)
+
+    @property
+    def chunked(self) -> bool:
+        """Candidates are verified in chunks (`chunk_max` > 1)."""
+        return self.chunk_max > 1
+
+    @property
+    def marginal_tol(self) -> float:
+        return self.marginal_ratio * self.event_tol
+
+    def resolved(self, energy_max: float) -> ContinuationOptions:
+        """These options with max_step and min_step set for a trace to `energy_max` J."""
+        max_step = float(self.max_step or energy_max / 25)
+        min_step = float(self.min_step or self.min_step_ratio * max_step)
+        return replace(self, max_step=max_step, min_step=min_step)
+
+    def differences(self, other: ContinuationOptions) -> list[str]:
+        """ "name: mine instead of other's" for every field that differs."""
+        mine, theirs = self.to_dict(), other.to_dict()
+        mine.update({f"verify.{k}": v for k, v in mine.pop("verify").items()})
+        theirs.update({f"verify.{k}": v for k, v in theirs.pop("verify").items()})
+        return [
+            f"{name} {theirs[name]} instead of {mine[name]}"
+            for name in mine
+            if name != "version" and mine[name] != theirs[name]
+        ]
+
+    def to_dict(self) -> dict:
+        """JSON-ready, with the form's version."""
+        return {"version": OPTIONS_VERSION, **asdict(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ContinuationOptions:
+        """From `to_dict`'s output; ValueError for an unknown version or field."""
+        data = dict(data)
+        version = data.pop("version", None)
+        if version != OPTIONS_VERSION:
+            raise ValueError(f"continuation options of version {version!r} are not known")
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown continuation options {unknown}")
+        verify = VerifyOptions.from_dict(data.pop("verify", {}))
+        return cls(**data, verify=verify)
