@@ -51,7 +51,6 @@ import scipy
 from baseline_shooting import PLAIN_TOL, TIGHTER, TUNED_TOL, resolve, trace_shooting
 
 import lsm_ocp
-from lsm_ocp.continuation import trace as continuation
 from lsm_ocp.model.urdf import example_robot_urdf
 from lsm_ocp.orbit.problem import mode_problem
 
@@ -331,11 +330,16 @@ def shooting_row(workload, strength, system_name, families) -> dict:
     return family_row(workload, f"shooting {strength}", modes, closures, wall, cpu, split, notes)
 
 
-def compare_families(key, system, modes, energy_max, max_step) -> list[dict]:
+def compare_families(key, system, modes, energy_max, max_step, options=None) -> list[dict]:
     """Workloads (a), (b): lsm_ocp (serially, and in parallel for several families), then
     both shooting strengths on lsm_ocp's energies; ratios to serial lsm_ocp's times."""
     workload = f"({key}) {system} {','.join(map(str, modes))} to {energy_max:g} J"
-    options = {"energy_max": energy_max, "max_step": max_step, "progress": False}
+    options = {
+        "energy_max": energy_max,
+        "max_step": max_step,
+        "progress": False,
+        "options": options,
+    }
 
     def trace_serially():
         model = lsm_ocp.library.get(system)
@@ -411,7 +415,9 @@ def estimated_limit(system_name, families, reference) -> dict:
 # -- (c), (d): cost per mode ----------------------------------------------------------------
 
 
-def per_mode_row(workload, size, build_model, mesh, energy_max, max_step, fit=True) -> dict:
+def per_mode_row(
+    workload, size, build_model, mesh, energy_max, max_step, fit=True, options=None
+) -> dict:
     """Build a fresh system and its solver, then trace family 1 on the fixed `mesh`;
     `fit`: the row enters the fitted exponents (the arm of (c) does not)."""
     system, model_s, _ = measured(build_model)
@@ -424,6 +430,7 @@ def per_mode_row(workload, size, build_model, mesh, energy_max, max_step, fit=Tr
         mesh=mesh,
         max_step=max_step,
         progress=False,
+        options=options,
     )
     count = len(family)
     activities = {k: family.timings.get(k, 0.0) / count for k in PER_MODE_ACTIVITIES}
@@ -445,7 +452,7 @@ def per_mode_row(workload, size, build_model, mesh, energy_max, max_step, fit=Tr
     }
 
 
-def scaling_in_dof(key, sizes, energy_max, max_step, arm=False) -> list[dict]:
+def scaling_in_dof(key, sizes, energy_max, max_step, arm=False, options=None) -> list[dict]:
     """Workload (c): n-link pendulums on Mesh(); with `arm`, also the UR5 (size 6, not
     fitted) where it can be loaded."""
     workload = f"({key}) pendulum-n 1 to {energy_max:g} J, Mesh()"
@@ -457,6 +464,7 @@ def scaling_in_dof(key, sizes, energy_max, max_step, arm=False) -> list[dict]:
             lsm_ocp.Mesh(),
             energy_max,
             max_step,
+            options=options,
         )
         for n in sizes
     ]
@@ -471,12 +479,13 @@ def scaling_in_dof(key, sizes, energy_max, max_step, arm=False) -> list[dict]:
             energy_max,
             max_step,
             fit=False,
+            options=options,
         )
         rows.append(row)
     return rows
 
 
-def scaling_in_mesh(key, sizes, energy_max, max_step) -> list[dict]:
+def scaling_in_mesh(key, sizes, energy_max, max_step, options=None) -> list[dict]:
     """Workload (d): double-pendulum-s1 on Mesh(intervals=N)."""
     workload = f"({key}) double-pendulum-s1 1 to {energy_max:g} J, Mesh(intervals=N)"
     return [
@@ -487,6 +496,7 @@ def scaling_in_mesh(key, sizes, energy_max, max_step) -> list[dict]:
             lsm_ocp.Mesh(intervals=intervals),
             energy_max,
             max_step,
+            options=options,
         )
         for intervals in sizes
     ]
@@ -689,12 +699,10 @@ def main() -> None:
         "--alone",
         action="store_true",
         help="lsm_ocp verifies each candidate alone before accepting it, not in chunks "
-        "(continuation.CHUNK_MAX = 1; in this process: the workers of trace_families "
-        "keep the chunks)",
+        "(ContinuationOptions(chunk_max=1), passed to every trace)",
     )
     args = parser.parse_args()
-    if args.alone:
-        continuation.CHUNK_MAX = 1
+    options = lsm_ocp.ContinuationOptions(chunk_max=1) if args.alone else None
     keys = [k.strip() for k in args.only.split(",") if k.strip()]
     unknown = sorted(set(keys) - set(RUNNERS))
     if unknown:
@@ -702,7 +710,7 @@ def main() -> None:
     settings = QUICK if args.quick else FULL
     info = machine()
     warm_up()
-    rows_by_key = {key: RUNNERS[key](key, **settings[key]) for key in keys}
+    rows_by_key = {key: RUNNERS[key](key, **settings[key], options=options) for key in keys}
     info["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
     fits = exponents(rows_by_key)
     goals = targets(rows_by_key, fits)

@@ -13,6 +13,7 @@ __version__ = "0.2.0"
 
 _EXPORTS = {
     "Atlas": "scale.atlas",
+    "ContinuationOptions": "continuation.options",
     "Design": "redesign.design",
     "Family": "continuation.family",
     "FileError": "errors",
@@ -30,6 +31,7 @@ _EXPORTS = {
     "Stop": "continuation.family",
     "StopKind": "continuation.family",
     "Verification": "orbit.verify",
+    "VerifyOptions": "orbit.verify",
     "analyze": "model.analysis",
     "animate_mode": "viz.animate",
     "design": "redesign.design",

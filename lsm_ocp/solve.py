@@ -9,14 +9,13 @@ for its first mode.
 
 from __future__ import annotations
 
-import collections
 import warnings
 from dataclasses import replace
 
 import numpy as np
 
 from .checks import check_mesh, check_mode, positive
-from .continuation.family import StopKind
+from .continuation.options import ContinuationOptions
 from .continuation.trace import trace_family
 from .errors import SolveError
 from .model.analysis import analyze
@@ -37,6 +36,7 @@ def solve_mode(
     guess: Mode | None = None,
     solver_options: dict | None = None,
     method: str = "auto",
+    options: ContinuationOptions | None = None,
 ) -> Mode:
     """The brake trajectory of linear mode `mode` (1 = lowest) at `energy` J above qbar.
 
@@ -52,25 +52,26 @@ def solve_mode(
     mesh : Mesh; by default `Mesh()` (10 Legendre intervals of degree 6 per half period),
         doubled up to 256 intervals while the independent closure exceeds 1e-8 (a mesh
         given here is used as it is)
-    guess : a Mode to start from (e.g. at a neighbouring energy); default the linear mode
-        with amplitude from the energy and T/2 = pi / w
+    guess : a Mode to start from; default the linear mode (T/2 = pi / w, its amplitude
+        from the energy)
     solver_options : IPOPT/CasADi options merged over the defaults
     method : "auto" (default): without a guess, arrive by continuation from the linear
-        limit (`trace_family` with large steps and all its guards; the path is cached per
-        system and mode, so repeated calls are cheap), so that the result is the member
-        of Eigenmanifold `mode` at `energy`; with a guess, solve from it. "direct": the
+        limit (`mode_by_continuation`, kept by the system), so that the result is the
+        member of Eigenmanifold `mode` at `energy`; with a guess, solve from it. "direct": the
         cold solve from the linear mode (or the guess) alone; its membership of the
         family is established only near the linear limit (`Mode.on_family`).
         "continuation": always by continuation.
+    options : `ContinuationOptions` of the continuation (max_step: energy / PATH_STEPS)
 
-    The direct solve is guarded against known traps (a zero or negative duration, an
-    orbit traversed several times, another mode or branch, sliding to the equilibrium, a
-    failed solve: see `lsm_ocp.orbit.direct`), each reported in `Mode.problems`, or raised.
+    The direct solve is guarded against known traps (`lsm_ocp.orbit.direct`: a zero or
+    negative duration, several traversals, another mode or branch, sliding to the
+    equilibrium), each reported in `Mode.problems`, or raised.
 
-    Returns a `Mode` whose `verification` is an independent integration (`verify_orbit`),
-    with its Floquet `multipliers`, `path` (how it was reached) and `on_family`: False
-    (with a warning) where its membership of the family could not be established.
-    Raises SolveError where the family does not reach `energy` (its stop says why).
+    Returns a `Mode` (a function of the arguments and parameter values only) whose
+    `verification` is an independent integration (`verify_orbit`), with its Floquet
+    `multipliers`, `path` (how it was reached) and `on_family`: False (with a warning)
+    where its membership of the family could not be established. SolveError where the
+    family does not reach `energy` (its stop says why).
     """
     mode, energy = _check_request(system, mode, energy, mesh, method)
     report = analyze(system)
@@ -81,10 +82,10 @@ def solve_mode(
             f"looking for an isolated mode through the equilibrium near E = {energy:g} J.",
             stacklevel=2,
         )
-        base = solve_mode(system, mode, energy, False, mesh, guess, solver_options)
+        base = solve_mode(system, mode, energy, False, mesh, guess, solver_options, options=options)
         return mode_through_equilibrium(system, base, guess, solver_options)
     if method == "continuation" or (method == "auto" and guess is None):
-        return mode_by_continuation(system, mode, energy, rosenberg, mesh)
+        return mode_by_continuation(system, mode, energy, rosenberg, mesh, options)
     return solve_direct(system, mode, energy, rosenberg, mesh, guess, solver_options)
 
 
@@ -115,27 +116,29 @@ def _warn_if_resonant(report, mode):
 
 # -- single modes by continuation -------------------------------------------------------------
 
-# coarse paths from the linear limit, by (model identity, mode, rosenberg, mesh), most
-# recent last: `solve_mode` arrives by continuation and repeated calls reuse the path
-_PATHS: collections.OrderedDict = collections.OrderedDict()
-_PATHS_KEPT = 32
 PATH_STEPS = 8  # the path's largest step is energy / PATH_STEPS
 
 
-def mode_by_continuation(system, mode: int, energy: float, rosenberg=False, mesh=None) -> Mode:
+def mode_by_continuation(
+    system, mode: int, energy: float, rosenberg=False, mesh=None, options=None
+) -> Mode:
     """The member of Eigenmanifold `mode` at `energy` (J), reached by continuation from
-    the linear limit (`trace_family`, largest step energy / PATH_STEPS, every guard);
-    the path is cached and extended as needed. SolveError if the family ends first."""
-    key = (system.fingerprint, tuple(system.param_vector()), mode, bool(rosenberg), mesh)
-    family = _PATHS.get(key)
-    if family is None or (family.energies.max() < energy and family.stop.kind is StopKind.REACHED):
-        family = trace_family(
-            system, mode, energy, rosenberg, mesh, max_step=energy / PATH_STEPS, progress=False
-        )
-        _PATHS[key] = family
-        while len(_PATHS) > _PATHS_KEPT:
-            _PATHS.popitem(last=False)
-    _PATHS.move_to_end(key)
+    the linear limit (`trace_family` to `energy`, largest step energy / PATH_STEPS, every
+    guard). The result is kept by the system (`MechanicalSystem.cached`) under (parameter
+    values, mode, rosenberg, mesh, energy, options): it depends on the request alone,
+    and each call returns a copy. SolveError if the family ends first."""
+    options = replace(options or ContinuationOptions(), max_step=energy / PATH_STEPS)
+    params = tuple(system.param_vector())
+    key = ("mode_by_continuation", params, mode, bool(rosenberg), mesh, float(energy), options)
+    found = system.cached(
+        __name__, key, lambda: _mode_by_path(system, mode, energy, rosenberg, mesh, options)
+    )
+    return replace(found)
+
+
+def _mode_by_path(system, mode, energy, rosenberg, mesh, options) -> Mode:
+    """`mode_by_continuation`, computed: the family traced to `energy`, its last mode."""
+    family = trace_family(system, mode, energy, rosenberg, mesh, progress=False, options=options)
     if not len(family) or family.energies.max() < energy * (1 - 1e-12):
         reached = family.energies.max() if len(family) else 0.0
         raise SolveError(

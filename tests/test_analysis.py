@@ -128,3 +128,20 @@ def test_infinite_inertia_at_equilibrium():
 
 def test_library_systems_have_documented_params():
     assert lsm_ocp.library.get("pendulum-5").params["stiffness"].tolist() == [20.0] * 5
+
+
+def test_the_report_is_immutable_and_kept_by_the_system(systems):
+    import dataclasses
+
+    system = systems("double-pendulum-s1")
+    report = analyze(system)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        report.n = 3
+    with pytest.raises(ValueError, match="read-only"):
+        report.equilibrium[0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        report.minima[0][0][0] = 1.0
+    assert isinstance(report.notes, tuple)
+    assert analyze(system) is report  # kept: the same value a fresh call computes
+    again = analyze(system, equilibrium=report.equilibrium)
+    np.testing.assert_array_equal(again.omega_squared, report.omega_squared)

@@ -12,8 +12,7 @@ import signal
 import numpy as np
 import pytest
 
-from lsm_ocp import StopKind, load_family, trace_family
-from lsm_ocp.continuation import trace as continuation
+from lsm_ocp import ContinuationOptions, StopKind, load_family, trace_family
 from lsm_ocp.orbit.verify import CLOSURE_TOL, verify_orbit, verify_orbits
 
 FAMILIES = [("double-pendulum-s1", 1, 10.0, 0.1), ("pendulum-5-paper", 1, 10.0, 0.5)]
@@ -97,12 +96,12 @@ def assert_same_trace(family, reference):
     [("double-pendulum-s1", 1, 10.0, 0.1), ("pendulum-5-paper", 2, 3.0, 0.05)],
 )
 def test_a_chunked_trace_is_the_trace_verifying_each_mode_alone(
-    systems, monkeypatch, name, mode, energy_max, max_step
+    systems, name, mode, energy_max, max_step
 ):
     system = systems(name)
     chunked = trace_family(system, mode, energy_max, max_step=max_step, progress=False)
-    monkeypatch.setattr(continuation, "CHUNK_MAX", 1)
-    alone = trace_family(system, mode, energy_max, max_step=max_step, progress=False)
+    one = ContinuationOptions(chunk_max=1)
+    alone = trace_family(system, mode, energy_max, max_step=max_step, progress=False, options=one)
     assert_same_trace(chunked, alone)
     assert all(m.verification.batch == 1 for m in alone.modes)
     assert sum(m.verification.batch > 1 for m in chunked.modes) >= 0.8 * len(chunked)

@@ -1,16 +1,19 @@
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.integrate
 
 import lsm_ocp
-from lsm_ocp import load_family, trace_family
+from lsm_ocp import ContinuationOptions, VerifyOptions, load_family, trace_family
+from lsm_ocp.continuation.state import ContinuationState
 
 
 @pytest.fixture(scope="module")
@@ -295,3 +298,58 @@ def test_a_resumed_trace_repeats_the_steps_of_a_watched_family(tmp_path):
     found = [(p.kind, round(p.energy, 9)) for p in resumed.special_points]
     assert found == [(p.kind, round(p.energy, 9)) for p in complete.special_points]
     assert len(found) == 2
+
+
+# -- the typed state and the options as values ------------------------------------------------
+
+OLD_FILE = Path(__file__).parent / "data" / "family-v0-interrupted.jsonl"  # lsm_ocp 0.2.0
+
+
+def test_the_typed_state_round_trips_through_the_file_and_resumes_the_same_steps(tmp_path):
+    system = lsm_ocp.library.get("double-pendulum-s1")
+    complete = trace_family(system, 1, 1.0, max_step=0.1, progress=False)
+    checkpoint = tmp_path / "family.jsonl"
+    partial, resumed = _interrupted_and_resumed(system, 1, 1.0, 0.1, 6, checkpoint)
+    assert len(partial) == 6 and isinstance(partial.state, ContinuationState)
+    stored = json.loads(checkpoint.read_text().splitlines()[-1])["update"]["state"]
+    assert stored["version"] == 1 and ContinuationState.from_dict(stored) == resumed.state
+    assert ContinuationState.from_dict(partial.state.to_dict()) == partial.state
+    np.testing.assert_allclose(resumed.energies, complete.energies, atol=1e-10)
+    np.testing.assert_allclose(resumed.brake_points, complete.brake_points, atol=1e-10)
+    assert resumed.options == complete.options
+
+
+def test_a_family_file_of_today_s_format_loads_and_resumes(tmp_path):
+    """A file written before options and the versioned state (no options in its header,
+    the state a dict) reads with the default options and resumes as an uninterrupted
+    trace."""
+    old = load_family(OLD_FILE)
+    assert "options" not in json.loads(OLD_FILE.read_text().splitlines()[0])["header"]
+    assert old.options == ContinuationOptions(max_step=0.1).resolved(1.0)
+    assert old.state.chunk == 1 and old.state.signs == (-1, -1, -1, -1) and len(old) == 4
+    copy = tmp_path / "old.jsonl"
+    shutil.copy(OLD_FILE, copy)
+    system = old.system
+    resumed = trace_family(system, 1, 1.0, checkpoint=copy, resume=copy, progress=False)
+    complete = trace_family(system, 1, 1.0, max_step=0.1, progress=False)
+    np.testing.assert_allclose(resumed.energies, complete.energies, atol=1e-10)
+    np.testing.assert_allclose(resumed.brake_points, complete.brake_points, atol=1e-10)
+    assert load_family(copy).options == complete.options
+
+
+def test_options_round_trip_and_a_resume_with_other_options_is_refused(tmp_path):
+    options = ContinuationOptions(chunk_max=4, verify=VerifyOptions(closure_tol=1e-9))
+    assert ContinuationOptions.from_dict(json.loads(json.dumps(options.to_dict()))) == options
+    with pytest.raises(ValueError, match="unknown continuation options"):
+        ContinuationOptions.from_dict({**options.to_dict(), "chunk_size": 3})
+    copy = tmp_path / "old.jsonl"
+    shutil.copy(OLD_FILE, copy)
+    system = load_family(OLD_FILE).system
+    with pytest.raises(lsm_ocp.FileError, match=r"chunk_max 4 instead of 32.*closure_tol 1e-09"):
+        trace_family(system, 1, 1.0, resume=copy, options=options, progress=False)
+    with pytest.raises(lsm_ocp.FileError, match=r"max_step 0\.2 instead of 0\.1"):
+        trace_family(system, 1, 1.0, resume=copy, max_step=0.2, progress=False)
+    family = trace_family(system, 1, 0.05, options=options, progress=False)
+    family.save(tmp_path / "new.jsonl")
+    assert load_family(tmp_path / "new.jsonl").options == family.options
+    assert family.options == options.resolved(0.05) and family.max_step == 0.05 / 25

@@ -182,3 +182,23 @@ def test_rosenberg_not_found_is_reported(systems):
     assert result.rosenberg_found is False
     assert result.verified  # the ordinary brake trajectory at the requested energy
     assert result.energy == 1.0
+
+
+def test_solve_mode_returns_the_same_orbit_whatever_was_solved_before():
+    """The same request before and after other requests (and on a fresh copy of the
+    model, which has no kept results) gives the same orbit, mesh and path: the path to
+    E is traced with steps from E alone, not extended from an earlier path."""
+    first = lsm_ocp.library.get("double-pendulum-s1")
+    before = solve_mode(first, 1, 0.5)
+    for energy in (2.0, 0.3):
+        solve_mode(first, 1, energy)
+    after = solve_mode(first, 1, 0.5)
+    fresh = lsm_ocp.library.get("double-pendulum-s1")
+    for energy in (2.0, 0.3):
+        solve_mode(fresh, 1, energy)
+    cold_after_others = solve_mode(fresh, 1, 0.5)
+    for mode in (after, cold_after_others):
+        assert mode.path == before.path and mode.mesh == before.mesh
+        np.testing.assert_array_equal(mode.q0, before.q0)
+        assert mode.period == before.period
+    assert after is not before  # a copy: a caller cannot change what the next one gets

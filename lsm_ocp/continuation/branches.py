@@ -480,6 +480,7 @@ def trace_branches(
     progress=True,
     folder=None,
     root_file=None,
+    options=None,
 ) -> Family:
     """Switch at every branch point of `family` and trace each emanating branch, both
     directions, as a family of its own (`continuation.trace_from_modes`: step control,
@@ -494,6 +495,7 @@ def trace_branches(
     where each branch is checkpointed as a family file (`branch-1p.jsonl`: switch 1,
     direction +) and resumed from when it is there, with an `index.json` of the tree;
     root_file : the file of `family`, named in the index (`load_branches` reads it).
+    options : the branches' `ContinuationOptions` (default: the defaults)
 
     Returns a copy of `family` whose `branches` are the branch Families (one per
     direction of each switch), each with its `parent`, `origin` (the SpecialPoint of the
@@ -510,7 +512,7 @@ def trace_branches(
     energy_max = float(energy_max or family.energy_max)
     max_step = float(max_step or family.max_step)
     folder = None if folder is None else Path(folder)
-    options = (energy_max, max_step, progress, folder, root_file)
+    options = (energy_max, max_step, progress, folder, root_file, options)
     with interrupts.deferred():  # SIGINT, SIGTERM: the branch being traced stops, no more
         root = _tree(family, depth, options)
     if folder is not None:
@@ -565,7 +567,7 @@ def _tree(family: Family, depth: int, options) -> Family:
 def _branch(parent: Family, point, number: int, sign: int, options) -> Family:
     """The Family of the branch leaving `parent` at its `number`-th switched `point` in
     direction `sign`, checkpointed in the folder (and resumed from there) if one is given."""
-    energy_max, max_step, progress, folder, root_file = options
+    energy_max, max_step, progress, folder, root_file, continuation = options
     system = parent.model()
     above = label_of(parent)
     label = f"{above}{'/' if above else ''}{number}{'+' if sign > 0 else '-'}"
@@ -596,6 +598,7 @@ def _branch(parent: Family, point, number: int, sign: int, options) -> Family:
         resume=path,
         progress=progress,
         timings=timings,
+        options=continuation,
     )
     if progress is True:
         energies = branch.energies

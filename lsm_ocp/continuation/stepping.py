@@ -171,7 +171,9 @@ class Stepper:
             return StepFailure(FailureReason.CORRECTOR, str(stats.status))
         failure = (
             branch_guard(view, problem, w, predicted_w, w_last)
-            or self.tangent_guard(problem, w, energy, w_last)
+            or tangent_guard(
+                view, problem, self.tangent_on(problem, len(view.modes) - 1), w, energy, w_last
+            )
             or self.sign_guard(problem, w, energy, stats, w_last)
         )
         if failure:
@@ -235,21 +237,6 @@ class Stepper:
         candidate = refine_mesh(view.system, view.report, candidate, max_intervals=finest)
         view.bill("verify", time.perf_counter() - started)
         return candidate
-
-    def tangent_guard(self, problem, w, energy, w_last) -> StepFailure | None:
-        """A failure if the step's secant is not along the branch's tangents dw/dE at
-        both ends (cosine below tangent_tol): a step that lands on a neighbouring branch
-        of almost the same period (pendulum-5 family 2 near 2.6 J: 6e-7 apart in period,
-        0.06 rad in the brake point) goes across the tangents, not along them."""
-        view = self.view_of()
-        before = self.tangent_on(problem, len(view.modes) - 1)
-        if before is None:
-            return None
-        after = problem.tangent(w, view.nlp_params(problem, energy))
-        cosines = _crossing(w - w_last, view.options.tangent_tol, before, after)
-        if cosines:
-            return _guard(f"the step crosses the tangents (cosines {cosines})")
-        return None
 
     def sign_guard(self, problem, w, energy, stats, w_last) -> StepFailure | None:
         """A failure if the fixed-energy determinant changed sign over the step and the
@@ -390,6 +377,21 @@ def branch_guard(view: TraceView, problem, w, predicted, w_last) -> StepFailure 
     stride = np.linalg.norm(expected_q0 - last_q0)
     if correction > max(stride, 1e-9):
         return _guard("the correction exceeded the step")
+    return None
+
+
+def tangent_guard(view: TraceView, problem, before, w, energy, w_last) -> StepFailure | None:
+    """A failure if the step's secant is not along the branch's tangents dw/dE at both
+    ends (`before` at the last mode, None if unknown; cosine below tangent_tol): a step
+    that lands on a neighbouring branch of almost the same period (pendulum-5 family 2
+    near 2.6 J: 6e-7 apart in period, 0.06 rad in the brake point) goes across the
+    tangents, not along them."""
+    if before is None:
+        return None
+    after = problem.tangent(w, view.nlp_params(problem, energy))
+    cosines = _crossing(w - w_last, view.options.tangent_tol, before, after)
+    if cosines:
+        return _guard(f"the step crosses the tangents (cosines {cosines})")
     return None
 
 

@@ -17,7 +17,7 @@ from ..orbit.verify import floquet_multipliers
 from .family import Stop, StopKind
 from .view import TraceView
 
-__all__ = ["BEFORE_STEP", "ON_CANDIDATE", "separatrix"]
+__all__ = ["BEFORE_STEP", "ON_CANDIDATE", "first_stop", "separatrix"]
 
 
 def separatrix(view: TraceView, mode: Mode) -> Stop:
@@ -101,3 +101,8 @@ def unverified(view: TraceView, candidate: Mode) -> Stop | None:
 
 BEFORE_STEP = (reached, folded_back, beyond_separatrix)
 ON_CANDIDATE = (rest_points_changed, unverified_near_separatrix, unverified)
+
+
+def first_stop(rules, view: TraceView, mode: Mode) -> Stop | None:
+    """The Stop of the first of `rules` that ends the trace at `mode`, or None."""
+    return next((stop for rule in rules if (stop := rule(view, mode)) is not None), None)

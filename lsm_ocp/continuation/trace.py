@@ -49,8 +49,8 @@ from .options import ContinuationOptions
 from .recorder import Recorder
 from .state import ContinuationState
 from .stepping import Stepper, StepperMemory
-from .stops import BEFORE_STEP, ON_CANDIDATE
-from .view import Detection, TraceView
+from .stops import BEFORE_STEP, ON_CANDIDATE, first_stop
+from .view import Detection, Found, TraceView
 
 __all__ = ["Trace", "trace_family", "trace_from_modes"]
 
@@ -82,8 +82,7 @@ def trace_family(
     energy_max : J above the equilibrium
     rosenberg : trace with the quarter-period problem (Rosenberg systems only)
     mesh : fixed collocation mesh; by default `Mesh()`, doubled where verification needs
-    max_step : largest energy step, J (default options.max_step, else energy_max / 25;
-        on resume, the file's)
+    max_step : largest energy step, J (over options.max_step; default energy_max / 25)
     checkpoint : path rewritten (atomically) after every accepted step, locked against
         other writers while the trace runs; a file there that holds modes is replaced
         only with `overwrite=True` (or when it is the `resume` file)
@@ -92,13 +91,11 @@ def trace_family(
         (max_step among them), else FileError naming the difference. A higher
         `energy_max` extends the family; the result equals an uninterrupted run.
     progress : True prints a progress line to stderr; a callable receives the Family
-    options : `ContinuationOptions` (default: the defaults; on resume, the file's)
+    options : `ContinuationOptions` (default the defaults; on resume, the file's)
 
-    Returns a `Family`; its `stop` says why the trace ended (`StopKind`: reached
-    energy_max, repeated solver failure, separatrix, rest points no longer 2,
-    verification failed, interrupted, ...). SIGINT or SIGTERM stops the trace after the
-    current step and returns (and saves) what was computed, stop kind INTERRUPTED; a
-    second SIGINT raises KeyboardInterrupt at once.
+    Returns a `Family`; its `stop` says why the trace ended (`StopKind`). SIGINT or
+    SIGTERM stops the trace after the current step and returns (and saves) what was
+    computed, stop kind INTERRUPTED; a second SIGINT raises KeyboardInterrupt at once.
     """
     _check_system(system)
     mode = check_mode(mode, system)
@@ -163,8 +160,10 @@ def trace_from_modes(
             check_writable(checkpoint, overwrite)
         with interrupts.deferred():
             recorder = Recorder(checkpoint, progress)
-            trace = Trace(system, mode, energy_max, rosenberg, None, None, recorder, options)
-            trace.family.origin, trace.family.parent_info = origin, dict(parent_info or {})
+            branch = {"origin": origin, "parent_info": parent_info}
+            trace = Trace(
+                system, mode, energy_max, rosenberg, None, None, recorder, options, **branch
+            )
             if saved is not None:
                 trace.resume(saved)
                 return trace.run(saved.stop if saved.stop.kind is StopKind.FALLS else None)
@@ -175,7 +174,7 @@ def trace_from_modes(
                     f"{modes[-1].energy:.6g} J over its first modes); tracing downward in "
                     "energy is not done"
                 )
-                return trace.run(trace.stopped(StopKind.FALLS, message))
+                return trace.run(trace.view().stopped(StopKind.FALLS, message))
             return trace.run()
 
 
@@ -281,77 +280,43 @@ def first_mode(view: TraceView) -> Mode:
 
 
 class Trace:
-    """One trace: its family (verified modes, special points), its `ContinuationState`
-    (`state`, owned here), its options, the provisional modes of the chunk being
-    verified (`pending`), and the parts that do the work: `stepper`, `detectors`,
-    `recorder`. The parts read `view()` and return values; only the trace writes."""
+    """One trace: its family (verified modes), `state` (a `ContinuationState`), options,
+    the provisional modes of its chunk (`pending`) and the parts that do the work
+    (`stepper`, `detectors`, `recorder`), which read `view()` and return values."""
 
-    def __init__(self, system, mode, energy_max, rosenberg, mesh, max_step, recorder, options=None):
-        self.system, self.report = system, analyze(system)
-        if rosenberg and not self.report.rosenberg_predicted:
-            raise ModelError(
-                f"{system.name}: Rosenberg manifolds are not predicted "
-                f"({self.report.rosenberg_reason}); trace with rosenberg=False. Isolated "
-                "modes through the equilibrium are located along the way "
-                "(Family.equilibrium_crossings)."
-            )
+    def __init__(
+        self, system, mode, energy_max, rosenberg, mesh, max_step, recorder, options=None, **branch
+    ):
+        """`branch`: the Family's `origin` and `parent_info` of a branch."""
+        self.system, self.report = system, _analysis(system, rosenberg)
         options = options or ContinuationOptions()
-        options = replace(options, max_step=max_step or options.max_step).resolved(energy_max)
-        self.options, self.adaptive = options, mesh is None
-        self.kind = "quarter" if rosenberg else "half"
+        self.options = replace(options, max_step=max_step or options.max_step).resolved(energy_max)
+        self.kind, self.adaptive = "quarter" if rosenberg else "half", mesh is None
         self.params = system.param_vector()
         start_mesh = mesh or DEFAULT_MESH
-        self.family = Family(
-            system=system,
-            system_info=system.describe(),
-            mode=mode,
-            rosenberg=bool(rosenberg),
-            energy_max=energy_max,
-            equilibrium=self.report.equilibrium.copy(),
-            linear_period=float(self.report.linear_periods[mode - 1]),
-            mesh=start_mesh.to_dict(),
-            adaptive=self.adaptive,
-            options=options,
-        )
-        first_step = min(options.max_step, options.first_step_ratio * energy_max)
-        self.state = ContinuationState(first_step, start_mesh, chunk=options.chunk_start)
+        self.family = _new_family(self, mode, rosenberg, energy_max, start_mesh, branch)
+        first_step = min(self.options.max_step, self.options.first_step_ratio * energy_max)
+        self.state = ContinuationState(first_step, start_mesh, chunk=self.options.chunk_start)
         self.recorder = recorder
         self.stepper = Stepper(self.view)
         self.detectors = detectors(self.report, system.n)
         self.pending: list[_Provisional] = []  # the provisional modes, in trace order
-
-    # -- what the parts see ----------------------------------------------------------------
-
-    @property
-    def timings(self) -> dict:
-        return self.recorder.timings
+        self._fixed = _view_fields(self)  # what every view holds
 
     def view(self, provisional: bool = True) -> TraceView:
         """The trace as its parts see it: the accepted modes with the `provisional` ones
         of the chunk (the stepper's and the step rules' view) or without them (the
         family as it is: the detectors' and the candidate rules' view)."""
-        family = self.family
-        modes = tuple(family.modes)
+        modes = tuple(self.family.modes)
         if provisional:
             modes += tuple(entry.mode for entry in self.pending)
         return TraceView(
-            system=self.system,
-            report=self.report,
-            params=self.params,
-            mode=family.mode,
-            kind=self.kind,
-            adaptive=self.adaptive,
-            energy_max=family.energy_max,
-            linear_period=family.linear_period,
-            period_multiple=int(family.parent_info.get("period_multiple", 1)),
-            options=self.options,
+            **self._fixed,
             modes=modes,
-            special_points=tuple(family.special_points),
+            special_points=tuple(self.family.special_points),
             state=self.state,
             unrefined=self.stepper.unrefined,
-            timings=MappingProxyType(self.timings),
-            build=self.problem,
-            bill=self._bill,
+            timings=MappingProxyType(self.recorder.timings),
         )
 
     def problem(self, mesh=None, kind=None):
@@ -369,11 +334,7 @@ class Trace:
         )
 
     def _bill(self, activity: str, seconds: float) -> None:
-        self.timings[activity] += seconds
-
-    def stopped(self, kind: StopKind, message: str) -> Stop:
-        """A Stop at the last accepted mode."""
-        return self.view().stopped(kind, message)
+        self.recorder.timings[activity] += seconds
 
     # -- the loop -------------------------------------------------------------------------
 
@@ -383,10 +344,12 @@ class Trace:
         self.state = saved.state
         for mode in self.family.modes:
             mode.system = self.system
-        self.timings.update({k: v for k, v in saved.timings.items() if k in self.timings})
+        self.recorder.timings.update(
+            {k: v for k, v in saved.timings.items() if k in self.recorder.timings}
+        )
         problem = self.problem()
         for index in range(max(len(saved.modes) - 2, 0), len(saved.modes)):
-            self.stepper.signs[index] = self._sign_of(problem, saved.modes[index])
+            self.stepper.signs[index] = determinant_sign(self, problem, saved.modes[index])
             self.stepper.keep_tangent(index, problem)  # as the uninterrupted run had them
 
     def begin(self, modes, timings: dict | None = None):
@@ -394,9 +357,8 @@ class Trace:
         of the linear limit: each accepted as a step would be; `timings` (s) spent on
         them are added to the trace's."""
         self.state = replace(self.state, mesh=modes[0].mesh)
-        for name, seconds in (timings or {}).items():
-            if name in self.timings:
-                self.timings[name] += seconds
+        for name in set(timings or {}) & set(self.recorder.timings):
+            self._bill(name, timings[name])
         for mode in modes:
             self.accept(mode)
         last_step = abs(modes[-1].energy - modes[-2].energy)
@@ -408,19 +370,22 @@ class Trace:
         given ends it at once); the detectors finish, the family is saved and returned.
         BLAS runs on one thread meanwhile (`calls.blas_single_threaded`)."""
         with blas_single_threaded():
-            return self._run(stop)
+            started = time.perf_counter() - sum(self.recorder.timings.values())
+            try:
+                if not self.family.modes and not interrupts.requested():
+                    self.accept(first_mode(self.view()))
+                while stop is None:  # a finished family is finished, whatever was asked after
+                    view = self.view()
+                    stop = first_stop(BEFORE_STEP, view, view.modes[-1]) or interrupt_stop(view)
+                    stop = stop or self.step()
+                    if stop is not None and self.pending:
+                        stop = self.flush(stop)  # None where a rewind goes on from a mode
+            except SolveError as error:
+                stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
+            return self._finish(stop, started)
 
-    def _run(self, stop: Stop | None) -> Family:
-        started = time.perf_counter() - sum(self.timings.values())
-        try:
-            if not self.family.modes and not interrupts.requested():
-                self.accept(first_mode(self.view()))
-            while stop is None:  # a finished family is finished, whatever was asked after
-                stop = self.finished() or self.interrupted() or self.step()
-                if stop is not None and self.pending:
-                    stop = self.flush(stop)  # None where a rewind goes on from a mode
-        except SolveError as error:
-            stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
+    def _finish(self, stop: Stop, started: float) -> Family:
+        """Drop what is not verified, let the detectors finish, save and close."""
         if self.pending:  # not verified: never saved
             self.rewind()
         located = time.perf_counter()
@@ -428,28 +393,13 @@ class Trace:
             points = detector.finish(self.view(), stop)
             if points is not None:
                 self.family.special_points = list(points)
-        self.timings["locate"] += time.perf_counter() - located
+        self._bill("locate", time.perf_counter() - located)
         self.family.stop, self.family.state = stop, self.state
-        self.timings["total"] = time.perf_counter() - started
-        self.family.timings = dict(self.timings)
+        self.recorder.timings["total"] = time.perf_counter() - started
+        self.family.timings = dict(self.recorder.timings)
         self.recorder.save(self.family)
         self.recorder.close()
         return self.family
-
-    def interrupted(self) -> Stop | None:
-        """The stop of a trace asked to end (SIGINT, SIGTERM, a parent's request)."""
-        if not interrupts.requested():
-            return None
-        signum = interrupts.received()
-        by = f" by {signal_name(signum)}" if signum else ""
-        return self.stopped(
-            StopKind.INTERRUPTED, f"interrupted{by}; every accepted mode is kept (resume it)"
-        )
-
-    def finished(self) -> Stop | None:
-        """The Stop of a stop rule on the last accepted mode (energy_max reached, ...)."""
-        view = self.view()
-        return next((s for rule in BEFORE_STEP if (s := rule(view, view.modes[-1]))), None)
 
     def step(self) -> Stop | None:
         """One continuation step; a Stop, or None to go on. Verifying in chunks, the
@@ -460,7 +410,7 @@ class Trace:
             return result.outcome
         if not self.options.chunked:
             return self.settle(result.outcome)
-        before = self.snapshot()
+        before = self.state  # a rewind restores the stepper's part of it
         self.state = replace(self.state, step=self.stepper.adapt(result.outcome))
         self.accept(result.outcome, provisional=before)
         return self.flush() if len(self.pending) >= self.state.chunk else None
@@ -478,26 +428,22 @@ class Trace:
 
     def candidate_stop(self, candidate: Mode) -> Stop | None:
         """The Stop of the first stop rule on a verified candidate (ON_CANDIDATE), or None."""
-        view = self.view(provisional=False)
-        return next((s for rule in ON_CANDIDATE if (s := rule(view, candidate))), None)
+        return first_stop(ON_CANDIDATE, self.view(provisional=False), candidate)
 
     def flush(self, stop: Stop | None = None) -> Stop | None:
         """Verify the provisional modes together (`verify.verify_orbits`), then take them
-        in trace order as a trace verifying each alone would: the stop rules and the
-        detectors see each verified mode with the family as it was then, and it is
-        checkpointed and reported. At a mode that fails (refined by `Stepper.refined`)
-        or where a stop rule ends the trace, the trace is rewound to it (the later
-        provisional modes dropped) and goes on from there. A stop request arriving
-        while a mode is reported keeps the modes up to it. Returns `stop` (the trace's,
-        found after the last provisional mode) if all pass, else the Stop of the
-        rewound step or None."""
+        in trace order as if each were verified alone: stop rules and detectors see each
+        with the family as it was then; it is checkpointed and reported. At a mode that
+        fails (refined by `Stepper.refined`) or that a stop rule ends at, the trace is
+        rewound to it. A stop request arriving while a mode is reported keeps the modes
+        up to it. Returns `stop` if all pass, else the rewound step's Stop or None."""
         live, asked = self.state, interrupts.requested()
-        for entry, check in zip(list(self.pending), self._chunk_checks(), strict=True):
-            candidate = replace(entry.mode, verification=check or self._verified_alone(entry.mode))
-            self.state = replace(
-                self.state, step=entry.before.step, arclength=entry.before.arclength
-            )
-            if check_failed(candidate, self.options):
+        view = self.view()
+        checks = chunk_checks(view, [entry.mode for entry in self.pending])
+        for entry, check in zip(list(self.pending), checks, strict=True):
+            candidate = replace(entry.mode, verification=check or verified_alone(view, entry.mode))
+            self.state = _stepping_as(self.state, entry.before)
+            if candidate.verification.closure_error > self.options.verify.closure_tol:
                 self.rewind()
                 return self.settle(self.stepper.refined(candidate))
             rule_stop = self.candidate_stop(candidate)
@@ -507,110 +453,55 @@ class Trace:
             self.detect_before(candidate)
             del self.pending[0]  # verified
             self.family.modes.append(candidate)
-            self.detect(candidate, self.stepper.signs[len(self.family.modes) - 1])
-            self.state = replace(self.state, step=entry.after.step, arclength=entry.after.arclength)
+            self.detect("accepted", candidate, self.stepper.signs[len(self.family.modes) - 1])
+            self.state = _stepping_as(self.state, entry.after)
             self._save()
             if interrupts.requested() and not asked and self.pending:
-                after = self.state
                 self.rewind()  # asked while reporting: stop after this mode
-                self.state = replace(self.state, step=after.step, arclength=after.arclength)
+                self.state = _stepping_as(self.state, entry.after)
                 return None
-        self.state = replace(self.state, step=live.step, arclength=live.arclength)
+        self.state = _stepping_as(self.state, live)
         # the detectors' solves replaced the Jacobian kept for the next step's chord steps
         self.stepper.keep_tangent(len(self.family.modes) - 1, self.problem())
-        closure = self.family.modes[-1].verification.closure_error
-        risky = closure > self.options.chunk_risk * self.options.verify.closure_tol
-        chunk = (
-            self.options.chunk_start if risky else min(2 * self.state.chunk, self.options.chunk_max)
+        self.state = replace(
+            self.state, chunk=next_chunk(self.state.chunk, self.family, self.options)
         )
-        self.state = replace(self.state, chunk=chunk)
         return stop
 
-    def _chunk_checks(self) -> list:
-        """The provisional modes' Verifications from one batch (`verify_orbits`), None
-        where not clearly passing together."""
-        started = time.perf_counter()
-        modes = [entry.mode for entry in self.pending]
-        checks = verify_orbits(
-            self.system,
-            [m.q0 for m in modes],
-            [m.period for m in modes],
-            self.report.equilibrium,
-            self.params,
-            alone=False,
-            options=self.options.verify,
-        )
-        self._bill("verify", time.perf_counter() - started)
-        return checks
-
-    def _verified_alone(self, mode: Mode):
-        """The Verification of `mode` integrated alone, as build_mode would."""
-        started = time.perf_counter()
-        tol = self.options.verify.tol
-        check = verify_orbit(
-            self.system, mode.q0, mode.period, self.report.equilibrium, self.params, tol, tol
-        )
-        self._bill("verify", time.perf_counter() - started)
-        return check
-
-    def snapshot(self) -> ContinuationState:
-        """The state a rewind to the next candidate restores the stepper's part of (step
-        and arclength mode; the detectors see verified modes only: nothing to undo)."""
-        return self.state
-
     def rewind(self) -> None:
-        """Back to just before the first provisional mode was accepted: it and the
-        later ones are dropped, the stepper's memory and its part of the state restored,
-        the chunk back to chunk_start."""
+        """Back to just before the first provisional mode: it and the later ones dropped,
+        the stepper's memory and its part of the state restored (the detectors saw
+        verified modes only), the chunk back to chunk_start."""
         first = self.pending[0]
         self.stepper.restore(first.memory)
-        before = first.before
-        chunk = self.options.chunk_start
-        self.state = replace(self.state, step=before.step, arclength=before.arclength, chunk=chunk)
+        self.state = replace(_stepping_as(self.state, first.before), chunk=self.options.chunk_start)
         self.pending = []
 
     def detect_before(self, candidate: Mode) -> None:
-        """The detectors' `before_accept` on a verified candidate (timed as locate);
-        then the continuation moves to the candidate's mesh (refined)."""
-        started = time.perf_counter()
-        for detector in self.detectors:
-            self._record(detector.before_accept(self.view(provisional=False), candidate))
+        """The detectors' `before_accept` on a verified candidate; then the continuation
+        moves to the candidate's mesh (refined)."""
+        self.detect("before_accept", candidate)
         if candidate.mesh != self.state.mesh:
             self.state = replace(self.state, mesh=candidate.mesh)
-        self._bill("locate", time.perf_counter() - started)
 
-    def detect(self, mode: Mode, sign: int) -> None:
-        """The detectors' `accepted` on the verified last mode (timed as locate)."""
+    def detect(self, hook: str, *args) -> None:
+        """Each detector's `hook` ("before_accept", "accepted") on a verified mode, with
+        the family as it is (timed as locate)."""
         started = time.perf_counter()
         for detector in self.detectors:
-            self._record(detector.accepted(self.view(provisional=False), mode, sign))
+            self._record(getattr(detector, hook)(self.view(provisional=False), *args))
         self._bill("locate", time.perf_counter() - started)
 
     def _record(self, detection: Detection) -> None:
-        """A detector's points into the family (each at the index of the nearer of its
-        two modes; one not accepted yet gets the next index), its changes into the state."""
+        """A detector's points into the family, its changes into the state."""
         modes = self.family.modes
-        for found in detection.points:
-            indices = [_index_of(modes, m) for m in found.between] or [0]
-            energy = found.energy
-            index = min(indices, key=lambda i: abs(_energy_at(modes, found.between, i) - energy))
-            self.family.special_points.append(
-                SpecialPoint(found.kind, float(energy), index, found.data)
-            )
+        self.family.special_points += [special_point(found, modes) for found in detection.points]
         self.state = self.state.with_detected(dict(detection.changes))
-
-    def _sign_of(self, problem, mode: Mode) -> int:
-        """The fixed-energy determinant's sign of an accepted `mode` on `problem`'s mesh
-        (its Newton's, or factorised here after IPOPT or a refinement)."""
-        sign = mode.solver.jacobian_sign
-        if sign is None or mode.mesh != problem.mesh:
-            sign = problem.jacobian_sign(mode.unknowns, self.nlp_params(problem, mode.energy))[0]
-        return sign
 
     def accept(self, mode: Mode, provisional: ContinuationState | None = None):
         """Append `mode` (with its multipliers), let the detectors see it, checkpoint and
-        report; a `provisional` mode (given the state `snapshot` before it) only joins
-        the chunk and the stepper (`flush` does the rest once it is verified)."""
+        report; a `provisional` mode (given the state before it) only joins the chunk
+        and the stepper (`flush` does the rest once it is verified)."""
         problem = self.problem()
         multipliers = multipliers_of(self.system, self.report, mode)
         mode = replace(mode, multipliers=multipliers, on_family=True, path=_PATH)
@@ -621,11 +512,11 @@ class Trace:
             memory = self.stepper.memory()
             self.pending.append(_Provisional(mode, provisional, self.state, memory))
         started = time.perf_counter()
-        sign = self._sign_of(problem, mode)
+        sign = determinant_sign(self, problem, mode)
         self.stepper.signs[index] = sign
         self._bill("locate", time.perf_counter() - started)
         if provisional is None:
-            self.detect(mode, sign)
+            self.detect("accepted", mode, sign)
         # after the detectors, whose solves replace the problem's kept Jacobian: the next
         # step then starts from the Jacobian at this mode, as a resumed trace does
         self.stepper.keep_tangent(index, problem)
@@ -639,6 +530,127 @@ class Trace:
         self.recorder.report(self.family)
 
 
+def _analysis(system, rosenberg: bool):
+    """`analyze(system)`; ModelError for `rosenberg` where its manifolds are not predicted."""
+    report = analyze(system)
+    if rosenberg and not report.rosenberg_predicted:
+        raise ModelError(
+            f"{system.name}: Rosenberg manifolds are not predicted "
+            f"({report.rosenberg_reason}); trace with rosenberg=False. Isolated "
+            "modes through the equilibrium are located along the way "
+            "(Family.equilibrium_crossings)."
+        )
+    return report
+
+
+def _view_fields(trace: Trace) -> dict:
+    """The fields of every `TraceView` of `trace` that stay fixed while it runs."""
+    family = trace.family
+    return {
+        "system": trace.system,
+        "report": trace.report,
+        "params": trace.params,
+        "mode": family.mode,
+        "kind": trace.kind,
+        "adaptive": trace.adaptive,
+        "energy_max": family.energy_max,
+        "linear_period": family.linear_period,
+        "period_multiple": int(family.parent_info.get("period_multiple", 1)),
+        "options": trace.options,
+        "build": trace.problem,
+        "bill": trace._bill,
+    }
+
+
+def _new_family(trace: Trace, mode, rosenberg, energy_max, mesh: Mesh, branch: dict) -> Family:
+    """The empty Family a trace starts (`branch`: its origin and parent_info, if any)."""
+    report = trace.report
+    return Family(
+        system=trace.system,
+        system_info=trace.system.describe(),
+        mode=mode,
+        rosenberg=bool(rosenberg),
+        energy_max=energy_max,
+        equilibrium=report.equilibrium.copy(),
+        linear_period=float(report.linear_periods[mode - 1]),
+        mesh=mesh.to_dict(),
+        adaptive=trace.adaptive,
+        options=trace.options,
+        origin=branch.get("origin"),
+        parent_info=dict(branch.get("parent_info") or {}),
+    )
+
+
+def interrupt_stop(view: TraceView) -> Stop | None:
+    """The stop of a trace asked to end (SIGINT, SIGTERM, a parent's request)."""
+    if not interrupts.requested():
+        return None
+    signum = interrupts.received()
+    by = f" by {signal_name(signum)}" if signum else ""
+    return view.stopped(
+        StopKind.INTERRUPTED, f"interrupted{by}; every accepted mode is kept (resume it)"
+    )
+
+
+def chunk_checks(view: TraceView, modes) -> list:
+    """The Verifications of provisional `modes` from one batch (`verify_orbits`), None
+    where not clearly passing together (billed)."""
+    started = time.perf_counter()
+    checks = verify_orbits(
+        view.system,
+        [m.q0 for m in modes],
+        [m.period for m in modes],
+        view.report.equilibrium,
+        view.params,
+        alone=False,
+        options=view.options.verify,
+    )
+    view.bill("verify", time.perf_counter() - started)
+    return checks
+
+
+def verified_alone(view: TraceView, mode: Mode):
+    """The Verification of `mode` integrated alone, as build_mode would (billed)."""
+    started = time.perf_counter()
+    tol = view.options.verify.tol
+    check = verify_orbit(
+        view.system, mode.q0, mode.period, view.report.equilibrium, view.params, tol, tol
+    )
+    view.bill("verify", time.perf_counter() - started)
+    return check
+
+
+def determinant_sign(trace: Trace, problem, mode: Mode) -> int:
+    """The fixed-energy determinant's sign of an accepted `mode` on `problem`'s mesh
+    (its Newton's, or factorised here after IPOPT or a refinement)."""
+    sign = mode.solver.jacobian_sign
+    if sign is None or mode.mesh != problem.mesh:
+        sign = problem.jacobian_sign(mode.unknowns, trace.nlp_params(problem, mode.energy))[0]
+    return sign
+
+
+def next_chunk(chunk: int, family: Family, options: ContinuationOptions) -> int:
+    """The chunk after one that verified: doubled up to chunk_max, or chunk_start where
+    the last closure exceeds chunk_risk x closure_tol (a failure may come soon)."""
+    closure = family.modes[-1].verification.closure_error
+    risky = closure > options.chunk_risk * options.verify.closure_tol
+    return options.chunk_start if risky else min(2 * chunk, options.chunk_max)
+
+
+def special_point(found: Found, modes) -> SpecialPoint:
+    """The SpecialPoint of a detector's `found` point: its index is that of the nearer
+    of its two modes among `modes` (one not accepted yet gets the next index)."""
+    indices = [_index_of(modes, m) for m in found.between] or [0]
+    energy = float(found.energy)
+    index = min(indices, key=lambda i: abs(_energy_at(modes, found.between, i) - energy))
+    return SpecialPoint(found.kind, energy, index, found.data)
+
+
+def _stepping_as(state: ContinuationState, other: ContinuationState) -> ContinuationState:
+    """`state` with the stepper's part (step, arclength) of `other`."""
+    return replace(state, step=other.step, arclength=other.arclength)
+
+
 @dataclass(frozen=True)
 class _Provisional:
     """A provisional mode of a chunk: the `mode`, the state `before` it was accepted
@@ -648,11 +660,6 @@ class _Provisional:
     before: ContinuationState
     after: ContinuationState
     memory: StepperMemory
-
-
-def check_failed(candidate: Mode, options: ContinuationOptions) -> bool:
-    """The closure of a verified candidate exceeds the closure tolerance."""
-    return candidate.verification.closure_error > options.verify.closure_tol
 
 
 def _index_of(modes, mode) -> int:

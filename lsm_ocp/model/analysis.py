@@ -8,9 +8,8 @@ the equilibrium, and from these the predictions of the theorems "Eigenmanifolds"
 
 from __future__ import annotations
 
-import collections
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 
 import casadi as cs
 import numpy as np
@@ -26,9 +25,10 @@ _SYMMETRY_SCALES = (1e-3, 1e-2, 1e-1, 0.5, 1.0)
 _SYMMETRY_TOL = 1e-8
 
 
-@dataclass
+@dataclass(frozen=True)
 class Report:
-    """Result of `analyze`. Energies in J, omega_squared in rad^2/s^2.
+    """Result of `analyze` (immutable: its arrays are read-only, `minima` and `notes`
+    tuples). Energies in J, omega_squared in rad^2/s^2.
 
     Modes are numbered from 1 (lowest frequency); list index k holds mode k + 1.
     `mode_shapes` has shape (n, n), column k the M(qbar)-normalised shape of mode k+1.
@@ -38,7 +38,7 @@ class Report:
     n: int
     equilibrium: np.ndarray
     equilibrium_energy: float
-    minima: list  # every distinct strict local minimum found: (q, V)
+    minima: tuple  # every distinct strict local minimum found: (q, V)
     unique_minimum: bool
     inertia_eigenvalues: np.ndarray
     hessian_eigenvalues: np.ndarray
@@ -62,7 +62,15 @@ class Report:
     rosenberg_energy_limit: float  # J above qbar; inf on R^n
     rosenberg_reason: str
     euclidean: bool
-    notes: list = field(default_factory=list)
+    notes: tuple = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "minima", tuple((_frozen(q), v) for q, v in self.minima))
+        object.__setattr__(self, "notes", tuple(self.notes))
+        for name in (f.name for f in fields(self)):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                object.__setattr__(self, name, _frozen(value))
 
     @property
     def omega(self) -> np.ndarray:
@@ -172,23 +180,24 @@ def analyze(
     ModelError
         No strict minimum of V is found, M(qbar) is not positive definite, or M or V
         give NaN/inf at the equilibrium.
+
+    The Report is kept by the system (`MechanicalSystem.cached`, shared by its
+    `with_params` copies) under the key (parameter values, equilibrium, resonance_tol,
+    starts, seed): every solve, trace and design of a system calls `analyze`, and a
+    kept Report is the one a fresh call would compute (it is immutable).
     """
-    default_call = equilibrium is None and resonance_tol == 1e-3 and starts == 8 and seed == 0
-    if not default_call:
-        return _analyze(system, equilibrium, resonance_tol, starts, seed)
-    key = (system.fingerprint, tuple(system.param_vector()))
-    if key not in _REPORTS:
-        _REPORTS[key] = _analyze(system, equilibrium, resonance_tol, starts, seed)
-        while len(_REPORTS) > _REPORTS_KEPT:
-            _REPORTS.popitem(last=False)
-    _REPORTS.move_to_end(key)
-    return _REPORTS[key]
+    start = None if equilibrium is None else tuple(np.ravel(equilibrium).astype(float))
+    key = ("report", tuple(system.param_vector()), start, float(resonance_tol), starts, seed)
+    return system.cached(
+        __name__, key, lambda: _analyze(system, equilibrium, resonance_tol, starts, seed)
+    )
 
 
-# The reports of default calls, by model identity (fingerprint, parameter values), most
-# recent last: `analyze` is called by every solve, trace and design of a system.
-_REPORTS: collections.OrderedDict = collections.OrderedDict()
-_REPORTS_KEPT = 256
+def _frozen(array) -> np.ndarray:
+    """A read-only copy of `array`."""
+    array = np.array(array)
+    array.flags.writeable = False
+    return array
 
 
 def _analyze(system, equilibrium, resonance_tol, starts, seed) -> Report:

@@ -276,6 +276,18 @@ def verify_orbits(
     q0s = np.atleast_2d(np.asarray(q0s, dtype=float))
     periods = np.atleast_1d(np.asarray(periods, dtype=float))
     qbar = np.asarray(qbar, dtype=float)
+    found = _clearly_passing(system, q0s, periods, qbar, params, tol, options)
+    if not alone:
+        return found
+    return [
+        check or verify_orbit(system, q0s[k], periods[k], qbar, params, tol, tol)
+        for k, check in enumerate(found)
+    ]
+
+
+def _clearly_passing(system, q0s, periods, qbar, params, tol, options) -> list:
+    """The Verifications of the orbits that pass clearly when integrated together (the
+    batch padded to `_padded` orbits, at tol / sqrt(size)), None for the others."""
     count = len(periods)
     if not count:
         return []
@@ -302,12 +314,7 @@ def verify_orbits(
             )
             if sure and check.passed and closure <= options.batch_margin * options.closure_tol:
                 found[k] = check
-    if not alone:
-        return found
-    return [
-        check or verify_orbit(system, q0s[k], periods[k], qbar, params, tol, tol)
-        for k, check in enumerate(found)
-    ]
+    return found
 
 
 _NO_MEASURES = {  # of an integration that failed

@@ -69,6 +69,7 @@ import numpy as np
 from .. import interrupts
 from ..checks import positive
 from ..continuation.family import Family, PointKind, StopKind
+from ..continuation.options import ContinuationOptions
 from ..continuation.trace import trace_family
 from ..errors import FileError, LsmOcpError
 from ..io import files
@@ -278,8 +279,16 @@ def _compute(system, mode, options, record):
         omega_squared=float(report.omega_squared[mode - 1]),
         resonance_margin=float(report.resonance_margins[mode - 1]),
     )
+    continuation = options.get("continuation") and ContinuationOptions.from_dict(
+        options["continuation"]
+    )
     family = trace_family(
-        system, mode, options["energy_max"], max_step=options["max_step"], progress=False
+        system,
+        mode,
+        options["energy_max"],
+        max_step=options["max_step"],
+        progress=False,
+        options=continuation,
     )
     if family.stop.kind is StopKind.INTERRUPTED:
         return None
@@ -402,6 +411,7 @@ def sweep(
     workers=None,
     families=False,
     progress=True,
+    options=None,
 ) -> Atlas:
     """Trace the families of `modes` in every cell of `grid` and gather them in an Atlas.
 
@@ -426,6 +436,7 @@ def sweep(
     workers : local worker processes; 1 (without `client`) computes in this process
     families : also keep each cell's family in the atlas (`Atlas.family`)
     progress : a line on stderr with the cells and families done, failures and an ETA
+    options : the `ContinuationOptions` of every trace (stored in the atlas; default None)
 
     Each cell and mode is one task (the serialized model, the parameter values, the mode,
     the options) -> record. A task that fails (no equilibrium, a solver error, its worker
@@ -436,7 +447,11 @@ def sweep(
     """
     system = _swept_system(system)
     axes = grid_axes(system, grid)
-    options = _sweep_options(system, modes, energy_max, energies, max_step, families)
+    continuation, options = (
+        options,
+        _sweep_options(system, modes, energy_max, energies, max_step, families),
+    )
+    options["continuation"] = None if continuation is None else continuation.to_dict()
     check_workers(workers)
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume keeps the file.")
