@@ -353,3 +353,12 @@ def test_options_round_trip_and_a_resume_with_other_options_is_refused(tmp_path)
     family.save(tmp_path / "new.jsonl")
     assert load_family(tmp_path / "new.jsonl").options == family.options
     assert family.options == options.resolved(0.05) and family.max_step == 0.05 / 25
+
+
+def test_a_detector_may_change_only_its_own_fields_of_the_state():
+    state = ContinuationState(0.1, lsm_ocp.Mesh())
+    assert state.with_detected({"signs": (1, -1)}).signs == (1, -1)
+    with pytest.raises(ValueError, match="may not change the continuation's"):
+        state.with_detected({"mesh": lsm_ocp.Mesh(intervals=20)})
+    with pytest.raises(ValueError, match="version 2"):
+        ContinuationState.from_dict({**state.to_dict(), "version": 2})

@@ -128,7 +128,7 @@ class Family:
     mesh, adaptive : the mesh the trace started on and whether it was refined as needed
     timings : seconds spent per activity; state : the `ContinuationState` a resume
         goes on from (None before the trace starts); options : the
-        `ContinuationOptions` it was traced with (max_step, min_step resolved)
+        `ContinuationOptions` it was traced with (max_step resolved)
     origin : for a branch switched at a special point of another family (`branches.
         trace_branches`), that `SpecialPoint` (of the parent); None for a family from
         the linear limit. parent_info : the parent named in the file ("name", "file" if

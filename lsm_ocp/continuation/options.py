@@ -85,11 +85,14 @@ class ContinuationOptions:
     def marginal_tol(self) -> float:
         return self.marginal_ratio * self.event_tol
 
+    @property
+    def smallest_step(self) -> float:
+        """min_step, else min_step_ratio x max_step (of resolved options), J."""
+        return float(self.min_step or self.min_step_ratio * self.max_step)
+
     def resolved(self, energy_max: float) -> ContinuationOptions:
-        """These options with max_step and min_step set for a trace to `energy_max` J."""
-        max_step = float(self.max_step or energy_max / 25)
-        min_step = float(self.min_step or self.min_step_ratio * max_step)
-        return replace(self, max_step=max_step, min_step=min_step)
+        """These options with max_step set for a trace to `energy_max` J."""
+        return replace(self, max_step=float(self.max_step or energy_max / 25))
 
     def differences(self, other: ContinuationOptions) -> list[str]:
         """ "name: mine instead of other's" for every field that differs."""

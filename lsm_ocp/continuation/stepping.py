@@ -111,7 +111,7 @@ class Stepper:
             halvings += 1
             if halvings >= 8 and last.period > 3 * view.reference_period:
                 return StepResult(separatrix(view, last), step, arclength)
-            if step < options.min_step:
+            if step < options.smallest_step:
                 if not arclength and len(view.modes) >= 2:
                     arclength, step = True, options.max_step * 0.1  # maybe a fold
                     continue

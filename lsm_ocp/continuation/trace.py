@@ -341,7 +341,7 @@ class Trace:
     def resume(self, saved: Family):
         """Continue `saved` (checked to be the same run by `_check_same_run`)."""
         self.family.modes, self.family.special_points = saved.modes, saved.special_points
-        self.state = saved.state
+        self.state = saved.state or self.state  # files of lsm_ocp 0.1 may hold none
         for mode in self.family.modes:
             mode.system = self.system
         self.recorder.timings.update(
@@ -362,7 +362,7 @@ class Trace:
         for mode in modes:
             self.accept(mode)
         last_step = abs(modes[-1].energy - modes[-2].energy)
-        step = min(self.options.max_step, max(last_step, self.options.min_step))
+        step = min(self.options.max_step, max(last_step, self.options.smallest_step))
         self.state = replace(self.state, step=step)
 
     def run(self, stop: Stop | None = None) -> Family:

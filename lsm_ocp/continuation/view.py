@@ -54,7 +54,7 @@ class TraceView:
     mode, kind, adaptive : linear mode number, brake kind, whether the mesh may be refined
     energy_max, linear_period, period_multiple : J, s, and 2 on a family born at a
         period doubling (1 else)
-    options : the `ContinuationOptions` (resolved: max_step and min_step set)
+    options : the `ContinuationOptions` (resolved: max_step set)
     modes : the accepted modes (trace order); special_points : found so far
     state : the `ContinuationState`; unrefined : the stepper's last candidate on the
         continuation's mesh, ((E, w), determinant sign), or None; timings : seconds
