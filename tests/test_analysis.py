@@ -130,7 +130,7 @@ def test_library_systems_have_documented_params():
     assert lsm_ocp.library.get("pendulum-5").params["stiffness"].tolist() == [20.0] * 5
 
 
-def test_the_report_is_immutable_and_kept_by_the_system(systems):
+def test_the_report_is_immutable_and_kept_under_its_arguments(systems):
     import dataclasses
 
     system = systems("double-pendulum-s1")
@@ -145,3 +145,6 @@ def test_the_report_is_immutable_and_kept_by_the_system(systems):
     assert analyze(system) is report  # kept: the same value a fresh call computes
     again = analyze(system, equilibrium=report.equilibrium)
     np.testing.assert_array_equal(again.omega_squared, report.omega_squared)
+    stiffer = analyze(system.with_params(stiffness=20.0))  # other values: another key
+    assert stiffer.omega_squared[0] > report.omega_squared[0]
+    assert analyze(system, resonance_tol=0.5).resonance_tol == 0.5 != report.resonance_tol

@@ -99,7 +99,7 @@ def test_the_arclength_guard_passes_a_branch_point_and_refuses_a_jump(system, pa
     for start, end in ((8.0, 8.5), (8.2, 8.6)):
         indices, failure = guard(solution(parent, start), solution(branch, end))
         assert indices[0] != indices[1]
-        assert failure is not None and "branch index" in failure
+        assert failure is not None and "branch index" in str(failure)
 
 
 def test_both_directions_switched_and_traced(tree, parent, point):

@@ -8,6 +8,7 @@ the equilibrium, and from these the predictions of the theorems "Eigenmanifolds"
 
 from __future__ import annotations
 
+import collections
 import itertools
 from dataclasses import dataclass, fields
 
@@ -181,16 +182,24 @@ def analyze(
         No strict minimum of V is found, M(qbar) is not positive definite, or M or V
         give NaN/inf at the equilibrium.
 
-    The Report is kept by the system (`MechanicalSystem.cached`, shared by its
-    `with_params` copies) under the key (parameter values, equilibrium, resonance_tol,
-    starts, seed): every solve, trace and design of a system calls `analyze`, and a
-    kept Report is the one a fresh call would compute (it is immutable).
+    Reports are kept (the last _REPORTS_KEPT) under the key (model fingerprint, name,
+    description, parameter values, equilibrium, resonance_tol, starts, seed): every
+    solve, trace and design of a system calls `analyze`, often on fresh copies of one
+    model, and a kept Report is the one a fresh call computes (it is immutable).
     """
     start = None if equilibrium is None else tuple(np.ravel(equilibrium).astype(float))
-    key = ("report", tuple(system.param_vector()), start, float(resonance_tol), starts, seed)
-    return system.cached(
-        __name__, key, lambda: _analyze(system, equilibrium, resonance_tol, starts, seed)
-    )
+    model = (system.fingerprint, system.name, system.description)
+    key = (model, tuple(system.param_vector()), start, float(resonance_tol), starts, seed)
+    if key not in _REPORTS:
+        _REPORTS[key] = _analyze(system, equilibrium, resonance_tol, starts, seed)
+        while len(_REPORTS) > _REPORTS_KEPT:
+            _REPORTS.popitem(last=False)
+    _REPORTS.move_to_end(key)
+    return _REPORTS[key]
+
+
+_REPORTS: collections.OrderedDict = collections.OrderedDict()  # key: see `analyze`
+_REPORTS_KEPT = 256
 
 
 def _frozen(array) -> np.ndarray:
