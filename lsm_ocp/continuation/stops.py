@@ -17,7 +17,26 @@ from ..orbit.verify import floquet_multipliers
 from .family import Stop, StopKind
 from .view import TraceView
 
-__all__ = ["BEFORE_STEP", "ON_CANDIDATE", "first_stop", "separatrix"]
+__all__ = [
+    "BEFORE_STEP",
+    "ON_CANDIDATE",
+    "first_stop",
+    "period_multiple",
+    "reference_period",
+    "separatrix",
+]
+
+
+def period_multiple(family) -> int:
+    """2 for a family born at a period doubling (`branches.trace_branches`), whose orbits
+    are born at twice the period, 4 below that, ...; 1 for the others."""
+    return int(family.parent_info.get("period_multiple", 1))
+
+
+def reference_period(family) -> float:
+    """The period (s) the separatrix rules compare with (`TraceView.reference_period`):
+    the linear period times the `period_multiple`."""
+    return family.linear_period * period_multiple(family)
 
 
 def separatrix(view: TraceView, mode: Mode) -> Stop:

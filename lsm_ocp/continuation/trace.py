@@ -49,7 +49,7 @@ from .options import ContinuationOptions
 from .recorder import Recorder
 from .state import ContinuationState
 from .stepping import Stepper, StepperMemory
-from .stops import BEFORE_STEP, ON_CANDIDATE, first_stop
+from .stops import BEFORE_STEP, ON_CANDIDATE, first_stop, period_multiple
 from .view import Detection, Found, TraceView
 
 __all__ = ["Trace", "trace_family", "trace_from_modes"]
@@ -555,7 +555,7 @@ def _view_fields(trace: Trace) -> dict:
         "adaptive": trace.adaptive,
         "energy_max": family.energy_max,
         "linear_period": family.linear_period,
-        "period_multiple": int(family.parent_info.get("period_multiple", 1)),
+        "period_multiple": period_multiple(family),
         "options": trace.options,
         "build": trace.problem,
         "bill": trace._bill,
