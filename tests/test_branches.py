@@ -538,10 +538,14 @@ def test_separatrix_rules_compare_a_doubled_family_with_its_doubled_period(doubl
     assert stops.reference_period(branch) == 2 * branch.linear_period
     assert stops.reference_period(tree) == tree.linear_period
 
-    def trace(multiple):
-        info = {"period_multiple": multiple} if multiple > 1 else {}
-        family = SimpleNamespace(linear_period=1.0, parent_info=info, modes=[])
-        return SimpleNamespace(family=family, stopped=lambda kind, message: Stop(kind, message))
+    def trace(multiple):  # the view of a trace the stop rules read
+        return SimpleNamespace(
+            linear_period=1.0,
+            period_multiple=multiple,
+            reference_period=1.0 * multiple,
+            options=lsm_ocp.ContinuationOptions(),
+            stopped=lambda kind, message: Stop(kind, message),
+        )
 
     def at(period):
         return SimpleNamespace(period=period, energy=1.0)
