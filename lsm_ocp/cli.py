@@ -372,6 +372,7 @@ def _cmd_export(args):
 
 
 def _cmd_verify(args):
+    from .orbit.brake import BrakeKind
     from .orbit.verify import verify_orbit, verify_segments
 
     family = _loaded_family(args.file, _given_system(args))
@@ -397,7 +398,7 @@ def _cmd_verify(args):
             args.method,
         )
         decided = ""
-        if not check.passed and mode.kind != "through_equilibrium":
+        if not check.passed and mode.kind != BrakeKind.THROUGH_EQUILIBRIUM:
             check = verify_segments(
                 system,
                 mode.collocation_sample,

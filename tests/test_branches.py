@@ -97,7 +97,7 @@ def test_the_arclength_guard_passes_a_branch_point_and_refuses_a_jump(system, pa
     for start, end in ((8.0, 8.5), (8.2, 8.6)):
         indices, failure = guard(solution(parent, start), solution(branch, end))
         assert indices[0] != indices[1]
-        assert failure is not None and "branch index" in failure
+        assert failure is not None and "branch index" in str(failure)
 
 
 def test_both_directions_switched_and_traced(tree, parent, point):
@@ -546,10 +546,14 @@ def test_separatrix_rules_compare_a_doubled_family_with_its_doubled_period(doubl
     assert stops.reference_period(branch) == 2 * branch.linear_period
     assert stops.reference_period(tree) == tree.linear_period
 
-    def trace(multiple):
-        info = {"period_multiple": multiple} if multiple > 1 else {}
-        family = SimpleNamespace(linear_period=1.0, parent_info=info, modes=[])
-        return SimpleNamespace(family=family, stopped=lambda kind, message: Stop(kind, message))
+    def trace(multiple):  # the view of a trace the stop rules read
+        return SimpleNamespace(
+            linear_period=1.0,
+            period_multiple=multiple,
+            reference_period=1.0 * multiple,
+            options=lsm_ocp.ContinuationOptions(),
+            stopped=lambda kind, message: Stop(kind, message),
+        )
 
     def at(period):
         return SimpleNamespace(period=period, energy=1.0)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..continuation.family import Family, PointKind, StopKind
+from ..continuation.options import ContinuationOptions
 from ..continuation.trace import trace_family
 from ..io import files
 from ..model.analysis import analyze
@@ -105,8 +106,14 @@ def _compute(system, mode, options, record):
         omega_squared=float(report.omega_squared[mode - 1]),
         resonance_margin=float(report.resonance_margins[mode - 1]),
     )
+    continuation = options.get("continuation")
     family = trace_family(
-        system, mode, options["energy_max"], max_step=options["max_step"], progress=False
+        system,
+        mode,
+        options["energy_max"],
+        max_step=options["max_step"],
+        progress=False,
+        options=None if continuation is None else ContinuationOptions.from_dict(continuation),
     )
     if family.stop.kind is StopKind.INTERRUPTED:
         return None

@@ -65,6 +65,7 @@ def sweep(
     workers=None,
     families=False,
     progress=True,
+    options=None,
 ) -> Atlas:
     """Trace the families of `modes` in every cell of `grid` and gather them in an Atlas.
 
@@ -87,6 +88,7 @@ def sweep(
     workers : local worker processes; 1 (without `client`) computes in this process
     families : also keep each cell's family in the atlas (`Atlas.family`)
     progress : a line on stderr with the cells and families done, failures and an ETA
+    options : the `ContinuationOptions` of every trace (stored in the atlas; default None)
 
     A cell that fails (no equilibrium, a solver error, its worker dying on every try) is
     recorded (`status` "failed", `error`, `failure`) and the sweep goes on. SIGINT or
@@ -95,7 +97,7 @@ def sweep(
     """
     system = _swept_system(system)
     axes = grid_axes(system, grid)
-    options = _sweep_options(system, modes, energy_max, energies, max_step, families)
+    options = _sweep_options(system, modes, energy_max, energies, max_step, families, options)
     check_workers(workers)
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume keeps the file.")
@@ -119,8 +121,9 @@ def _swept_system(system) -> MechanicalSystem:
     return system
 
 
-def _sweep_options(system, modes, energy_max, energies, max_step, families) -> dict:
-    """The options every cell is traced with, checked (the keys stored in the atlas)."""
+def _sweep_options(system, modes, energy_max, energies, max_step, families, options) -> dict:
+    """The options every cell is traced with, checked (the keys stored in the atlas);
+    `options` the ContinuationOptions (or None), stored as its dict."""
     energy_max = positive("energy_max", energy_max, "J")
     return {
         "modes": checked_modes(modes, system.n),
@@ -128,6 +131,7 @@ def _sweep_options(system, modes, energy_max, energies, max_step, families) -> d
         "max_step": None if max_step is None else positive("max_step", max_step, "J"),
         "energies": _sampled_energies(energies, energy_max),
         "families": bool(families),
+        "continuation": None if options is None else options.to_dict(),
     }
 
 
