@@ -50,8 +50,8 @@ def solve_mode(
         isolated mode through qbar with the energy free near `energy`; the result's
         `rosenberg_found` says whether one was found.
     mesh : Mesh; by default `Mesh()` (10 Legendre intervals of degree 6 per half period),
-        doubled up to 256 intervals while the independent closure exceeds 1e-8 (a mesh
-        given here is used as it is)
+        doubled up to 256 intervals while the independent closure exceeds
+        options.verify.closure_tol (1e-8 by default; a mesh given here is used as it is)
     guess : a Mode to start from; default the linear mode (T/2 = pi / w, its amplitude
         from the energy)
     solver_options : IPOPT/CasADi options merged over the defaults
@@ -61,7 +61,7 @@ def solve_mode(
         cold solve from the linear mode (or the guess) alone; its membership of the
         family is established only near the linear limit (`Mode.on_family`).
         "continuation": always by continuation.
-    options : `ContinuationOptions` of the continuation (max_step: energy / PATH_STEPS)
+    options : `ContinuationOptions` (max_step energy / PATH_STEPS); `verify` verifies the result
 
     The direct solve is guarded against known traps (`lsm_ocp.orbit.direct`: a zero or
     negative duration, several traversals, another mode or branch, sliding to the
@@ -74,7 +74,7 @@ def solve_mode(
     family does not reach `energy` (its stop says why).
     """
     mode, energy = _check_request(system, mode, energy, mesh, method)
-    report = analyze(system)
+    report, checks = analyze(system), (options or ContinuationOptions()).verify
     _warn_if_resonant(report, mode)
     if rosenberg and not report.rosenberg_predicted:
         warnings.warn(
@@ -83,10 +83,10 @@ def solve_mode(
             stacklevel=2,
         )
         base = solve_mode(system, mode, energy, False, mesh, guess, solver_options, options=options)
-        return mode_through_equilibrium(system, base, guess, solver_options)
+        return mode_through_equilibrium(system, base, guess, solver_options, checks)
     if method == "continuation" or (method == "auto" and guess is None):
         return mode_by_continuation(system, mode, energy, rosenberg, mesh, options)
-    return solve_direct(system, mode, energy, rosenberg, mesh, guess, solver_options)
+    return solve_direct(system, mode, energy, rosenberg, mesh, guess, solver_options, checks)
 
 
 def _check_request(system, mode, energy, mesh, method):

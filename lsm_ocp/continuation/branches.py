@@ -404,7 +404,16 @@ def _start_point(family, report, directions: Directions, sign, offset, timings):
     started = time.perf_counter()
     try:
         at_energy = P.with_energy(solved.energy)
-        mode = build_mode(system, report, problem, family.mode, solved.unknowns, at_energy, stats)
+        mode = build_mode(
+            system,
+            report,
+            problem,
+            family.mode,
+            solved.unknowns,
+            at_energy,
+            stats,
+            verify_options=family.options.verify,
+        )
     except ModelError as error:
         raise SolveError(str(error)) from None
     doubled = directions.doubled_from is not None

@@ -22,7 +22,6 @@ from ..model.system import MechanicalSystem
 from ..orbit.mode import Mode
 from ..orbit.problem import DEFAULT_MESH, duration_box, mode_problem
 from ..orbit.refine import build_mode, multipliers_of, refine_mesh
-from ..orbit.verify import CLOSURE_TOL
 from .options import ContinuationOptions
 from .state import ContinuationState
 
@@ -427,15 +426,19 @@ def solution_between(system, a: Mode, b: Mode, energy: float, mesh=None):
     return problem, w, P(energy), stats
 
 
-def mode_between(system, mode_number: int, a: Mode, b: Mode, energy: float) -> Mode:
+def mode_between(
+    system, mode_number: int, a: Mode, b: Mode, energy: float, verify_options=None
+) -> Mode:
     """The Mode at `energy` between the consecutive family members `a` and `b`
     (`solution_between`), verified (the mesh refined where the closure asks), with its
     multipliers; `on_family` False if its period leaves the bracket of a's and b's."""
     report = analyze(system)
     problem, w, P, stats = solution_between(system, a, b, energy)
-    found = build_mode(system, report, problem, mode_number, w, P, stats)
-    if found.verification.closure_error > CLOSURE_TOL:
-        found = refine_mesh(system, report, found)
+    found = build_mode(
+        system, report, problem, mode_number, w, P, stats, verify_options=verify_options
+    )
+    if found.verification.closure_error > found.verification.closure_tol:
+        found = refine_mesh(system, report, found, verify_options=verify_options)
     low, high = sorted((a.period, b.period))
     inside = low * (1 - 1e-3) <= found.period <= high * (1 + 1e-3)
     path = {"method": "family", "between": [a.energy, b.energy]}
@@ -489,7 +492,9 @@ def _members_at(family: Family, energy: float, system) -> list[Mode]:
             k + 1 < len(family)
             and (mode.energy - energy) * (family.modes[k + 1].energy - energy) < 0
         ):
-            found.append(mode_between(system, family.mode, mode, family.modes[k + 1], energy))
+            later = family.modes[k + 1]
+            checks = family.options.verify
+            found.append(mode_between(system, family.mode, mode, later, energy, checks))
     return found
 
 

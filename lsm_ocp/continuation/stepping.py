@@ -215,12 +215,12 @@ class Stepper:
         verifies in chunks (`options.chunked`), the Mode is provisional: not verified yet
         (`verify.unverified()`), on the continuation's mesh."""
         view = self.view_of()
-        chunked = view.options.chunked
+        chunked, checks = view.options.chunked, view.options.verify
         started = time.perf_counter()
         P = view.nlp_params(problem, energy)
         try:
             candidate = build_mode(
-                view.system, view.report, problem, view.mode, w, P, stats, verify=not chunked
+                view.system, view.report, problem, view.mode, w, P, stats, not chunked, checks
             )
         except ModelError as error:  # M singular on the orbit: a smaller step may stay clear
             return StepFailure(FailureReason.SINGULAR_INERTIA, str(error))
@@ -234,9 +234,9 @@ class Stepper:
         view = self.view_of()
         if not candidate.verification.closure_error > view.options.verify.closure_tol:
             return candidate  # NaN: not refined
-        started = time.perf_counter()
+        started, checks = time.perf_counter(), view.options.verify
         finest = MAX_INTERVALS if view.adaptive else candidate.mesh.intervals
-        candidate = refine_mesh(view.system, view.report, candidate, max_intervals=finest)
+        candidate = refine_mesh(view.system, view.report, candidate, None, finest, checks)
         view.bill("verify", time.perf_counter() - started)
         return candidate
 

@@ -263,7 +263,12 @@ def first_mode(view: TraceView) -> Mode:
             warnings.simplefilter("ignore" if attempt < 3 else "default")
             mesh = None if view.adaptive else view.mesh
             first = solve_direct(
-                view.system, view.mode, energy, view.kind == BrakeKind.QUARTER, mesh
+                view.system,
+                view.mode,
+                energy,
+                view.kind == BrakeKind.QUARTER,
+                mesh,
+                verify_options=view.options.verify,
             )
         if first.on_family or first.problems or not first.verified:
             break
@@ -615,9 +620,13 @@ def chunk_checks(view: TraceView, modes) -> list:
 def verified_alone(view: TraceView, mode: Mode):
     """The Verification of `mode` integrated alone, as build_mode would (billed)."""
     started = time.perf_counter()
-    tol = view.options.verify.tol
     check = verify_orbit(
-        view.system, mode.q0, mode.period, view.report.equilibrium, view.params, tol, tol
+        view.system,
+        mode.q0,
+        mode.period,
+        view.report.equilibrium,
+        view.params,
+        options=view.options.verify,
     )
     view.bill("verify", time.perf_counter() - started)
     return check

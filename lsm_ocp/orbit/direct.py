@@ -50,12 +50,20 @@ NEAR_LINEAR = 0.01  # |T / T_linear - 1| within which a cold solve is taken as o
 
 
 def solve_direct(
-    system, mode, energy, rosenberg=False, mesh=None, guess=None, solver_options=None
+    system,
+    mode,
+    energy,
+    rosenberg=False,
+    mesh=None,
+    guess=None,
+    solver_options=None,
+    verify_options=None,
 ) -> Mode:
     """The cold solve of `mode` (1..n) at `energy` (J above qbar) from the linear mode, or
     from `guess` (a Mode), on `mesh` (None: `Mesh()` refined while the closure exceeds
-    1e-8), with its multipliers and `on_family` (see `with_membership`); the quarter
-    period problem where `rosenberg` (Rosenberg manifolds predicted)."""
+    closure_tol), with its multipliers and `on_family` (see `with_membership`); the quarter
+    period problem where `rosenberg` (Rosenberg manifolds predicted); verified by
+    `verify_options` (`VerifyOptions`, default the defaults)."""
     report = analyze(system)
     adaptive, mesh = mesh is None, mesh or DEFAULT_MESH
     with blas_single_threaded():  # many small blocks: see `calls.blas_single_threaded`
@@ -64,21 +72,29 @@ def solve_direct(
         state, period = _seed_motion(system, report, mode, energy, guess)
         w0 = problem.seed(state, period, report.equilibrium, energy)
         bounds = duration_box(problem, w0, 0.5, 1.9)
-        result = solve_and_check(system, report, problem, mode, energy, w0, bounds, guess)
+        result = solve_and_check(
+            system, report, problem, mode, energy, w0, bounds, guess, verify_options=verify_options
+        )
         path = {"method": "direct", "guess_energy": None if guess is None else guess.energy}
         result = replace(result, path=path)
         if adaptive:
-            result = refine_mesh(system, report, result, solver_options)
+            result = refine_mesh(
+                system, report, result, solver_options, verify_options=verify_options
+            )
         result = replace(result, multipliers=multipliers_of(system, report, result))
     return with_membership(report, result, guess)
 
 
-def mode_through_equilibrium(system, base: Mode, guess=None, solver_options=None) -> Mode:
+def mode_through_equilibrium(
+    system, base: Mode, guess=None, solver_options=None, verify_options=None
+) -> Mode:
     """The isolated mode through qbar near `base.energy`, on `base`'s mesh (two-phase
-    problem, energy free), or `base` with `rosenberg_found` False where there is none."""
+    problem, energy free), or `base` with `rosenberg_found` False where there is none;
+    verified by `verify_options` (`VerifyOptions`, default the defaults)."""
     report = analyze(system)
     with blas_single_threaded():
-        found = _solve_through_equilibrium(system, report, base, base.mesh, solver_options)
+        solving = (solver_options, verify_options)
+        found = _solve_through_equilibrium(system, report, base, base.mesh, *solving)
         result = replace(found, on_family=base.on_family, path={**base.path, "then": "two-phase"})
         result = replace(result, multipliers=multipliers_of(system, report, result))
     return with_membership(report, result, guess)
@@ -107,10 +123,19 @@ def with_membership(report, result: Mode, guess: Mode | None) -> Mode:
 
 
 def solve_and_check(
-    system, report, problem, mode, energy, w0, bounds, guess=None, energy_bounds=None
+    system,
+    report,
+    problem,
+    mode,
+    energy,
+    w0,
+    bounds,
+    guess=None,
+    energy_bounds=None,
+    verify_options=None,
 ):
     """Solve (Newton on the square problems, IPOPT where it fails and for the two-phase
-    one), build the Mode, run the guards and the verification."""
+    one), build the Mode, run the guards and the verification (by `verify_options`)."""
     params = system.param_vector()
     P = problem.nlp_params(energy, report.equilibrium_energy, report.equilibrium, params)
     if problem.kind is BrakeKind.THROUGH_EQUILIBRIUM:
@@ -125,7 +150,7 @@ def solve_and_check(
             "reaches (a separatrix or a fold), or the guess too far: try a smaller energy, a "
             "guess from a neighbouring energy, or trace_family to see how far the family goes."
         )
-    result = build_mode(system, report, problem, mode, w, P, stats)
+    result = build_mode(system, report, problem, mode, w, P, stats, verify_options=verify_options)
     result.problems += _guard_problems(report, problem, result, w, bounds, guess)
     return result
 
@@ -219,7 +244,7 @@ def _guard_problems(report, problem, result, w, bounds, guess):
     return problems
 
 
-def _solve_through_equilibrium(system, report, base, mesh, solver_options):
+def _solve_through_equilibrium(system, report, base, mesh, solver_options, verify_options):
     """Isolated mode through qbar near `base.energy` (two-phase problem, energy free)."""
     problem = mode_problem(system, mesh, BrakeKind.THROUGH_EQUILIBRIUM, solver_options)
     w0 = problem.seed(base.collocation_sample, base.period, report.equilibrium, base.energy)
@@ -229,7 +254,16 @@ def _solve_through_equilibrium(system, report, base, mesh, solver_options):
     energy_bounds = (0.5 * base.energy, 1.5 * base.energy)
     try:
         result = solve_and_check(
-            system, report, problem, base.mode, base.energy, w0, bounds, base, energy_bounds
+            system,
+            report,
+            problem,
+            base.mode,
+            base.energy,
+            w0,
+            bounds,
+            base,
+            energy_bounds,
+            verify_options,
         )
     except SolveError:
         problems = [*base.problems, "no mode through the equilibrium found near this energy"]

@@ -4,7 +4,8 @@
 limits, the independent verification); `refine_mesh` climbs the ladder while that
 verification fails (finer meshes, tighter integrators, the segment test, single
 shooting), `polish_by_shooting` being its shooting rungs; `multipliers_of` gives the
-Floquet multipliers of the Mode from the same problem.
+Floquet multipliers of the Mode from the same problem. Every verification and rung
+decides by the `VerifyOptions` given (`verify_options`, default the defaults).
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from .brake import BrakeKind
 from .mode import Mode, decode
 from .problem import duration_box, mode_problem
 from .verify import (
-    CLOSURE_TOL,
     ESCALATION,
+    VerifyOptions,
     floquet_multipliers,
     segment_check,
     unverified,
@@ -42,10 +43,12 @@ __all__ = [
 MAX_INTERVALS = 256  # the finest mesh of the ladder (intervals per half period)
 
 
-def build_mode(system, report, problem, mode, w, P, stats, verify: bool = True) -> Mode:
+def build_mode(
+    system, report, problem, mode, w, P, stats, verify: bool = True, verify_options=None
+) -> Mode:
     """The `Mode` value of an NLP solution `w` at the NLP parameters `P` (`NlpParameters`
-    or its vector), with its independent verification (with `verify` False,
-    `verify.unverified()`: a trace verifies its candidates in chunks)."""
+    or its vector), with its independent verification by `verify_options` (with `verify`
+    False, `verify.unverified()`: a trace verifies its candidates in chunks)."""
     grids, _durations, free_energy = problem.unpack(w)
     n, parameters = system.n, problem.parameters(P)
     energy = parameters.energy if free_energy is None else free_energy
@@ -53,7 +56,11 @@ def build_mode(system, report, problem, mode, w, P, stats, verify: bool = True) 
     q0, period = problem.layout.q0(w), problem.layout.period(w)
     params = parameters.params
     check_inertia(system, np.hstack([X[:n] for X in grids]).T, params, mode, energy)
-    verification = verify_orbit(system, q0, period, qbar, params) if verify else unverified()
+    verification = (
+        verify_orbit(system, q0, period, qbar, params, options=verify_options)
+        if verify
+        else unverified()
+    )
     decoded = decode(
         problem.layout,
         w,
@@ -106,8 +113,15 @@ def check_inertia(system, configurations, params, mode: int, energy: float) -> N
         )
 
 
-def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals=MAX_INTERVALS):
-    """Make `result` verify when its independent closure exceeds CLOSURE_TOL.
+def refine_mesh(
+    system,
+    report,
+    result: Mode,
+    solver_options=None,
+    max_intervals=MAX_INTERVALS,
+    verify_options: VerifyOptions | None = None,
+):
+    """Make `result` verify when its independent closure exceeds closure_tol.
 
     First re-solve on meshes with twice the intervals while that divides the closure by
     at least 2 (the error was the discretisation's); a finer mesh that does not help is
@@ -120,25 +134,37 @@ def refine_mesh(system, report, result: Mode, solver_options=None, max_intervals
     collocation closer to the polished orbit. Only where the segment test fails on the
     finest mesh too: polish the brake point by single shooting and run the whole ladder
     of integrators (the Verification then keeps the segment figures, and the closure
-    decides).
+    decides). `verify_options` (`VerifyOptions`, default the defaults) set the
+    tolerances, the segment count and every verification's integrator tolerance.
     """
     if result.kind is BrakeKind.THROUGH_EQUILIBRIUM:
         return result
-    result = _refined(system, report, result, solver_options, max_intervals)
+    options = verify_options or VerifyOptions()
+    ladder = (solver_options, max_intervals, options)
+    result = _refined(system, report, result, *ladder)
     for method, tol in ESCALATION[1:]:  # maybe the check was short: tighter CVODES is cheap
-        if method != "cvodes" or result.verification.closure_error <= CLOSURE_TOL:
+        if method != "cvodes" or result.verification.closure_error <= options.closure_tol:
             break
         check = verify_orbit(
-            system, result.q0, result.period, report.equilibrium, result.params, tol, tol, method
+            system,
+            result.q0,
+            result.period,
+            report.equilibrium,
+            result.params,
+            tol,
+            tol,
+            method,
+            options,
         )
         result = replace(result, verification=check)
-    if result.verification.closure_error <= CLOSURE_TOL:
+    if result.verification.closure_error <= options.closure_tol:
         return result
-    return _verified_by_shooting(system, report, result, solver_options, max_intervals)
+    return _verified_by_shooting(system, report, result, *ladder)
 
 
-def _resolved(system, report, result: Mode, intervals, solver_options) -> Mode | None:
-    """`result` re-solved on its mesh with `intervals` intervals, or None."""
+def _resolved(system, report, result: Mode, intervals, solver_options, options) -> Mode | None:
+    """`result` re-solved on its mesh with `intervals` intervals (verified by `options`),
+    or None."""
     problem = mode_problem(
         system, result.mesh.with_intervals(intervals), result.kind, solver_options
     )
@@ -149,19 +175,20 @@ def _resolved(system, report, result: Mode, intervals, solver_options) -> Mode |
     w, stats = problem.correct(w0, P, duration_box(problem, w0, 0.9, 1.1))
     if not stats.feasible:
         return None
-    finer = build_mode(system, report, problem, result.mode, w, P, stats)
+    finer = build_mode(system, report, problem, result.mode, w, P, stats, verify_options=options)
     finer.problems = list(result.problems)
     return finer
 
 
-def _refined(system, report, result: Mode, solver_options, max_intervals) -> Mode:
+def _refined(system, report, result: Mode, solver_options, max_intervals, options) -> Mode:
     """`result` re-solved on meshes with twice the intervals while that divides the
     closure by at least 2; a finer mesh that does not help is dropped."""
     while (
-        result.verification.closure_error > CLOSURE_TOL
+        result.verification.closure_error > options.closure_tol
         and 2 * result.mesh.intervals <= max_intervals
     ):
-        finer = _resolved(system, report, result, 2 * result.mesh.intervals, solver_options)
+        intervals = 2 * result.mesh.intervals
+        finer = _resolved(system, report, result, intervals, solver_options, options)
         if finer is None:
             break
         ratio = finer.verification.closure_error / result.verification.closure_error
@@ -173,19 +200,21 @@ def _refined(system, report, result: Mode, solver_options, max_intervals) -> Mod
     return result
 
 
-def _verified_by_shooting(system, report, result: Mode, solver_options, max_intervals) -> Mode:
+def _verified_by_shooting(
+    system, report, result: Mode, solver_options, max_intervals, options
+) -> Mode:
     """The shooting rungs of `refine_mesh`: the segment test, on finer meshes while they
     bring the collocation closer to the polished orbit, then single shooting."""
-    by_segments = polish_by_shooting(system, report, result, segments=True)
+    by_segments = polish_by_shooting(system, report, result, True, options)
     # the closure cannot tell the discretisation's error here; the polish distance can
     while not by_segments.verified and result.mesh.intervals < max_intervals:
         intervals = min(2 * result.mesh.intervals, max_intervals)
-        finer = _resolved(system, report, result, intervals, solver_options)
+        finer = _resolved(system, report, result, intervals, solver_options, options)
         if finer is None:
             break
-        if finer.verification.closure_error <= CLOSURE_TOL:
+        if finer.verification.closure_error <= options.closure_tol:
             return finer
-        again = polish_by_shooting(system, report, finer, segments=True)
+        again = polish_by_shooting(system, report, finer, True, options)
         distance = again.verification.polish_distance
         before = by_segments.verification.polish_distance
         if distance is None or (before is not None and distance >= before):
@@ -193,20 +222,24 @@ def _verified_by_shooting(system, report, result: Mode, solver_options, max_inte
         result, by_segments = finer, again
     if by_segments.verified:
         return by_segments
-    return _by_single_shooting(system, report, result, by_segments)
+    return _by_single_shooting(system, report, result, by_segments, options)
 
 
-def _by_single_shooting(system, report, result: Mode, by_segments: Mode) -> Mode:
+def _by_single_shooting(system, report, result: Mode, by_segments: Mode, options) -> Mode:
     """`result` polished by single shooting and checked by the whole ladder of
     integrators; where that fails too, the segment figures with the best closure."""
-    result = polish_by_shooting(system, report, result)
-    if result.verification.closure_error > CLOSURE_TOL:
-        result = replace(
-            result,
-            verification=verify_orbit(
-                system, result.q0, result.period, report.equilibrium, result.params, method="auto"
-            ),
+    result = polish_by_shooting(system, report, result, verify_options=options)
+    if result.verification.closure_error > options.closure_tol:
+        check = verify_orbit(
+            system,
+            result.q0,
+            result.period,
+            report.equilibrium,
+            result.params,
+            method="auto",
+            options=options,
         )
+        result = replace(result, verification=check)
     if result.verified:
         return result
     closure = result.verification  # failed both: the segment figures, the best closure
@@ -222,7 +255,9 @@ def _by_single_shooting(system, report, result: Mode, by_segments: Mode) -> Mode
     )
 
 
-def polish_by_shooting(system, report, result: Mode, segments: bool = False) -> Mode:
+def polish_by_shooting(
+    system, report, result: Mode, segments: bool = False, verify_options=None
+) -> Mode:
     """`result` with q0, q1 and T from Newton by shooting, re-verified.
 
     By single shooting (default): verified by the full-period closure, by CVODES first,
@@ -235,14 +270,16 @@ def polish_by_shooting(system, report, result: Mode, segments: bool = False) -> 
     the segment test's (decided_by "segments", with `result`'s full-period closure), and
     q0, q1, T are the polished ones where the polish converged.
 
-    Either way the collocation trajectory (`unknowns`, hence `sample`) is kept.
+    Either way the collocation trajectory (`unknowns`, hence `sample`) is kept, and the
+    verification is by `verify_options` (`VerifyOptions`, default the defaults).
     """
+    options = verify_options or VerifyOptions()
     if segments:
-        return _polish_by_segments(system, report, result)
-    return _polish_by_single_shooting(system, report, result)
+        return _polish_by_segments(system, report, result, options)
+    return _polish_by_single_shooting(system, report, result, options)
 
 
-def _polish_by_segments(system, report, result: Mode) -> Mode:
+def _polish_by_segments(system, report, result: Mode, options) -> Mode:
     """`polish_by_shooting` with `segments`: the segment test's verdict and polish."""
     check = segment_check(
         system,
@@ -253,6 +290,7 @@ def _polish_by_segments(system, report, result: Mode) -> Mode:
         result.params,
         kind=result.kind,
         closure=result.verification,
+        options=options,
     )
     if check.polished is None:
         return replace(result, verification=check.verification)
@@ -270,7 +308,7 @@ def _polish_by_segments(system, report, result: Mode) -> Mode:
     )
 
 
-def _polish_by_single_shooting(system, report, result: Mode) -> Mode:
+def _polish_by_single_shooting(system, report, result: Mode, options) -> Mode:
     """`polish_by_shooting` by single shooting: CVODES, then DOP853 where the closure
     still fails; the better verified of `result` and the polished orbits."""
     best = result
@@ -289,7 +327,13 @@ def _polish_by_single_shooting(system, report, result: Mode) -> Mode:
         if outcome is not None:
             q0, q1, half_period, _ = outcome
             verification = verify_orbit(
-                system, q0, 2 * half_period, report.equilibrium, best.params, method="auto"
+                system,
+                q0,
+                2 * half_period,
+                report.equilibrium,
+                best.params,
+                method="auto",
+                options=options,
             )
             if verification.closure_error < best.verification.closure_error:
                 correction = float(
@@ -303,7 +347,7 @@ def _polish_by_single_shooting(system, report, result: Mode) -> Mode:
                     verification=verification,
                     polish_change=correction,
                 )
-        if best.verification.closure_error <= CLOSURE_TOL:
+        if best.verification.closure_error <= options.closure_tol:
             break
     return best
 

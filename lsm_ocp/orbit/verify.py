@@ -12,10 +12,13 @@ interpolation between samples (states and slopes known).
 On strongly unstable orbits one period amplifies any error by the largest Floquet
 multiplier |mu|, and once |mu| eps exceeds the closure tolerance no closure test in
 double precision can pass. The segment test (`segment_check`) is well conditioned: the
-orbit's states at K equally spaced times (K from the multipliers, |mu|^(1/K) <= 10) are
+orbit's states at K equally spaced times (K from the multipliers, |mu|^(1/K) at most
+`VerifyOptions.segment_growth`, 10 by default) are
 integrated segment by segment, compared at the segment ends, then polished by multiple
 shooting (`shooting.polish_segments`) into a true orbit nearby, whose distance to the
-given orbit and whose own defects decide (`SEGMENT_TOL`, relative to the state scale).
+given orbit and whose own defects decide (`VerifyOptions.segment_tol`, relative to the
+state scale). Every Verification records the closure and segment tolerances it is
+judged by (`Verification.passed`); the module's constants are only their defaults.
 
 Many orbits at once (`verify_orbits`): one CVODES integration of the orbits stacked, each
 in its own time scale, and their measures evaluated together; what is not clearly
@@ -63,7 +66,7 @@ _FALLBACK_SEGMENTS = 32  # where the multipliers cannot be computed
 SAMPLE_TOL = 1e-12  # rtol = atol of the integration behind Mode.sample (`orbit_motion`)
 REST_TOL = 1e-8  # kinetic energy / energy below which the system is at rest
 METHODS = ("cvodes", "dop853", "auto")
-# "auto": the fast integrator first, then tighter ones while the closure exceeds CLOSURE_TOL
+# "auto": the fast integrator first, then tighter ones while the closure exceeds closure_tol
 # (on unstable orbits the integration error grows by the largest Floquet multiplier).
 # CVODES at 1e-13 and 1e-14 agree with DOP853 at 1e-12 to the first digit on the unstable
 # 5-link orbits (multipliers 100-400) that fail at 1e-12, in a fifth of its time.
@@ -75,7 +78,7 @@ ESCALATION = (
     ("dop853", 1e-13),
     ("dop853", 3e-14),
 )
-BATCH_MARGIN = 0.5  # a batched closure passes clearly at most this x CLOSURE_TOL
+BATCH_MARGIN = 0.5  # a batched closure passes clearly at most this x closure_tol
 REST_MARGIN = 10.0  # and its rest candidates lie this factor off the REST_TOL threshold
 _BATCH_QUANTUM = 8  # batches padded to a multiple of this (fewer integrators to build)
 _STACK_LIMIT = 4096  # instructions of the stacked vector field expanded in SX
@@ -138,6 +141,8 @@ class Verification:
         polished orbit integrated segment by segment
     batch : how many orbits were integrated together for the closure (`verify_orbits`;
         1: alone)
+    closure_tol, segment_tol : the tolerances `passed` judges by (`VerifyOptions`'; older
+        records without them read the defaults)
     """
 
     closure_error: float
@@ -156,11 +161,13 @@ class Verification:
     max_multiplier: float | None = None
     decided_by: str = "closure"
     batch: int = 1
+    closure_tol: float = CLOSURE_TOL
+    segment_tol: float = SEGMENT_TOL
 
     @property
     def passed(self) -> bool:
-        """Two rest points per period and: closure within CLOSURE_TOL (decided by the
-        closure), or polished defect and polish distance both within SEGMENT_TOL (decided
+        """Two rest points per period and: closure within closure_tol (decided by the
+        closure), or polished defect and polish distance both within segment_tol (decided
         by the segments)."""
         if self.rest_points != 2:
             return False
@@ -168,10 +175,10 @@ class Verification:
             return bool(
                 self.polished_defect is not None
                 and self.polish_distance is not None
-                and self.polished_defect <= SEGMENT_TOL
-                and self.polish_distance <= SEGMENT_TOL
+                and self.polished_defect <= self.segment_tol
+                and self.polish_distance <= self.segment_tol
             )
-        return bool(self.closure_error <= CLOSURE_TOL)
+        return bool(self.closure_error <= self.closure_tol)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "passed": self.passed}
@@ -189,25 +196,31 @@ def verify_orbit(
     period: float,
     qbar,
     params=None,
-    rtol: float = 1e-12,
-    atol: float = 1e-12,
+    rtol: float | None = None,
+    atol: float | None = None,
     method: str = "cvodes",
+    options: VerifyOptions | None = None,
 ) -> Verification:
     """Integrate (q0, 0) over `period` (s) and measure closure, energy and rest points.
 
     q0, qbar : (n,) brake point and equilibrium; params : stacked parameters (the
-    system's defaults if omitted); method : "cvodes", "dop853", or "auto" (the ladder
-    `ESCALATION` of methods and tolerances, `rtol`/`atol` ignored, stopping at the first
-    that closes within CLOSURE_TOL).
+    system's defaults if omitted); rtol, atol : of the integrator (default options.tol);
+    method : "cvodes", "dop853", or "auto" (the ladder `ESCALATION` of methods and
+    tolerances, `rtol`/`atol` ignored, stopping at the first that closes within
+    options.closure_tol); options : `VerifyOptions` (default the defaults), whose
+    tolerances the Verification records and is judged by.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}.")
+    options = options or VerifyOptions()
     if method == "auto":
         for rung, tol in ESCALATION:
-            result = verify_orbit(system, q0, period, qbar, params, tol, tol, rung)
-            if result.closure_error <= CLOSURE_TOL:
+            result = verify_orbit(system, q0, period, qbar, params, tol, tol, rung, options)
+            if result.closure_error <= options.closure_tol:
                 break
         return result
+    rtol = options.tol if rtol is None else rtol
+    atol = options.tol if atol is None else atol
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
     n = system.n
     q0, qbar = np.asarray(q0, dtype=float), np.asarray(qbar, dtype=float)
@@ -220,7 +233,13 @@ def verify_orbit(
         method=method,
         rtol=rtol,
         atol=atol,
+        **_tolerances(options),
     )
+
+
+def _tolerances(options: VerifyOptions) -> dict:
+    """The Verification fields of the tolerances in `options` it is judged by."""
+    return {"closure_tol": options.closure_tol, "segment_tol": options.segment_tol}
 
 
 def _padded(count: int) -> int:
@@ -262,14 +281,14 @@ def verify_orbits(
     most the total): the test each orbit passes when `verify_orbit` integrates it alone
     at tol, and the shared steps are only smaller. An orbit passes clearly with two rest
     points, every rest candidate a factor REST_MARGIN off the REST_TOL threshold, and a
-    closure at most BATCH_MARGIN x CLOSURE_TOL; every other orbit (all of them where the
+    closure at most batch_margin x closure_tol; every other orbit (all of them where the
     stacked integration fails) is verified again alone (`verify_orbit`, CVODES at tol)
     and gets that Verification (`batch` 1), so no verdict is weaker than the one-orbit
     path's; with `alone` False it gets None instead (for a caller that verifies alone
     only up to the first failure). Batches of several orbits are padded to a multiple of
     8 (copies of the first); one integrator is built per system, padded size and
     tolerance. `options` (default `VerifyOptions()`) give tol (unless `tol` is given),
-    closure_tol and batch_margin.
+    batch_margin and the tolerances every Verification records and is judged by.
     """
     options = options or VerifyOptions()
     tol = options.tol if tol is None else tol
@@ -281,7 +300,7 @@ def verify_orbits(
     if not alone:
         return found
     return [
-        check or verify_orbit(system, q0s[k], periods[k], qbar, params, tol, tol)
+        check or verify_orbit(system, q0s[k], periods[k], qbar, params, tol, tol, options=options)
         for k, check in enumerate(found)
     ]
 
@@ -312,6 +331,7 @@ def _clearly_passing(system, q0s, periods, qbar, params, tol, options) -> list:
                 rtol=batch_tol,
                 atol=batch_tol,
                 batch=size,
+                **_tolerances(options),
             )
             if sure and check.passed and closure <= options.batch_margin * options.closure_tol:
                 found[k] = check
@@ -506,6 +526,7 @@ def segment_check(
     method: str = "cvodes",
     rtol: float = 1e-12,
     atol: float = 1e-12,
+    options: VerifyOptions | None = None,
 ) -> SegmentCheck:
     """The segment test of a brake orbit, well conditioned however unstable the orbit.
 
@@ -515,23 +536,24 @@ def segment_check(
         (Rosenberg, q(T/4) = qbar), the brake condition the polish keeps
     segments : K, a power of 2 from 4 to 1024; by default `segment_count` of the largest
         Floquet multiplier (`multiplier`, computed by `floquet_multipliers` if omitted),
-        so that an error grows by at most SEGMENT_GROWTH = 10 within one segment
+        so that an error grows by at most options.segment_growth within one segment
     closure : a full-period Verification of the same orbit, whose closure (and its
         method and tolerances) is reported; by default one is run on the polished orbit
         (`verify_orbit` with `method`, `rtol`, `atol`)
     method, rtol, atol : the segments' integrator, "cvodes" (Adams) or "dop853" (scipy),
         on the explicit vector field f only
+    options : `VerifyOptions` (segment_growth, the tolerances the Verification is judged by)
 
     The segments started from `sample` at t_k = k T / K give the collocation's defects;
     those of the orbit polished by multiple shooting (`_polished_orbit`), and its energy
     drift, rest points, potential gap and symmetry errors (integrated values), go into
     the Verification with decided_by = "segments".
     """
-    kind = _checked_segment_kind(kind, method)
+    kind, options = _checked_segment_kind(kind, method), options or VerifyOptions()
     params = system.param_vector() if params is None else np.asarray(params, dtype=float)
     qbar = np.asarray(qbar, dtype=float)
     q_first = np.asarray(sample(np.zeros(1))[0], dtype=float)[0]
-    K, multiplier = _segment_plan(system, q_first, period, params, segments, multiplier)
+    K, multiplier = _segment_plan(system, q_first, period, params, segments, multiplier, options)
     times = np.arange(K) * (period / K)
     starts = _states_at(sample, times)
     ends, run = _segments(system, starts, period, params, method, rtol, atol)
@@ -542,10 +564,10 @@ def segment_check(
     polish = _polished_orbit(system, starts, period, brake, params, method, rtol, atol)
     if closure is None:
         q0 = q_first if polish.states is None else polish.states[: system.n, 0]
-        closure = verify_orbit(system, q0, polish.period, qbar, params, rtol, atol, method)
+        closure = verify_orbit(system, q0, polish.period, qbar, params, rtol, atol, method, options)
     run = run if polish.run is None else polish.run
     measures = _measures(system, run, polish.period, qbar, params)
-    verification = _segment_verification(closure, measures, K, defects, polish, multiplier)
+    verification = _segment_verification(closure, measures, K, defects, polish, multiplier, options)
     return SegmentCheck(
         verification, times, starts, polish.states, polish.period, defects, polish.defects
     )
@@ -567,9 +589,10 @@ def _checked_segment_kind(kind, method) -> BrakeKind:
     return kind
 
 
-def _segment_plan(system, q0, period, params, segments, multiplier):
+def _segment_plan(system, q0, period, params, segments, multiplier, options):
     """(K, the largest multiplier's modulus or None): K as given, else from the multiplier
-    (computed at (q0, 0) if not given; _FALLBACK_SEGMENTS where it is not finite)."""
+    (computed at (q0, 0) if not given; _FALLBACK_SEGMENTS where it is not finite) by
+    `segment_count` with options.segment_growth."""
     if segments is None:
         if multiplier is None:
             try:
@@ -577,7 +600,9 @@ def _segment_plan(system, q0, period, params, segments, multiplier):
             except RuntimeError:  # CVODES gave up on the variational equations
                 multiplier = float("nan")
         finite = np.isfinite(multiplier)
-        segments = segment_count(multiplier) if finite else _FALLBACK_SEGMENTS
+        segments = (
+            segment_count(multiplier, options.segment_growth) if finite else _FALLBACK_SEGMENTS
+        )
         multiplier = multiplier if finite else None
     K = int(segments)
     if K < MIN_SEGMENTS or K > _SAMPLES or K & (K - 1):
@@ -642,9 +667,10 @@ def _polished_orbit(system, starts, period, brake, params, method, rtol, atol) -
     return _Polish(polished, polished_period, _defects(polished, ends, scale), distance, run)
 
 
-def _segment_verification(closure, measures, K, defects, polish, multiplier) -> Verification:
+def _segment_verification(closure, measures, K, defects, polish, multiplier, options):
     """The segment test's Verification: `closure`'s full-period closure, method and
-    tolerances, the `measures` of the segments' run, the K given and polished defects."""
+    integrator tolerances, the `measures` of the segments' run, the K given and polished
+    defects, judged by the tolerances of `options`."""
     return Verification(
         closure_error=closure.closure_error,
         **measures,
@@ -657,6 +683,7 @@ def _segment_verification(closure, measures, K, defects, polish, multiplier) -> 
         polish_distance=polish.distance,
         max_multiplier=None if multiplier is None else float(multiplier),
         decided_by="segments",
+        **_tolerances(options),
     )
 
 
