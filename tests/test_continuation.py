@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ import scipy.integrate
 import scipy.optimize
 
 import lsm_ocp
-from lsm_ocp import ContinuationOptions, VerifyOptions, load_family, trace_family
+from lsm_ocp import ContinuationOptions, VerifyOptions, load_family, trace_family, verify_orbit
 from lsm_ocp.continuation.state import ContinuationState
 
 
@@ -445,3 +446,44 @@ def test_a_detector_may_change_only_its_own_fields_of_the_state():
         state.with_detected({"mesh": lsm_ocp.Mesh(intervals=20)})
     with pytest.raises(ValueError, match="version 2"):
         ContinuationState.from_dict({**state.to_dict(), "version": 2})
+
+
+def _traced_with(closure_tol):
+    system = lsm_ocp.library.get("double-pendulum-s1")
+    options = ContinuationOptions(verify=VerifyOptions(closure_tol=closure_tol))
+    return system, trace_family(system, 1, 1.0, max_step=0.25, options=options, progress=False)
+
+
+def test_the_modes_of_a_trace_are_judged_by_its_closure_tolerance():
+    _, family = _traced_with(1e-6)
+    assert family.energies.max() == 1.0 and family.all_verified
+    assert {m.verification.closure_tol for m in family.modes} == {1e-6}
+    assert family.mode_at(0.5).verification.closure_tol == 1e-6  # re-solved by its options
+    loose = replace(family.modes[-1].verification, closure_error=1e-7)
+    assert loose.passed and not replace(loose, closure_tol=1e-8).passed
+
+
+def test_a_tighter_closure_tolerance_makes_the_refinement_ladder_work_harder():
+    system, tight = _traced_with(1e-10)
+    _, default = _traced_with(1e-8)
+    assert tight.energies.max() == 1.0 and tight.all_verified
+    assert {m.verification.closure_tol for m in tight.modes} == {1e-10}
+    finest = max(m.mesh.intervals for m in default.modes)
+    assert max(m.mesh.intervals for m in tight.modes) > finest  # refined where 1e-8 was not
+    for mode in tight.modes:  # an independent integrator at tight tolerances
+        check = verify_orbit(
+            system, mode.q0, mode.period, mode.equilibrium, mode.params, 1e-13, 1e-13, "dop853"
+        )
+        assert check.closure_error <= 1e-10, mode.energy
+
+
+def test_old_verification_records_load_with_the_default_tolerances():
+    family = load_family(OLD_FILE)
+    records = [json.loads(line) for line in OLD_FILE.read_text().splitlines()[1:] if line]
+    stored = [r["mode"]["verification"] for r in records if "mode" in r]
+    assert stored and all("closure_tol" not in v for v in stored)
+    assert len(family) == len(stored)
+    for mode, record in zip(family.modes, stored, strict=True):
+        assert mode.verification.closure_tol == VerifyOptions().closure_tol
+        assert mode.verification.segment_tol == VerifyOptions().segment_tol
+        assert mode.verified == record["passed"]

@@ -13,8 +13,8 @@ import scipy.optimize
 import scipy.special
 
 import lsm_ocp
-from lsm_ocp import verify_orbit
-from lsm_ocp.orbit.verify import floquet_multipliers
+from lsm_ocp import VerifyOptions, verify_orbit, verify_orbits
+from lsm_ocp.orbit.verify import CLOSURE_TOL, Verification, floquet_multipliers, segment_check
 
 # -- a linear system: constant M, quadratic V about an equilibrium away from the origin
 
@@ -196,3 +196,62 @@ def test_floquet_multipliers_of_the_pendulum(pendulum):
 def test_unknown_method_is_refused(pendulum):
     with pytest.raises(ValueError, match="method must be one of"):
         verify_orbit(pendulum, [1.0], pendulum_period(1.0), [0.0], method="rk4")
+
+
+# -- the tolerances in force (`VerifyOptions`) --------------------------------------------
+
+
+def _verification(**fields):
+    """A Verification that passes or fails only by its closure or polished figures."""
+    base = dict(
+        closure_error=1e-7,
+        energy_drift=0.0,
+        rest_points=2,
+        potential_gap=0.0,
+        symmetry_error=0.0,
+        equilibrium_error=0.0,
+        method="cvodes",
+        rtol=1e-12,
+        atol=1e-12,
+    )
+    return Verification(**{**base, **fields})
+
+
+def test_passed_follows_the_tolerances_the_verification_records():
+    loose = VerifyOptions(closure_tol=1e-6, segment_tol=1e-6)
+    assert _verification(closure_tol=loose.closure_tol).passed
+    assert not _verification().passed  # the defaults: closure_tol 1e-8
+    assert _verification().closure_tol == CLOSURE_TOL
+    by_segments = dict(
+        closure_error=1.0, polished_defect=1e-7, polish_distance=1e-7, decided_by="segments"
+    )
+    assert _verification(**by_segments, segment_tol=loose.segment_tol).passed
+    assert not _verification(**by_segments).passed  # segment_tol 1e-8
+    record = _verification(closure_tol=1e-6).to_dict()
+    assert record["closure_tol"] == 1e-6 and record["passed"]
+    assert Verification.from_dict(record) == _verification(closure_tol=1e-6)
+
+
+def test_verify_orbit_and_verify_orbits_record_the_options_in_force(pendulum):
+    period = pendulum_period(0.3)
+    options = VerifyOptions(closure_tol=1e-6, segment_tol=1e-7)
+    alone = verify_orbit(pendulum, [0.3], period, [0.0], options=options)
+    assert (alone.closure_tol, alone.segment_tol) == (1e-6, 1e-7) and alone.passed
+    assert verify_orbit(pendulum, [0.3], period, [0.0]).closure_tol == CLOSURE_TOL
+    together = verify_orbits(
+        pendulum, [[0.3], [0.4]], [period, pendulum_period(0.4)], [0.0], options=options
+    )
+    assert all(check.closure_tol == 1e-6 and check.segment_tol == 1e-7 for check in together)
+
+
+def test_segment_growth_sets_the_number_of_segments():
+    system = lsm_ocp.library.get("double-pendulum-s1")
+    mode = lsm_ocp.solve_mode(system, 1, 0.5)
+    report = lsm_ocp.analyze(system)
+    arguments = (system, mode.collocation_sample, mode.period, report.equilibrium)
+    default = segment_check(*arguments, multiplier=1000.0)
+    options = VerifyOptions(segment_growth=2.0, segment_tol=1e-7)
+    slower = segment_check(*arguments, multiplier=1000.0, options=options)
+    assert default.verification.segments == 4  # 1000^(1/4) <= 10
+    assert slower.verification.segments == 16  # 1000^(1/16) <= 2 < 1000^(1/8)
+    assert slower.verification.segment_tol == 1e-7 and slower.verification.passed
