@@ -54,7 +54,7 @@ from ..orbit.brake import (
 )
 from ..orbit.mode import Mode, SolverStats, decode
 from ..orbit.problem import DEFAULT_MESH, IPOPT_OPTIONS, run_ipopt
-from ..orbit.verify import CLOSURE_TOL, verify_orbit
+from ..orbit.verify import verify_orbit
 from ..solve import solve_mode
 
 __all__ = [
@@ -817,7 +817,7 @@ def _mode_problems(target, resolved, family) -> list[str]:
     if not resolved.verified:
         problems.append(
             f"the re-solved mode does not verify (closure "
-            f"{resolved.verification.closure_error:.1e} > {CLOSURE_TOL:g} or "
+            f"{resolved.verification.closure_error:.1e} > {resolved.verification.closure_tol:g} or "
             f"{resolved.verification.rest_points} rest points)"
         )
     if isinstance(family, str):
