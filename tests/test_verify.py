@@ -255,3 +255,11 @@ def test_segment_growth_sets_the_number_of_segments():
     assert default.verification.segments == 4  # 1000^(1/4) <= 10
     assert slower.verification.segments == 16  # 1000^(1/16) <= 2 < 1000^(1/8)
     assert slower.verification.segment_tol == 1e-7 and slower.verification.passed
+
+
+def test_solve_mode_verifies_by_the_options_given_however_it_solves():
+    system = lsm_ocp.library.get("double-pendulum-s1")
+    options = lsm_ocp.ContinuationOptions(verify=VerifyOptions(closure_tol=1e-6))
+    for method in ("direct", "continuation"):
+        mode = lsm_ocp.solve_mode(system, 1, 0.5, method=method, options=options)
+        assert mode.verification.closure_tol == 1e-6 and mode.verified, method
