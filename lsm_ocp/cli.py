@@ -327,8 +327,12 @@ def _trace_family(args):
 def _no_family(system, family, out) -> int:
     """Say why a family has no mode (the joint limits first, where the equilibrium
     leaves them), write no figure; exit code 1."""
-    _print_limit_problems(system, family.equilibrium)
+    from .continuation.family import StopKind
+
+    printed = _print_limit_problems(system, family.equilibrium)
     reason = family.stop_reason.rstrip(".")
+    if printed and family.stop.kind is StopKind.JOINT_LIMITS:
+        reason = "the equilibrium leaves the joint limits (above)"  # said in flag form
     print(
         f"lsm-ocp family: no mode of family {family.mode}: {reason}; no figure written (the "
         f"header is in {out})",
@@ -337,12 +341,15 @@ def _no_family(system, family, out) -> int:
     return 1
 
 
-def _print_limit_problems(system, equilibrium) -> None:
-    """The equilibrium's problems against the joint limits, on stderr (nothing if none)."""
+def _print_limit_problems(system, equilibrium) -> bool:
+    """The equilibrium's problems against the joint limits, on stderr (nothing if none);
+    whether there were any."""
     from .model.limits import equilibrium_limit_problems
 
-    for text in equilibrium_limit_problems(system, equilibrium, cli=True):
+    problems = equilibrium_limit_problems(system, equilibrium, cli=True)
+    for text in problems:
         print(f"lsm-ocp family: joint limits: {text}", file=sys.stderr)
+    return bool(problems)
 
 
 def _loaded_family(path, system=None):

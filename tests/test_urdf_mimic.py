@@ -145,6 +145,10 @@ def test_panda_equilibrium_outside_its_limits_is_named():
     problems = equilibrium_limit_problems(at_zero, report.equilibrium)
     assert "panda_joint4" in problems[0] and "panda_joint6" in problems[0]
     assert "panda_joint1 " not in problems[0] and 'rest_angle="mid"' in problems[1]
+    assert report.joint_limit_problems == tuple(problems)  # analyze says it too
+    family = lsm_ocp.trace_family(at_zero, 1, 1.0, progress=False)
+    assert family.stop.kind is lsm_ocp.StopKind.JOINT_LIMITS and not len(family)
+    assert family.stop.message.startswith(problems[0])  # the reason first
     assert equilibrium_limit_problems(ready, lsm_ocp.analyze(ready).equilibrium) == []
 
 
@@ -206,3 +210,6 @@ def test_cli_family_outside_the_limits_draws_no_figure(tmp_path, capsys):
     assert code == 1 and not figure.exists()
     lines = [line for line in err.splitlines() if line.startswith("lsm-ocp family")]
     assert "joint limits: the equilibrium lies outside" in lines[0] and "no mode" in lines[-1]
+    assert "rest_angle=" not in err  # the suggestion in flag form only
+    stored = lsm_ocp.load_family(tmp_path / "family.jsonl")
+    assert stored.stop.kind is lsm_ocp.StopKind.JOINT_LIMITS

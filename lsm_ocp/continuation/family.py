@@ -50,6 +50,7 @@ class StopKind(enum.Enum):
     VERIFICATION = "verification failed"
     FOLDED_BACK = "folded back below the first energy"
     START_FAILED = "could not start"
+    JOINT_LIMITS = "leaves the joint limits"  # the equilibrium or the first mode does
     INTERRUPTED = "interrupted"
     FALLS = "falls below its branch point"  # a branch traced from its start modes only
     UNKNOWN = "unknown"  # a file written before stops had kinds

@@ -35,6 +35,7 @@ from ..checks import check_mesh, check_mode, positive, signal_name
 from ..errors import FileError, ModelError, SolveError
 from ..io.files import check_writable, locked
 from ..model.analysis import analyze
+from ..model.limits import outside_limits
 from ..model.system import MechanicalSystem
 from ..numerics.calls import blas_single_threaded
 from ..numerics.collocation import Mesh
@@ -50,7 +51,7 @@ from .options import ContinuationOptions
 from .recorder import Recorder
 from .state import ContinuationState
 from .stepping import Stepper, StepperMemory
-from .stops import BEFORE_STEP, ON_CANDIDATE, first_stop, period_multiple
+from .stops import BEFORE_STEP, ON_CANDIDATE, first_stop, joint_limits, period_multiple
 from .view import Detection, Found, TraceView
 
 __all__ = ["Trace", "trace_family", "trace_from_modes"]
@@ -250,6 +251,10 @@ def _check_same_run(saved: Family, path, run, options, max_step=None) -> Continu
     return asked
 
 
+class LimitsLeft(SolveError):
+    """The first mode, verified and near the linear limit, leaves the joint limits."""
+
+
 def first_mode(view: TraceView) -> Mode:
     """The first mode, near the linear limit, by the direct solve (`solve_direct`) from the
     linear mode: at 1e-3 energy_max (or a tenth of the largest step), lowered tenfold (up to
@@ -272,6 +277,15 @@ def first_mode(view: TraceView) -> Mode:
     view.bill("build", ipopt_build)
     view.bill("solve", first.solver.wall_time)
     view.bill("verify", time.perf_counter() - started - first.solver.wall_time - ipopt_build)
+    outside = [outside_limits(view.system.limits, q) for q in (first.q0, first.q1)]
+    if first.verified and first.on_family and any(index.size for index in outside):
+        raise LimitsLeft(
+            f"the first mode at E = {energy:g} J leaves the joint limits: "
+            + "; ".join(first.problems)
+            + " (verified, closure "
+            f"{first.verification.closure_error:.1e}). Put the springs' rest positions "
+            "inside the limits so that the modes around the equilibrium stay there."
+        )
     if not first.verified or first.problems or not first.on_family:
         raise SolveError(
             f"the first mode at E = {energy:g} J did not verify or is not near the linear "
@@ -376,13 +390,17 @@ class Trace:
             started = time.perf_counter() - sum(self.recorder.timings.values())
             try:
                 if not self.family.modes and not interrupts.requested():
-                    self.accept(first_mode(self.view()))
+                    stop = joint_limits(self.view())
+                    if stop is None:
+                        self.accept(first_mode(self.view()))
                 while stop is None:  # a finished family is finished, whatever was asked after
                     view = self.view()
                     stop = first_stop(BEFORE_STEP, view, view.modes[-1]) or interrupt_stop(view)
                     stop = stop or self.step()
                     if stop is not None and self.pending:
                         stop = self.flush(stop)  # None where a rewind goes on from a mode
+            except LimitsLeft as error:
+                stop = Stop(StopKind.JOINT_LIMITS, f"could not start: {error}")
             except SolveError as error:
                 stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
             return self._finish(stop, started)

@@ -18,6 +18,7 @@ import scipy.linalg
 
 from ..errors import ModelError
 from ..numerics.calls import BufferedFunction
+from .limits import equilibrium_limit_problems
 from .system import MechanicalSystem
 
 __all__ = ["Report", "analyze"]
@@ -64,10 +65,12 @@ class Report:
     rosenberg_reason: str
     euclidean: bool
     notes: tuple = ()
+    joint_limit_problems: tuple = ()  # the equilibrium against the joint limits (model/limits)
 
     def __post_init__(self):
         object.__setattr__(self, "minima", tuple((_frozen(q), v) for q, v in self.minima))
         object.__setattr__(self, "notes", tuple(self.notes))
+        object.__setattr__(self, "joint_limit_problems", tuple(self.joint_limit_problems))
         for name in (f.name for f in fields(self)):
             value = getattr(self, name)
             if isinstance(value, np.ndarray):
@@ -116,6 +119,7 @@ class Report:
             "rosenberg_energy_limit": _finite_or_none(self.rosenberg_energy_limit),
             "rosenberg_reason": self.rosenberg_reason,
             "notes": list(self.notes),
+            "joint_limit_problems": list(self.joint_limit_problems),
         }
 
     def __str__(self) -> str:
@@ -256,6 +260,7 @@ def _analyze(system, equilibrium, resonance_tol, starts, seed) -> Report:
         rosenberg_reason=reason,
         euclidean=_constant_inertia(system, qbar, params, seed),
         notes=_minima_notes(minima, qbar),
+        joint_limit_problems=equilibrium_limit_problems(system, qbar),
     )
 
 
