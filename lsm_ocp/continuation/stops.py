@@ -2,7 +2,6 @@
 
 A rule takes a view of the trace (`view.TraceView`) and a mode and returns a `Stop` or
 None.
-`joint_limits` looks at the equilibrium before the first mode is solved;
 `BEFORE_STEP` rules look at the last accepted mode before a step is tried;
 `ON_CANDIDATE` rules look at a corrected, verified candidate before it is accepted. A
 new stop rule is one function added to one of the two tuples.
@@ -22,7 +21,6 @@ __all__ = [
     "BEFORE_STEP",
     "ON_CANDIDATE",
     "first_stop",
-    "joint_limits",
     "period_multiple",
     "reference_period",
     "separatrix",
@@ -52,13 +50,6 @@ def separatrix(view: TraceView, mode: Mode) -> Stop:
         f"linear period{doubled} at E = {mode.energy:.6g} J (a separatrix: the family ends "
         "at an orbit of infinite period)",
     )
-
-
-def joint_limits(view: TraceView) -> Stop | None:
-    """Before the first mode: the equilibrium outside the joint limits (the analysis'
-    `joint_limit_problems`) ends the trace, since every mode around it leaves them."""
-    problems = view.report.joint_limit_problems
-    return Stop(StopKind.JOINT_LIMITS, "; ".join(problems)) if problems else None
 
 
 def reached(view: TraceView, last: Mode) -> Stop | None:

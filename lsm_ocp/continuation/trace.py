@@ -51,7 +51,7 @@ from .options import ContinuationOptions
 from .recorder import Recorder
 from .state import ContinuationState
 from .stepping import Stepper, StepperMemory
-from .stops import BEFORE_STEP, ON_CANDIDATE, first_stop, joint_limits, period_multiple
+from .stops import BEFORE_STEP, ON_CANDIDATE, first_stop, period_multiple
 from .view import Detection, Found, TraceView
 
 __all__ = ["Trace", "trace_family", "trace_from_modes"]
@@ -252,7 +252,15 @@ def _check_same_run(saved: Family, path, run, options, max_step=None) -> Continu
 
 
 class LimitsLeft(SolveError):
-    """The first mode, verified and near the linear limit, leaves the joint limits."""
+    """The equilibrium, or the first mode (verified and near the linear limit), lies
+    outside the joint limits: no mode of the family is a pose the robot can take."""
+
+
+def _start_failure(error: SolveError) -> Stop:
+    """The stop of a trace that could not start: JOINT_LIMITS where they are the reason."""
+    if isinstance(error, LimitsLeft):
+        return Stop(StopKind.JOINT_LIMITS, str(error))
+    return Stop(StopKind.START_FAILED, f"could not start: {error}")
 
 
 def first_mode(view: TraceView) -> Mode:
@@ -260,6 +268,8 @@ def first_mode(view: TraceView) -> Mode:
     linear mode: at 1e-3 energy_max (or a tenth of the largest step), lowered tenfold (up to
     three times) while the period is not within NEAR_LINEAR of the linear one. Its build,
     solve and verify seconds are billed to the view."""
+    if view.report.joint_limit_problems:
+        raise LimitsLeft("; ".join(view.report.joint_limit_problems))
     energy = min(1e-3 * view.energy_max, 0.1 * view.options.max_step)
     problem = view.problem()  # the one solve_direct uses; its build is billed to "build"
     built, started = problem.build_time, time.perf_counter()
@@ -285,7 +295,7 @@ def first_mode(view: TraceView) -> Mode:
     outside = [outside_limits(view.system.limits, q) for q in (first.q0, first.q1)]
     if first.verified and first.on_family and any(index.size for index in outside):
         raise LimitsLeft(
-            f"the first mode at E = {energy:g} J leaves the joint limits: "
+            f"could not start: the first mode at E = {energy:g} J leaves the joint limits: "
             + "; ".join(first.problems)
             + " (verified, closure "
             f"{first.verification.closure_error:.1e}). Put the springs' rest positions "
@@ -395,19 +405,15 @@ class Trace:
             started = time.perf_counter() - sum(self.recorder.timings.values())
             try:
                 if not self.family.modes and not interrupts.requested():
-                    stop = joint_limits(self.view())
-                    if stop is None:
-                        self.accept(first_mode(self.view()))
+                    self.accept(first_mode(self.view()))
                 while stop is None:  # a finished family is finished, whatever was asked after
                     view = self.view()
                     stop = first_stop(BEFORE_STEP, view, view.modes[-1]) or interrupt_stop(view)
                     stop = stop or self.step()
                     if stop is not None and self.pending:
                         stop = self.flush(stop)  # None where a rewind goes on from a mode
-            except LimitsLeft as error:
-                stop = Stop(StopKind.JOINT_LIMITS, f"could not start: {error}")
             except SolveError as error:
-                stop = Stop(StopKind.START_FAILED, f"could not start: {error}")
+                stop = _start_failure(error)
             return self._finish(stop, started)
 
     def _finish(self, stop: Stop, started: float) -> Family:
