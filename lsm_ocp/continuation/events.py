@@ -83,8 +83,8 @@ class BranchPoints(Detector):
     at once, the step after when its mode arrives. Under pseudo-arclength a change is a
     branch point only where the branch index changes too (else it is a fold). Each
     mode's shooting determinant is integrated once per run (`determinants`): a rejected
-    change checks up to three steps, four modes, where computing each step's two ends
-    afresh integrated six (2n + 1 integrations each)."""
+    change checks up to three steps with four modes' determinants, not six (each 2n + 1
+    integrations)."""
 
     def __init__(self):
         self.determinants: dict = {}  # shooting determinant per mode (`_shooting_determinant`)
@@ -175,11 +175,10 @@ class BranchPoints(Detector):
         under arclength: a fold where the branch index (`ModeProblem.branch_index`, the
         sign of the bordered determinant) keeps its sign; a branch point where it changes
         too and the shooting determinant changes in this step, the one before or
-        (decided with the next mode) the one after, since steps near a branch point can
-        be shorter than the mesh's error in its location (pendulum-5-paper family 1 at
-        36.042 J: 2e-5 J). E turning next to the change told the two apart before, but
-        at a trace's last mode the turn is not known yet (pendulum-5 family 1 to 46 J
-        reported its fold at 46.14 J as a branch point)."""
+        (decided with the next mode) the one after: steps near a branch point can be
+        shorter than the mesh's error in its location, so the shooting change may fall
+        one step away. The index decides, not E turning next to the change: at a
+        trace's last mode the turn is not known yet, and a fold there is still a fold."""
         modes = view.modes
         left, right = modes[later - 1], modes[later]
         if left.mesh != right.mesh:
@@ -615,8 +614,8 @@ def _closest_approaches(view, left: Mode, right: Mode, mesh, samples) -> list:
     """`samples` refined `refine_levels` times around every local minimum of the
     distance to a collision (`_critical_distance`) below `near_critical`: both
     neighbouring intervals whose ends have the same stability signature are bisected, so
-    that an excursion off the circle much narrower than the sampling (pendulum-5 family
-    3: a Krein pair off the circle over 0.008 J, in steps of 0.39 J) is seen."""
+    that an excursion off the circle (and back) much narrower than the sampling is seen
+    whatever the step."""
     options = view.options
     near, tol = options.near_critical, options.event_tol
     for _ in range(options.refine_levels):
@@ -665,11 +664,11 @@ def _at_branch_point(modes, points, point, options) -> bool:
     """A STABILITY_CHANGE that is a branch point's own pair at +1: a branch point among
     `points` within coincide_tol J of it, or within one step of it on the side where the
     pair is on the circle (the pair needs some way from +1 before |mu| exceeds 1 +
-    event_tol), or on either side if the change is marginal (a pair at +1 is split by
-    rounding: double-pendulum-s1's at 7.758 J shows |mu| - 1 of 1.3e-4 from 5e-4 J
-    before it). A clear change with the branch point on its other side, further than
-    coincide_tol, is one of its own (pendulum-5-paper family 2: off the circle from the
-    branch point at 1.9834 J, back on at 2.0296 J)."""
+    event_tol), or on either side if the change is marginal (rounding splits the double
+    +1 of a branch point, so its pair can show a small |mu| - 1 on either side). A
+    clear change with the branch point on its other side, further than coincide_tol, is
+    one of its own: the pair that leaves at a branch point and comes back later on is a
+    stability change where it comes back."""
     if point.kind is not PointKind.STABILITY_CHANGE or "counts" not in point.data:
         return False
     (before, after), (left, right) = point.data["counts"], point.data["step"]
@@ -727,8 +726,8 @@ def _independent_counts(view, left: Mode, right: Mode, energies, kind) -> list[i
     collocation) puts off the unit circle at `energies` (J) between `left` and `right`.
     Taken where the change was seen, not at the located bracket: there the pair is
     within 2 event_tol of a double multiplier, whose computed value is sensitive to the
-    integration's error, and the two sides may not be told apart (pendulum-5 family 1's
-    branch 1+ lost its period doubling at 7.675 J so, while its mirror image kept it)."""
+    integration's error, and the two sides may not be told apart (a real event would be
+    dropped, on one of two mirror-image families and not the other)."""
     mesh = _finer_mesh(left, right)
     counts = []
     for energy in energies:

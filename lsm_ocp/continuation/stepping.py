@@ -128,8 +128,8 @@ class Stepper:
         or a StepFailure. Under pseudo-arclength the step goes along the secant of the
         last step, and where that fails along the branch's tangent at the last mode
         (`arclength_tangent`); a step that would rise past energy_max is first tried as a
-        natural step to it (pendulum-5 family 1 at max_step 0.5 overshot to 100.455 J,
-        where 256 intervals no longer verify)."""
+        natural step to it, so that a trace that reaches energy_max ends on it exactly
+        (not past it, where the orbit may no longer verify on the finest mesh)."""
         view = self.view_of()
         problem = view.problem()
         last = view.modes[-1]
@@ -163,8 +163,8 @@ class Stepper:
         tangents = [self.tangent_on(problem, i) for i in (len(view.modes) - 2, len(view.modes) - 1)]
         predicted_w = extrapolate(view.modes, tangents, problem, energy, w_last, secant_w, secant_E)
         box = duration_box(problem, predicted_w)
-        # Newton only: a failed step is halved (IPOPT, slow to build on fine meshes, was
-        # tried here and cost a minute on the 5-link pendulum before a fold it can't pass)
+        # Newton only: a failed step is halved (IPOPT is slow to build on fine meshes and
+        # cannot pass a fold either: the step control and arclength do)
         solved = problem.newton(predicted_w, view.nlp_params(problem, energy), box, reuse=True)
         w, stats = solved.unknowns, solved.stats
         view.bill("solve", time.perf_counter() - started)
@@ -246,8 +246,8 @@ class Stepper:
         corrected and checked like a step), does not end at the same unknowns `w`: a
         step over a branch point stays on its branch, one that lands on a neighbouring
         branch (whose sign differs) does not, however close the two are in period and
-        modal content (pendulum-5 family 2 near 2.51 J). The step then shrinks towards
-        the sign change instead of jumping."""
+        modal content. The step then shrinks towards the sign change instead of
+        jumping, so that large and small steps follow the same branch."""
         view = self.view_of()
         last = len(view.modes) - 1
         last_sign = self.signs.get(last)
@@ -266,9 +266,8 @@ class Stepper:
         branch) differs at the step's ends `start` and `end` (each (w, E)) and the change
         is not on one continuous branch. The index changes at a branch point, never at a
         fold; it also changes where a step leaves its branch for a neighbouring one of
-        the other index (pendulum-5 family 1 near 29 J: the return branch turns at a
-        sharp fold 0.06 rad from family 1 itself, and a step of 1 J cut the turn onto
-        family 1). The change is bisected over the hyperplanes between the step's ends
+        the other index (a step that cuts a sharp fold close to another branch lands on
+        that one). The change is bisected over the hyperplanes between the step's ends
         (normal to `normal`) down to 1 / index_pieces of the step; on one branch the last
         bracket's solutions lie as close as its hyperplanes (at most index_gap times
         further)."""
@@ -385,9 +384,8 @@ def branch_guard(view: TraceView, problem, w, predicted, w_last) -> StepFailure 
 def tangent_guard(view: TraceView, problem, before, w, energy, w_last) -> StepFailure | None:
     """A failure if the step's secant is not along the branch's tangents dw/dE at both
     ends (`before` at the last mode, None if unknown; cosine below tangent_tol): a step
-    that lands on a neighbouring branch of almost the same period (pendulum-5 family 2
-    near 2.6 J: 6e-7 apart in period, 0.06 rad in the brake point) goes across the
-    tangents, not along them."""
+    that lands on a neighbouring branch, however close the two are in period, goes
+    across the tangents, not along them."""
     if before is None:
         return None
     after = problem.tangent(w, view.nlp_params(problem, energy))
@@ -410,11 +408,11 @@ def on_plane(view: TraceView, problem, seed, normal, anchor) -> np.ndarray | Non
 def arclength_tangent(view: TraceView, problem, w, energy, secant) -> np.ndarray:
     """The unit tangent (dw/dE, 1) / norm of the branch at the solution (w, E), the
     null vector of [J, dg/dE], oriented along the `secant` of the last step. Past a
-    sharp turn the secant points off the branch to first order (pendulum-5 family 1
-    at its fold at 30.923 J: every step along it, however short, corrected 0.5-0.7
-    of its length away from its predictor). Next to a branch point, where the null
-    space is two-dimensional, it is ill-conditioned and the secant is the better
-    guess (pendulum-5-paper family 1 at 36.04 J turned back along itself on it)."""
+    sharp turn the secant points off the branch to first order (every step along it,
+    however short, corrects a fixed fraction of its length away from its predictor):
+    the tangent is the fallback there. Next to a branch point, where the null space is
+    two-dimensional, the tangent is ill-conditioned (it may point back along the
+    branch) and the secant is tried first."""
     response = problem.tangent(w, view.nlp_params(problem, energy))
     tangent = np.r_[response, 1.0]
     tangent /= np.linalg.norm(tangent)

@@ -107,9 +107,10 @@ def regulate(
         where it is hit is recorded (`saturation_events`, `saturated`)
     samples_per_period : samples of the returned uniform time grid per period
 
-    With the default gains the double pendulum's mode 1 at 2 J (double-pendulum-s1, D =
-    0.01 .. 0.05) settles (distance < SETTLING_TOL) within 5 periods from rest at half
-    the brake point or from 1 % of it (tests/test_regulation.py).
+    The default gains are chosen so that a lightly damped plant started at rest inside
+    the orbit (at half the brake point, or near the equilibrium) settles (distance <
+    SETTLING_TOL) within 5 periods; tests/test_regulation.py checks this on a 2-DoF
+    mode.
 
     Returns a `Regulation`. ValueError (TypeError for a non-number) for a bad option,
     ModelError for a target or plant of another model, SolveError if the integration
