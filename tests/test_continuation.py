@@ -210,7 +210,8 @@ def test_fold_in_energy_is_passed_by_pseudo_arclength():
     the brake orbits shot at fixed half periods, `fold_energy_by_shooting`) and the branch
     comes back down (to fold again near 30.9 J and rise past 46 J, where this trace
     stops). Two verified brake orbits of the family then share an energy below the first
-    fold."""
+    fold. (Natural steps are corrected by Newton only: IPOPT, tried there once, cost a
+    minute on this family before the fold, which it cannot pass either.)"""
     system = lsm_ocp.library.get("pendulum-5")
     family = trace_family(system, 1, 46.0, max_step=1.0, progress=False)
     energies = family.energies
@@ -245,7 +246,9 @@ def test_the_folded_family_is_followed_to_100_J_without_leaving_it(max_step):
     followed without leaving it. Checked by the orbits, not by earlier output: every
     mode verified by the independent integration; after its third turn the family never
     comes back onto its own rising part or its mirror image (the orbits family 1 has at
-    the same energy) and never falls to the linear limit; it reaches 100 J."""
+    the same energy) and never falls to the linear limit; it reaches 100 J (at max_step
+    0.5 its last arclength step once overshot to 100.455 J, where 256 intervals no
+    longer verified the orbit, and the trace stopped with 'verification failed')."""
     system = lsm_ocp.library.get("pendulum-5")
     family = trace_family(system, 1, 100.0, max_step=max_step, progress=False)
     assert family.stop.kind is lsm_ocp.StopKind.REACHED and family.energies[-1] >= 100.0
@@ -272,7 +275,9 @@ def test_a_large_step_does_not_jump_onto_the_neighbouring_branch():
     """pendulum-5 family 2 passes within 1e-3 in period of another branch near 2.5 J
     (which folds there, its determinant of the other sign): steps of 0.5 J used to land
     on it, reporting a branch point at 2.51 J and a family 2 % off in period from 3 J on.
-    With the sign guard the large steps shrink there and follow the small steps' branch."""
+    With the sign guard the large steps shrink there and follow the small steps' branch.
+    (Steps of 0.05 J once zigzagged between two branches 6e-7 apart in period near 2.6 J:
+    the tangent guard refuses a step across the tangents.)"""
     system = lsm_ocp.library.get("pendulum-5")
     large = trace_family(system, 2, 4.0, max_step=0.5, progress=False)
     small = trace_family(system, 2, 4.0, max_step=0.05, progress=False)
