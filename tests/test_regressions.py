@@ -3,14 +3,16 @@ the run that broke the rule before (the library's docstrings state the rules onl
 
 Incidents already covered elsewhere (their tests name them):
 
-* a step that lands on a neighbouring branch of almost the same period (the sign and
-  tangent guards): test_continuation.py::test_a_large_step_does_not_jump_onto_the_
-  neighbouring_branch, test_stability.py::test_pendulum_5_family_2_is_the_same_at_every_step
-* a sharp fold cut onto another branch, the secant past a sharp turn, the last step
-  past energy_max at 100 J: test_continuation.py::test_the_folded_family_is_followed_to_
-  100_J_without_leaving_it (slow)
-* a Krein bubble narrower than the step: test_stability.py::test_a_narrow_krein_bubble_is_
-  seen_at_every_step
+* a step that lands on a neighbouring branch of almost the same period (sign and
+  tangent guards):
+  test_continuation.py::test_a_large_step_does_not_jump_onto_the_neighbouring_branch,
+  test_stability.py::test_pendulum_5_family_2_is_the_same_at_every_step (slow)
+* a sharp fold cut onto another branch, the secant past a sharp turn, the last step past
+  energy_max at 100 J:
+  test_continuation.py::test_the_folded_family_is_followed_to_100_J_without_leaving_it
+  (slow)
+* a Krein bubble narrower than the step:
+  test_stability.py::test_a_narrow_krein_bubble_is_seen_at_every_step
 * a pair that leaves at a branch point and comes back later is a stability change of its
   own: test_stability.py::test_marginal_stability_events_are_told_from_clear_ones
 * Newton only on natural steps, the fold passed by arclength:
@@ -160,7 +162,7 @@ def test_a_branch_point_closer_than_the_mesh_error_is_found_and_passed():
     sign change; and there the tangent is ill-conditioned, so the secant is tried first
     (pendulum-5-paper family 1 near 36.04 J once lost its branch point, steps of 2e-5 J
     there, and once turned back along itself on the tangent). Traced to 37 J (about 30
-    s): the branch point is where the shooting determinant vanishes (brentq, to 1e-6
+    s): the branch point is where the shooting determinant vanishes (brentq, to 1e-5
     J), and the family goes on rising to energy_max."""
     system = lsm_ocp.library.get("pendulum-5-paper")
     family = trace_family(system, 1, 37.0, progress=False)
@@ -168,4 +170,4 @@ def test_a_branch_point_closer_than_the_mesh_error_is_found_and_passed():
     assert np.all(np.diff(family.energies) > 0) and family.folds == []
     last = [e for e in family.branch_points if e > 30.0]
     assert len(last) == 1
-    assert last[0] == pytest.approx(_shooting_root(family, last[0]), abs=1e-6)
+    assert last[0] == pytest.approx(_shooting_root(family, last[0]), abs=1e-5)

@@ -150,7 +150,9 @@ def test_cold_solves_are_the_traced_family(systems, name):
 @pytest.mark.slow
 def test_pendulum_5_family_2_is_the_same_at_every_step(systems):
     """pendulum-5 family 2 to 20 J at max_step 0.5, 0.1 and 0.02: mode_at agrees to 1e-7 in
-    the brake point and the relative period on a grid of energies."""
+    the brake point and the relative period on a grid of energies (large steps once
+    landed on a neighbouring branch near 2.5 J, and steps of 0.05 J zigzagged between two
+    branches 6e-7 apart in period near 2.6 J: the sign and tangent guards)."""
     system = systems("pendulum-5")
     families = [trace_family(system, 2, 20.0, max_step=s, progress=False) for s in (0.5, 0.1, 0.02)]
     for energy in np.linspace(1.0, 19.0, 7):
