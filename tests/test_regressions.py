@@ -155,17 +155,27 @@ def _shooting_root(family, near, width=0.02):
     return brentq(determinant, near - width, near + width, xtol=1e-9)
 
 
+LOST_UNDER_ARCLENGTH = pytest.mark.xfail(
+    strict=True,
+    reason="at max_step 1 (and 0.5) the trace reaches the branch point near 36.04 J under "
+    "arclength in steps of 2e-6 to 2e-5 J and does not report it (found 2026-12-22)",
+)
+
+
 @pytest.mark.slow
-def test_a_branch_point_closer_than_the_mesh_error_is_found_and_passed():
+@pytest.mark.parametrize("max_step", [None, pytest.param(1.0, marks=LOST_UNDER_ARCLENGTH)])
+def test_a_branch_point_closer_than_the_mesh_error_is_found_and_passed(max_step):
     """Near a branch point the steps can be shorter than the mesh's error in its location,
     so the shooting determinant may change sign one step away from the collocation's
     sign change; and there the tangent is ill-conditioned, so the secant is tried first
     (pendulum-5-paper family 1 near 36.04 J once lost its branch point, steps of 2e-5 J
-    there, and once turned back along itself on the tangent). Traced to 37 J (about 30
-    s): the branch point is where the shooting determinant vanishes (brentq, to 1e-5
-    J), and the family goes on rising to energy_max."""
+    there, and once turned back along itself on the tangent). Traced to 37 J (30-60 s):
+    the branch point is where the shooting determinant vanishes (brentq, to 1e-5 J), and
+    the family goes on rising to energy_max. At the default step the trace reaches it by
+    natural steps; at max_step 1 by arclength steps of 2e-6 to 2e-5 J, and it is lost
+    (expected to fail until that is fixed)."""
     system = lsm_ocp.library.get("pendulum-5-paper")
-    family = trace_family(system, 1, 37.0, progress=False)
+    family = trace_family(system, 1, 37.0, max_step=max_step, progress=False)
     assert family.stop.kind is StopKind.REACHED and family.energies[-1] == 37.0
     assert np.all(np.diff(family.energies) > 0) and family.folds == []
     last = [e for e in family.branch_points if e > 30.0]
