@@ -409,7 +409,7 @@ def arclength_tangent(view: TraceView, problem, w, energy, secant) -> np.ndarray
     """The unit tangent (dw/dE, 1) / norm of the branch at the solution (w, E), the
     null vector of [J, dg/dE], oriented along the `secant` of the last step. Past a
     sharp turn the secant points off the branch to first order (every step along it,
-    however short, corrects a fixed fraction of its length away from its predictor):
+    however short, corrects half its length or more away from its predictor):
     the tangent is the fallback there. Next to a branch point, where the null space is
     two-dimensional, the tangent is ill-conditioned (it may point back along the
     branch) and the secant is tried first."""
