@@ -153,7 +153,6 @@ def test_panda_equilibrium_outside_its_limits_is_named():
 
 
 @requires_adam
-@pytest.mark.slow
 def test_panda_family_from_its_ready_pose():
     """The Panda, fingers held, springs at its ready pose: family 1 to 2 J, every mode
     verified by the independent integration, inside the joint limits."""
