@@ -14,3 +14,15 @@ def systems():
         return cache[name]
 
     return get
+
+
+@pytest.fixture
+def write(tmp_path):
+    """write(text, name="robot.urdf") -> the path of a file in tmp_path holding `text`."""
+
+    def write(text, name="robot.urdf"):
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    return write

@@ -109,16 +109,6 @@ ARM_URDF = """<?xml version="1.0"?>
 ARM_JOINTS = ["pan", "lift", "slide", "wrist"]
 
 
-@pytest.fixture
-def write(tmp_path):
-    def write(text, name="robot.urdf"):
-        path = tmp_path / name
-        path.write_text(text)
-        return path
-
-    return write
-
-
 def _random_configurations(count, n, seed, spread=3.0):
     rng = np.random.default_rng(seed)
     return [rng.uniform(-spread, spread, n) for _ in range(count)]

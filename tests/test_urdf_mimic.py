@@ -25,16 +25,6 @@ requires_adam = pytest.mark.skipif(
 READY = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]  # the Panda's usual ready pose (rad)
 
 
-@pytest.fixture
-def write(tmp_path):
-    def write(text, name="robot.urdf"):
-        path = tmp_path / name
-        path.write_text(text)
-        return path
-
-    return write
-
-
 def _mimic_pendulum(multiplier=-0.5, offset=0.1):
     """The 2-link pendulum URDF whose joint2 mimics joint1."""
     return pendulum_urdf(2).replace(
