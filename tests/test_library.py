@@ -79,3 +79,22 @@ def test_load_from_file(tmp_path):
     with pytest.raises(ValueError, match="no function 'missing'"):
         library.load(f"{source}:missing")
     assert isinstance(library.load("double-pendulum-s1"), lsm_ocp.MechanicalSystem)
+
+
+def test_former_flat_module_paths_are_the_layered_modules():
+    """Scripts written for the flat package keep working: `lsm_ocp.plot`, `lsm_ocp.atlas`,
+    ... are the modules at their places in the layers, and `lsm_ocp.design` is the
+    function even after its subpackage is imported."""
+    import importlib
+
+    import lsm_ocp.redesign.design
+
+    for flat, layered in [("plot", "viz.plot"), ("atlas", "scale.atlas"), ("urdf", "model.urdf")]:
+        module = importlib.import_module(f"lsm_ocp.{flat}")
+        assert module is importlib.import_module(f"lsm_ocp.{layered}")
+    from lsm_ocp.atlas import sweep
+
+    from lsm_ocp.scale.sweep import sweep as layered_sweep
+
+    assert sweep is layered_sweep
+    assert lsm_ocp.design is lsm_ocp.redesign.design.design
