@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from independent import minus_one_crossing, shooting_branch_point
 
 import lsm_ocp
 from lsm_ocp import PointKind, StopKind, trace_family
@@ -104,21 +105,6 @@ def test_folds_are_where_energy_turns_and_branch_points_where_shooting_changes_s
             assert signs[0] != signs[1] or signs[1] != signs[2], point.energy  # its step
 
 
-def _minus_one_crossing(family, near, width=0.02):
-    """The energy (J) within `width` of `near` where a multiplier of `family`'s orbits
-    passes -1, by brentq on mu + 1/mu + 2 of the multiplier closest to -1; the
-    multipliers by the variational equations (CVODES), not the collocation."""
-    from scipy.optimize import brentq
-
-    def excess(energy):
-        mode = family.mode_at(energy)
-        multipliers = floquet_multipliers(family.system, mode.q0, mode.period)
-        mu = multipliers[np.argmin(np.abs(multipliers + 1.0))]
-        return float((mu + 1.0 / mu).real) + 2.0
-
-    return brentq(excess, near - width, near + width, xtol=1e-9)
-
-
 @pytest.mark.slow
 def test_mirror_image_branches_keep_the_same_stability_events():
     """A stability event is confirmed by the variational integration where it was seen,
@@ -138,21 +124,7 @@ def test_mirror_image_branches_keep_the_same_stability_events():
     doublings = [e for k, e in found[0] if k is PointKind.PERIOD_DOUBLING]
     assert len(doublings) >= 2 and max(doublings) > 7.5
     for energy in doublings:
-        assert energy == pytest.approx(_minus_one_crossing(tree.branches[0], energy), abs=5e-6)
-
-
-def _shooting_root(family, near, width=0.02):
-    """The energy (J) within `width` of `near` where the shooting determinant of
-    `family`'s orbits (`Family.mode_at`, CVODES flows) vanishes, by brentq to 1e-9 J."""
-    from scipy.optimize import brentq
-
-    params = family.system.param_vector()
-
-    def determinant(energy):
-        mode = family.mode_at(energy)
-        return brake_jacobian_determinant(family.system, mode.q0, mode.period / 2, params)
-
-    return brentq(determinant, near - width, near + width, xtol=1e-9)
+        assert energy == pytest.approx(minus_one_crossing(tree.branches[0], energy), abs=5e-6)
 
 
 LOST_UNDER_ARCLENGTH = pytest.mark.xfail(
@@ -180,4 +152,4 @@ def test_a_branch_point_closer_than_the_mesh_error_is_found_and_passed(max_step)
     assert np.all(np.diff(family.energies) > 0) and family.folds == []
     last = [e for e in family.branch_points if e > 30.0]
     assert len(last) == 1
-    assert last[0] == pytest.approx(_shooting_root(family, last[0]), abs=1e-5)
+    assert last[0] == pytest.approx(shooting_branch_point(family, last[0]), abs=1e-5)

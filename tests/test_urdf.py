@@ -9,11 +9,12 @@ import time
 
 import numpy as np
 import pytest
+from independent import example_robot
 
 import lsm_ocp
 from lsm_ocp import library
 from lsm_ocp.errors import ModelError
-from lsm_ocp.model.urdf import example_robot_urdf, from_urdf
+from lsm_ocp.model.urdf import from_urdf
 
 # the tests that build a model need lsm_ocp[urdf]; the checks made before adam is used do not
 requires_adam = pytest.mark.skipif(
@@ -474,21 +475,13 @@ def test_urdf_points_travel_with_the_stored_model(write, tmp_path):
     assert stored.units == system.units and stored.coordinates == ("joint1", "joint2")
 
 
-def _example_robot(relative: str):
-    """A URDF of the example-robot-data wheel, or skip when it is absent."""
-    path = example_robot_urdf(relative)
-    if path is None:
-        pytest.skip(f"{relative} of the example-robot-data wheel is not installed")
-    return path
-
-
 @requires_adam
 def test_a_real_six_joint_arm_gives_a_verified_family():
     """The UR5 of example-robot-data with springs in its joints: M against pinocchio's crba
     at random configurations, and family 1 to 2 J with every mode verified by the
     independent integration."""
     pin = pytest.importorskip("pinocchio")
-    path = _example_robot("ur_description/urdf/ur5_robot.urdf")
+    path = example_robot("ur_description/urdf/ur5_robot.urdf")
     stiffness = [300.0, 600.0, 300.0, 40.0, 40.0, 10.0]
     rest = [0.0, -1.2, 1.2, 0.0, 0.0, 0.0]
     system = from_urdf(path, stiffness=stiffness, rest_angle=rest)

@@ -11,12 +11,13 @@ import warnings
 
 import numpy as np
 import pytest
+from independent import example_robot
 from test_urdf import _pinocchio_M, _random_configurations, pendulum_urdf
 
 import lsm_ocp
 from lsm_ocp import library
 from lsm_ocp.model.limits import equilibrium_limit_problems, limit_midpoints
-from lsm_ocp.model.urdf import PANDA, URDFError, URDFParserWarning, example_robot_urdf, from_urdf
+from lsm_ocp.model.urdf import PANDA, URDFError, URDFParserWarning, from_urdf
 
 requires_adam = pytest.mark.skipif(
     importlib.util.find_spec("adam") is None or importlib.util.find_spec("liecasadi") is None,
@@ -86,13 +87,6 @@ def test_limit_problems_name_the_joints_and_suggest_rest_angles():
     np.testing.assert_array_equal(limit_midpoints([[-1, 3], [-np.inf, np.inf]]), [1.0, 0.0])
 
 
-def _panda():
-    path = example_robot_urdf(PANDA)
-    if path is None:
-        pytest.skip(f"{PANDA} of the example-robot-data wheel is not installed")
-    return path
-
-
 @requires_adam
 def test_panda_against_pinocchio_mimic_joints():
     """The Panda's fingers: finger 2 mimics finger 1 in the model (8 coordinates), M equal
@@ -100,7 +94,7 @@ def test_panda_against_pinocchio_mimic_joints():
     V (up to the base's constant weight) to pinocchio's model without the mimic, the
     follower set by hand; the parser's complaints come as one warning."""
     pin = pytest.importorskip("pinocchio")
-    path = _panda()
+    path = example_robot(PANDA)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         system = from_urdf(path, stiffness=100.0, rest_angle="mid")
@@ -126,7 +120,7 @@ def test_panda_against_pinocchio_mimic_joints():
 
 @requires_adam
 def test_panda_equilibrium_outside_its_limits_is_named():
-    path = _panda()
+    path = example_robot(PANDA)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", URDFParserWarning)
         at_zero = from_urdf(path, stiffness=100.0, locked={"panda_finger_joint1": 0.0})
@@ -146,7 +140,7 @@ def test_panda_equilibrium_outside_its_limits_is_named():
 def test_panda_family_from_its_ready_pose():
     """The Panda, fingers held, springs at its ready pose: family 1 to 2 J, every mode
     verified by the independent integration, inside the joint limits."""
-    path = _panda()
+    path = example_robot(PANDA)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", URDFParserWarning)
         system = from_urdf(
@@ -173,7 +167,7 @@ def _run(capsys, *argv):
 
 @requires_adam
 def test_cli_check_of_the_panda(capsys):
-    path = _panda()
+    path = example_robot(PANDA)
     code, out, err = _run(capsys, "check", path, "--stiffness", "100")
     assert code == 0 and "System panda (n = 8)" in out
     assert err.count("\n") == 1 and "28 entries" in err and "--verbose" in err
@@ -193,7 +187,7 @@ def test_cli_check_of_the_panda(capsys):
 @requires_adam
 def test_cli_family_outside_the_limits_draws_no_figure(tmp_path, capsys):
     figure = tmp_path / "family.png"
-    argv = ["family", _panda(), "--stiffness", "100", "--lock", "panda_finger_joint1=0"]
+    argv = ["family", example_robot(PANDA), "--stiffness", "100", "--lock", "panda_finger_joint1=0"]
     argv += ["--energy-max", "1", "--out", tmp_path / "family.jsonl", "--plot", figure]
     code, _, err = _run(capsys, *argv)
     assert code == 1 and not figure.exists()
