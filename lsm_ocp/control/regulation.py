@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ..checks import positive
 from ..continuation.family import Family
 from ..errors import ModelError, SolveError
 from ..io.export import write_table
@@ -356,7 +357,7 @@ def _target_mode(system, target):
         family, energy = target
         if not isinstance(family, Family):
             raise TypeError(f"target (family, energy): {family!r} is not a lsm_ocp.Family.")
-        energy = _positive("the target energy", energy, "J")
+        energy = positive("the target energy", energy, "J")
         mode = family.mode_at(energy)
     else:
         raise TypeError(
@@ -380,12 +381,6 @@ def _choice(name, value, choices):
             f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}."
         )
     return value
-
-
-def _positive(name, value, unit=""):
-    from ..checks import positive
-
-    return positive(name, value, unit)
 
 
 def _damping(damping, n) -> np.ndarray:

@@ -26,8 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FileError
-from .files import write_atomically
+from .files import check_replaceable, write_atomically
 
 __all__ = ["SUFFIXES", "trajectory", "write_table", "write_trajectory"]
 
@@ -91,11 +90,7 @@ def check_trajectory_writable(path, overwrite: bool = False) -> None:
     `overwrite` is False (a trajectory file is never appended to or merged)."""
     path = Path(path)
     _check_suffix(path)
-    if path.exists() and not overwrite:
-        raise FileError(
-            f"{path} exists; refusing to overwrite it. Pass overwrite=True (CLI: --force) "
-            "to replace it, or choose another file."
-        )
+    check_replaceable(path, overwrite)
 
 
 def _check_suffix(path: Path) -> str:

@@ -262,6 +262,17 @@ def check_writable(path, overwrite: bool) -> None:
     )
 
 
+def check_replaceable(path, overwrite: bool) -> None:
+    """FileError if `path` (an output that is never appended to or merged: a trajectory,
+    an animation) exists and `overwrite` is False."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileError(
+            f"{path} exists; refusing to overwrite it. Pass overwrite=True (CLI: --force) "
+            "to replace it, or choose another file."
+        )
+
+
 def _modes_held(path) -> int | None:
     """How many mode records a file holds (None: not countable, e.g. not lsm_ocp)."""
     try:

@@ -25,6 +25,7 @@ import numpy as np
 from matplotlib.animation import FFMpegWriter
 from PIL import Image
 
+from ..io.files import check_replaceable
 from .plot import (
     branch_colours,
     coordinate_label,
@@ -264,15 +265,9 @@ def check_animation_path(path, overwrite: bool = False) -> Path:
     """`path` as a Path, after checking that an animation may be written there: ValueError
     for a suffix other than .gif / .mp4 or an MP4 without ffmpeg; FileError if it exists
     and `overwrite` is False."""
-    from ..errors import FileError
-
     path = Path(path)
     _check_writable_suffix(path)
-    if path.exists() and not overwrite:
-        raise FileError(
-            f"{path} exists; refusing to overwrite it. Pass overwrite=True (CLI: --force) to "
-            "replace it, or choose another file."
-        )
+    check_replaceable(path, overwrite)
     return path
 
 
