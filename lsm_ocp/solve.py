@@ -147,7 +147,7 @@ def _mode_by_path(system, mode, energy, rosenberg, mesh, options) -> Mode:
             "cold solve, which may land on another family."
         )
     if energy < family.energies.min():  # below where the path starts: the linear limit
-        return solve_direct(system, mode, energy, rosenberg, mesh)
+        return solve_direct(system, mode, energy, rosenberg, mesh, verify_options=options.verify)
     last = family.modes[-1]
     found = last if last.energy == energy else family.mode_at(energy)
     path = {"method": "continuation", "modes": len(family), "max_step": family.max_step}
