@@ -1,71 +1,145 @@
 """Reading TOML spec files (design, sweep): typed values, paths relative to the spec,
-the [output] table; every error names the spec file and the key."""
+the [output] table; every error is a FileError naming the spec file and the key.
+
+A *kind* says what a value must be: `bool` (true or false), `int` (a whole number, not
+a float nor a bool), `float` (a number: an int or a float, not a bool), `str`, `dict` (a
+table), `[kind]` (a list whose every entry is of that kind), or a tuple of kinds (any
+one of them). A schema maps each key a table may have to its kind.
+"""
 
 from __future__ import annotations
 
 import tomllib
 from pathlib import Path
 
+from ..errors import FileError
 from ..model import library
 
-__all__ = ["read_spec", "spec_outputs", "spec_system", "spec_value"]
+__all__ = ["read_spec", "spec_entries", "spec_outputs", "spec_system", "spec_table", "spec_value"]
+
+_NAMES = {  # kind -> (one, several)
+    bool: ("a bool (true or false)", "bools (true or false)"),
+    int: ("an int (a whole number)", "ints (whole numbers)"),
+    float: ("a number", "numbers"),
+    str: ("a str", "strs"),
+    dict: ("a table", "tables"),
+}
+_PARAMETER = (float, [float])  # a parameter's value: a number or a list of numbers
 
 
-def read_spec(path, kind: str, required: dict, optional: dict) -> dict:
-    """The TOML table of a `kind` spec file; ValueError unless it parses, has every key of
-    `required` (non-empty) and no key outside `required` and `optional` (both map a key
-    to how the message names it, e.g. "targets" -> "[[targets]]")."""
+def _fits(value, kind) -> bool:
+    if isinstance(kind, tuple):
+        return any(_fits(value, option) for option in kind)
+    if isinstance(kind, list):
+        return isinstance(value, list) and all(_fits(entry, kind[0]) for entry in value)
+    if kind is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, kind) and (kind is bool or not isinstance(value, bool))
+
+
+def _described(kind, plural: bool = False) -> str:
+    if isinstance(kind, tuple):
+        return " or ".join(_described(option, plural) for option in kind)
+    if isinstance(kind, list):
+        return f"{'lists' if plural else 'a list'} of {_described(kind[0], True)}"
+    return _NAMES[kind][plural]
+
+
+def _converted(value, kind):
+    """`value` (that fits `kind`) with its numbers of kind float as floats."""
+    if isinstance(kind, tuple):
+        kind = next(option for option in kind if _fits(value, option))
+    if isinstance(kind, list):
+        return [_converted(entry, kind[0]) for entry in value]
+    return float(value) if kind is float else value
+
+
+def _shown(key: str, kind) -> str:
+    """How a message names `key`: "[key]" for a table, "[[key]]" for a list of tables."""
+    return f"[{key}]" if kind is dict else f"[[{key}]]" if kind == [dict] else key
+
+
+def spec_value(path, table: dict, key: str, kind, where: str = ""):
+    """table[key] as `kind` (its numbers as floats where the kind is float); FileError
+    naming the spec file and the key (after `where`, e.g. "[output] ") otherwise."""
+    value = table[key]
+    if not _fits(value, kind):
+        raise FileError(
+            f"{path}: {where}{key} must be {_described(kind)}, got {value!r} "
+            f"({type(value).__name__}). Correct it in the spec."
+        )
+    return _converted(value, kind)
+
+
+def spec_table(path, table: dict, schema: dict, where: str = "", required=()) -> dict:
+    """The entries of `table` typed by `schema` (key -> kind); FileError naming the
+    spec file and `where` (the table, e.g. "[mesh]"; "" for the spec itself) for a key
+    outside the schema, a missing or empty `required` key (a tuple of keys, or a dict
+    key -> how to name it) or a value of the wrong kind."""
+    name = where or "the spec"
+    unknown = sorted(set(table) - set(schema))
+    if unknown:
+        takes = ", ".join(_shown(key, kind) for key, kind in schema.items())
+        raise FileError(
+            f"{path}: {name} has keys {sorted(table)}; unknown field(s) {unknown}: {name} "
+            f"takes {takes}."
+        )
+    if not isinstance(required, dict):
+        required = {key: _shown(key, schema[key]) for key in required}
+    missing = [required[k] for k in required if k not in table]
+    empty = [required[k] for k in required if k in table and table[k] in ("", [], {})]
+    if missing or empty:
+        *first, last = required.values()
+        needs = f"{', '.join(first)} and {last}" if first else last
+        lacks = [
+            f"{', '.join(keys)} {'is' if len(keys) == 1 else 'are'} {state}"
+            for keys, state in ((missing, "missing"), (empty, "empty"))
+            if keys
+        ]
+        raise FileError(f"{path}: {name} needs {needs}; {' and '.join(lacks)}.")
+    prefix = f"{where} " if where else ""
+    return {key: spec_value(path, table, key, schema[key], prefix) for key in table}
+
+
+def spec_entries(path, table: dict, kind, where: str) -> dict:
+    """A table of free keys (parameter names, grid labels) whose every value is `kind`."""
+    return {key: spec_value(path, table, key, kind, f"{where} ") for key in table}
+
+
+def read_spec(path, schema: dict, required) -> dict:
+    """The TOML table of a spec file typed by `schema` (`spec_table`); FileError unless
+    it parses and has every `required` key."""
     path = Path(path)
     try:
         spec = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{path} is not valid TOML: {error}") from None
-    unknown = set(spec) - set(required) - set(optional)
-    if unknown or not all(spec.get(key) for key in required):
-        *first, last = required.values()
-        needs = f"{', '.join(first)} and {last}" if first else last
-        raise ValueError(
-            f"{path}: a {kind} spec needs {needs} (and may have "
-            f"{', '.join(optional.values())}); unknown keys: {sorted(unknown) or 'none'}."
-        )
-    return spec
-
-
-def spec_value(path, table: dict, key: str, kind, where: str = ""):
-    """table[key], ValueError naming the spec file and key if it is not of `kind`."""
-    value = table[key]
-    if not isinstance(value, kind) or isinstance(value, bool):
-        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
-        raise ValueError(
-            f"{path}: {where}{key} must be a {names}, got {value!r} ({type(value).__name__})."
-        )
-    return value
+        raise FileError(f"{path} is not valid TOML: {error}") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise FileError(f"cannot read the spec {path}: {error}") from None
+    return spec_table(path, spec, schema, "", required)
 
 
 def spec_system(path: Path, spec: dict):
     """The spec's `system` (a built-in name, or "file.py:function" relative to the spec's
-    folder) with its [nominal] parameter values."""
-    text = spec_value(path, spec, "system", str)
+    folder) with its [nominal] parameter values (each a number or a list of numbers)."""
+    text = spec["system"]
     if ":" in text and text not in library.names():
         file, _, function = text.rpartition(":")
         text = f"{(path.parent / file) if not Path(file).is_absolute() else file}:{function}"
     system = library.load(text)
     if spec.get("nominal"):
-        system = system.with_params(**spec_value(path, spec, "nominal", dict))
+        system = system.with_params(**spec_entries(path, spec["nominal"], _PARAMETER, "[nominal]"))
     return system
 
 
 def spec_outputs(path: Path, spec: dict, defaults: dict) -> dict:
     """{"figure": Path or None, "file": Path or None} from the spec's [output], relative
     to the spec's folder; `defaults` gives each a suffix for the spec's own name, or None."""
-    output = spec_value(path, spec, "output", dict) if "output" in spec else {}
-    unknown = set(output) - {"figure", "file"}
-    if unknown:
-        raise ValueError(f"{path}: [output] takes figure and file, not {sorted(unknown)}.")
+    output = spec_table(path, spec.get("output", {}), {"figure": str, "file": str}, "[output]")
     found = {}
     for key, suffix in defaults.items():
         if key in output:
-            found[key] = path.parent / spec_value(path, output, key, str, "[output] ")
+            found[key] = path.parent / output[key]
         else:
             found[key] = None if suffix is None else path.parent / f"{path.stem}{suffix}"
     return found

@@ -38,9 +38,9 @@ import casadi as cs
 import numpy as np
 
 from ..continuation.trace import trace_family
-from ..errors import LsmOcpError, ModelError, SolveError
+from ..errors import FileError, LsmOcpError, ModelError, SolveError
 from ..io.files import parse_record, read_document, stored_system, write_document
-from ..io.specs import read_spec, spec_outputs, spec_system, spec_value
+from ..io.specs import read_spec, spec_entries, spec_outputs, spec_system, spec_table
 from ..model.analysis import analyze
 from ..model.system import MechanicalSystem
 from ..numerics.collocation import Mesh
@@ -1099,6 +1099,32 @@ def _arrays(values: dict) -> dict:
 # -- spec files and figures ------------------------------------------------------------------
 
 
+_DESIGN_SCHEMA = {
+    "system": str,
+    "parameters": [str],
+    "targets": [dict],
+    "regularization": float,
+    "nominal": dict,
+    "bounds": dict,
+    "mesh": dict,
+    "output": dict,
+}
+_TARGET_SCHEMA = {  # the kinds of the ModeTarget fields in a spec
+    "mode": int,
+    "energy": float,
+    "brake_point": [float],
+    "brake_point_mask": [bool],
+    "period": float,
+    "through_equilibrium": bool,
+    "soft": bool,
+    "weight": float,
+    "other_brake_point": [float],
+    "other_brake_point_mask": [bool],
+}
+_MESH_SCHEMA = {"intervals": int, "degree": int, "scheme": str}
+_BOUND = [(float, [float])]  # [low, high], each a number or one per entry
+
+
 def read_design_spec(path) -> tuple[dict, dict]:
     """(keyword arguments of `design`, outputs) from a TOML spec.
 
@@ -1107,53 +1133,37 @@ def read_design_spec(path) -> tuple[dict, dict]:
     designing), ``[bounds]`` (name = [low, high]), ``[mesh]`` (Mesh fields), an array of
     tables ``[[targets]]`` (ModeTarget fields), and ``[output]`` with ``figure`` and
     ``file`` (paths relative to the spec's folder). Outputs: {"figure": Path (default the
-    spec's name with .png), "file": Path or None}.
+    spec's name with .png), "file": Path or None}. Every value is type-checked: FileError
+    naming the file and the key.
     """
     path = Path(path)
-    spec = read_spec(
-        path,
-        "design",
-        {"system": "system", "parameters": "parameters", "targets": "[[targets]]"},
-        {
-            "regularization": "regularization",
-            "nominal": "[nominal]",
-            "bounds": "[bounds]",
-            "mesh": "[mesh]",
-            "output": "[output]",
-        },
-    )
+    spec = read_spec(path, _DESIGN_SCHEMA, ("system", "parameters", "targets"))
     system = spec_system(path, spec)
     targets, mesh = _spec_targets(path, spec), _spec_mesh(path, spec)  # errors in this order
     arguments = {
         "system": system,
-        "parameters": list(spec_value(path, spec, "parameters", list)),
+        "parameters": spec["parameters"],
         "targets": targets,
-        "bounds": spec_value(path, spec, "bounds", dict) if "bounds" in spec else None,
+        "bounds": _spec_bounds(path, spec["bounds"]) if "bounds" in spec else None,
         "mesh": mesh,
     }
     if "regularization" in spec:
-        arguments["regularization"] = float(spec_value(path, spec, "regularization", (int, float)))
+        arguments["regularization"] = spec["regularization"]
     return arguments, _spec_outputs(path, spec)
 
 
 def _spec_targets(path, spec) -> list[ModeTarget]:
-    """The ModeTargets of a spec's [[targets]], ValueError naming the entry at fault."""
+    """The ModeTargets of a spec's [[targets]], FileError naming the entry at fault."""
     targets = []
-    for number, entry in enumerate(spec_value(path, spec, "targets", list), start=1):
-        if not isinstance(entry, dict) or "energy" not in entry:
-            raise ValueError(
-                f"{path}: [[targets]] entry {number} needs an energy (J above the equilibrium)."
-            )
-        unknown = sorted(set(entry) - set(ModeTarget.__dataclass_fields__))
-        if unknown:
-            raise ValueError(
-                f"{path}: [[targets]] entry {number} has unknown field(s) {unknown}; a target "
-                f"takes {', '.join(ModeTarget.__dataclass_fields__)}."
-            )
+    for number, entry in enumerate(spec["targets"], start=1):
+        where = f"[[targets]] entry {number}"
+        fields = spec_table(
+            path, entry, _TARGET_SCHEMA, where, {"energy": "an energy (J above the equilibrium)"}
+        )
         try:
-            targets.append(ModeTarget(**entry))
+            targets.append(ModeTarget(**fields))
         except (TypeError, ValueError) as error:
-            raise ValueError(f"{path}: [[targets]] entry {number}: {error}") from None
+            raise FileError(f"{path}: {where}: {error}") from None
     return targets
 
 
@@ -1161,13 +1171,22 @@ def _spec_mesh(path, spec) -> Mesh | None:
     """The spec's [mesh], or None where it has none."""
     if "mesh" not in spec:
         return None
+    fields = spec_table(path, spec["mesh"], _MESH_SCHEMA, "[mesh]")
     try:
-        return Mesh(**spec_value(path, spec, "mesh", dict))
-    except TypeError:
-        fields = ", ".join(Mesh.__dataclass_fields__)
-        raise ValueError(
-            f"{path}: [mesh] has keys {sorted(spec['mesh'])}; a mesh takes {fields}."
-        ) from None
+        return Mesh(**fields)
+    except ValueError as error:
+        raise FileError(f"{path}: [mesh]: {error}") from None
+
+
+def _spec_bounds(path, table) -> dict:
+    """{name: (low, high)} of the spec's [bounds]."""
+    bounds = spec_entries(path, table, _BOUND, "[bounds]")
+    for name, bound in bounds.items():
+        if len(bound) != 2:
+            raise FileError(
+                f"{path}: [bounds] {name} must be [low, high], got {len(bound)} entries."
+            )
+    return bounds
 
 
 def _spec_outputs(path, spec) -> dict:

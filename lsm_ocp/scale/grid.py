@@ -3,6 +3,7 @@ values of a cell (a tuple of indices, one per axis)."""
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
@@ -10,7 +11,24 @@ import numpy as np
 
 from ..model.system import MechanicalSystem
 
-__all__ = ["Axis", "cell_params", "cell_system", "grid_axes"]
+__all__ = [
+    "MAX_AXIS_VALUES",
+    "MAX_CELLS",
+    "Axis",
+    "cell_params",
+    "cell_system",
+    "check_grid_size",
+    "grid_axes",
+    "grid_differences",
+]
+
+MAX_AXIS_VALUES = 10_000
+"""Most values one axis of a sweep grid may have."""
+
+MAX_CELLS = 100_000
+"""Most cells (the product of the axes' numbers of values) a sweep grid may have: each
+cell is a task per mode, and the atlas holds arrays of cells x modes x energies (x
+coordinates) in memory. Split a larger sweep into several, each with its own file."""
 
 
 @dataclass(frozen=True)
@@ -79,7 +97,57 @@ def grid_axes(system: MechanicalSystem, grid) -> list[Axis]:
                 _axis_values(label, values),
             )
         )
+    check_grid_size({axis.label: len(axis.values) for axis in axes})
     return axes
+
+
+def check_grid_size(sizes: dict) -> None:
+    """ValueError unless each axis (label -> its number of values) has at most
+    MAX_AXIS_VALUES values and the grid at most MAX_CELLS cells."""
+    for label, size in sizes.items():
+        if size > MAX_AXIS_VALUES:
+            raise ValueError(
+                f"grid[{label!r}] has {size} values, more than the {MAX_AXIS_VALUES} an axis "
+                "may have (lsm_ocp.scale.grid.MAX_AXIS_VALUES): sweep a coarser grid."
+            )
+    cells = math.prod(sizes.values())
+    if cells > MAX_CELLS:
+        product = " x ".join(f"{size} ({label})" for label, size in sizes.items())
+        raise ValueError(
+            f"the grid has {product} = {cells} cells, more than the {MAX_CELLS} a sweep may "
+            "have (lsm_ocp.scale.grid.MAX_CELLS): sweep a coarser grid, or split it into "
+            "several sweeps, each with its own file."
+        )
+
+
+def grid_differences(stored: list, asked: list) -> list[str]:
+    """What differs between two grids given as `Axis.to_dict` lists (a file's and the
+    one asked for): the axes, or per axis the values, in words."""
+    labels = [g["label"] for g in stored], [g["label"] for g in asked]
+    if labels[0] != labels[1]:
+        return [f"grid axes {', '.join(labels[0])} in the file, {', '.join(labels[1])} asked"]
+    differences = []
+    for file_axis, asked_axis in zip(stored, asked, strict=True):
+        file_values, asked_values = file_axis["values"], asked_axis["values"]
+        if file_values == asked_values:
+            continue
+        only_file = [v for v in file_values if v not in asked_values]
+        only_asked = [v for v in asked_values if v not in file_values]
+        which = [
+            f"{_listed(values)} only {where}"
+            for values, where in ((only_file, "in the file"), (only_asked, "asked"))
+            if values
+        ] or ["the same values in another order"]
+        differences.append(
+            f"grid {file_axis['label']}: {len(file_values)} values in the file, "
+            f"{len(asked_values)} asked ({'; '.join(which)})"
+        )
+    return differences
+
+
+def _listed(values, shown: int = 6) -> str:
+    text = ", ".join(f"{v:.12g}" for v in values[:shown])
+    return text + (f", ... ({len(values)} in all)" if len(values) > shown else "")
 
 
 def _axis_values(label, values) -> tuple:

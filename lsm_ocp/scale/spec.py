@@ -6,9 +6,24 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.specs import read_spec, spec_outputs, spec_system, spec_value
+from ..errors import FileError
+from ..io.specs import read_spec, spec_entries, spec_outputs, spec_system, spec_table
+from .grid import MAX_AXIS_VALUES, check_grid_size, grid_axes
 
 __all__ = ["read_sweep_spec"]
+
+_SCHEMA = {
+    "system": str,
+    "energy_max": float,
+    "grid": dict,
+    "modes": [int],
+    "energies": [float],
+    "max_step": float,
+    "families": bool,
+    "nominal": dict,
+    "output": dict,
+}
+_SPACED = {"start": float, "stop": float, "num": int}  # a grid axis of evenly spaced values
 
 
 def read_sweep_spec(path) -> tuple[dict, dict]:
@@ -20,52 +35,46 @@ def read_sweep_spec(path) -> tuple[dict, dict]:
     [values], or label = {start, stop, num}: evenly spaced, both ends included; quote
     labels with brackets: "stiffness[2]" = [...]) and ``[output]`` with ``file`` (.nc or
     .zarr, default the spec's name with .nc) and ``figure`` (optional), paths relative to
-    the spec's folder. Outputs: {"file": Path, "figure": Path or None}.
+    the spec's folder. Outputs: {"file": Path, "figure": Path or None}. Every value is
+    type-checked and the grid's size bounded (`grid.MAX_AXIS_VALUES`, `grid.MAX_CELLS`)
+    before anything is allocated: FileError naming the file and the key.
     """
-
     path = Path(path)
     spec = read_spec(
-        path,
-        "sweep",
-        {"system": "system", "energy_max": "energy_max", "grid": "[grid]"},
-        {
-            "modes": "modes",
-            "energies": "energies",
-            "max_step": "max_step",
-            "families": "families",
-            "nominal": "[nominal]",
-            "output": "[output]",
-        },
+        path, _SCHEMA, {"system": "system", "energy_max": "energy_max", "grid": "[grid]"}
     )
     system = spec_system(path, spec)
-    grid = {}
-    for label, values in spec_value(path, spec, "grid", dict).items():
-        if isinstance(values, dict):
-            if set(values) != {"start", "stop", "num"}:
-                raise ValueError(
-                    f"{path}: [grid] {label} = {values!r}: give a list of values or "
-                    "{start = ..., stop = ..., num = ...}."
-                )
-            values = np.linspace(
-                float(values["start"]), float(values["stop"]), int(values["num"])
-            ).tolist()
-        elif not isinstance(values, list):
-            raise ValueError(f"{path}: [grid] {label} must be a list of numbers, got {values!r}.")
-        grid[label] = values
-    arguments = {
-        "system": system,
-        "grid": grid,
-        "energy_max": float(spec_value(path, spec, "energy_max", (int, float))),
+    arguments = {"system": system, "grid": _spec_grid(path, system, spec["grid"])}
+    arguments |= {
+        key: spec[key]
+        for key in ("energy_max", "modes", "energies", "max_step", "families")
+        if key in spec
     }
-    if "modes" in spec:
-        arguments["modes"] = list(spec_value(path, spec, "modes", list))
-    if "energies" in spec:
-        arguments["energies"] = list(spec_value(path, spec, "energies", list))
-    if "max_step" in spec:
-        arguments["max_step"] = float(spec_value(path, spec, "max_step", (int, float)))
-    if "families" in spec:
-        if not isinstance(spec["families"], bool):
-            raise ValueError(f"{path}: families must be true or false.")
-        arguments["families"] = spec["families"]
     outputs = spec_outputs(path, spec, {"file": ".nc", "figure": None})
     return arguments, outputs
+
+
+def _spec_grid(path, system, table: dict) -> dict:
+    """{label: list of values} of the spec's [grid], checked (labels, values, size)."""
+    axes = spec_entries(path, table, ([float], dict), "[grid]")
+    for label, values in axes.items():
+        if isinstance(values, dict):
+            axes[label] = spec_table(path, values, _SPACED, f"[grid] {label}", tuple(_SPACED))
+            num = axes[label]["num"]
+            if not 1 <= num <= MAX_AXIS_VALUES:
+                raise FileError(
+                    f"{path}: [grid] {label} num = {num}: give from 1 to {MAX_AXIS_VALUES} "
+                    "values (lsm_ocp.scale.grid.MAX_AXIS_VALUES)."
+                )
+    try:
+        check_grid_size({k: v["num"] if isinstance(v, dict) else len(v) for k, v in axes.items()})
+        grid = {
+            label: np.linspace(v["start"], v["stop"], v["num"]).tolist()
+            if isinstance(v, dict)
+            else v
+            for label, v in axes.items()
+        }
+        grid_axes(system, grid)
+    except ValueError as error:
+        raise FileError(f"{path}: [grid]: {error}") from None
+    return grid
