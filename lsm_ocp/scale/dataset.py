@@ -251,12 +251,25 @@ def read_dataset(path):
         ) from None
     if dataset.attrs.get("format") != "lsm_ocp" or dataset.attrs.get("kind") != "atlas":
         raise FileError(f"{path} is not an lsm_ocp atlas.")
+    dataset = _fixed_width_strings(dataset)
     if int(dataset.attrs.get("format_version", 0)) > FORMAT_VERSION:
         raise FileError(
             f"{path} was written by lsm_ocp {dataset.attrs.get('package_version')} in atlas "
             f"format {dataset.attrs['format_version']}; this lsm_ocp reads up to "
             f"{FORMAT_VERSION}: upgrade lsm_ocp."
         )
+    return dataset
+
+
+def _fixed_width_strings(dataset):
+    """`dataset` with its text as fixed-width numpy strings ("<U..."), as netCDF gives
+    it: zarr gives numpy's variable-width StringDType, which numpy cannot cast to str
+    (so an atlas read from .zarr equals the one read from .nc, and plots)."""
+    texts = [name for name, variable in dataset.variables.items() if variable.dtype.kind == "T"]
+    for name in texts:
+        values = dataset[name].values
+        width = max(1, int(np.strings.str_len(values).max(initial=0)))
+        dataset[name] = dataset[name].copy(data=values.astype(f"<U{width}"))
     return dataset
 
 

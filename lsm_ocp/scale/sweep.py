@@ -32,7 +32,7 @@ from ..model import library
 from ..model.system import MechanicalSystem
 from .cell import CellFailure, FailureKind, cell_task
 from .dataset import atlas_path, build_dataset, read_dataset, records_of, require_for, write_dataset
-from .grid import cell_params, grid_axes
+from .grid import cell_params, grid_axes, grid_differences
 from .parallel import (
     StopRequest,
     check_workers,
@@ -220,10 +220,7 @@ class _Sweep:
 
     def _check_same(self, grid, options, model, path) -> None:
         """FileError unless the file is of this sweep (system, grid, modes, options)."""
-        differences = []
-        mine = [a.to_dict() for a in self.axes]
-        if grid != mine:
-            differences.append(f"grid {_grid_text(grid)} instead of {_grid_text(mine)}")
+        differences = grid_differences(grid, [a.to_dict() for a in self.axes])
         for key, value in self.options.items():
             if options.get(key) != value:
                 differences.append(f"{key} {options.get(key)!r} instead of {value!r}")
@@ -391,7 +388,3 @@ def worker_deaths(client, key) -> int:
         return int(client.run_on_scheduler(count))
     except Exception:
         return 0
-
-
-def _grid_text(grid) -> str:
-    return "{" + ", ".join(f"{g['label']}: {len(g['values'])} values" for g in grid) + "}"
