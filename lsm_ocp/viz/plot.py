@@ -360,10 +360,7 @@ def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, ti
     a blank cell is NaN: for a special point, none up to the family's reach.
     """
     dataset = getattr(atlas, "dataset", atlas)
-    quantities = list(quantities or ("period", "reach", "first_branch_point", "stable_fraction"))
-    for name in quantities:
-        if name not in dataset or "mode" not in dataset[name].dims:
-            raise ValueError(f"{name!r} is not a per-mode variable of the atlas.")
+    quantities = _atlas_quantities(dataset, quantities)
     dataset, energy = _atlas_slice(dataset, select, energy)
     dims = list(dataset["rosenberg"].dims)
     modes = [int(m) for m in dataset["mode"].values]
@@ -400,6 +397,31 @@ def atlas_figure(atlas, path=None, energy=None, select=None, quantities=None, ti
         figure.savefig(path, dpi=150)
         plt.close(figure)
     return figure
+
+
+def _atlas_quantities(dataset, quantities) -> list[str]:
+    """`quantities` (default period, reach, first branch point, stable fraction),
+    ValueError unless each is a numeric variable of one value per cell and mode (or per
+    cell, mode and sampled energy): the ones a panel can draw."""
+    swept = set(dataset["rosenberg"].dims) | {"mode"}
+    drawable = sorted(
+        name
+        for name, variable in dataset.data_vars.items()
+        if "mode" in variable.dims
+        and set(variable.dims) - {"energy"} <= swept
+        and variable.dtype.kind in "fiu"
+    )
+    quantities = quantities or ("period", "reach", "first_branch_point", "stable_fraction")
+    if isinstance(quantities, str):
+        quantities = [quantities]
+    unknown = [name for name in quantities if name not in drawable]
+    if unknown:
+        raise ValueError(
+            f"quantities: {', '.join(map(repr, unknown))} cannot be drawn: the atlas figure "
+            "draws a number per cell and mode (a per-energy one at the chosen energy); give "
+            f"some of {', '.join(drawable)}."
+        )
+    return list(quantities)
 
 
 def _atlas_slice(dataset, select, energy):
