@@ -3,6 +3,7 @@ offending value or file (table-driven over the CLI, then the API)."""
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -209,3 +210,220 @@ def test_design_spec_paths_are_relative_to_the_spec(tmp_path, monkeypatch):
     assert not arguments["system"].differences(heavier)  # the spec folder's model.py
     assert outputs["file"] == folder / "out" / "design.json"
     assert outputs["figure"] == folder / "spec.png"
+
+
+# -- spec files: every value typed, every key named, grids bounded -------------------------
+
+SWEEP = 'system = "double-pendulum-s1"\nenergy_max = 0.5\n'
+GRID = "[grid]\nstiffness = [8.0, 12.0]\n"
+DESIGN = 'system = "double-pendulum-s1"\nparameters = ["stiffness"]\n'
+
+# (command, spec text, texts the one-paragraph error must contain besides the spec's path)
+SPEC_CASES = [
+    # sizes that cannot be served: refused before anything is allocated
+    (
+        "sweep",
+        SWEEP + "[grid]\nstiffness = {start = 1.0, stop = 2.0, num = 100000000000}\n",
+        ["[grid] stiffness num = 100000000000", "from 1 to 10000 values", "MAX_AXIS_VALUES"],
+    ),
+    (
+        "sweep",
+        SWEEP + "[grid]\nstiffness = {start = 1, stop = 2, num = 1000}\n"
+        "rest_angle = {start = 0, stop = 1, num = 1000}\n",
+        ["1000 (stiffness) x 1000 (rest_angle) = 1000000 cells", "MAX_CELLS"],
+    ),
+    ("sweep", SWEEP + "[grid]\nstiffness = {start = 1.0, stop = 2.0, num = -3}\n", ["num = -3"]),
+    ("sweep", SWEEP + "[grid]\nstiffness = {start = 1.0, stop = 2.0, num = 0}\n", ["num = 0"]),
+    # wrong types: refused, not read as something else
+    (
+        "sweep",
+        SWEEP + "[grid]\nstiffness = {start = 1.0, stop = 2.0, num = 2.5}\n",
+        ["[grid] stiffness num must be an int", "got 2.5 (float)"],
+    ),
+    (
+        "sweep",
+        SWEEP + "[grid]\nstiffness = {start = 1.0, stop = 2.0, num = true}\n",
+        ["num must be an int", "got True (bool)"],
+    ),
+    (
+        "sweep",
+        SWEEP + "[grid]\nstiffness = {start = '1', stop = 2.0, num = 3}\n",
+        ["[grid] stiffness start must be a number", "got '1' (str)"],
+    ),
+    ("sweep", SWEEP + "[grid]\nstiffness = [8.0, 'x']\n", ["[grid] stiffness must be a list of"]),
+    ("sweep", SWEEP + "[grid]\nstiffness = 8.0\n", ["[grid] stiffness must be a list of"]),
+    ("sweep", SWEEP + "[grid]\nstiffness = {start = 1.0, stop = 2.0}\n", ["num is missing"]),
+    ("sweep", SWEEP + "[grid]\nstiffness = {start = 1, stop = 2, num = 2, step = 1}\n", ["step"]),
+    ("sweep", SWEEP + "[grid]\nmass = [1.0]\n", ["[grid]", "'mass' is not a parameter"]),
+    ("sweep", SWEEP + "[grid]\nstiffness = []\n", ["[grid]", "non-empty"]),
+    ("sweep", SWEEP + "families = 1\n" + GRID, ["families must be a bool", "got 1 (int)"]),
+    ("sweep", SWEEP + "modes = [1.0]\n" + GRID, ["modes must be a list of ints", "[1.0]"]),
+    ("sweep", SWEEP + "modes = 1\n" + GRID, ["modes must be a list of ints"]),
+    ("sweep", SWEEP + "energies = ['0.5']\n" + GRID, ["energies must be a list of numbers"]),
+    ("sweep", SWEEP + "max_step = '0.1'\n" + GRID, ["max_step must be a number", "'0.1'"]),
+    ("sweep", "system = 3\nenergy_max = 0.5\n" + GRID, ["system must be a str", "3 (int)"]),
+    ("sweep", SWEEP + "[nominal]\nstiffness = 'ten'\n" + GRID, ["[nominal] stiffness must be"]),
+    ("sweep", SWEEP + GRID + "[output]\nfile = 3\n", ["[output] file must be a str"]),
+    ("sweep", SWEEP + GRID + "[output]\nfiles = 'a.nc'\n", ["[output]", "unknown field(s)"]),
+    # missing keys: named
+    ("sweep", 'system = "double-pendulum-s1"\n' + GRID, ["needs", "energy_max is missing"]),
+    ("sweep", "energy_max = 0.5\n" + GRID, ["needs", "system is missing"]),
+    ("sweep", SWEEP, ["needs", "[grid] is missing"]),
+    ("sweep", SWEEP + "[grid]\n", ["[grid] is empty"]),
+    ("sweep", SWEEP + "energy_maximum = 1\n" + GRID, ["unknown field(s) ['energy_maximum']"]),
+    ("sweep", SWEEP + "[grid\n", ["is not valid TOML"]),
+    (
+        "design",
+        DESIGN + "[[targets]]\nenergy = 2.0\nbrake_point = [0.0, 0.04]\n"
+        'brake_point_mask = ["no", "yes"]\n',
+        ["[[targets]] entry 1 brake_point_mask must be a list of bools", "['no', 'yes']"],
+    ),
+    (
+        "design",
+        DESIGN + '[[targets]]\nenergy = "2"\nperiod = 2.7\n',
+        ["[[targets]] entry 1 energy must be a number", "got '2' (str)"],
+    ),
+    (
+        "design",
+        DESIGN + "[[targets]]\nmode = 1.0\nenergy = 2.0\nperiod = 2.7\n",
+        ["[[targets]] entry 1 mode must be an int", "1.0 (float)"],
+    ),
+    (
+        "design",
+        DESIGN + "[[targets]]\nenergy = 2.0\nperiod = 2.7\nsoft = 'yes'\n",
+        ["[[targets]] entry 1 soft must be a bool", "'yes'"],
+    ),
+    (
+        "design",
+        DESIGN + "[[targets]]\nenergy = 2.0\nbrake_point = ['a', 0.1]\n",
+        ["[[targets]] entry 1 brake_point must be a list of numbers"],
+    ),
+    ("design", DESIGN + "targets = [1]\n", ["[[targets]] must be a list of tables"]),
+    ("design", DESIGN + "[mesh]\nintervals = 10.0\n" + TARGET, ["[mesh] intervals must be an int"]),
+    ("design", DESIGN + "[mesh]\ndegree = 12\n" + TARGET, ["[mesh]", "degree must be an integer"]),
+    ("design", DESIGN + "[bounds]\nstiffness = [1, 2, 3]\n" + TARGET, ["[bounds] stiffness"]),
+    ("design", DESIGN + "[bounds]\nstiffness = 'wide'\n" + TARGET, ["[bounds] stiffness must be"]),
+    ("design", DESIGN + "regularization = true\n" + TARGET, ["regularization must be a number"]),
+    ("design", DESIGN.replace('["stiffness"]', '"stiffness"') + TARGET, ["parameters must be a"]),
+    ("design", DESIGN, ["needs system, parameters and [[targets]]", "[[targets]] is missing"]),
+    ("design", 'parameters = ["stiffness"]\n' + TARGET, ["system is missing"]),
+]
+
+
+@pytest.mark.parametrize(("command", "text", "messages"), SPEC_CASES)
+def test_a_bad_spec_is_refused_naming_the_file_and_the_key(
+    tmp_path, capsys, command, text, messages
+):
+    """Read alone (no solve): exit 2, one paragraph naming the spec file and the key."""
+    spec = tmp_path / "spec.toml"
+    spec.write_text(text)
+    assert main([command, str(spec)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("\n") == 1, err
+    assert f"{spec}: " in err or f"{spec} is not" in err, err
+    for message in messages:
+        assert message in err, (message, err)
+
+
+def test_the_design_spec_types_every_field_of_its_tables():
+    """The spec's kinds cover ModeTarget's and Mesh's fields, so that none is read untyped."""
+    from lsm_ocp.redesign import design as design_module
+
+    assert set(design_module._TARGET_SCHEMA) == set(design_module.ModeTarget.__dataclass_fields__)
+    assert set(design_module._MESH_SCHEMA) == set(lsm_ocp.Mesh.__dataclass_fields__)
+
+
+# -- sweep grids from Python: the same bounds -----------------------------------------------
+
+GRID_CASES = [
+    ({"stiffness": list(range(1, 10_002))}, "10001 values, more than the 10000"),
+    (
+        {"stiffness": list(range(1, 1001)), "rest_angle": list(range(101))},
+        "1000 (stiffness) x 101 (rest_angle) = 101000 cells, more than the 100000",
+    ),
+]
+
+
+@pytest.mark.parametrize(("grid", "message"), GRID_CASES)
+def test_a_grid_too_large_to_serve_is_refused(systems, grid, message):
+    from lsm_ocp.scale.grid import grid_axes
+
+    with pytest.raises(ValueError, match=re.escape(message)):
+        grid_axes(systems("double-pendulum-s1"), grid)
+
+
+# -- atlases: resume with another grid, quantities that cannot be drawn ----------------------
+
+
+@pytest.fixture(scope="module")
+def unsolved_atlas(tmp_path_factory):
+    """An atlas file with no cell computed (nothing solved): stiffness 8, 10, 12."""
+    pytest.importorskip("xarray")
+    from lsm_ocp.scale.dataset import build_dataset, write_dataset
+    from lsm_ocp.scale.grid import grid_axes
+
+    system = lsm_ocp.library.get("double-pendulum-s1")
+    options = {
+        "modes": [1, 2],
+        "energy_max": 0.5,
+        "max_step": None,
+        "energies": [0.5],
+        "families": False,
+        "continuation": None,
+    }
+    path = tmp_path_factory.mktemp("atlas") / "unsolved.nc"
+    write_dataset(
+        build_dataset(system, grid_axes(system, {"stiffness": [8, 10, 12]}), options, []), path
+    )
+    return path
+
+
+def _resume(path, grid):
+    from lsm_ocp.scale.atlas import sweep
+
+    sweep("double-pendulum-s1", grid, [1, 2], 0.5, [0.5], out=path, resume=True, workers=1)
+
+
+def _figure(path, quantities):
+    from lsm_ocp.scale.atlas import load_atlas
+    from lsm_ocp.viz.plot import atlas_figure
+
+    atlas_figure(load_atlas(path), quantities=quantities)
+
+
+ATLAS_CASES = [
+    (
+        lambda path: _resume(path, {"stiffness": [8.0, 10.0, 14.0]}),
+        FileError,
+        "grid stiffness: 3 values in the file, 3 asked (12 only in the file; 14 only asked)",
+    ),
+    (
+        lambda path: _resume(path, {"stiffness": [8.0, 10.0]}),
+        FileError,
+        "grid stiffness: 3 values in the file, 2 asked (12 only in the file)",
+    ),
+    (
+        lambda path: _resume(path, {"rest_angle": [0.0]}),
+        FileError,
+        "grid axes stiffness in the file, rest_angle asked",
+    ),
+    (lambda path: _figure(path, ["q0"]), ValueError, "quantities: 'q0' cannot be drawn"),
+    (lambda path: _figure(path, ["period", "nope"]), ValueError, "'nope' cannot be drawn"),
+    (lambda path: _figure(path, ["status"]), ValueError, "give some of all_verified, attempts"),
+]
+
+
+@pytest.mark.parametrize(("call", "error", "message"), ATLAS_CASES)
+def test_atlas_bad_input(unsolved_atlas, call, error, message):
+    before = unsolved_atlas.read_bytes()
+    with pytest.raises(error, match=re.escape(message)):
+        call(unsolved_atlas)
+    assert unsolved_atlas.read_bytes() == before  # the file untouched
+
+
+def test_the_cli_atlas_refuses_a_quantity_it_cannot_draw(unsolved_atlas, tmp_path, capsys):
+    figure = tmp_path / "atlas.png"
+    assert main(["atlas", str(unsolved_atlas), "--plot", str(figure), "--quantities", "q0"]) == 2
+    err = capsys.readouterr().err
+    assert "'q0' cannot be drawn" in err and "period" in err and "Traceback" not in err
+    assert not figure.exists()

@@ -65,7 +65,7 @@ def spec_value(path, table: dict, key: str, kind, where: str = ""):
     value = table[key]
     if not _fits(value, kind):
         raise FileError(
-            f"{path}: {where}{key} must be {_described(kind)}, got {value!r} "
+            f"{path}: {where}{_shown(key, kind)} must be {_described(kind)}, got {value!r} "
             f"({type(value).__name__}). Correct it in the spec."
         )
     return _converted(value, kind)
