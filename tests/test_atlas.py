@@ -173,6 +173,61 @@ def test_the_atlas_figure_draws_every_cell_it_is_given(swept, tmp_path):
         atlas_figure(atlas, select={"rest_angle": 0.3})
 
 
+FORMATS = (".nc", ".zarr")
+
+
+@pytest.fixture(scope="module")
+def small_files(tmp_path_factory):
+    """The smallest atlas with every kind of text (a failed cell, a done one with its
+    family), in memory and saved in each format."""
+    pytest.importorskip("zarr")
+    atlas = sweep(
+        SYSTEM,
+        {"stiffness": [-100.0, 10.0]},
+        modes=[1],
+        energy_max=0.2,
+        energies=[0.2],
+        workers=1,
+        families=True,
+        progress=False,
+    )
+    folder = tmp_path_factory.mktemp("formats")
+    for suffix in FORMATS:
+        atlas.save(folder / f"small{suffix}")
+    return atlas, folder
+
+
+def test_an_atlas_reads_back_the_same_from_nc_and_from_zarr(small_files):
+    from lsm_ocp.scale.atlas import records_of
+
+    atlas, folder = small_files
+    nc, zarr = (load_atlas(folder / f"small{suffix}") for suffix in FORMATS)
+    xr.testing.assert_identical(nc.dataset, zarr.dataset)
+    assert nc.dataset["status"].dtype == zarr.dataset["status"].dtype == np.dtype("<U6")
+    computed = json.dumps(records_of(atlas.dataset), sort_keys=True)  # NaN as NaN
+    for loaded in (nc, zarr):
+        assert json.dumps(records_of(loaded.dataset), sort_keys=True) == computed
+        assert loaded.summary() == atlas.summary()
+        assert [f["failure"] for f in loaded.failures] == [f["failure"] for f in atlas.failures]
+        family = loaded.family(1, stiffness=10.0)
+        assert np.array_equal(family.energies, atlas.family(1, stiffness=10.0).energies)
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+def test_an_atlas_read_back_plots(small_files, tmp_path, capsys, suffix):
+    """`atlas_figure(load_atlas(...))` and `lsm-ocp atlas FILE --plot` from either format
+    (from .zarr both failed: "cannot cast dtype StringDType() to StrDType")."""
+    from lsm_ocp.viz.plot import atlas_figure
+
+    path = small_files[1] / f"small{suffix}"
+    figure = atlas_figure(load_atlas(path), tmp_path / "api.png", quantities=["period", "reach"])
+    crosses = [line for line in figure.axes[0].lines if line.get_marker() == "x"]
+    assert sum(len(line.get_xdata()) for line in crosses) == 1  # the failed cell, read back
+    assert main(["atlas", str(path), "--plot", str(tmp_path / "cli.png")]) == 0
+    assert "wrote" in capsys.readouterr().out
+    assert (tmp_path / "cli.png").stat().st_size > 10_000
+
+
 def test_grid_keys_name_parameters_and_entries_as_design_does():
     pendulum = lsm_ocp.library.n_link_pendulum(3)
     axes = grid_axes(pendulum, {"stiffness[2]": [10, 20], "rest_angle": [0.0]})
