@@ -233,7 +233,7 @@ class _Sweep:
             raise FileError(
                 f"cannot resume {path}: it is another sweep ("
                 + "; ".join(differences)
-                + "). Resume with the file's system and options, or write another file."
+                + "). Resume with the file's system, grid and options, or write another file."
             )
 
     def _keep(self, record) -> None:
