@@ -333,9 +333,12 @@ def test_the_design_spec_types_every_field_of_its_tables():
     assert set(design_module._MESH_SCHEMA) == set(lsm_ocp.Mesh.__dataclass_fields__)
 
 
-# -- sweep grids from Python: the same bounds -----------------------------------------------
+# -- sweep grids from Python: the same types and bounds -------------------------------------
 
 GRID_CASES = [
+    ({"stiffness": ["8"]}, "grid['stiffness'] must be a list of numbers, got ['8']"),
+    ({"stiffness": [True, False]}, "grid['stiffness'] must be a list of numbers, got [True"),
+    ({"stiffness": [[1, 2], [3]]}, "grid['stiffness'] must be a list of numbers"),
     ({"stiffness": list(range(1, 10_002))}, "10001 values, more than the 10000"),
     (
         {"stiffness": list(range(1, 1001)), "rest_angle": list(range(101))},
@@ -345,7 +348,7 @@ GRID_CASES = [
 
 
 @pytest.mark.parametrize(("grid", "message"), GRID_CASES)
-def test_a_grid_too_large_to_serve_is_refused(systems, grid, message):
+def test_a_grid_of_other_types_or_too_large_to_serve_is_refused(systems, grid, message):
     from lsm_ocp.scale.grid import grid_axes
 
     with pytest.raises(ValueError, match=re.escape(message)):

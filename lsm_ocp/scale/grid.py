@@ -151,10 +151,15 @@ def _listed(values, shown: int = 6) -> str:
 
 
 def _axis_values(label, values) -> tuple:
+    """The values of one axis as floats; ValueError unless they are numbers (not
+    strings nor bools), finite, distinct and at least one."""
     try:
-        array = np.asarray(values, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"grid[{label!r}] must be a list of numbers, got {values!r}.") from None
+        array = np.asarray(values)
+    except ValueError:  # a ragged list
+        array = np.asarray([None])
+    if array.size and array.dtype.kind not in "iuf":
+        raise ValueError(f"grid[{label!r}] must be a list of numbers, got {values!r}.")
+    array = array.astype(float)
     if array.ndim == 0:
         array = array.reshape(1)
     if array.ndim != 1 or array.size == 0 or not np.all(np.isfinite(array)):
