@@ -265,6 +265,11 @@ SPEC_CASES = [
     ("sweep", SWEEP + "[nominal]\nstiffness = 'ten'\n" + GRID, ["[nominal] stiffness must be"]),
     ("sweep", SWEEP + GRID + "[output]\nfile = 3\n", ["[output] file must be a str"]),
     ("sweep", SWEEP + GRID + "[output]\nfiles = 'a.nc'\n", ["[output]", "unknown field(s)"]),
+    # a system or [nominal] values the spec cannot give
+    ("sweep", 'system = "nope"\nenergy_max = 0.5\n' + GRID, ["system = 'nope': unknown system"]),
+    ("sweep", 'system = "m.py:f"\nenergy_max = 0.5\n' + GRID, ["system = 'm.py:f'", "no file"]),
+    ("sweep", SWEEP + "[nominal]\nspring = 3.0\n" + GRID, ["[nominal]: ", "['spring']"]),
+    ("sweep", SWEEP + "[nominal]\nstiffness = [3.0, 4.0]\n" + GRID, ["[nominal]: ", "2"]),
     # missing keys: named
     ("sweep", 'system = "double-pendulum-s1"\n' + GRID, ["needs", "energy_max is missing"]),
     ("sweep", "energy_max = 0.5\n" + GRID, ["needs", "system is missing"]),

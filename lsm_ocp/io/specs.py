@@ -126,9 +126,16 @@ def spec_system(path: Path, spec: dict):
     if ":" in text and text not in library.names():
         file, _, function = text.rpartition(":")
         text = f"{(path.parent / file) if not Path(file).is_absolute() else file}:{function}"
-    system = library.load(text)
+    try:
+        system = library.load(text)
+    except ValueError as error:
+        raise FileError(f"{path}: system = {spec['system']!r}: {error}") from None
     if spec.get("nominal"):
-        system = system.with_params(**spec_entries(path, spec["nominal"], _PARAMETER, "[nominal]"))
+        values = spec_entries(path, spec["nominal"], _PARAMETER, "[nominal]")
+        try:
+            system = system.with_params(**values)
+        except ValueError as error:
+            raise FileError(f"{path}: [nominal]: {error}") from None
     return system
 
 
