@@ -10,6 +10,8 @@ the branch's energies, and the mirror symmetry q -> 2 qbar - q of M_DP and V_s1 
 import functools
 import json
 import math
+import os
+import signal
 from dataclasses import replace
 from pathlib import Path
 
@@ -246,6 +248,88 @@ def test_tree_folder_resumes_as_an_uninterrupted_trace(parent, tree, tmp_path):
     loaded = load_branches(folder)
     assert [b.name for b in loaded.branches] == [b.name for b in tree.branches]
     assert all(b.parent is loaded for b in loaded.branches)
+
+
+CRASH_ENERGY_MAX = 8.2  # J: each direction of the switch at 7.758 J has 10 modes (6 start modes)
+
+
+class Crash(BaseException):
+    """A kill: nothing catches it, so the files are left as the save before it wrote them."""
+
+
+@pytest.fixture(scope="module")
+def short_tree(parent, tmp_path_factory):
+    """(root file, tree, number of Recorder.save calls) of the uninterrupted tree to 8.2 J."""
+    folder = tmp_path_factory.mktemp("short") / "dp1-branches"
+    root_file = folder.parent / "dp1.jsonl"
+    parent.save(root_file)
+    calls = []
+    with pytest.MonkeyPatch.context() as patch:
+        save = Recorder.save
+        patch.setattr(Recorder, "save", lambda self, f: (calls.append(1), save(self, f)))
+        tree = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=False,
+                                      folder=folder, root_file=root_file)  # fmt: skip
+    assert [len(b) for b in tree.branches] == [10, 10] and len(calls) == 22
+    return root_file, tree, len(calls)
+
+
+def assert_same_tree(tree, reference):
+    """The same branches, modes and energies (and brake points) to the last digit."""
+    assert [b.name for b in tree.branches] == [b.name for b in reference.branches]
+    for again, first in zip(tree.branches, reference.branches, strict=True):
+        assert again.stop == first.stop and again.all_verified
+        np.testing.assert_array_equal(again.energies, first.energies)
+        np.testing.assert_array_equal(again.brake_points, first.brake_points)
+
+
+# Recorder.save calls 1 .. 11 are branch 1+ (6 start modes, 3 traced, the final save),
+# 12 .. 22 branch 1-: a kill among 1+'s start modes, after its last one (the step it
+# leaves not yet saved), after its first traced mode, between the branches, among 1-'s
+# start modes, in 1-'s trace.
+@pytest.mark.parametrize("kill_after", [3, 6, 7, 11, 14, 19])
+def test_a_tree_killed_after_any_save_resumes_to_the_same_tree(
+    parent, short_tree, tmp_path, monkeypatch, kill_after
+):
+    root_file, reference, _ = short_tree
+    folder = tmp_path / "dp1-branches"
+    calls, save = [], Recorder.save
+
+    def killed(self, family):
+        save(self, family)
+        calls.append(1)
+        if len(calls) == kill_after:
+            raise Crash
+
+    arguments = {"energy_max": CRASH_ENERGY_MAX, "progress": False, "folder": folder,
+                 "root_file": root_file}  # fmt: skip
+    monkeypatch.setattr(Recorder, "save", killed)
+    with pytest.raises(Crash):
+        lsm_ocp.trace_branches(parent, **arguments)
+    monkeypatch.setattr(Recorder, "save", save)
+    assert_same_tree(lsm_ocp.trace_branches(parent, **arguments), reference)
+    assert_same_tree(load_branches(folder, parent), reference)  # what the files store
+
+
+def test_a_tree_interrupted_right_after_a_branchs_start_modes_resumes_exactly(
+    parent, short_tree, tmp_path
+):
+    """SIGINT sent as branch 1+ has its 6 start modes: 1+ is saved with them (stop
+    INTERRUPTED), 1- not begun; the resume gives the uninterrupted tree."""
+    root_file, reference, _ = short_tree
+    folder = tmp_path / "dp1-branches"
+
+    def interrupt(family):
+        if family.parent_info["label"] == "1+" and len(family) == 6:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    partial = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=interrupt,
+                                     folder=folder, root_file=root_file)  # fmt: skip
+    (first,) = partial.branches
+    assert first.stop.kind is StopKind.INTERRUPTED and len(first) == 6
+    assert not (folder / "branch-1m.jsonl").exists()
+    resumed = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=False,
+                                     folder=folder, root_file=root_file)  # fmt: skip
+    assert_same_tree(resumed, reference)
 
 
 def test_cli_writes_the_tree_folder(parent, tmp_path):

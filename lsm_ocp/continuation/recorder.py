@@ -2,7 +2,10 @@
 
 The checkpoint is rewritten whole (atomically) on the first save of a run, then grows by
 appended records: a mode and the update that follows it, so a killed run resumes from
-its last complete record.
+its last complete record. A trace from given first modes (a branch's start modes) is
+first written once it holds a mode beyond them, or has ended: a run killed earlier
+leaves no file and starts again, never one with some of its first modes or the step
+they leave not yet set, from which a resume would step differently.
 """
 
 from __future__ import annotations
@@ -10,23 +13,25 @@ from __future__ import annotations
 import sys
 
 from ..io.files import append_records
-from .family import Family
+from .family import Family, StopKind
 
 __all__ = ["Recorder"]
 
 
 class Recorder:
     """Checkpoint, progress and timings of one trace. `checkpoint` a path or None;
-    `progress` True (a line on stderr), False, or a callable receiving the Family."""
+    `progress` True (a line on stderr), False, or a callable receiving the Family;
+    `first_modes` the number of given first modes, not checkpointed on their own."""
 
-    def __init__(self, checkpoint, progress):
+    def __init__(self, checkpoint, progress, first_modes: int = 0):
         self.checkpoint, self.progress = checkpoint, progress
+        self.first_modes = first_modes
         self.timings = {"build": 0.0, "solve": 0.0, "verify": 0.0, "locate": 0.0}
         self.saved_modes = None  # modes already in the checkpoint during this run
 
     def save(self, family: Family) -> None:
         """Checkpoint `family` (whether the file may be replaced was checked at the start)."""
-        if self.checkpoint is None:
+        if self.checkpoint is None or self._holding(family):
             return
         family.timings = dict(self.timings)
         if self.saved_modes is None:
@@ -34,6 +39,12 @@ class Recorder:
         else:
             append_records(self.checkpoint, family.records(self.saved_modes))
         self.saved_modes = len(family.modes)
+
+    def _holding(self, family: Family) -> bool:
+        """Whether `family` is still within its given first modes and running (its stop
+        is set when the trace ends)."""
+        running = family.stop.kind is StopKind.NOT_STARTED
+        return running and self.saved_modes is None and len(family.modes) <= self.first_modes
 
     def report(self, family: Family) -> None:
         if callable(self.progress):

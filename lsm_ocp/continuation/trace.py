@@ -161,7 +161,9 @@ def trace_from_modes(
         if checkpoint is not None and not _same_file(checkpoint, resume):
             check_writable(checkpoint, overwrite)
         with interrupts.deferred():
-            recorder = Recorder(checkpoint, progress)
+            recorder = Recorder(
+                checkpoint, progress, first_modes=0 if saved is not None else len(modes)
+            )
             branch = {"origin": origin, "parent_info": parent_info}
             trace = Trace(
                 system, mode, energy_max, rosenberg, None, None, recorder, options, **branch
