@@ -55,8 +55,9 @@ import numpy as np
 
 from .. import interrupts
 from ..errors import FileError, ModelError, SolveError
-from ..io.files import read_document, write_document
+from ..io.files import locked, read_document, read_records, write_document
 from ..model.analysis import analyze
+from ..model.system import MechanicalSystem
 from ..numerics.collocation import Mesh
 from ..orbit.brake import BrakeKind, brake_layout, seed
 from ..orbit.mode import Mode
@@ -80,6 +81,7 @@ __all__ = [
     "NOT_SWITCHED",
     "Directions",
     "branch_directions",
+    "check_tree_folder",
     "doubled_mode",
     "doubling_directions",
     "file_name",
@@ -462,7 +464,9 @@ def trace_branches(
     the tree: "1+", "1+/2-", ...) and its own `branches` below it; special points not
     switched, and switches that found no branch, are in `unswitched` with the reason.
     SIGINT or SIGTERM stops the branch being traced (stop kind INTERRUPTED) and no
-    further switch is made: with a folder, the same call later resumes the tree.
+    further switch is made: with a folder, the same call later resumes the tree, equal to
+    the uninterrupted one (also after a kill). The folder is locked while the tree is
+    traced; one that holds another family's tree is refused (`check_tree_folder`).
     """
     if not isinstance(family, Family):
         raise TypeError(f"family must be a lsm_ocp.Family, got {type(family).__name__}.")
@@ -472,9 +476,13 @@ def trace_branches(
     max_step = float(max_step or family.max_step)
     folder = None if folder is None else Path(folder)
     options = (energy_max, max_step, progress, folder, root_file, options)
-    with interrupts.deferred():  # SIGINT, SIGTERM: the branch being traced stops, no more
-        root = _tree(family, depth, options)
-    if folder is not None:
+    if folder is None:
+        with interrupts.deferred():  # SIGINT, SIGTERM: the branch being traced stops, no more
+            return _tree(family, depth, options)
+    with locked(folder / INDEX):  # a second writer of the folder is refused at once
+        check_tree_folder(folder, family)
+        with interrupts.deferred():
+            root = _tree(family, depth, options)
         write_index(root, folder, root_file)
     return root
 
@@ -588,6 +596,40 @@ def _holds_modes(path: Path, system) -> bool:
 INDEX = "index.json"
 
 
+def check_tree_folder(folder, root: Family) -> None:
+    """FileError if `folder` holds the tree of another family than `root` (another name
+    or model in its index.json, or branch files of another parent), which tracing
+    `root`'s tree there would mix with it and whose index it would rewrite."""
+    folder = Path(folder)
+    holders = []
+    if (folder / INDEX).is_file():
+        data = read_document(folder / INDEX, "branches")
+        holders.append((folder / INDEX, data.get("root"), data.get("root_model")))
+    for path in sorted(folder.glob("branch-*.jsonl")):
+        header, _ = read_records(path, "family")
+        holders.append((path, (header.get("parent") or {}).get("name"), header.get("model")))
+    for path, name, model in holders:
+        other = _other_tree(root, str(name), model)
+        if other:
+            raise FileError(
+                f"{folder} holds another family's branch tree ({path.name}: {other}); this "
+                f"tree is of {root.name}. Choose another folder for it (CLI --out), or delete "
+                "that folder to trace it there."
+            )
+
+
+def _other_tree(root: Family, name: str, model) -> str:
+    """What makes the tree of `name` (the root's name, or a branch's parent's) and
+    `model` another family's than `root`'s ("" if none)."""
+    if name != root.name and not name.startswith(f"{root.name} > "):
+        return name.split(" > ")[0] if root.origin is None else name
+    if model is not None and root.system is not None:
+        differences = MechanicalSystem.deserialize(model).differences(root.system)
+        if differences:
+            return f"{name} of another model ({'; '.join(differences)})"
+    return ""
+
+
 def write_index(root: Family, folder, root_file=None) -> None:
     """Write `folder`/index.json: every branch of the tree below `root` (label, file,
     parent's label, origin, span, stop) and the special points not switched."""
@@ -617,6 +659,7 @@ def write_index(root: Family, folder, root_file=None) -> None:
         "root": root.name,
         "root_label": label_of(root),
         "root_file": None if root_file is None else Path(root_file).name,
+        "root_model": None if root.system is None else root.system.serialize(),
         "branches": rows,
         "not_switched": skipped,
     }

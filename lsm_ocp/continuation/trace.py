@@ -33,7 +33,7 @@ import numpy as np
 from .. import interrupts
 from ..checks import check_mesh, check_mode, positive, signal_name
 from ..errors import FileError, ModelError, SolveError
-from ..io.files import check_writable, locked
+from ..io.files import check_writable, locked, nothing_to_resume
 from ..model.analysis import analyze
 from ..model.limits import outside_limits
 from ..model.system import MechanicalSystem
@@ -107,7 +107,7 @@ def trace_family(
         saved = None
         if resume is not None:
             if not Path(resume).is_file():
-                raise FileError(f"cannot resume: {resume} does not exist.")
+                raise nothing_to_resume(resume)
             saved = load_family(resume, system)
             run = (mode, rosenberg, mesh, energy_max)
             options = _check_same_run(saved, resume, run, options, max_step)

@@ -262,6 +262,15 @@ def check_writable(path, overwrite: bool) -> None:
     )
 
 
+def nothing_to_resume(path) -> FileError:
+    """The refusal of a resume (CLI --resume) where `path`, the run's file, does not exist:
+    the same words for every command that resumes."""
+    return FileError(
+        f"cannot resume: {path} does not exist, so there is no run to continue. Give the "
+        "file of the run to continue, or start a new run without --resume (resume=False)."
+    )
+
+
 def check_replaceable(path, overwrite: bool) -> None:
     """FileError if `path` (an output that is never appended to or merged: a trajectory,
     an animation) exists and `overwrite` is False."""

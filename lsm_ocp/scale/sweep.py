@@ -84,7 +84,8 @@ def sweep(
     out : the atlas file (.nc or .zarr), written as the sweep goes (module docstring);
         an existing one is replaced only with `overwrite=True`
     resume : continue the sweep in `out` (same system, grid, modes and options): the
-        cells in it or its journal are not computed again (no `out`: a new sweep)
+        cells in it or its journal are not computed again; FileError where neither
+        exists, ValueError without `out`
     workers : local worker processes; 1 (without `client`) computes in this process
     families : also keep each cell's family in the atlas (`Atlas.family`)
     progress : a line on stderr with the cells and families done, failures and an ETA
@@ -99,8 +100,7 @@ def sweep(
     axes = grid_axes(system, grid)
     options = _sweep_options(system, modes, energy_max, energies, max_step, families, options)
     check_workers(workers)
-    if resume and overwrite:
-        raise ValueError("resume and overwrite exclude each other: resume keeps the file.")
+    _check_resume(resume, overwrite, out)
     out = None if out is None else atlas_path(out)
     require_for(out)  # before any work, not after
     running = _Sweep(system, axes, options)
@@ -109,6 +109,14 @@ def sweep(
             running.open(out, resume, overwrite)
         running.run(client, workers, progress)
     return running.atlas()
+
+
+def _check_resume(resume, overwrite, out) -> None:
+    """ValueError for a resume that cannot be one: with overwrite, or without a file."""
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other: resume keeps the file.")
+    if resume and out is None:
+        raise ValueError("resume continues the sweep in out: give out (CLI --out).")
 
 
 def _swept_system(system) -> MechanicalSystem:
@@ -187,6 +195,8 @@ class _Sweep:
         """Check that `out` may be written (or resumed) and start its journal."""
         self.out, self.journal = out, journal_path(out)
         if resume:
+            if not (out.exists() or self.journal.exists()):
+                raise files.nothing_to_resume(out)
             if out.exists():
                 self._adopt(read_dataset(out), out)
             if self.journal.exists():
