@@ -276,18 +276,20 @@ def _family_json(family) -> dict:
 
 
 def _cmd_family(args):
+    from . import interrupts
     from .io.files import locked
 
     with locked(args.out):  # a second writer is refused before any work
-        return _trace_family(args)
+        system = _system(args)
+        with interrupts.deferred():  # a signal after the last step: said at the end
+            return _trace_family(args, system)
 
 
-def _trace_family(args):
+def _trace_family(args, system):
     from . import interrupts
     from .continuation.family import StopKind
     from .continuation.trace import trace_family
 
-    system = _system(args)
     out = Path(args.out)
     mesh = _mesh(args)
     family = trace_family(
@@ -310,7 +312,28 @@ def _trace_family(args):
     if not len(family):
         if args.json:
             print(json.dumps(_family_json(family), indent=2))
-        return _no_family(system, family, out)
+        code = _no_family(system, family, out)
+    else:
+        code = _family_outputs(args, system, family, out)
+    complete = f"the file is complete ({len(family)} modes in {out})"
+    return _interrupted_after("family", "the family", complete) or code
+
+
+def _interrupted_after(command: str, work: str, complete: str) -> int | None:
+    """After `work` that ended on its own (not stopped by a signal): None if no stop was
+    asked for meanwhile (the signal arriving in the last phase: finishing, saving,
+    figures), else the signal's exit code, having said that the output is `complete`."""
+    from . import interrupts
+
+    if not interrupts.requested():
+        return None
+    print(f"lsm-ocp {command}: interrupted after {work} was complete; {complete}", file=sys.stderr)
+    return interrupts.exit_code(interrupts.received())
+
+
+def _family_outputs(args, system, family, out) -> int:
+    """The joint-limit lines, figure and summary (or JSON) of a traced `family`; the exit
+    code (1 unless every mode is verified)."""
     _print_limit_problems(system, family.equilibrium)
     if args.plot:
         from .viz.plot import family_figure
@@ -543,21 +566,34 @@ def _cmd_branches(args):
     import os
 
     from . import interrupts
-    from .continuation.branches import trace_branches, tree_members
-    from .continuation.family import StopKind
+    from .continuation.branches import trace_branches, tree_interrupted
 
     path = Path(args.file)
     family = _loaded_family(path, None)
     folder = Path(args.out) if args.out else path.with_name(f"{path.stem}-branches")
-    root = trace_branches(
-        family,
-        depth=args.depth,
-        energy_max=args.energy_max,
-        max_step=args.max_step,
-        progress=not args.json,
-        folder=folder,
-        root_file=os.path.relpath(path.resolve(), folder.resolve().parent),
-    )
+    with interrupts.deferred():  # a signal after the last branch: said at the end
+        root = trace_branches(
+            family,
+            depth=args.depth,
+            energy_max=args.energy_max,
+            max_step=args.max_step,
+            progress=not args.json,
+            folder=folder,
+            root_file=os.path.relpath(path.resolve(), folder.resolve().parent),
+        )
+        code = _branches_outputs(args, root, folder)
+    if tree_interrupted(root):
+        print("lsm-ocp branches: interrupted; resume with the same command", file=sys.stderr)
+        return interrupts.exit_code(interrupts.received())
+    complete = f"the folder is complete ({folder})"
+    return _interrupted_after("branches", "the tree", complete) or code
+
+
+def _branches_outputs(args, root, folder) -> int:
+    """The figure and summary (or JSON) of a traced tree; the exit code (1 unless it has
+    branches and all are verified)."""
+    from .continuation.branches import tree_members
+
     members = tree_members(root)[1:]
     if args.plot:
         from .viz.plot import plot_bifurcations
@@ -585,9 +621,6 @@ def _cmd_branches(args):
             print(f"  {point.kind.value} at {point.energy:.6g} J: {reason}")
         if args.plot:
             print(f"  figure {args.plot}")
-    if any(m.stop.kind is StopKind.INTERRUPTED for m in members) or interrupts.requested():
-        print("lsm-ocp branches: interrupted; resume with the same command", file=sys.stderr)
-        return interrupts.exit_code(interrupts.received())
     return 0 if members and all(m.all_verified and len(m) for m in members) else 1
 
 
@@ -630,29 +663,31 @@ def _cmd_sweep(args):
     arguments, outputs = read_sweep_spec(args.spec)
     out = Path(args.out) if args.out else outputs["file"]
     figure = Path(args.plot) if args.plot else outputs["figure"]
-    atlas = sweep(
-        **arguments,
-        client=args.scheduler,
-        workers=args.workers,
-        out=out,
-        resume=args.resume,
-        overwrite=args.force,
-    )
-    if atlas.interrupted:
-        status = atlas.dataset["status"].values
-        print(
-            f"lsm-ocp sweep: interrupted: {int((status != '').sum())} of {status.size} "
-            f"families in {out} (continue with --resume)",
-            file=sys.stderr,
+    with interrupts.deferred():  # a signal after the last cell: said at the end
+        atlas = sweep(
+            **arguments,
+            client=args.scheduler,
+            workers=args.workers,
+            out=out,
+            resume=args.resume,
+            overwrite=args.force,
         )
-        return interrupts.exit_code(interrupts.received())
-    print(atlas.summary())
-    if figure:
-        from .viz.plot import atlas_figure
+        if atlas.interrupted:
+            status = atlas.dataset["status"].values
+            print(
+                f"lsm-ocp sweep: interrupted: {int((status != '').sum())} of {status.size} "
+                f"families in {out} (continue with --resume)",
+                file=sys.stderr,
+            )
+            return interrupts.exit_code(interrupts.received())
+        print(atlas.summary())
+        if figure:
+            from .viz.plot import atlas_figure
 
-        atlas_figure(atlas, figure)
-    print(f"  wrote {out}" + (f", figure {figure}" if figure else ""))
-    return 0 if not atlas.failures else 1
+            atlas_figure(atlas, figure)
+        print(f"  wrote {out}" + (f", figure {figure}" if figure else ""))
+        code = 0 if not atlas.failures else 1
+    return _interrupted_after("sweep", "the sweep", f"the file is complete ({out})") or code
 
 
 def _cmd_atlas(args):

@@ -16,9 +16,19 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 
-__all__ = ["deferred", "exit_code", "raise_on_signals", "received", "requested", "restore", "watch"]
+__all__ = [
+    "deferred",
+    "exit_at_once",
+    "exit_code",
+    "raise_on_signals",
+    "received",
+    "requested",
+    "restore",
+    "watch",
+]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _state = {"depth": 0, "received": None, "events": []}
@@ -61,6 +71,19 @@ def raise_on_signals() -> dict:
     Returns the previous handlers, for `restore`."""
     _state["received"] = None
     return {signum: signal.signal(signum, _raise) for signum in _SIGNALS}
+
+
+def exit_at_once() -> None:
+    """For the first lines of a command-line program (`python -m lsm_ocp`), before its
+    imports: SIGINT and SIGTERM end the process with one line on stderr and the exit
+    code `exit_code` (SystemExit, no traceback) until `raise_on_signals` takes over."""
+    for signum in _SIGNALS:
+        signal.signal(signum, _exit)
+
+
+def _exit(signum, frame):
+    sys.stderr.write("lsm-ocp: interrupted\n")
+    raise SystemExit(exit_code(signum))
 
 
 def restore(handlers: dict) -> None:

@@ -11,6 +11,7 @@ import functools
 import json
 import math
 import os
+import shutil
 import signal
 from dataclasses import replace
 from pathlib import Path
@@ -228,10 +229,14 @@ def test_tree_folder_resumes_as_an_uninterrupted_trace(parent, tree, tmp_path):
                            root_file=parent_file)  # fmt: skip
     index = json.loads((folder / "index.json").read_text())["data"]
     assert [row["label"] for row in index["branches"]] == ["1+", "1-"]
-    # a run killed after 12 accepted modes of branch 1+: header, then (mode, update) pairs
+    # a run killed after 12 accepted modes of branch 1+: the file up to the update after
+    # its 12th mode (header, the start modes and one traced mode with an update, then
+    # (mode, update) pairs)
     path = folder / index["branches"][0]["file"]
     lines = path.read_text().splitlines(keepends=True)
-    Path(path).write_text("".join(lines[: 1 + 2 * 12]))
+    twelfth = [i for i, line in enumerate(lines) if '"mode"' in line[:12]][11]
+    end = next(i for i in range(twelfth, len(lines)) if '"update"' in lines[i][:12])
+    Path(path).write_text("".join(lines[: end + 1]))
     assert len(lsm_ocp.load_family(path)) == 12
     resumed = lsm_ocp.trace_branches(parent, energy_max=ENERGY_MAX, progress=False,
                                      folder=folder, root_file=parent_file)  # fmt: skip
@@ -330,6 +335,64 @@ def test_a_tree_interrupted_right_after_a_branchs_start_modes_resumes_exactly(
     resumed = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=False,
                                      folder=folder, root_file=root_file)  # fmt: skip
     assert_same_tree(resumed, reference)
+
+
+@pytest.fixture(scope="module")
+def other_roots(system):
+    """Families whose trees are not the short tree's: another mode, another model."""
+    return {
+        "family 2": lsm_ocp.trace_family(system, 2, 0.3, progress=False),
+        "stiffness 11": lsm_ocp.trace_family(
+            system.with_params(stiffness=11.0), 1, 0.3, progress=False
+        ),
+    }
+
+
+def folder_contents(folder) -> dict:
+    return {path.name: path.read_bytes() for path in Path(folder).iterdir()}
+
+
+@pytest.mark.parametrize(
+    ("other", "says"),
+    [
+        ("family 2", "this tree is of double-pendulum-s1 family 2"),
+        ("stiffness 11", "of another model (parameter values differ: stiffness = 11"),
+    ],
+)
+@pytest.mark.parametrize("index", [True, False], ids=["index", "branch files only"])
+def test_a_folder_holding_another_familys_tree_is_refused_and_left_as_it_was(
+    short_tree, other_roots, tmp_path, other, says, index
+):
+    """Never a silent rewrite of another family's index: a folder holding the tree of
+    double-pendulum-s1 family 1 (its index.json, or only its branch files: a run killed
+    before the index) is refused for another family's tree, naming both, untouched."""
+    root_file, _, _ = short_tree
+    folder = tmp_path / "tree"
+    shutil.copytree(root_file.parent / "dp1-branches", folder)
+    if not index:
+        (folder / "index.json").unlink()
+    before = folder_contents(folder)
+    holder = "index.json" if index else "branch-1m.jsonl"
+    expected = rf"holds another family's branch tree \({holder}: double-pendulum-s1 family 1"
+    with pytest.raises(lsm_ocp.FileError, match=expected) as refused:
+        lsm_ocp.trace_branches(other_roots[other], energy_max=0.3, progress=False, folder=folder)
+    assert says in str(refused.value) and "Choose another folder" in str(refused.value)
+    assert folder_contents(folder) == before
+
+
+def test_the_cli_refuses_another_familys_tree_folder(short_tree, other_roots, tmp_path, capsys):
+    from lsm_ocp.cli import main
+
+    root_file, _, _ = short_tree
+    folder = root_file.parent / "dp1-branches"
+    before = folder_contents(folder)
+    other = tmp_path / "dp2.jsonl"
+    other_roots["family 2"].save(other)
+    assert main(["branches", str(other), "--out", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"lsm-ocp branches: error: {folder} holds another family's branch tree")
+    assert "(CLI --out)" in err
+    assert folder_contents(folder) == before
 
 
 def test_cli_writes_the_tree_folder(parent, tmp_path):

@@ -146,3 +146,175 @@ def test_the_package_imports_without_casadi():
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert run.stdout.strip() == "False"
     assert lsm_ocp.trace_family is trace_family
+
+
+def _kill_self(*_, **__):
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+def _final_save_kills(monkeypatch):
+    from lsm_ocp.continuation.recorder import Recorder
+
+    save = Recorder.save
+
+    def killing(self, family):
+        save(self, family)
+        if family.stop.kind is not StopKind.NOT_STARTED:  # the save of the finished trace
+            _kill_self()
+
+    monkeypatch.setattr(Recorder, "save", killing)
+
+
+def _close_kills(monkeypatch):
+    from lsm_ocp.continuation.recorder import Recorder
+
+    monkeypatch.setattr(Recorder, "close", _kill_self)
+
+
+def _figure_kills(monkeypatch):
+    import lsm_ocp.viz.plot
+
+    figure = lsm_ocp.viz.plot.family_figure
+    monkeypatch.setattr(
+        lsm_ocp.viz.plot, "family_figure", lambda *a, **k: (figure(*a, **k), _kill_self())
+    )
+
+
+SHORT = ("double-pendulum-s1", 1, 0.3)  # 34 modes, a second or two
+
+
+@pytest.fixture(scope="module")
+def short_family(systems):
+    name, mode, energy_max = SHORT
+    return trace_family(systems(name), mode, energy_max, progress=False)
+
+
+@pytest.mark.parametrize(
+    "phase", [_final_save_kills, _close_kills, _figure_kills], ids=["save", "close", "figure"]
+)
+def test_sigint_after_the_last_step_says_the_family_is_complete_and_exits_130(
+    short_family, tmp_path, monkeypatch, capsys, phase
+):
+    """A SIGINT in the last phase of `family` (the final save, closing, the figure) is
+    not ignored: exit 130, the line says the family and its file are complete (and they
+    are: the uninterrupted run, stop REACHED)."""
+    from lsm_ocp.cli import main
+
+    name, mode, energy_max = SHORT
+    out, figure = tmp_path / "family.jsonl", tmp_path / "family.png"
+    phase(monkeypatch)
+    arguments = ["family", name, "--mode", str(mode), "--energy-max", str(energy_max)]
+    assert main([*arguments, "--out", str(out), "--plot", str(figure)]) == 130
+    err = capsys.readouterr().err
+    assert (
+        "lsm-ocp family: interrupted after the family was complete; the file is complete "
+        f"({len(short_family)} modes in {out})"
+    ) in err
+    saved = load_family(out)
+    assert saved.stop.kind is StopKind.REACHED
+    np.testing.assert_array_equal(saved.energies, short_family.energies)
+    assert figure.stat().st_size > 0
+
+
+def test_sigint_before_the_first_mode_keeps_the_header_and_resume_completes(
+    short_family, tmp_path, monkeypatch, capsys
+):
+    """A SIGINT as the trace starts (its Recorder made, no mode yet) ends `family` with
+    exit 130 and a file of 0 modes, not an IndexError; --resume then traces it all."""
+    from lsm_ocp.cli import main
+    from lsm_ocp.continuation.recorder import Recorder
+
+    name, mode, energy_max = SHORT
+    out = tmp_path / "family.jsonl"
+    arguments = ["family", name, "--mode", str(mode), "--energy-max", str(energy_max)]
+    start = Recorder.__init__
+    monkeypatch.setattr(
+        Recorder, "__init__", lambda self, *a, **k: (start(self, *a, **k), _kill_self())[0]
+    )
+    assert main([*arguments, "--out", str(out)]) == 130
+    assert f"0 modes in {out}" in capsys.readouterr().err
+    saved = load_family(out)
+    assert len(saved) == 0 and saved.stop.kind is StopKind.INTERRUPTED
+    monkeypatch.setattr(Recorder, "__init__", start)
+    assert main([*arguments, "--out", str(out), "--resume"]) == 0
+    np.testing.assert_array_equal(load_family(out).energies, short_family.energies)
+
+
+SIGINT_ON_IMPORT = """
+import os, signal, sys
+
+class SigintOnImport:
+    \"\"\"Sends SIGINT to this process as the module named in the environment is imported.\"\"\"
+
+    def find_spec(self, name, path=None, target=None):
+        if name == os.environ["SIGINT_ON_IMPORT"]:
+            sys.meta_path.remove(self)
+            os.kill(os.getpid(), signal.SIGINT)
+        return None
+
+sys.meta_path.insert(0, SigintOnImport())
+"""
+
+
+@pytest.mark.parametrize("module", ["lsm_ocp.cli", "argparse", "lsm_ocp.errors"])
+def test_sigint_during_the_imports_of_the_cli_exits_130_with_one_line(tmp_path, module):
+    """SIGINT sent from an import hook (a sitecustomize) as `python -m lsm_ocp` imports
+    `module`: before the command's handlers (lsm_ocp.cli, argparse) or as `main`
+    installs them (lsm_ocp.errors): exit 130 and one line, no KeyboardInterrupt
+    traceback."""
+    (tmp_path / "sitecustomize.py").write_text(SIGINT_ON_IMPORT)
+    paths = [str(tmp_path), os.environ.get("PYTHONPATH", "")]
+    environment = {**os.environ, "PYTHONPATH": os.pathsep.join(paths), "SIGINT_ON_IMPORT": module}
+    run = subprocess.run(
+        _cli("systems"), capture_output=True, text=True, env=environment, timeout=60
+    )
+    assert run.returncode == 130, run.stderr
+    assert run.stderr == "lsm-ocp: interrupted\n"
+    assert run.stdout == ""
+
+
+SWEEP_SPEC = """
+system = "double-pendulum-s1"
+modes = [1]
+energy_max = 0.2
+[grid]
+stiffness = [10.0]
+"""
+
+
+@pytest.mark.parametrize(
+    ("command", "out"),
+    [
+        (["family", "double-pendulum-s1", "--energy-max", "0.3"], "missing.jsonl"),
+        (["sweep", "{spec}", "--workers", "1"], "missing.nc"),
+    ],
+    ids=["family", "sweep"],
+)
+def test_resume_of_a_file_that_does_not_exist_is_refused_alike(tmp_path, capsys, command, out):
+    """One rule for every command that takes --resume: a missing file is refused with
+    the same words (exit 2), and no run is started (no file written)."""
+    from lsm_ocp.cli import main
+
+    spec, out = tmp_path / "spec.toml", tmp_path / out
+    spec.write_text(SWEEP_SPEC)
+    arguments = [part.format(spec=spec) for part in command]
+    assert main([*arguments, "--out", str(out), "--resume"]) == 2
+    assert capsys.readouterr().err == (
+        f"lsm-ocp {command[0]}: error: cannot resume: {out} does not exist, so there is no "
+        "run to continue. Give the file of the run to continue, or start a new run without "
+        "--resume (resume=False).\n"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == ["spec.toml"]
+
+
+def test_a_sweep_resume_needs_its_file(tmp_path):
+    with pytest.raises(ValueError, match="resume continues the sweep in out: give out"):
+        lsm_ocp.sweep("double-pendulum-s1", {"stiffness": [10.0]}, energy_max=0.2, resume=True)
+    with pytest.raises(lsm_ocp.FileError, match=r"cannot resume: .*missing\.nc does not exist"):
+        lsm_ocp.sweep(
+            "double-pendulum-s1",
+            {"stiffness": [10.0]},
+            energy_max=0.2,
+            out=tmp_path / "missing.nc",
+            resume=True,
+        )

@@ -46,6 +46,7 @@ collisions.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -90,6 +91,7 @@ __all__ = [
     "start_modes",
     "switch_mesh",
     "trace_branches",
+    "tree_interrupted",
     "tree_members",
     "write_index",
 ]
@@ -111,6 +113,9 @@ NOT_SWITCHED = {
     ),
     PointKind.KREIN_COLLISION: "Krein collision: not switched (no branch is born there)",
 }
+
+
+NOT_TRACED = "not traced: the tree was interrupted before it (the same call resumes it)"
 
 
 # -- the directions at a branch point -----------------------------------------------------------
@@ -476,20 +481,27 @@ def trace_branches(
     max_step = float(max_step or family.max_step)
     folder = None if folder is None else Path(folder)
     options = (energy_max, max_step, progress, folder, root_file, options)
-    if folder is None:
+    with contextlib.nullcontext() if folder is None else locked(folder / INDEX):
+        if folder is not None:  # locked: a second writer of the folder is refused at once
+            check_tree_folder(folder, family)
         with interrupts.deferred():  # SIGINT, SIGTERM: the branch being traced stops, no more
-            return _tree(family, depth, options)
-    with locked(folder / INDEX):  # a second writer of the folder is refused at once
-        check_tree_folder(folder, family)
-        with interrupts.deferred():
             root = _tree(family, depth, options)
-        write_index(root, folder, root_file)
+            if folder is not None:
+                write_index(root, folder, root_file)
     return root
 
 
 def tree_members(root: Family) -> list[Family]:
     """`root` and every branch below it (`Family.branches`), depth first."""
     return [root, *(member for branch in root.branches for member in tree_members(branch))]
+
+
+def tree_interrupted(root: Family) -> bool:
+    """Whether the tree below `root` was cut by SIGINT or SIGTERM: a branch stopped
+    INTERRUPTED, or a switch not traced because of the request (NOT_TRACED)."""
+    members = tree_members(root)
+    cut = any(reason.endswith(NOT_TRACED) for m in members for _, reason in m.unswitched)
+    return cut or any(m.stop.kind is StopKind.INTERRUPTED for m in members[1:])
 
 
 def label_of(family: Family) -> str:
@@ -516,6 +528,7 @@ def _tree(family: Family, depth: int, options) -> Family:
         doubling = point.kind is PointKind.PERIOD_DOUBLING
         for sign in (1,) if doubling else (1, -1):
             if interrupts.requested():  # SIGINT or SIGTERM: the tree so far (resume it)
+                family.unswitched.append((point, f"direction {sign:+d} {NOT_TRACED}"))
                 return family
             try:
                 child = _branch(family, point, number, sign, options)

@@ -410,7 +410,8 @@ class Trace:
                     self.accept(first_mode(self.view()))
                 while stop is None:  # a finished family is finished, whatever was asked after
                     view = self.view()
-                    stop = first_stop(BEFORE_STEP, view, view.modes[-1]) or interrupt_stop(view)
+                    last = view.modes[-1:]  # none where asked to stop before the first mode
+                    stop = (last and first_stop(BEFORE_STEP, view, *last)) or interrupt_stop(view)
                     stop = stop or self.step()
                     if stop is not None and self.pending:
                         stop = self.flush(stop)  # None where a rewind goes on from a mode
