@@ -22,6 +22,7 @@ from independent import minus_one_crossing, shooting_branch_point
 
 import lsm_ocp
 from lsm_ocp import PointKind, SpecialPoint, StopKind
+from lsm_ocp.continuation import branches
 from lsm_ocp.continuation.branches import load_branches
 from lsm_ocp.continuation.family import unknowns_on
 from lsm_ocp.continuation.recorder import Recorder
@@ -335,6 +336,57 @@ def test_a_tree_interrupted_right_after_a_branchs_start_modes_resumes_exactly(
     resumed = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=False,
                                      folder=folder, root_file=root_file)  # fmt: skip
     assert_same_tree(resumed, reference)
+
+
+def _kill_self(*_):
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_sigint_as_the_complete_tree_writes_its_index_is_said_and_exits_130(
+    short_tree, tmp_path, monkeypatch, capsys
+):
+    from lsm_ocp.cli import main
+
+    root_file, reference, _ = short_tree
+    folder = tmp_path / "tree"
+    write_index = branches.write_index
+    monkeypatch.setattr(branches, "write_index", lambda *a: (write_index(*a), _kill_self()))
+    arguments = ["branches", str(root_file), "--energy-max", str(CRASH_ENERGY_MAX)]
+    assert main([*arguments, "--out", str(folder)]) == 130
+    err = capsys.readouterr().err
+    assert (
+        "lsm-ocp branches: interrupted after the tree was complete; the folder is complete "
+        f"({folder})"
+    ) in err
+    assert_same_tree(load_branches(folder, reference), reference)
+
+
+def test_sigint_between_two_branches_leaves_a_tree_the_same_command_completes(
+    short_tree, tmp_path, monkeypatch, capsys
+):
+    """SIGINT as branch 1+ is saved finished: 1- is not traced, the index says so, the
+    command says to resume (exit 130); the same command then completes the tree."""
+    from lsm_ocp.cli import main
+
+    root_file, reference, _ = short_tree
+    folder, save = tmp_path / "tree", Recorder.save
+
+    def killing(self, family):
+        save(self, family)
+        if family.stop.kind is StopKind.REACHED and family.parent_info["label"] == "1+":
+            _kill_self()
+
+    monkeypatch.setattr(Recorder, "save", killing)
+    arguments = ["branches", str(root_file), "--energy-max", str(CRASH_ENERGY_MAX)]
+    assert main([*arguments, "--out", str(folder)]) == 130
+    assert "lsm-ocp branches: interrupted; resume with the same command" in capsys.readouterr().err
+    index = json.loads((folder / "index.json").read_text())["data"]
+    assert [row["label"] for row in index["branches"]] == ["1+"]
+    [row] = index["not_switched"]
+    assert row["reason"] == f"direction -1 {branches.NOT_TRACED}"
+    monkeypatch.setattr(Recorder, "save", save)
+    assert main([*arguments, "--out", str(folder)]) == 0
+    assert_same_tree(load_branches(folder, reference), reference)
 
 
 @pytest.fixture(scope="module")

@@ -318,3 +318,30 @@ def test_a_sweep_resume_needs_its_file(tmp_path):
             out=tmp_path / "missing.nc",
             resume=True,
         )
+
+
+def test_sigint_as_the_sweep_writes_its_last_file_says_it_is_complete(
+    tmp_path, monkeypatch, capsys
+):
+    """The same rule for `sweep`: a SIGINT as the sweep writes its atlas file with every
+    cell is said (exit 130), and the file holds every cell."""
+    from lsm_ocp.cli import main
+    from lsm_ocp.scale.sweep import _Sweep
+
+    spec, out = tmp_path / "spec.toml", tmp_path / "atlas.nc"
+    spec.write_text(SWEEP_SPEC)
+    write, sent = _Sweep.write, []
+
+    def killing(self):  # once, at the first write holding every cell
+        write(self)
+        if len(self.records) == len(self.tasks) and not sent:
+            sent.append(_kill_self())
+
+    monkeypatch.setattr(_Sweep, "write", killing)
+    assert main(["sweep", str(spec), "--workers", "1", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert (
+        f"lsm-ocp sweep: interrupted after the sweep was complete; the file is complete ({out})"
+        in err
+    )
+    assert lsm_ocp.load_atlas(out).complete
