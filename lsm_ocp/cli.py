@@ -279,10 +279,20 @@ def _cmd_family(args):
     from . import interrupts
     from .io.files import locked
 
+    _check_resume_flags(args)
     with locked(args.out):  # a second writer is refused before any work
         system = _system(args)
         with interrupts.deferred():  # a signal after the last step: said at the end
             return _trace_family(args, system)
+
+
+def _check_resume_flags(args) -> None:
+    """ValueError for --resume with --force (family, sweep: the same rule)."""
+    if args.resume and args.force:
+        raise ValueError(
+            "--resume and --force exclude each other: --resume keeps the file and continues "
+            "it, --force replaces it with a new run; give one of them."
+        )
 
 
 def _trace_family(args, system):
@@ -660,6 +670,7 @@ def _cmd_sweep(args):
     from . import interrupts
     from .scale.atlas import read_sweep_spec, sweep
 
+    _check_resume_flags(args)
     arguments, outputs = read_sweep_spec(args.spec)
     out = Path(args.out) if args.out else outputs["file"]
     figure = Path(args.plot) if args.plot else outputs["figure"]

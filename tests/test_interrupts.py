@@ -307,6 +307,25 @@ def test_resume_of_a_file_that_does_not_exist_is_refused_alike(tmp_path, capsys,
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == ["spec.toml"]
 
 
+@pytest.mark.parametrize(
+    "command",
+    [["family", "double-pendulum-s1", "--out", "{d}/f.jsonl"], ["sweep", "{d}/spec.toml"]],
+    ids=["family", "sweep"],
+)
+def test_resume_with_force_is_refused_alike(tmp_path, capsys, command):
+    from lsm_ocp.cli import main
+
+    (tmp_path / "spec.toml").write_text(SWEEP_SPEC)
+    arguments = [part.format(d=tmp_path) for part in command]
+    assert main([*arguments, "--resume", "--force"]) == 2
+    assert capsys.readouterr().err == (
+        f"lsm-ocp {command[0]}: error: --resume and --force exclude each other: --resume "
+        "keeps the file and continues it, --force replaces it with a new run; give one of "
+        "them.\n"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["spec.toml"]
+
+
 def test_a_sweep_resume_needs_its_file(tmp_path):
     with pytest.raises(ValueError, match="resume continues the sweep in out: give out"):
         lsm_ocp.sweep("double-pendulum-s1", {"stiffness": [10.0]}, energy_max=0.2, resume=True)
