@@ -14,6 +14,7 @@ coordinate on its own rail, at x = q_i.
 
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 
@@ -241,6 +242,18 @@ def _rendered_frames(figure, updates, indices) -> list[np.ndarray]:
 
 
 def _write_frames(path, images, fps) -> None:
+    """`_encode_frames` to a temporary file beside `path`, renamed over it: an interrupt
+    or a failure leaves the former file (or none), never half an animation."""
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        _encode_frames(temporary, images, fps)
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+
+
+def _encode_frames(path, images, fps) -> None:
     """Write RGBA `images` (H, W, 4) as a GIF (Pillow) or an MP4 (ffmpeg) at `fps`."""
     if path.suffix.lower() == ".gif":
         frames = [Image.fromarray(image) for image in images]
