@@ -746,9 +746,12 @@ def _cmd_regulate(args):
     a family file at --energy, of a mode file, or of SYSTEM --mode at --energy."""
     from . import Mode, regulate
     from .io.export import check_trajectory_writable
+    from .io.files import check_writable
 
     if args.out:
         check_trajectory_writable(args.out, args.force)  # before the work, not after
+    if args.save:
+        check_writable(args.save, args.force)
     kind = _file_kind(args.system)
     if kind is None:
         from . import solve_mode

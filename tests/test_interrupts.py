@@ -364,3 +364,20 @@ def test_sigint_as_the_sweep_writes_its_last_file_says_it_is_complete(
         in err
     )
     assert lsm_ocp.load_atlas(out).complete
+
+
+def test_regulate_checks_its_save_file_before_the_work(tmp_path, monkeypatch, capsys):
+    """As every command's outputs: an existing --save file is refused before any solve."""
+    from lsm_ocp.cli import main
+
+    saved = tmp_path / "reg.json"
+    saved.write_text("kept\n")
+
+    def solve_mode(*_, **__):
+        raise AssertionError("the mode was solved before the output was checked")
+
+    monkeypatch.setattr(lsm_ocp, "solve_mode", solve_mode)
+    arguments = ["regulate", "double-pendulum-s1", "--damping", "0.05", "--save", str(saved)]
+    assert main(arguments) == 2
+    assert f"{saved} exists" in capsys.readouterr().err
+    assert saved.read_text() == "kept\n"
