@@ -432,6 +432,32 @@ def test_a_folder_holding_another_familys_tree_is_refused_and_left_as_it_was(
     assert folder_contents(folder) == before
 
 
+def test_a_second_writer_of_a_tree_folder_is_refused_at_once(short_tree, tmp_path):
+    """While another process traces into a folder (it holds the lock on its index), a
+    second trace there is refused before any work, naming the folder's index."""
+    import subprocess
+    import sys
+
+    _, reference, _ = short_tree
+    folder = tmp_path / "tree"
+    folder.mkdir()
+    holder = (
+        "import fcntl, sys; stream = open(sys.argv[1], 'a+'); "
+        "fcntl.flock(stream.fileno(), fcntl.LOCK_EX); print('held', flush=True); sys.stdin.read()"
+    )
+    process = subprocess.Popen(
+        [sys.executable, "-c", holder, str(folder / ".index.json.lock")],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert process.stdout.readline() == "held\n"
+        with pytest.raises(lsm_ocp.FileError, match=r"index\.json is being written by"):
+            lsm_ocp.trace_branches(reference, energy_max=CRASH_ENERGY_MAX, folder=folder)
+    finally:
+        process.communicate("")
+    assert sorted(p.name for p in folder.iterdir()) == [".index.json.lock"]
+
+
 def test_the_cli_refuses_another_familys_tree_folder(short_tree, other_roots, tmp_path, capsys):
     from lsm_ocp.cli import main
 
