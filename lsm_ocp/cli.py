@@ -684,12 +684,7 @@ def _cmd_sweep(args):
             overwrite=args.force,
         )
         if atlas.interrupted:
-            status = atlas.dataset["status"].values
-            print(
-                f"lsm-ocp sweep: interrupted: {int((status != '').sum())} of {status.size} "
-                f"families in {out} (continue with --resume)",
-                file=sys.stderr,
-            )
+            _print_interrupted_sweep(atlas, out)
             return interrupts.exit_code(interrupts.received())
         print(atlas.summary())
         if figure:
@@ -699,6 +694,17 @@ def _cmd_sweep(args):
         print(f"  wrote {out}" + (f", figure {figure}" if figure else ""))
         code = 0 if not atlas.failures else 1
     return _interrupted_after("sweep", "the sweep", f"the file is complete ({out})") or code
+
+
+def _print_interrupted_sweep(atlas, out) -> None:
+    """The line of an interrupted sweep: what is in `out`, and how to go on."""
+    status = atlas.dataset["status"].values
+    done = int((status != "").sum())
+    if done:
+        text = f"{done} of {status.size} families in {out} (continue with --resume)"
+    else:  # no atlas and no journal written: nothing to resume
+        text = f"no family finished, nothing written to {out} (run it again, without --resume)"
+    print(f"lsm-ocp sweep: interrupted: {text}", file=sys.stderr)
 
 
 def _cmd_atlas(args):

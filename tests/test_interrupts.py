@@ -381,3 +381,27 @@ def test_regulate_checks_its_save_file_before_the_work(tmp_path, monkeypatch, ca
     assert main(arguments) == 2
     assert f"{saved} exists" in capsys.readouterr().err
     assert saved.read_text() == "kept\n"
+
+
+def test_a_sweep_interrupted_before_any_family_says_to_run_it_again(tmp_path, monkeypatch, capsys):
+    """Nothing finished, nothing written (no atlas, no journal): the line says to run it
+    again without --resume (which would be refused), and that run completes."""
+    from lsm_ocp.cli import main
+    from lsm_ocp.scale import sweep
+
+    spec, out = tmp_path / "spec.toml", tmp_path / "atlas.nc"
+    spec.write_text(SWEEP_SPEC)
+    worker_system = sweep.worker_system
+    monkeypatch.setattr(sweep, "worker_system", lambda *a: (_kill_self(), worker_system(*a)))
+    arguments = ["sweep", str(spec), "--workers", "1", "--out", str(out)]
+    assert main(arguments) == 130
+    assert capsys.readouterr().err.endswith(
+        f"lsm-ocp sweep: interrupted: no family finished, nothing written to {out} (run it "
+        "again, without --resume)\n"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.endswith(".lock")) == [
+        "spec.toml"
+    ]
+    monkeypatch.setattr(sweep, "worker_system", worker_system)
+    assert main([*arguments, "--resume"]) == 2
+    assert main(arguments) == 0
