@@ -9,7 +9,9 @@ not want to wait for the current step. Outside the main thread signals cannot be
 handled, and `deferred()` changes nothing.
 
 Worker processes watch an `Event` of their parent too (`watch`), so one request stops
-every family of a parallel trace at its next step.
+every family of a parallel trace at its next step. A command-line program handles the
+two signals from its first statement on: `exit_at_once` (one line and the exit code)
+until `raise_on_signals` takes over.
 """
 
 from __future__ import annotations
