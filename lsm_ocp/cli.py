@@ -3,7 +3,8 @@
 Only the standard library is imported before `main` has set up the signals, so that a
 Ctrl-C (or SIGTERM) at any moment, start-up included, ends the command with exit code
 130 (143) and one line, not a traceback. Long traces stop at their next step and keep
-every mode (see `lsm_ocp.interrupts`).
+every mode (see `lsm_ocp.interrupts`); a signal that arrives once the work of `family`,
+`branches` or `sweep` is complete is said at the end, with the same exit code.
 """
 
 from __future__ import annotations
