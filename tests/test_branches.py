@@ -10,6 +10,9 @@ the branch's energies, and the mirror symmetry q -> 2 qbar - q of M_DP and V_s1 
 import functools
 import json
 import math
+import os
+import shutil
+import signal
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,6 +22,7 @@ from independent import minus_one_crossing, shooting_branch_point
 
 import lsm_ocp
 from lsm_ocp import PointKind, SpecialPoint, StopKind
+from lsm_ocp.continuation import branches
 from lsm_ocp.continuation.branches import load_branches
 from lsm_ocp.continuation.family import unknowns_on
 from lsm_ocp.continuation.recorder import Recorder
@@ -226,10 +230,14 @@ def test_tree_folder_resumes_as_an_uninterrupted_trace(parent, tree, tmp_path):
                            root_file=parent_file)  # fmt: skip
     index = json.loads((folder / "index.json").read_text())["data"]
     assert [row["label"] for row in index["branches"]] == ["1+", "1-"]
-    # a run killed after 12 accepted modes of branch 1+: header, then (mode, update) pairs
+    # a run killed after 12 accepted modes of branch 1+: the file up to the update after
+    # its 12th mode (header, the start modes and one traced mode with an update, then
+    # (mode, update) pairs)
     path = folder / index["branches"][0]["file"]
     lines = path.read_text().splitlines(keepends=True)
-    Path(path).write_text("".join(lines[: 1 + 2 * 12]))
+    twelfth = [i for i, line in enumerate(lines) if '"mode"' in line[:12]][11]
+    end = next(i for i in range(twelfth, len(lines)) if '"update"' in lines[i][:12])
+    Path(path).write_text("".join(lines[: end + 1]))
     assert len(lsm_ocp.load_family(path)) == 12
     resumed = lsm_ocp.trace_branches(parent, energy_max=ENERGY_MAX, progress=False,
                                      folder=folder, root_file=parent_file)  # fmt: skip
@@ -246,6 +254,223 @@ def test_tree_folder_resumes_as_an_uninterrupted_trace(parent, tree, tmp_path):
     loaded = load_branches(folder)
     assert [b.name for b in loaded.branches] == [b.name for b in tree.branches]
     assert all(b.parent is loaded for b in loaded.branches)
+
+
+CRASH_ENERGY_MAX = 8.2  # J: each direction of the switch at 7.758 J has 10 modes (6 start modes)
+
+
+class Crash(BaseException):
+    """A kill: nothing catches it, so the files are left as the save before it wrote them."""
+
+
+@pytest.fixture(scope="module")
+def short_tree(parent, tmp_path_factory):
+    """(root file, tree, number of Recorder.save calls) of the uninterrupted tree to 8.2 J."""
+    folder = tmp_path_factory.mktemp("short") / "dp1-branches"
+    root_file = folder.parent / "dp1.jsonl"
+    parent.save(root_file)
+    calls = []
+    with pytest.MonkeyPatch.context() as patch:
+        save = Recorder.save
+        patch.setattr(Recorder, "save", lambda self, f: (calls.append(1), save(self, f)))
+        tree = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=False,
+                                      folder=folder, root_file=root_file)  # fmt: skip
+    assert [len(b) for b in tree.branches] == [10, 10] and len(calls) == 22
+    return root_file, tree, len(calls)
+
+
+def assert_same_tree(tree, reference):
+    """The same branches, modes and energies (and brake points) to the last digit."""
+    assert [b.name for b in tree.branches] == [b.name for b in reference.branches]
+    for again, first in zip(tree.branches, reference.branches, strict=True):
+        assert again.stop == first.stop and again.all_verified
+        np.testing.assert_array_equal(again.energies, first.energies)
+        np.testing.assert_array_equal(again.brake_points, first.brake_points)
+
+
+# Recorder.save calls 1 .. 11 are branch 1+ (6 start modes, 3 traced, the final save),
+# 12 .. 22 branch 1-: a kill among 1+'s start modes, after its last one (the step it
+# leaves not yet saved), after its first traced mode, between the branches, among 1-'s
+# start modes, in 1-'s trace.
+@pytest.mark.parametrize("kill_after", [3, 6, 7, 11, 14, 19])
+def test_a_tree_killed_after_any_save_resumes_to_the_same_tree(
+    parent, short_tree, tmp_path, monkeypatch, kill_after
+):
+    root_file, reference, _ = short_tree
+    folder = tmp_path / "dp1-branches"
+    calls, save = [], Recorder.save
+
+    def killed(self, family):
+        save(self, family)
+        calls.append(1)
+        if len(calls) == kill_after:
+            raise Crash
+
+    arguments = {"energy_max": CRASH_ENERGY_MAX, "progress": False, "folder": folder,
+                 "root_file": root_file}  # fmt: skip
+    monkeypatch.setattr(Recorder, "save", killed)
+    with pytest.raises(Crash):
+        lsm_ocp.trace_branches(parent, **arguments)
+    monkeypatch.setattr(Recorder, "save", save)
+    assert_same_tree(lsm_ocp.trace_branches(parent, **arguments), reference)
+    assert_same_tree(load_branches(folder, parent), reference)  # what the files store
+
+
+def test_a_tree_interrupted_right_after_a_branchs_start_modes_resumes_exactly(
+    parent, short_tree, tmp_path
+):
+    """SIGINT sent as branch 1+ has its 6 start modes: 1+ is saved with them (stop
+    INTERRUPTED), 1- not begun; the resume gives the uninterrupted tree."""
+    root_file, reference, _ = short_tree
+    folder = tmp_path / "dp1-branches"
+
+    def interrupt(family):
+        if family.parent_info["label"] == "1+" and len(family) == 6:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    partial = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=interrupt,
+                                     folder=folder, root_file=root_file)  # fmt: skip
+    (first,) = partial.branches
+    assert first.stop.kind is StopKind.INTERRUPTED and len(first) == 6
+    assert not (folder / "branch-1m.jsonl").exists()
+    resumed = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=False,
+                                     folder=folder, root_file=root_file)  # fmt: skip
+    assert_same_tree(resumed, reference)
+
+
+def _kill_self(*_):
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_sigint_as_the_complete_tree_writes_its_index_is_said_and_exits_130(
+    short_tree, tmp_path, monkeypatch, capsys
+):
+    from lsm_ocp.cli import main
+
+    root_file, reference, _ = short_tree
+    folder = tmp_path / "tree"
+    write_index = branches.write_index
+    monkeypatch.setattr(branches, "write_index", lambda *a: (write_index(*a), _kill_self()))
+    arguments = ["branches", str(root_file), "--energy-max", str(CRASH_ENERGY_MAX)]
+    assert main([*arguments, "--out", str(folder)]) == 130
+    err = capsys.readouterr().err
+    assert (
+        "lsm-ocp branches: interrupted after the tree was complete; the folder is complete "
+        f"({folder})"
+    ) in err
+    assert_same_tree(load_branches(folder, reference), reference)
+
+
+def test_sigint_between_two_branches_leaves_a_tree_the_same_command_completes(
+    short_tree, tmp_path, monkeypatch, capsys
+):
+    """SIGINT as branch 1+ is saved finished: 1- is not traced, the index says so, the
+    command says to resume (exit 130); the same command then completes the tree."""
+    from lsm_ocp.cli import main
+
+    root_file, reference, _ = short_tree
+    folder, save = tmp_path / "tree", Recorder.save
+
+    def killing(self, family):
+        save(self, family)
+        if family.stop.kind is StopKind.REACHED and family.parent_info["label"] == "1+":
+            _kill_self()
+
+    monkeypatch.setattr(Recorder, "save", killing)
+    arguments = ["branches", str(root_file), "--energy-max", str(CRASH_ENERGY_MAX)]
+    assert main([*arguments, "--out", str(folder)]) == 130
+    assert "lsm-ocp branches: interrupted; resume with the same command" in capsys.readouterr().err
+    index = json.loads((folder / "index.json").read_text())["data"]
+    assert [row["label"] for row in index["branches"]] == ["1+"]
+    [row] = index["not_switched"]
+    assert row["reason"] == f"direction -1 {branches.NOT_TRACED}"
+    monkeypatch.setattr(Recorder, "save", save)
+    assert main([*arguments, "--out", str(folder)]) == 0
+    assert_same_tree(load_branches(folder, reference), reference)
+
+
+@pytest.fixture(scope="module")
+def other_roots(system):
+    """Families whose trees are not the short tree's: another mode, another model."""
+    return {
+        "family 2": lsm_ocp.trace_family(system, 2, 0.3, progress=False),
+        "stiffness 11": lsm_ocp.trace_family(
+            system.with_params(stiffness=11.0), 1, 0.3, progress=False
+        ),
+    }
+
+
+def folder_contents(folder) -> dict:
+    return {path.name: path.read_bytes() for path in Path(folder).iterdir()}
+
+
+@pytest.mark.parametrize(
+    ("other", "says"),
+    [
+        ("family 2", "this tree is of double-pendulum-s1 family 2"),
+        ("stiffness 11", "of another model (parameter values differ: stiffness = 11"),
+    ],
+)
+@pytest.mark.parametrize("index", [True, False], ids=["index", "branch files only"])
+def test_a_folder_holding_another_familys_tree_is_refused_and_left_as_it_was(
+    short_tree, other_roots, tmp_path, other, says, index
+):
+    """Never a silent rewrite of another family's index: a folder holding the tree of
+    double-pendulum-s1 family 1 (its index.json, or only its branch files: a run killed
+    before the index) is refused for another family's tree, naming both, untouched."""
+    root_file, _, _ = short_tree
+    folder = tmp_path / "tree"
+    shutil.copytree(root_file.parent / "dp1-branches", folder)
+    if not index:
+        (folder / "index.json").unlink()
+    before = folder_contents(folder)
+    holder = "index.json" if index else "branch-1m.jsonl"
+    expected = rf"holds another family's branch tree \({holder}: double-pendulum-s1 family 1"
+    with pytest.raises(lsm_ocp.FileError, match=expected) as refused:
+        lsm_ocp.trace_branches(other_roots[other], energy_max=0.3, progress=False, folder=folder)
+    assert says in str(refused.value) and "Choose another folder" in str(refused.value)
+    assert folder_contents(folder) == before
+
+
+def test_a_second_writer_of_a_tree_folder_is_refused_at_once(short_tree, tmp_path):
+    """While another process traces into a folder (it holds the lock on its index), a
+    second trace there is refused before any work, naming the folder's index."""
+    import subprocess
+    import sys
+
+    _, reference, _ = short_tree
+    folder = tmp_path / "tree"
+    folder.mkdir()
+    holder = (
+        "import fcntl, sys; stream = open(sys.argv[1], 'a+'); "
+        "fcntl.flock(stream.fileno(), fcntl.LOCK_EX); print('held', flush=True); sys.stdin.read()"
+    )
+    process = subprocess.Popen(
+        [sys.executable, "-c", holder, str(folder / ".index.json.lock")],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert process.stdout.readline() == "held\n"
+        with pytest.raises(lsm_ocp.FileError, match=r"index\.json is being written by"):
+            lsm_ocp.trace_branches(reference, energy_max=CRASH_ENERGY_MAX, folder=folder)
+    finally:
+        process.communicate("")
+    assert sorted(p.name for p in folder.iterdir()) == [".index.json.lock"]
+
+
+def test_the_cli_refuses_another_familys_tree_folder(short_tree, other_roots, tmp_path, capsys):
+    from lsm_ocp.cli import main
+
+    root_file, _, _ = short_tree
+    folder = root_file.parent / "dp1-branches"
+    before = folder_contents(folder)
+    other = tmp_path / "dp2.jsonl"
+    other_roots["family 2"].save(other)
+    assert main(["branches", str(other), "--out", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"lsm-ocp branches: error: {folder} holds another family's branch tree")
+    assert "(CLI --out)" in err
+    assert folder_contents(folder) == before
 
 
 def test_cli_writes_the_tree_folder(parent, tmp_path):

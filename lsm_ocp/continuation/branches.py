@@ -46,6 +46,7 @@ collisions.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -55,8 +56,9 @@ import numpy as np
 
 from .. import interrupts
 from ..errors import FileError, ModelError, SolveError
-from ..io.files import read_document, write_document
+from ..io.files import locked, read_document, read_records, write_document
 from ..model.analysis import analyze
+from ..model.system import MechanicalSystem
 from ..numerics.collocation import Mesh
 from ..orbit.brake import BrakeKind, brake_layout, seed
 from ..orbit.mode import Mode
@@ -80,6 +82,7 @@ __all__ = [
     "NOT_SWITCHED",
     "Directions",
     "branch_directions",
+    "check_tree_folder",
     "doubled_mode",
     "doubling_directions",
     "file_name",
@@ -88,6 +91,7 @@ __all__ = [
     "start_modes",
     "switch_mesh",
     "trace_branches",
+    "tree_interrupted",
     "tree_members",
     "write_index",
 ]
@@ -109,6 +113,9 @@ NOT_SWITCHED = {
     ),
     PointKind.KREIN_COLLISION: "Krein collision: not switched (no branch is born there)",
 }
+
+
+NOT_TRACED = "not traced: the tree was interrupted before it (the same call resumes it)"
 
 
 # -- the directions at a branch point -----------------------------------------------------------
@@ -462,7 +469,9 @@ def trace_branches(
     the tree: "1+", "1+/2-", ...) and its own `branches` below it; special points not
     switched, and switches that found no branch, are in `unswitched` with the reason.
     SIGINT or SIGTERM stops the branch being traced (stop kind INTERRUPTED) and no
-    further switch is made: with a folder, the same call later resumes the tree.
+    further switch is made: with a folder, the same call later resumes the tree, equal to
+    the uninterrupted one (also after a kill). The folder is locked while the tree is
+    traced; one that holds another family's tree is refused (`check_tree_folder`).
     """
     if not isinstance(family, Family):
         raise TypeError(f"family must be a lsm_ocp.Family, got {type(family).__name__}.")
@@ -472,16 +481,27 @@ def trace_branches(
     max_step = float(max_step or family.max_step)
     folder = None if folder is None else Path(folder)
     options = (energy_max, max_step, progress, folder, root_file, options)
-    with interrupts.deferred():  # SIGINT, SIGTERM: the branch being traced stops, no more
-        root = _tree(family, depth, options)
-    if folder is not None:
-        write_index(root, folder, root_file)
+    with contextlib.nullcontext() if folder is None else locked(folder / INDEX):
+        if folder is not None:  # locked: a second writer of the folder is refused at once
+            check_tree_folder(folder, family)
+        with interrupts.deferred():  # SIGINT, SIGTERM: the branch being traced stops, no more
+            root = _tree(family, depth, options)
+            if folder is not None:
+                write_index(root, folder, root_file)
     return root
 
 
 def tree_members(root: Family) -> list[Family]:
     """`root` and every branch below it (`Family.branches`), depth first."""
     return [root, *(member for branch in root.branches for member in tree_members(branch))]
+
+
+def tree_interrupted(root: Family) -> bool:
+    """Whether the tree below `root` was cut by SIGINT or SIGTERM: a branch stopped
+    INTERRUPTED, or a switch not traced because of the request (NOT_TRACED)."""
+    members = tree_members(root)
+    cut = any(reason.endswith(NOT_TRACED) for m in members for _, reason in m.unswitched)
+    return cut or any(m.stop.kind is StopKind.INTERRUPTED for m in members[1:])
 
 
 def label_of(family: Family) -> str:
@@ -508,6 +528,7 @@ def _tree(family: Family, depth: int, options) -> Family:
         doubling = point.kind is PointKind.PERIOD_DOUBLING
         for sign in (1,) if doubling else (1, -1):
             if interrupts.requested():  # SIGINT or SIGTERM: the tree so far (resume it)
+                family.unswitched.append((point, f"direction {sign:+d} {NOT_TRACED}"))
                 return family
             try:
                 child = _branch(family, point, number, sign, options)
@@ -588,6 +609,40 @@ def _holds_modes(path: Path, system) -> bool:
 INDEX = "index.json"
 
 
+def check_tree_folder(folder, root: Family) -> None:
+    """FileError if `folder` holds the tree of another family than `root` (another name
+    or model in its index.json, or branch files of another parent), which tracing
+    `root`'s tree there would mix with it and whose index it would rewrite."""
+    folder = Path(folder)
+    holders = []
+    if (folder / INDEX).is_file():
+        data = read_document(folder / INDEX, "branches")
+        holders.append((folder / INDEX, data.get("root"), data.get("root_model")))
+    for path in sorted(folder.glob("branch-*.jsonl")):
+        header, _ = read_records(path, "family")
+        holders.append((path, (header.get("parent") or {}).get("name"), header.get("model")))
+    for path, name, model in holders:
+        other = _other_tree(root, str(name), model)
+        if other:
+            raise FileError(
+                f"{folder} holds another family's branch tree ({path.name}: {other}); this "
+                f"tree is of {root.name}. Choose another folder for it (CLI --out), or delete "
+                "that folder to trace it there."
+            )
+
+
+def _other_tree(root: Family, name: str, model) -> str:
+    """What makes the tree of `name` (the root's name, or a branch's parent's) and
+    `model` another family's than `root`'s ("" if none)."""
+    if name != root.name and not name.startswith(f"{root.name} > "):
+        return name.split(" > ")[0] if root.origin is None else name
+    if model is not None and root.system is not None:
+        differences = MechanicalSystem.deserialize(model).differences(root.system)
+        if differences:
+            return f"{name} of another model ({'; '.join(differences)})"
+    return ""
+
+
 def write_index(root: Family, folder, root_file=None) -> None:
     """Write `folder`/index.json: every branch of the tree below `root` (label, file,
     parent's label, origin, span, stop) and the special points not switched."""
@@ -617,6 +672,7 @@ def write_index(root: Family, folder, root_file=None) -> None:
         "root": root.name,
         "root_label": label_of(root),
         "root_file": None if root_file is None else Path(root_file).name,
+        "root_model": None if root.system is None else root.system.serialize(),
         "branches": rows,
         "not_switched": skipped,
     }

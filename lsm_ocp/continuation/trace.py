@@ -33,7 +33,7 @@ import numpy as np
 from .. import interrupts
 from ..checks import check_mesh, check_mode, positive, signal_name
 from ..errors import FileError, ModelError, SolveError
-from ..io.files import check_writable, locked
+from ..io.files import check_writable, locked, nothing_to_resume
 from ..model.analysis import analyze
 from ..model.limits import outside_limits
 from ..model.system import MechanicalSystem
@@ -107,7 +107,7 @@ def trace_family(
         saved = None
         if resume is not None:
             if not Path(resume).is_file():
-                raise FileError(f"cannot resume: {resume} does not exist.")
+                raise nothing_to_resume(resume)
             saved = load_family(resume, system)
             run = (mode, rosenberg, mesh, energy_max)
             options = _check_same_run(saved, resume, run, options, max_step)
@@ -161,7 +161,9 @@ def trace_from_modes(
         if checkpoint is not None and not _same_file(checkpoint, resume):
             check_writable(checkpoint, overwrite)
         with interrupts.deferred():
-            recorder = Recorder(checkpoint, progress)
+            recorder = Recorder(
+                checkpoint, progress, first_modes=0 if saved is not None else len(modes)
+            )
             branch = {"origin": origin, "parent_info": parent_info}
             trace = Trace(
                 system, mode, energy_max, rosenberg, None, None, recorder, options, **branch
@@ -408,7 +410,8 @@ class Trace:
                     self.accept(first_mode(self.view()))
                 while stop is None:  # a finished family is finished, whatever was asked after
                     view = self.view()
-                    stop = first_stop(BEFORE_STEP, view, view.modes[-1]) or interrupt_stop(view)
+                    last = view.modes[-1:]  # none where asked to stop before the first mode
+                    stop = (last and first_stop(BEFORE_STEP, view, *last)) or interrupt_stop(view)
                     stop = stop or self.step()
                     if stop is not None and self.pending:
                         stop = self.flush(stop)  # None where a rewind goes on from a mode
