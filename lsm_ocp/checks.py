@@ -9,7 +9,12 @@ import signal
 
 from .numerics.collocation import Mesh
 
-__all__ = ["check_mesh", "check_mode", "positive", "signal_name"]
+__all__ = ["MAX_SAMPLES", "check_count", "check_mesh", "check_mode", "positive", "signal_name"]
+
+MAX_SAMPLES = 1_000_000
+"""The most samples of one orbit evaluated in one call (`Mode.sample`, a trajectory
+export): (samples, n) arrays of q, qdot and p, and a CSV of about 40 MB per million rows
+and coordinate; a finer sampling than this is never needed to draw or follow a period."""
 
 
 def positive(name: str, value, unit: str = "") -> float:
@@ -25,6 +30,21 @@ def positive(name: str, value, unit: str = "") -> float:
             f"got {value!r}."
         )
     return value
+
+
+def check_count(name: str, value, least: int, most: int) -> int:
+    """`value` (an integer, or a float of integral value) as an int in [least, most];
+    TypeError for a non-integer, ValueError else
+    (naming `name` and the bound)."""
+    integral = isinstance(value, numbers.Real) and float(value).is_integer()
+    if isinstance(value, bool) or not integral:
+        raise TypeError(f"{name} must be an integer from {least} to {most}, got {value!r}.")
+    if not least <= value <= most:
+        raise ValueError(
+            f"{name} must be an integer from {least} to {most}, got {value!r}"
+            + (" (the bound keeps memory and time within reach)." if value > most else ".")
+        )
+    return int(value)
 
 
 def check_mode(mode, system) -> int:

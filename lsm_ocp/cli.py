@@ -9,6 +9,7 @@ every mode (see `lsm_ocp.interrupts`).
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import sys
@@ -159,6 +160,39 @@ def _given_flags(args, flags) -> list[str]:
     ]
 
 
+def _check_outputs(*outputs) -> None:
+    """Before any work: each output (flag, path or None, kind) can be written, kind
+    "file", "folder", "any" (a file or a folder: an atlas) or "figure" (a file of a
+    format matplotlib writes); FileError or ValueError naming the flag otherwise."""
+    from .io.files import check_output
+
+    for flag, path, kind in outputs:
+        if path is None or path == "":
+            continue
+        if kind == "figure":
+            _check_figure_format(flag, Path(path))
+        check_output(path, flag, "file" if kind == "figure" else kind)
+
+
+def _check_figure_format(flag, path) -> None:
+    """ValueError unless matplotlib writes figures of `path`'s suffix."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix.lstrip(".").lower() not in formats:
+        raise ValueError(
+            f"{flag} {path}: a figure is written as .png or .pdf (or {', '.join(sorted(formats))}),"
+            f" not {path.suffix or 'a file without a suffix'!r}."
+        )
+
+
+def _figure_path(path) -> Path:
+    """`path` (of a figure checked by `_check_outputs`) with its folders created."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 def _cmd_systems(args):
     from .model import library
 
@@ -202,6 +236,7 @@ def _cmd_mode(args):
     from .io.files import check_writable
     from .solve import solve_mode
 
+    _check_outputs(("--save", args.save, "file"), ("--out", args.out, "file"))
     system = _system(args)
     samples = _trajectory_samples(args)
     if args.save:
@@ -278,6 +313,7 @@ def _family_json(family) -> dict:
 def _cmd_family(args):
     from .io.files import locked
 
+    _check_outputs(("--out", args.out, "file"), ("--plot", args.plot, "figure"))
     with locked(args.out):  # a second writer is refused before any work
         return _trace_family(args)
 
@@ -315,7 +351,7 @@ def _trace_family(args):
     if args.plot:
         from .viz.plot import family_figure
 
-        family_figure(family, args.plot)
+        family_figure(family, _figure_path(args.plot))
     if args.json:
         print(json.dumps(_family_json(family), indent=2))
     else:
@@ -367,6 +403,7 @@ def _loaded_family(path, system=None):
 def _cmd_export(args):
     from .io.export import write_trajectory
 
+    _check_outputs(("--out", args.out, "file"))
     samples = _trajectory_samples(args)
     family = _loaded_family(args.file, None)
     with warnings.catch_warnings(record=True) as caught:
@@ -434,6 +471,7 @@ def _cmd_verify(args):
 def _cmd_animate(args):
     from .viz.animate import animate_mode, check_animation_path
 
+    _check_outputs(("--out", args.out, "file"))
     out = check_animation_path(args.out, args.force)  # before the work, not after
     mode, family = _animated_mode(args)
     animate_mode(mode, out, family=family, frames=args.frames, fps=args.fps, plane=args.plane)
@@ -522,11 +560,12 @@ def _warned(call):
 def _cmd_plot(args):
     from .viz.plot import family_figure
 
+    _check_outputs(("--out", args.out, "figure"))
     if len(args.files) == 1 and Path(args.files[0]).is_dir():  # a tree of `lsm-ocp branches`
         from .continuation.branches import load_branches
         from .viz.plot import plot_bifurcations
 
-        plot_bifurcations(load_branches(args.files[0]), args.out)
+        plot_bifurcations(load_branches(args.files[0]), _figure_path(args.out))
         print(f"wrote {args.out} (bifurcation diagram)")
         return 0
     families = [_loaded_family(path, None) for path in args.files]
@@ -534,7 +573,7 @@ def _cmd_plot(args):
     for flag, value in (("--i", args.i), ("--j", args.j)):
         if not 1 <= value <= n:
             raise ValueError(f"{flag} {value} is not a coordinate: the families have 1 .. {n}.")
-    family_figure(families, args.out, coordinates=(args.i - 1, args.j - 1))
+    family_figure(families, _figure_path(args.out), coordinates=(args.i - 1, args.j - 1))
     print(f"wrote {args.out}")
     return 0
 
@@ -549,6 +588,7 @@ def _cmd_branches(args):
     path = Path(args.file)
     family = _loaded_family(path, None)
     folder = Path(args.out) if args.out else path.with_name(f"{path.stem}-branches")
+    _check_outputs(("--out", folder, "folder"), ("--plot", args.plot, "figure"))
     root = trace_branches(
         family,
         depth=args.depth,
@@ -562,7 +602,7 @@ def _cmd_branches(args):
     if args.plot:
         from .viz.plot import plot_bifurcations
 
-        plot_bifurcations(root, args.plot)
+        plot_bifurcations(root, _figure_path(args.plot))
     if args.json:
         rows = [
             {
@@ -599,6 +639,7 @@ def _cmd_design(args):
     arguments, outputs = read_design_spec(args.spec)
     figure = Path(args.plot) if args.plot else outputs["figure"]
     out = Path(args.out) if args.out else outputs["file"]
+    _check_outputs(("--out", out, "file"), ("--plot", figure, "figure"))
     if out:
         check_writable(out, args.force)  # before the work, not after
     with warnings.catch_warnings(record=True) as caught:
@@ -617,7 +658,7 @@ def _cmd_design(args):
     if out:
         result.save(out, overwrite=args.force)
     if figure:
-        design_figure(result, designed_families(result), figure)
+        design_figure(result, designed_families(result), _figure_path(figure))
     if not args.json:
         print(f"  wrote {', '.join(str(path) for path in (out, figure) if path)}")
     return 0 if result.verified else 1
@@ -630,6 +671,7 @@ def _cmd_sweep(args):
     arguments, outputs = read_sweep_spec(args.spec)
     out = Path(args.out) if args.out else outputs["file"]
     figure = Path(args.plot) if args.plot else outputs["figure"]
+    _check_outputs(("--out", out, "any"), ("--plot", figure, "figure"))
     atlas = sweep(
         **arguments,
         client=args.scheduler,
@@ -650,7 +692,7 @@ def _cmd_sweep(args):
     if figure:
         from .viz.plot import atlas_figure
 
-        atlas_figure(atlas, figure)
+        atlas_figure(atlas, _figure_path(figure))
     print(f"  wrote {out}" + (f", figure {figure}" if figure else ""))
     return 0 if not atlas.failures else 1
 
@@ -658,6 +700,7 @@ def _cmd_sweep(args):
 def _cmd_atlas(args):
     from .scale.atlas import load_atlas
 
+    _check_outputs(("--plot", args.plot, "figure"))
     atlas = load_atlas(args.file)
     select = {
         name: _numbers(value, f"--select {name}", single=True)
@@ -668,7 +711,9 @@ def _cmd_atlas(args):
         from .viz.plot import atlas_figure
 
         quantities = [q.strip() for q in args.quantities.split(",")] if args.quantities else None
-        atlas_figure(atlas, args.plot, energy=args.energy, select=select, quantities=quantities)
+        atlas_figure(
+            atlas, _figure_path(args.plot), energy=args.energy, select=select, quantities=quantities
+        )
         print(f"  wrote {args.plot}")
     return 0
 
@@ -695,14 +740,29 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _bounded_count(module: str, constant: str, unit: str):
+    """argparse type: a positive integer at most the bound `constant` of `module` (read
+    when the flag is given, so that building the parser imports nothing)."""
+
+    def parse(text: str) -> int:
+        value = _positive_int(text)
+        most = getattr(importlib.import_module(module, __package__), constant)
+        if value > most:
+            raise argparse.ArgumentTypeError(
+                f"{value} {unit} are more than the {most} served ({constant}: the memory and "
+                "time of more would be out of reach); give at most that"
+            )
+        return value
+
+    return parse
+
+
 def _cmd_regulate(args):
     """The plant (the model, --plant-param changes, --damping) regulated onto the mode of
     a family file at --energy, of a mode file, or of SYSTEM --mode at --energy."""
     from . import Mode, regulate
-    from .io.export import check_trajectory_writable
 
-    if args.out:
-        check_trajectory_writable(args.out, args.force)  # before the work, not after
+    _check_regulation_request(args)
     kind = _file_kind(args.system)
     if kind is None:
         from . import solve_mode
@@ -748,9 +808,31 @@ def _cmd_regulate(args):
     if args.plot:
         from .viz.plot import plot_regulation
 
-        plot_regulation(result, args.plot)
+        plot_regulation(result, _figure_path(args.plot))
         print(f"  figure {args.plot}")
     return 0
+
+
+def _check_regulation_request(args) -> None:
+    """Before the work: the outputs of `regulate` can be written (--save, --out not
+    replaced without --force), and the run's samples are within `checks.MAX_SAMPLES`."""
+    from .checks import MAX_SAMPLES
+    from .io.export import check_trajectory_writable
+    from .io.files import check_writable
+
+    _check_outputs(
+        ("--out", args.out, "file"), ("--save", args.save, "file"), ("--plot", args.plot, "figure")
+    )
+    if args.out:
+        check_trajectory_writable(args.out, args.force)
+    if args.save:
+        check_writable(args.save, args.force)
+    samples = args.periods * args.samples_per_period + 1
+    if samples > MAX_SAMPLES:
+        raise ValueError(
+            f"--periods {args.periods} x --samples-per-period {args.samples_per_period} is "
+            f"{samples} samples, more than the {MAX_SAMPLES} a run holds; lower either."
+        )
 
 
 def _add_regulate(commands):
@@ -861,8 +943,8 @@ def _add_trajectory_options(parser, required=False):
     )
     parser.add_argument(
         "--samples",
-        type=_positive_int,
-        help="uniform samples over one period, both ends included (default 1001)",
+        type=_bounded_count(".checks", "MAX_SAMPLES", "samples"),
+        help="uniform samples over one period, both ends included (default 1001, at most 1000000)",
     )
 
 
@@ -997,7 +1079,12 @@ def _add_animate(commands):
         help="J above the equilibrium: of the family file's mode, or SYSTEM's (default 1)",
     )
     animate.add_argument("--out", required=True, help=".gif (or .mp4, with ffmpeg)")
-    animate.add_argument("--frames", type=_positive_int, default=60, help="frames per period")
+    animate.add_argument(
+        "--frames",
+        type=_bounded_count(".viz.animate", "MAX_FRAMES", "frames"),
+        default=60,
+        help="frames per period (at most 1000)",
+    )
     animate.add_argument("--fps", type=_positive_int, default=20, help="frames per second")
     animate.add_argument(
         "--plane",

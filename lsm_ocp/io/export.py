@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import MAX_SAMPLES, check_count
+from ..numerics.calls import mapped
 from .files import check_replaceable, write_atomically
 
 __all__ = ["SUFFIXES", "trajectory", "write_table", "write_trajectory"]
@@ -45,9 +47,7 @@ def trajectory(mode, samples: int = 1001) -> dict:
     q, qdot, p = mode.sample(t, velocities=True)
     params = np.asarray(mode.params, dtype=float)
     floor = float(system.V(np.asarray(mode.equilibrium, dtype=float), params))
-    energy = (
-        np.array([float(system.H(qk, pk, params)) for qk, pk in zip(q, p, strict=True)]) - floor
-    )
+    energy = mapped(system.H, params, q.T, p.T)[0] - floor
     return {
         "t": t,
         "q": q,
@@ -104,11 +104,8 @@ def _check_suffix(path: Path) -> str:
 
 
 def _check_samples(samples) -> int:
-    if isinstance(samples, bool) or int(samples) != samples or samples < 2:
-        raise ValueError(
-            f"samples must be an integer >= 2 (both ends of the period), got {samples!r}."
-        )
-    return int(samples)
+    """2 .. MAX_SAMPLES samples (both ends of the period)."""
+    return check_count("samples (both ends of the period)", samples, 2, MAX_SAMPLES)
 
 
 def _csv(data) -> str:

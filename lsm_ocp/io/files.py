@@ -32,6 +32,7 @@ from ..model.system import MechanicalSystem
 __all__ = [
     "FORMAT_VERSION",
     "append_records",
+    "check_output",
     "check_writable",
     "from_json",
     "locked",
@@ -184,11 +185,35 @@ def _parse(path, text):
 def read_document(path, kind: str) -> dict:
     """The data of a document of `kind` at `path`; FileError if it is something else."""
     path = Path(path)
-    document = _parse(path, _text(path))
+    text = _text(path)
+    first = text.partition("\n")[0]
+    try:
+        identity = json.loads(first)
+    except json.JSONDecodeError:
+        identity = None
+    if isinstance(identity, dict) and isinstance(identity.get("header"), dict):
+        _check_identity(path, identity, identity.get("kind"))  # a readable record file
+        raise FileError(_record_file_read_as_document(path, identity.get("kind"), kind))
+    document = _parse(path, text)
     _check_identity(path, document, kind)
     if not isinstance(document.get("data"), dict):
         raise FileError(f"{path} holds records, not a single document.")
     return _restore(document["data"])
+
+
+_RECORD_READERS = {
+    "family": "lsm_ocp.load_family(path); take one mode of it with family.mode_at(energy) "
+    "or family.modes[i] (CLI: lsm-ocp export FILE --energy E)",
+}
+
+
+def _record_file_read_as_document(path, found, kind) -> str:
+    """The message for a record file of kind `found` read as a document of `kind`."""
+    reader = _RECORD_READERS.get(found, "the reader of that kind")
+    return (
+        f"{path} is a {found} file (a header line, then one record per line), not a "
+        f"{kind} file (one document): read it with {reader}."
+    )
 
 
 def _check_identity(path, document, kind):
@@ -246,10 +271,41 @@ def stored_system(path, model, given: MechanicalSystem | None = None):
     return given
 
 
-def check_writable(path, overwrite: bool) -> None:
-    """FileError unless `path` may be written: it does not exist, is empty, is an lsm_ocp
-    file that holds no modes, or `overwrite` is True."""
+def check_output(path, what: str | None = None, kind: str = "file") -> Path:
+    """`path` as a Path, after checking that a file (`kind` "file"), a folder ("folder")
+    or either ("any": a .zarr store, a lock) can be written there, before any work: it
+    is not of the other kind, and its nearest existing ancestor is a folder this process
+    may write in (the folders missing below it are created by the writer). FileError
+    naming `what` (e.g. "--out") and the path otherwise. Nothing is created."""
     path = Path(path)
+    name = f"{what} {path}" if what else str(path)
+    if kind == "file" and path.is_dir():
+        raise FileError(
+            f"{name} is a folder, not a file; give the path of a file (for instance one "
+            "inside this folder)."
+        )
+    if kind == "folder" and path.exists() and not path.is_dir():
+        raise FileError(f"{name} is a file, not a folder; give a folder (new or existing).")
+    ancestor = path.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise FileError(
+            f"{name} cannot be written: {ancestor} is a file, not a folder, so nothing can "
+            "be created under it; choose a path whose folders are folders (or do not exist yet)."
+        )
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise FileError(
+            f"{name} cannot be written: the folder {ancestor} is not writable by this user; "
+            "choose another folder."
+        )
+    return path
+
+
+def check_writable(path, overwrite: bool) -> None:
+    """FileError unless `path` may be written (`check_output`) and it does not exist, is
+    empty, is an lsm_ocp file that holds no modes, or `overwrite` is True."""
+    path = check_output(path)
     if overwrite or not path.exists() or path.stat().st_size == 0:
         return
     held = _modes_held(path)
@@ -264,8 +320,8 @@ def check_writable(path, overwrite: bool) -> None:
 
 def check_replaceable(path, overwrite: bool) -> None:
     """FileError if `path` (an output that is never appended to or merged: a trajectory,
-    an animation) exists and `overwrite` is False."""
-    path = Path(path)
+    an animation) exists and `overwrite` is False, or cannot be written (`check_output`)."""
+    path = check_output(path)
     if path.exists() and not overwrite:
         raise FileError(
             f"{path} exists; refusing to overwrite it. Pass overwrite=True (CLI: --force) "
@@ -294,8 +350,9 @@ _HELD = set()  # lock files this process holds (a second flock in one process wo
 def locked(path):
     """Hold an exclusive lock on writing `path` (POSIX `flock` on ".NAME.lock" beside it)
     for the duration of the block; FileError at once if another process holds it.
-    Re-entrant within one process."""
-    path = Path(path)
+    Re-entrant within one process. FileError first if `path` cannot be written
+    (`check_output`)."""
+    path = check_output(path, kind="any")
     path.parent.mkdir(parents=True, exist_ok=True)
     lock_path = (path.parent / f".{path.name}.lock").resolve()
     if lock_path in _HELD:

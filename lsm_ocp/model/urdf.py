@@ -127,6 +127,7 @@ def from_urdf(
     The URDF parser's complaints come as one `URDFParserWarning`."""
     path = Path(path)
     root = _read_urdf(path)
+    _check_links(root, path)
     urdf_joints = _movable_joints(root, path)
     followers = _mimic_rules(path, urdf_joints)
     locked = dict(locked or {})
@@ -202,6 +203,91 @@ def _read_urdf(path: Path) -> ET.Element:
             "xacro robot.urdf.xacro > robot.urdf."
         )
     return root
+
+
+INERTIA_TOL = 1e-6
+"""Relative tolerance of the triangle inequality of a link's principal moments of inertia
+(each at most the sum of the other two, up to this fraction of their sum): what rounding
+a URDF's six inertia numbers leaves, not what a real body can violate."""
+
+
+def _check_links(root: ET.Element, path: Path) -> None:
+    """ModelError naming the joint or link: a joint whose parent or child link the URDF
+    does not define, a negative or non-finite mass, or an inertia of a link no body has
+    (a negative principal moment, or one larger than the sum of the other two). Massless
+    links (no inertial, or mass 0) are legal URDF."""
+    links = {link.get("name"): link for link in root.findall("link")}
+    for joint in root.findall("joint"):
+        for role in ("parent", "child"):
+            element = joint.find(role)
+            name = None if element is None else element.get("link")
+            if name not in links:
+                known = ", ".join(repr(n) for n in links) or "none"
+                raise ModelError(
+                    f"{path.name}: joint {joint.get('name')!r} names {role} link {name!r}, "
+                    f"which the URDF does not define (its links: {known}); add a <link "
+                    f'name="{name}"> or correct the name.'
+                )
+    for name, link in links.items():
+        inertial = link.find("inertial")
+        if inertial is not None:
+            _check_inertial(path, name, inertial)
+
+
+def _check_inertial(path: Path, link: str, inertial: ET.Element) -> None:
+    """The mass (kg, >= 0) and the inertia (kg m^2) of one link's <inertial>."""
+    mass = inertial.find("mass")
+    value = _number(path, link, "mass value", "0" if mass is None else mass.get("value", "0"))
+    if not value >= 0 or not math.isfinite(value):
+        raise ModelError(
+            f"{path.name}: link {link!r} has mass {value:g} kg; a mass is a finite number "
+            ">= 0 (0 for a massless link). Correct the link's <mass value=...>."
+        )
+    element = inertial.find("inertia")
+    if element is None:
+        return
+    get = {k: _number(path, link, f"inertia {k}", element.get(k, "0")) for k in _INERTIA_KEYS}
+    tensor = np.array(
+        [
+            [get["ixx"], get["ixy"], get["ixz"]],
+            [get["ixy"], get["iyy"], get["iyz"]],
+            [get["ixz"], get["iyz"], get["izz"]],
+        ]
+    )
+    if not np.all(np.isfinite(tensor)):
+        raise ModelError(
+            f"{path.name}: link {link!r} has an inertia that is not finite; correct its "
+            "<inertia> (ixx ... izz, kg m^2)."
+        )
+    moments = np.linalg.eigvalsh(tensor)
+    scale = float(np.sum(np.abs(moments)))
+    problem = None
+    if moments[0] < -INERTIA_TOL * scale:
+        problem = f"a negative principal moment ({moments[0]:.6g} kg m^2)"
+    elif moments[2] > moments[0] + moments[1] + INERTIA_TOL * scale:
+        problem = (
+            f"a principal moment {moments[2]:.6g} kg m^2 larger than the sum of the other "
+            f"two ({moments[0] + moments[1]:.6g}: the triangle inequality of a real body)"
+        )
+    if problem:
+        raise ModelError(
+            f"{path.name}: link {link!r} has an inertia no body has: {problem}, principal "
+            f"moments {np.round(moments, 9).tolist()}. Correct the link's <inertia> (ixx "
+            "... izz, about its centre of mass)."
+        )
+
+
+_INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _number(path, link, label, text) -> float:
+    """The number of a link's attribute `text`; ModelError naming the link."""
+    try:
+        return float(text)
+    except ValueError:
+        raise ModelError(
+            f"{path.name}: link {link!r} has {label}={text!r}; it must be a number."
+        ) from None
 
 
 def _movable_joints(root: ET.Element, path: Path) -> dict:

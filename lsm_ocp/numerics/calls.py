@@ -14,7 +14,7 @@ import casadi as cs
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
-__all__ = ["BufferedFunction", "adams_flow", "blas_single_threaded", "buffered"]
+__all__ = ["BufferedFunction", "adams_flow", "blas_single_threaded", "buffered", "mapped"]
 
 
 @functools.cache
@@ -80,6 +80,15 @@ class BufferedFunction:
 def buffered(system, name: str, function: cs.Function) -> BufferedFunction:
     """A `BufferedFunction` of `function`, built once per system."""
     return system.cached(__name__, ("buffered", name), lambda: BufferedFunction(function))
+
+
+def mapped(function, params, *columns) -> np.ndarray:
+    """A model Function of (arrays..., params) evaluated at every column of `columns`
+    (each (size, K): the K samples) in one CasADi call, the parameters (n_params,)
+    shared: its output as (out, K)."""
+    columns = [np.atleast_2d(np.asarray(c, dtype=float)) for c in columns]
+    count = columns[0].shape[1]
+    return np.array(function.map(count)(*columns, params)).reshape(-1, count)
 
 
 def variational_flow(system, tol: float) -> BufferedFunction:

@@ -15,8 +15,10 @@ from functools import cached_property
 
 import numpy as np
 
+from ..checks import MAX_SAMPLES, check_count
 from ..io.files import parse_record, read_document, stored_system, write_document
 from ..model.system import MechanicalSystem
+from ..numerics.calls import mapped
 from ..numerics.collocation import Mesh, interpolate
 from . import stability
 from .brake import BrakeKind, BrakeLayout, brake_layout
@@ -160,24 +162,21 @@ class Mode:
         """(q, p) of the verified orbit at any `times` (s), each (len(times), n); periodic
         in T. An independent integration (`verify.orbit_motion`: DOP853 at rtol = atol =
         1e-12) from the nearest anchor at or before each time, or from (q0, 0) with the
-        time reversal of a brake orbit for the second half period.
+        time reversal of a brake orbit for the second half period. At most
+        `checks.MAX_SAMPLES` times (ValueError naming `times` beyond).
 
         With `velocities=True`, (q, qdot, p): also the joint velocities qdot = M(q)^-1 p
-        (rad/s or m/s), M evaluated numerically at every sample with the mode's
-        parameters.
+        (rad/s or m/s), the model's dH/dp evaluated at every sample with the mode's
+        parameters, all samples in one call.
         """
         times = np.atleast_1d(np.asarray(times, dtype=float)) % self.period
+        check_count("the number of times", times.size, 1, MAX_SAMPLES)
         q, p = self._motion(times)
         if not velocities:
             return q, p
-        params = np.asarray(self.params, dtype=float)
-        qdot = np.array(
-            [
-                np.linalg.solve(np.array(self.system.M(qk, params)), pk)
-                for qk, pk in zip(q, p, strict=True)
-            ]
-        ).reshape(q.shape)
-        return q, qdot, p
+        x = np.hstack([q, p]).T  # (2n, K)
+        qdot = mapped(self.system.f, np.asarray(self.params, dtype=float), x)[: self.n]
+        return q, qdot.T.reshape(q.shape), p
 
     @cached_property
     def _motion(self):

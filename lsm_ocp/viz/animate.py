@@ -25,6 +25,7 @@ import numpy as np
 from matplotlib.animation import FFMpegWriter
 from PIL import Image
 
+from ..checks import check_count
 from ..io.files import check_replaceable
 from .plot import (
     branch_colours,
@@ -37,6 +38,7 @@ from .plot import (
 )
 
 __all__ = [
+    "MAX_FRAMES",
     "PLANES",
     "animate_mode",
     "check_animation_path",
@@ -51,6 +53,10 @@ __all__ = [
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}  # plane -> (horizontal, vertical) axis
 SUFFIXES = (".gif", ".mp4")
 _SUBSTEPS = 20  # samples of the tip's trail per frame
+MAX_FRAMES = 1000
+"""The most frames of one animation: every frame is held as an image until the file is
+written (about 0.8 MB each at the default size and dpi, so 0.8 GB at this bound), and
+1000 frames are 50 s of one period at 20 frames per second."""
 
 
 # -- poses ------------------------------------------------------------------------------
@@ -193,12 +199,11 @@ def animate_mode(
     the (q1, q2) plane, else every coordinate against time; a marker follows the mode.
     The poses are computed once as arrays; the still parts are drawn once and only the
     moving lines are drawn over them in each frame. Returns the path. ValueError for
-    another suffix, MP4 without ffmpeg, or a mode without its model."""
+    another suffix, MP4 without ffmpeg, frames beyond 1 .. `MAX_FRAMES`, or a mode
+    without its model."""
     path = Path(path)
     _check_writable_suffix(path)
-    frames = int(frames)
-    if frames < 1:
-        raise ValueError(f"frames must be a positive number, got {frames}.")
+    frames = check_count("frames", frames, 1, MAX_FRAMES)
     times = np.linspace(0.0, mode.period, _SUBSTEPS * frames, endpoint=False)
     x, y, plane = mode_poses(mode, times, plane)
     figure, (left, right) = plt.subplots(1, 2, figsize=(6.4, 3.2), dpi=dpi, constrained_layout=True)
