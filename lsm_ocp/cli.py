@@ -335,7 +335,7 @@ def _trace_family(args):
         max_step=args.max_step,
         checkpoint=out,
         resume=out if args.resume else None,
-        progress=not args.json,
+        progress=True,  # on stderr: --json concerns stdout
         overwrite=args.force,
     )
     if family.stop.kind is StopKind.INTERRUPTED:
@@ -587,6 +587,7 @@ def _cmd_branches(args):
 
     path = Path(args.file)
     family = _loaded_family(path, None)
+    _reachable(family, args.energy_max, args.max_step)
     folder = Path(args.out) if args.out else path.with_name(f"{path.stem}-branches")
     _check_outputs(("--out", folder, "folder"), ("--plot", args.plot, "figure"))
     root = trace_branches(
@@ -594,7 +595,7 @@ def _cmd_branches(args):
         depth=args.depth,
         energy_max=args.energy_max,
         max_step=args.max_step,
-        progress=not args.json,
+        progress=True,  # on stderr: --json concerns stdout
         folder=folder,
         root_file=os.path.relpath(path.resolve(), folder.resolve().parent),
     )
@@ -629,6 +630,16 @@ def _cmd_branches(args):
         print("lsm-ocp branches: interrupted; resume with the same command", file=sys.stderr)
         return interrupts.exit_code(interrupts.received())
     return 0 if members and all(m.all_verified and len(m) for m in members) else 1
+
+
+def _reachable(family, energy_max, max_step) -> None:
+    """Before the work: the branches of `family` to `energy_max` in steps of `max_step`
+    (J; default the family's) are within `continuation.options.MAX_STEPS` (else the
+    ValueError of `ContinuationOptions.resolved`)."""
+    from dataclasses import replace
+
+    options = replace(family.options, max_step=max_step or family.max_step)
+    options.resolved(energy_max or family.energy_max)
 
 
 def _cmd_design(args):
@@ -1186,6 +1197,33 @@ def _add_atlas(commands):
     atlas.set_defaults(run=_cmd_atlas)
 
 
+_NUMBER_LIST_FLAGS = ("--stiffness", "--rest-angle", "--gravity", "--damping", "--torque-limit")
+
+
+def _negative_values_attached(argv):
+    """`argv` with a value that starts with '-' after a flag of numbers (e.g. --stiffness
+    -50,-50) written as --stiffness=-50,-50, which argparse would take for an option."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    out = []
+    for token in argv:
+        if out and out[-1] in _NUMBER_LIST_FLAGS and _looks_negative(token):
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
+
+
+def _looks_negative(token: str) -> bool:
+    """A comma list of numbers whose first starts with '-' ("-50,-50", "-1e-3")."""
+    if not str(token).startswith("-"):
+        return False
+    try:
+        [float(part) for part in str(token).split(",")]
+    except ValueError:
+        return False
+    return True
+
+
 def main(argv=None) -> int:
     from . import interrupts
     from .errors import LsmOcpError
@@ -1193,7 +1231,7 @@ def main(argv=None) -> int:
     previous = interrupts.raise_on_signals()
     try:
         try:
-            args = _parser().parse_args(argv)
+            args = _parser().parse_args(_negative_values_attached(argv))
         except SystemExit as done:  # --help, or a bad option (argparse printed why)
             return int(done.code or 0)
         try:

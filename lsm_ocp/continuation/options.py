@@ -10,11 +10,17 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from ..checks import positive
 from ..orbit.verify import VerifyOptions
 
-__all__ = ["OPTIONS_VERSION", "ContinuationOptions"]
+__all__ = ["MAX_STEPS", "OPTIONS_VERSION", "ContinuationOptions"]
 
 OPTIONS_VERSION = 1  # of the form `to_dict` writes
+MAX_STEPS = 100_000
+"""The most steps a trace may need at the least: energy_max / max_step must not exceed
+it. Each step is at least one solve and one verification (milliseconds to seconds), so
+more than this is not a trace that ends; and a max_step this far below energy_max
+(e.g. 1e-300 J) leaves the step control nothing to resolve in double precision."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +82,12 @@ class ContinuationOptions:
     separatrix_ratio: float = 10.0
     verify: VerifyOptions = field(default_factory=VerifyOptions)
 
+    def __post_init__(self):
+        for name in ("max_step", "min_step"):
+            value = getattr(self, name)
+            if value is not None:
+                positive(name, value, "J")
+
     @property
     def chunked(self) -> bool:
         """Candidates are verified in chunks (`chunk_max` > 1)."""
@@ -91,8 +103,18 @@ class ContinuationOptions:
         return float(self.min_step or self.min_step_ratio * self.max_step)
 
     def resolved(self, energy_max: float) -> ContinuationOptions:
-        """These options with max_step set for a trace to `energy_max` J."""
-        return replace(self, max_step=float(self.max_step or energy_max / 25))
+        """These options with max_step set for a trace to `energy_max` J; ValueError if
+        reaching it takes more than `MAX_STEPS` steps of max_step."""
+        max_step = float(self.max_step or energy_max / 25)
+        if energy_max / max_step > MAX_STEPS:
+            raise ValueError(
+                f"max_step = {max_step:g} J with energy_max = {energy_max:g} J: reaching "
+                f"energy_max takes at least {energy_max / max_step:.3g} steps, more than the "
+                f"{MAX_STEPS} a trace may take (MAX_STEPS). Give max_step >= energy_max / "
+                f"{MAX_STEPS} = {energy_max / MAX_STEPS:.3g} J (CLI: --max-step), or a lower "
+                "energy_max (--energy-max)."
+            )
+        return replace(self, max_step=max_step)
 
     def differences(self, other: ContinuationOptions) -> list[str]:
         """ "name: mine instead of other's" for every field that differs."""

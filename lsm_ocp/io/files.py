@@ -266,7 +266,10 @@ def stored_system(path, model, given: MechanicalSystem | None = None):
         raise FileError(
             f"{path} holds modes of {stored.name}, and the system given is not that model: "
             + "; ".join(differences)
-            + ". Leave the system out to use the stored model."
+            + ". Where you gave that system (system=..., CLI --system), leave it out to use "
+            "the stored model; where the file is another run's checkpoint or branch (e.g. "
+            "in the folder of `lsm-ocp branches --out`), write to another file or folder "
+            "(another --out), or remove this one."
         )
     return given
 
