@@ -6,6 +6,7 @@ from PIL import Image
 
 import lsm_ocp
 from lsm_ocp.cli import main
+from lsm_ocp.errors import FileError
 
 
 def run(capsys, *argv):
@@ -185,3 +186,186 @@ def test_verify_takes_a_urdf_system_with_its_options(tmp_path, capsys):
         capsys, "animate", str(family), "--energy", "0.05", "--frames", "2", "--out", str(gif)
     )
     assert code == 0 and gif.stat().st_size > 1000
+
+
+# -- refusals before any work: sizes, output paths, flags (issue 29) -------------------------
+
+A_FILE = "notes.txt"  # a regular file in the test's folder: nothing can be written under it
+
+
+@pytest.fixture(scope="module")
+def small_family(tmp_path_factory):
+    """A family file of double-pendulum-s1 to 0.4 J (max_step 0.016 J, the default)."""
+    path = tmp_path_factory.mktemp("family") / "dp1.jsonl"
+    code = main(["family", "double-pendulum-s1", "--energy-max", "0.4", "--out", str(path)])
+    assert code == 0
+    return path
+
+
+@pytest.mark.parametrize(
+    ("argv", "message", "absent"),
+    [
+        (
+            "animate {family} --energy 0.3 --frames 100000000 --out {d}/a.gif",
+            "argument --frames: 100000000 frames are more than the 1000 served (MAX_FRAMES",
+            "a.gif",
+        ),
+        (
+            "export {family} --energy 0.3 --samples 100000000 --out {d}/t.csv",
+            "argument --samples: 100000000 samples are more than the 1000000 served",
+            "t.csv",
+        ),
+        (
+            "mode double-pendulum-s1 --samples 1000001 --out {d}/t.csv",
+            "argument --samples: 1000001 samples are more than",
+            "t.csv",
+        ),
+        (
+            "regulate {family} --energy 0.3 --damping 0.1 --periods 100000 "
+            "--samples-per-period 1000 --out {d}/r.csv",
+            "--periods 100000 x --samples-per-period 1000 is 100000001 samples",
+            "r.csv",
+        ),
+        (
+            "family double-pendulum-s1 --out {d}/notes.txt/f.jsonl",
+            "--out {d}/notes.txt/f.jsonl cannot be written: {d}/notes.txt is a file, not a folder",
+            "notes.txt/f.jsonl",
+        ),
+        (
+            "mode double-pendulum-s1 --save {d}/notes.txt/m.json",
+            "--save {d}/notes.txt/m.json cannot be written: {d}/notes.txt is a file",
+            "notes.txt/m.json",
+        ),
+        (
+            "mode double-pendulum-s1 --out {d}/notes.txt/deeper/t.csv",
+            "--out {d}/notes.txt/deeper/t.csv cannot be written: {d}/notes.txt is a file",
+            "notes.txt/deeper",
+        ),
+        (
+            "export {family} --energy 0.3 --out {d}/notes.txt/t.csv",
+            "--out {d}/notes.txt/t.csv cannot be written",
+            "notes.txt/t.csv",
+        ),
+        (
+            "animate {family} --energy 0.3 --out {d}/notes.txt/a.gif",
+            "--out {d}/notes.txt/a.gif cannot be written",
+            "notes.txt/a.gif",
+        ),
+        (
+            "regulate {family} --energy 0.3 --damping 0.1 --save {d}/notes.txt/r.json",
+            "--save {d}/notes.txt/r.json cannot be written",
+            "notes.txt/r.json",
+        ),
+        (
+            "branches {family} --out {d}/notes.txt",
+            "--out {d}/notes.txt is a file, not a folder",
+            "notes.txt/index.json",
+        ),
+        (
+            "branches {family} --plot {d}/notes.txt/b.png",
+            "--plot {d}/notes.txt/b.png cannot be written",
+            "dp1-branches",
+        ),
+        (
+            "atlas {d}/none.nc --plot {d}/notes.txt/a.png",
+            "--plot {d}/notes.txt/a.png cannot be written",
+            "notes.txt/a.png",
+        ),
+        (
+            "plot {family} --out {d}/notes.txt/p.png",
+            "--out {d}/notes.txt/p.png cannot be written",
+            "notes.txt/p.png",
+        ),
+        (
+            "family double-pendulum-s1 --out {d}/a-folder",
+            "--out {d}/a-folder is a folder, not a file",
+            "a-folder/anything",
+        ),
+        (
+            "family double-pendulum-s1 --out {d}/f.jsonl --plot {d}/f.txt",
+            "--plot {d}/f.txt: a figure is written as .png or .pdf",
+            "f.jsonl",
+        ),
+        (
+            "family double-pendulum-s1 --out {d}/f.jsonl --max-step 1e-300",
+            "max_step = 1e-300 J with energy_max = 10 J: reaching energy_max takes at least "
+            "1e+301 steps, more than the 100000 a trace may take (MAX_STEPS)",
+            "f.jsonl",
+        ),
+        (
+            "branches {family} --energy-max 1e300 --out {d}/tree",
+            "energy_max = 1e+300 J: reaching energy_max takes at least",
+            "tree",
+        ),
+    ],
+)
+def test_refused_before_any_work_naming_the_flag(
+    tmp_path, capsys, small_family, argv, message, absent
+):
+    (tmp_path / A_FILE).write_text("the user's notes\n")
+    (tmp_path / "a-folder").mkdir()
+    before = small_family.read_bytes()
+    d = str(tmp_path)
+    code, _, err = run(capsys, *argv.format(d=d, family=small_family).split())
+    assert code == 2, err
+    assert message.format(d=d) in " ".join(err.split()), err
+    assert "Traceback" not in err and "Errno" not in err
+    assert not (tmp_path / absent).exists()
+    assert (tmp_path / A_FILE).read_text() == "the user's notes\n"
+    assert small_family.read_bytes() == before
+
+
+@requires_adam
+@pytest.mark.parametrize(
+    ("argv", "code", "message"),
+    [
+        # a negative number list after --stiffness is its value, not an option; the model
+        # then refuses the negative stiffness itself
+        ("--stiffness -50,-50", 2, "negative stiffness (shoulder = -50, elbow = -50)"),
+        ("--stiffness=-50,-50", 2, "negative stiffness (shoulder = -50, elbow = -50)"),
+        ("--stiffness -5e1", 2, "negative stiffness (shoulder = -50, elbow = -50)"),
+        ("--stiffness 10,20 --gravity -9.81", 0, ""),
+    ],
+)
+def test_negative_numbers_after_a_flag_are_values(tmp_path, capsys, argv, code, message):
+    urdf = tmp_path / "two-link.urdf"
+    urdf.write_text(TWO_LINK_URDF)
+    got, _, err = run(capsys, "check", str(urdf), *argv.split())
+    assert got == code, err
+    assert message in err and "expected one argument" not in err
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "message"),
+    [
+        (
+            lambda d, family: lsm_ocp.Mode.load(family),
+            FileError,
+            "is a family file (a header line, then one record per line), not a mode file "
+            "(one document): read it with lsm_ocp.load_family(path); take one mode of it with "
+            "family.mode_at(energy)",
+        ),
+        (
+            lambda d, family: lsm_ocp.trace_family(
+                lsm_ocp.library.get("double-pendulum-s1"), 1, 0.4, checkpoint=d, progress=False
+            ),
+            FileError,
+            "is a folder, not a file",
+        ),
+        (
+            lambda d, family: lsm_ocp.ContinuationOptions(max_step=-1.0),
+            ValueError,
+            "max_step must be a positive, finite number of J, got -1.0",
+        ),
+        (
+            lambda d, family: lsm_ocp.ContinuationOptions(max_step=1e-3).resolved(1e3),
+            ValueError,
+            "reaching energy_max takes at least 1e+06 steps",
+        ),
+    ],
+)
+def test_api_errors_name_the_file_or_argument(tmp_path, small_family, call, error, message):
+    with pytest.raises(error) as caught:
+        call(tmp_path, small_family)
+    assert message in str(caught.value)
+    assert list(tmp_path.iterdir()) == []
