@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 
 import lsm_ocp
+from lsm_ocp.checks import MAX_SAMPLES
 from lsm_ocp.cli import main
 from lsm_ocp.errors import FileError
 from lsm_ocp.io.export import trajectory, write_trajectory
+from lsm_ocp.viz.animate import MAX_FRAMES, animate_mode
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_urdf import pendulum_urdf  # the URDF writer of the URDF tests
@@ -125,6 +127,54 @@ def test_energy_column_is_constant_and_the_modes_energy(mode, tmp_path):
     energy = np.loadtxt(path, delimiter=",", skiprows=1)[:, -1]
     assert np.ptp(energy) < 1e-8
     np.testing.assert_allclose(energy, mode.energy, rtol=0, atol=1e-8)
+
+
+def test_batched_export_equals_a_per_sample_evaluation(mode):
+    """qdot and the energy of `trajectory` (one mapped CasADi call per array) against
+    each sample on its own: numpy's solve of M(q) qdot = p, and 1/2 p . qdot + V(q)."""
+    data = trajectory(mode, 257)
+    system, params = mode.system, np.asarray(mode.params, dtype=float)
+    q, p = mode.sample(data["t"])
+    np.testing.assert_array_equal(data["q"], q)
+    np.testing.assert_array_equal(data["p"], p)
+    qdot = independent_velocities(system, q, p, params)
+    np.testing.assert_allclose(data["qdot"], qdot, rtol=1e-13, atol=1e-14)
+    floor = float(system.V(mode.equilibrium, params))
+    energy = [
+        0.5 * pk @ vk + float(system.V(qk, params)) - floor
+        for qk, pk, vk in zip(q, p, qdot, strict=True)
+    ]
+    np.testing.assert_allclose(data["energy"], energy, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize(
+    ("samples", "error", "message"),
+    [
+        (1, ValueError, "samples (both ends of the period) must be an integer from 2 to 1000000"),
+        (MAX_SAMPLES + 1, ValueError, "got 1000001 (the bound keeps memory and time"),
+        (2.5, TypeError, "must be an integer from 2 to 1000000, got 2.5"),
+        (True, TypeError, "got True"),
+        ("100", TypeError, "got '100'"),
+    ],
+)
+def test_sample_counts_out_of_bounds_are_refused(mode, tmp_path, samples, error, message):
+    path = tmp_path / "mode.csv"
+    with pytest.raises(error) as caught:
+        write_trajectory(mode, path, samples=samples)
+    assert message in str(caught.value)
+    assert not path.exists()
+
+
+def test_sample_and_animation_bounds(mode, tmp_path):
+    with pytest.raises(
+        ValueError, match="the number of times must be an integer from 1 to 1000000"
+    ):
+        mode.sample(np.zeros(MAX_SAMPLES + 1))
+    assert mode.sample(np.zeros(3))[0].shape == (3, 2)
+    path = tmp_path / "mode.gif"
+    with pytest.raises(ValueError, match=f"frames must be an integer from 1 to {MAX_FRAMES}"):
+        animate_mode(mode, path, frames=MAX_FRAMES + 1)
+    assert not path.exists()
 
 
 def test_sample_keeps_its_default_return(mode):

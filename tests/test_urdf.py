@@ -361,6 +361,89 @@ def test_joint_without_mass(write):
         from_urdf(write(text), stiffness=1.0)
 
 
+def _link(name, mass="0.4", inertia=_ZERO_INERTIA):
+    return (
+        f'<link name="{name}"><inertial><origin xyz="0 0 -1" rpy="0 0 0"/>'
+        f'<mass value="{mass}"/>{inertia}</inertial></link>'
+    )
+
+
+def _one_joint_urdf(link, child="link1", parent="base"):
+    """One continuous joint from `parent` to `child`, and the link elements `link`."""
+    return (
+        '<robot name="one"><link name="base"/>'
+        f'<joint name="joint1" type="continuous"><parent link="{parent}"/>'
+        f'<child link="{child}"/><axis xyz="0 1 0"/></joint>{link}</robot>'
+    )
+
+
+def _inertia(ixx, iyy, izz, ixy=0.0, ixz=0.0, iyz=0.0):
+    return f'<inertia ixx="{ixx}" ixy="{ixy}" ixz="{ixz}" iyy="{iyy}" iyz="{iyz}" izz="{izz}"/>'
+
+
+# a link frame rotated 45 degrees about z: principal moments (1, 3, 1.5) as ixx..iyz
+_ROTATED = _inertia(2.0, 2.0, 1.5, ixy=1.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            _one_joint_urdf(_link("link1"), child="lnk1"),
+            "joint 'joint1' names child link 'lnk1', which the URDF does not define (its "
+            "links: 'base', 'link1')",
+        ),
+        (
+            _one_joint_urdf(_link("link1"), parent="world"),
+            "joint 'joint1' names parent link 'world', which the URDF does not define",
+        ),
+        (
+            _one_joint_urdf(_link("link1", mass="-1")),
+            "link 'link1' has mass -1 kg; a mass is a finite number >= 0",
+        ),
+        (
+            _one_joint_urdf(_link("link1", mass="heavy")),
+            "link 'link1' has mass value='heavy'; it must be a number",
+        ),
+        (
+            _one_joint_urdf(_link("link1", inertia=_inertia(-0.1, 0.2, 0.2))),
+            "link 'link1' has an inertia no body has: a negative principal moment (-0.1 kg m^2)",
+        ),
+        (
+            _one_joint_urdf(_link("link1", inertia=_inertia(0.1, 0.1, 0.3))),
+            "link 'link1' has an inertia no body has: a principal moment 0.3 kg m^2 larger "
+            "than the sum of the other two (0.2",
+        ),
+        (
+            _one_joint_urdf(_link("link1", inertia=_ROTATED)),
+            "link 'link1' has an inertia no body has: a principal moment 3 kg m^2 larger",
+        ),
+        (
+            _one_joint_urdf(_link("link1", inertia=_inertia("nan", 0.1, 0.1))),
+            "link 'link1' has an inertia that is not finite",
+        ),
+    ],
+)
+def test_impossible_links_are_refused_naming_them(write, text, message):
+    with pytest.raises(ModelError) as caught:
+        from_urdf(write(text), stiffness=1.0)
+    assert message in str(caught.value)
+
+
+@requires_adam
+@pytest.mark.parametrize(
+    "inertia",
+    [
+        _ZERO_INERTIA,  # a point mass (and massless links are legal URDF)
+        _inertia(0.1, 0.1, 0.2),  # a thin disc: the triangle inequality with equality
+        _inertia(0.1, 0.1, 0.2 * (1 + 1e-8)),  # rounding, within INERTIA_TOL
+        _inertia(0.05, 0.06, 0.07, ixy=0.001, ixz=-0.002, iyz=0.0015),
+    ],
+)
+def test_possible_inertias_are_accepted(write, inertia):
+    assert from_urdf(write(_one_joint_urdf(_link("link1", inertia=inertia))), stiffness=1.0).n == 1
+
+
 @requires_adam
 def test_name_and_description(write):
     system = from_urdf(write(pendulum_urdf(2)), stiffness=1.0)
