@@ -191,6 +191,20 @@ def test_verify_takes_a_urdf_system_with_its_options(tmp_path, capsys):
 # -- refusals before any work: sizes, output paths, flags (issue 29) -------------------------
 
 A_FILE = "notes.txt"  # a regular file in the test's folder: nothing can be written under it
+SWEEP_SPEC = """system = "double-pendulum-s1"
+energy_max = 0.5
+[grid]
+stiffness = [8.0, 12.0]
+"""
+DESIGN_SPEC = """system = "double-pendulum-s1"
+parameters = ["stiffness"]
+[bounds]
+stiffness = [1.0, 30.0]
+[[targets]]
+mode = 1
+energy = 2.0
+period = 2.7
+"""
 
 
 @pytest.fixture(scope="module")
@@ -277,6 +291,26 @@ def small_family(tmp_path_factory):
             "notes.txt/p.png",
         ),
         (
+            "sweep {d}/sweep.toml --out {d}/notes.txt/a.nc",
+            "--out {d}/notes.txt/a.nc cannot be written",
+            "notes.txt/a.nc",
+        ),
+        (
+            "sweep {d}/sweep.toml --out {d}/a.nc --plot {d}/notes.txt/a.png",
+            "--plot {d}/notes.txt/a.png cannot be written",
+            "a.nc",
+        ),
+        (
+            "design {d}/design.toml --out {d}/notes.txt/d.json",
+            "--out {d}/notes.txt/d.json cannot be written",
+            "notes.txt/d.json",
+        ),
+        (
+            "design {d}/design.toml --out {d}/d.json --plot {d}/d.txt",
+            "--plot {d}/d.txt: a figure is written as .png or .pdf",
+            "d.json",
+        ),
+        (
             "family double-pendulum-s1 --out {d}/a-folder",
             "--out {d}/a-folder is a folder, not a file",
             "a-folder/anything",
@@ -304,6 +338,8 @@ def test_refused_before_any_work_naming_the_flag(
 ):
     (tmp_path / A_FILE).write_text("the user's notes\n")
     (tmp_path / "a-folder").mkdir()
+    (tmp_path / "sweep.toml").write_text(SWEEP_SPEC)
+    (tmp_path / "design.toml").write_text(DESIGN_SPEC)
     before = small_family.read_bytes()
     d = str(tmp_path)
     code, _, err = run(capsys, *argv.format(d=d, family=small_family).split())
