@@ -175,6 +175,9 @@ def test_sample_and_animation_bounds(mode, tmp_path):
     with pytest.raises(ValueError, match=f"frames must be an integer from 1 to {MAX_FRAMES}"):
         animate_mode(mode, path, frames=MAX_FRAMES + 1)
     assert not path.exists()
+    (tmp_path / "notes.txt").write_text("")
+    with pytest.raises(FileError, match=r"notes\.txt is a file, not a folder"):
+        animate_mode(mode, tmp_path / "notes.txt" / "mode.gif", frames=2)
 
 
 def test_sample_keeps_its_default_return(mode):

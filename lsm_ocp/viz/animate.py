@@ -26,7 +26,7 @@ from matplotlib.animation import FFMpegWriter
 from PIL import Image
 
 from ..checks import check_count
-from ..io.files import check_replaceable
+from ..io.files import check_output, check_replaceable
 from .plot import (
     branch_colours,
     coordinate_label,
@@ -200,8 +200,9 @@ def animate_mode(
     The poses are computed once as arrays; the still parts are drawn once and only the
     moving lines are drawn over them in each frame. Returns the path. ValueError for
     another suffix, MP4 without ffmpeg, frames beyond 1 .. `MAX_FRAMES`, or a mode
-    without its model."""
-    path = Path(path)
+    without its model; FileError for a path that cannot be written (`check_output`),
+    all before any drawing."""
+    path = check_output(path)
     _check_writable_suffix(path)
     frames = check_count("frames", frames, 1, MAX_FRAMES)
     times = np.linspace(0.0, mode.period, _SUBSTEPS * frames, endpoint=False)
