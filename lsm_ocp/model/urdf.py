@@ -127,7 +127,6 @@ def from_urdf(
     The URDF parser's complaints come as one `URDFParserWarning`."""
     path = Path(path)
     root = _read_urdf(path)
-    _check_links(root, path)
     urdf_joints = _movable_joints(root, path)
     followers = _mimic_rules(path, urdf_joints)
     locked = dict(locked or {})
@@ -174,7 +173,8 @@ def _elastic_system(q, M, V_gravity, free, urdf_joints, values, name, descriptio
 
 
 def _read_urdf(path: Path) -> ET.Element:
-    """The <robot> element of the URDF file at `path`; ModelError if it is not one."""
+    """The <robot> element of the URDF file at `path`; ModelError if it is not one, or if
+    a joint's link is missing or a link's mass or inertia is impossible (`_check_links`)."""
     if not path.is_file():
         where = "is a directory" if path.is_dir() else "does not exist"
         raise ModelError(
@@ -202,6 +202,7 @@ def _read_urdf(path: Path) -> ET.Element:
             f"{str(path)!r} contains xacro macros; expand it first: "
             "xacro robot.urdf.xacro > robot.urdf."
         )
+    _check_links(root, path)
     return root
 
 
