@@ -88,6 +88,8 @@ def mapped(function, params, *columns) -> np.ndarray:
     shared: its output as (out, K)."""
     columns = [np.atleast_2d(np.asarray(c, dtype=float)) for c in columns]
     count = columns[0].shape[1]
+    if count == 0:  # CasADi maps at least once
+        return np.zeros((function.numel_out(0), 0))
     return np.array(function.map(count)(*columns, params)).reshape(-1, count)
 
 
