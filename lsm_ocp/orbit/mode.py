@@ -170,7 +170,7 @@ class Mode:
         parameters, all samples in one call.
         """
         times = np.atleast_1d(np.asarray(times, dtype=float)) % self.period
-        check_count("the number of times", times.size, 0, MAX_SAMPLES)
+        check_count("len(times)", times.size, 0, MAX_SAMPLES)
         q, p = self._motion(times)
         if not velocities:
             return q, p
