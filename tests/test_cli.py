@@ -386,6 +386,12 @@ def test_negative_numbers_after_a_flag_are_values(tmp_path, capsys, argv, code, 
                 lsm_ocp.library.get("double-pendulum-s1"), 1, 0.4, checkpoint=d, progress=False
             ),
             FileError,
+            "is an existing folder; refusing to overwrite it. A file (a family checkpoint, "
+            "a mode, a design) cannot be written there: give the path of a file.",
+        ),
+        (
+            lambda d, family: lsm_ocp.load_family(family).save(d, overwrite=True),
+            FileError,
             "is a folder, not a file",
         ),
         (

@@ -120,15 +120,16 @@ def write_atomically(path, data: str | bytes) -> None:
 
 
 def write_document(path, kind: str, data: dict, overwrite: bool = False) -> None:
-    """Write `data` as a document of `kind` to `path`, atomically (see `check_writable`)."""
-    check_writable(path, overwrite)
+    """Write `data` as a document of `kind` to `path`, atomically (see `check_writable`);
+    a folder there is refused (`check_output`), replaced or not."""
+    check_writable(check_output(path), overwrite)
     write_atomically(path, _line({**_identity(kind), "data": data}))
 
 
 def write_records(path, kind: str, header: dict, records: list, overwrite: bool = False) -> None:
     """Write a record file (header line, then one line per record), atomically (see
-    `check_writable`)."""
-    check_writable(path, overwrite)
+    `check_writable`); a folder there is refused (`check_output`), replaced or not."""
+    check_writable(check_output(path), overwrite)
     lines = [_line({**_identity(kind), "header": header})]
     lines += [_line(record) for record in records]
     write_atomically(path, "".join(lines))
@@ -306,10 +307,19 @@ def check_output(path, what: str | None = None, kind: str = "file") -> Path:
 
 
 def check_writable(path, overwrite: bool) -> None:
-    """FileError unless `path` may be written (`check_output`) and it does not exist, is
-    empty, is an lsm_ocp file that holds no modes, or `overwrite` is True."""
-    path = check_output(path)
-    if overwrite or not path.exists() or path.stat().st_size == 0:
+    """FileError unless `path` may be written (`check_output`: a file, or a folder such
+    as an atlas's .zarr store) and it does not exist, is empty, is an lsm_ocp file that
+    holds no modes, or `overwrite` is True."""
+    path = check_output(path, kind="any")
+    if overwrite or not path.exists():
+        return
+    if path.is_dir():
+        raise FileError(
+            f"{path} is an existing folder; refusing to overwrite it. A file (a family "
+            "checkpoint, a mode, a design) cannot be written there: give the path of a file. "
+            "An atlas (.zarr store) there is replaced with overwrite=True (CLI: --force)."
+        )
+    if path.stat().st_size == 0:
         return
     held = _modes_held(path)
     if held == 0:
