@@ -395,6 +395,14 @@ def test_negative_numbers_after_a_flag_are_values(tmp_path, capsys, argv, code, 
             "is a folder, not a file",
         ),
         (
+            lambda d, family: lsm_ocp.load_family(
+                family, lsm_ocp.library.get("double-pendulum-s1").with_params(stiffness=11.0)
+            ),
+            FileError,
+            "where the file is another run's checkpoint or branch (e.g. in the folder of "
+            "`lsm-ocp branches --out`), write to another file or folder (another --out)",
+        ),
+        (
             lambda d, family: lsm_ocp.ContinuationOptions(max_step=-1.0),
             ValueError,
             "max_step must be a positive, finite number of J, got -1.0",
@@ -411,3 +419,12 @@ def test_api_errors_name_the_file_or_argument(tmp_path, small_family, call, erro
         call(tmp_path, small_family)
     assert message in str(caught.value)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_family_progress_goes_to_stderr_with_json_too(tmp_path, capsys):
+    out = tmp_path / "f.jsonl"
+    argv = ["family", "double-pendulum-s1", "--energy-max", "0.2", "--out", out, "--json"]
+    code, stdout, err = run(capsys, *map(str, argv))
+    assert code == 0, err
+    assert json.loads(stdout)["modes"] == len(lsm_ocp.load_family(out))  # stdout: JSON only
+    assert "double-pendulum-s1 mode 1 [" in err and "E = " in err
