@@ -166,9 +166,7 @@ def test_sample_counts_out_of_bounds_are_refused(mode, tmp_path, samples, error,
 
 
 def test_sample_and_animation_bounds(mode, tmp_path):
-    with pytest.raises(
-        ValueError, match=r"len\(times\) must be an integer from 0 to 1000000"
-    ):
+    with pytest.raises(ValueError, match=r"len\(times\) must be an integer from 0 to 1000000"):
         mode.sample(np.zeros(MAX_SAMPLES + 1))
     assert mode.sample(np.zeros(3))[0].shape == (3, 2)
     path = tmp_path / "mode.gif"
