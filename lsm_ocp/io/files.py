@@ -32,6 +32,7 @@ from ..model.system import MechanicalSystem
 __all__ = [
     "FORMAT_VERSION",
     "append_records",
+    "check_output",
     "check_writable",
     "from_json",
     "locked",
@@ -119,15 +120,16 @@ def write_atomically(path, data: str | bytes) -> None:
 
 
 def write_document(path, kind: str, data: dict, overwrite: bool = False) -> None:
-    """Write `data` as a document of `kind` to `path`, atomically (see `check_writable`)."""
-    check_writable(path, overwrite)
+    """Write `data` as a document of `kind` to `path`, atomically (see `check_writable`);
+    a folder there is refused (`check_output`), replaced or not."""
+    check_writable(check_output(path), overwrite)
     write_atomically(path, _line({**_identity(kind), "data": data}))
 
 
 def write_records(path, kind: str, header: dict, records: list, overwrite: bool = False) -> None:
     """Write a record file (header line, then one line per record), atomically (see
-    `check_writable`)."""
-    check_writable(path, overwrite)
+    `check_writable`); a folder there is refused (`check_output`), replaced or not."""
+    check_writable(check_output(path), overwrite)
     lines = [_line({**_identity(kind), "header": header})]
     lines += [_line(record) for record in records]
     write_atomically(path, "".join(lines))
@@ -184,11 +186,35 @@ def _parse(path, text):
 def read_document(path, kind: str) -> dict:
     """The data of a document of `kind` at `path`; FileError if it is something else."""
     path = Path(path)
-    document = _parse(path, _text(path))
+    text = _text(path)
+    first = text.partition("\n")[0]
+    try:
+        identity = json.loads(first)
+    except json.JSONDecodeError:
+        identity = None
+    if isinstance(identity, dict) and isinstance(identity.get("header"), dict):
+        _check_identity(path, identity, identity.get("kind"))  # a readable record file
+        raise FileError(_record_file_read_as_document(path, identity.get("kind"), kind))
+    document = _parse(path, text)
     _check_identity(path, document, kind)
     if not isinstance(document.get("data"), dict):
         raise FileError(f"{path} holds records, not a single document.")
     return _restore(document["data"])
+
+
+_RECORD_READERS = {
+    "family": "lsm_ocp.load_family(path); take one mode of it with family.mode_at(energy) "
+    "or family.modes[i] (CLI: lsm-ocp export FILE --energy E)",
+}
+
+
+def _record_file_read_as_document(path, found, kind) -> str:
+    """The message for a record file of kind `found` read as a document of `kind`."""
+    reader = _RECORD_READERS.get(found, "the reader of that kind")
+    return (
+        f"{path} is a {found} file (a header line, then one record per line), not a "
+        f"{kind} file (one document): read it with {reader}."
+    )
 
 
 def _check_identity(path, document, kind):
@@ -241,16 +267,59 @@ def stored_system(path, model, given: MechanicalSystem | None = None):
         raise FileError(
             f"{path} holds modes of {stored.name}, and the system given is not that model: "
             + "; ".join(differences)
-            + ". Leave the system out to use the stored model."
+            + ". Where you gave that system (system=..., CLI --system), leave it out to use "
+            "the stored model; where the file is another run's checkpoint or branch (e.g. "
+            "in the folder of `lsm-ocp branches --out`), write to another file or folder "
+            "(another --out), or remove this one."
         )
     return given
 
 
-def check_writable(path, overwrite: bool) -> None:
-    """FileError unless `path` may be written: it does not exist, is empty, is an lsm_ocp
-    file that holds no modes, or `overwrite` is True."""
+def check_output(path, what: str | None = None, kind: str = "file") -> Path:
+    """`path` as a Path, after checking that a file (`kind` "file"), a folder ("folder")
+    or either ("any": a .zarr store, a lock) can be written there, before any work: it
+    is not of the other kind, and its nearest existing ancestor is a folder this process
+    may write in (the folders missing below it are created by the writer). FileError
+    naming `what` (e.g. "--out") and the path otherwise. Nothing is created."""
     path = Path(path)
-    if overwrite or not path.exists() or path.stat().st_size == 0:
+    name = f"{what} {path}" if what else str(path)
+    if kind == "file" and path.is_dir():
+        raise FileError(
+            f"{name} is a folder, not a file; give the path of a file (for instance one "
+            "inside this folder)."
+        )
+    if kind == "folder" and path.exists() and not path.is_dir():
+        raise FileError(f"{name} is a file, not a folder; give a folder (new or existing).")
+    ancestor = path.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise FileError(
+            f"{name} cannot be written: {ancestor} is a file, not a folder, so nothing can "
+            "be created under it; choose a path whose folders are folders (or do not exist yet)."
+        )
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise FileError(
+            f"{name} cannot be written: the folder {ancestor} is not writable by this user; "
+            "choose another folder."
+        )
+    return path
+
+
+def check_writable(path, overwrite: bool) -> None:
+    """FileError unless `path` may be written (`check_output`: a file, or a folder such
+    as an atlas's .zarr store) and it does not exist, is empty, is an lsm_ocp file that
+    holds no modes, or `overwrite` is True."""
+    path = check_output(path, kind="any")
+    if overwrite or not path.exists():
+        return
+    if path.is_dir():
+        raise FileError(
+            f"{path} is an existing folder; refusing to overwrite it. A file (a family "
+            "checkpoint, a mode, a design) cannot be written there: give the path of a file. "
+            "An atlas (.zarr store) there is replaced with overwrite=True (CLI: --force)."
+        )
+    if path.stat().st_size == 0:
         return
     held = _modes_held(path)
     if held == 0:
@@ -273,8 +342,8 @@ def nothing_to_resume(path) -> FileError:
 
 def check_replaceable(path, overwrite: bool) -> None:
     """FileError if `path` (an output that is never appended to or merged: a trajectory,
-    an animation) exists and `overwrite` is False."""
-    path = Path(path)
+    an animation) exists and `overwrite` is False, or cannot be written (`check_output`)."""
+    path = check_output(path)
     if path.exists() and not overwrite:
         raise FileError(
             f"{path} exists; refusing to overwrite it. Pass overwrite=True (CLI: --force) "
@@ -303,8 +372,9 @@ _HELD = set()  # lock files this process holds (a second flock in one process wo
 def locked(path):
     """Hold an exclusive lock on writing `path` (POSIX `flock` on ".NAME.lock" beside it)
     for the duration of the block; FileError at once if another process holds it.
-    Re-entrant within one process."""
-    path = Path(path)
+    Re-entrant within one process. FileError first if `path` cannot be written
+    (`check_output`)."""
+    path = check_output(path, kind="any")
     path.parent.mkdir(parents=True, exist_ok=True)
     lock_path = (path.parent / f".{path.name}.lock").resolve()
     if lock_path in _HELD:
