@@ -7,15 +7,14 @@ continuation's mesh), and `finish(view, stop)` decides what only the end of the 
 shows. Each hook reads a `TraceView` and returns a `Detection`: the points found and
 the changes to the detector's own fields of the `ContinuationState` (what it must
 remember across a resume); `finish` returns the family's special points revised, or
-None. A new event is one new class here, listed in `detectors`. Tolerances and
-thresholds are the trace's `ContinuationOptions`.
+None. A new event is one new class here or beside it (`watch`: stability events and
+folds from test functions), listed in `detectors`. Tolerances and thresholds are the
+trace's `ContinuationOptions`.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-import time
 
 import numpy as np
 
@@ -24,18 +23,16 @@ from ..numerics.shooting import brake_jacobian_determinant
 from ..orbit.brake import BrakeKind
 from ..orbit.mode import Mode
 from ..orbit.problem import duration_box
-from ..orbit.stability import multipliers_of_transfer, nontrivial
-from ..orbit.verify import floquet_multipliers
-from .family import PointKind, SpecialPoint, Stop, solution_between
+from .family import PointKind, solution_between
 from .options import ContinuationOptions
-from .view import Detection, Found, TraceView
+from .view import Detection, Detector, Found
+from .watch import StabilityEvents
 
 __all__ = [
     "EVENT_TOL",
     "BranchPoints",
     "Detector",
     "EquilibriumCrossings",
-    "Folds",
     "StabilityEvents",
     "detectors",
 ]
@@ -43,29 +40,12 @@ __all__ = [
 EVENT_TOL = ContinuationOptions.event_tol  # the default |mu| - 1 off the unit circle
 
 
-class Detector:
-    """The interface of an event detector (each hook finds nothing by default)."""
-
-    def before_accept(self, view: TraceView, candidate: Mode) -> Detection:
-        """`candidate` is verified and will be accepted; `view.modes[-1]` is the mode
-        before it, `view.mesh` still the continuation's mesh."""
-        return Detection()
-
-    def accepted(self, view: TraceView, mode: Mode, sign: int) -> Detection:
-        """`mode` (now `view.modes[-1]`) was accepted; `sign` of its Jacobian."""
-        return Detection()
-
-    def finish(self, view: TraceView, stop: Stop) -> tuple[SpecialPoint, ...] | None:
-        """The trace ends with `stop`: the family's special points revised, or None."""
-        return None
-
-
 def detectors(report, n: int) -> tuple[Detector, ...]:
     """The detectors of a trace of a system with `n` degrees of freedom and analysis
-    `report`: branch points, folds and stability events always, modes through the
-    equilibrium on 2-DoF systems without the Rosenberg symmetry (the branch points come
+    `report`: branch points, and stability events and folds (`watch`) always, modes
+    through the equilibrium on 2-DoF systems without the Rosenberg symmetry (the branch points come
     first: a stability change is one without a branch point)."""
-    found = [BranchPoints(), Folds(), StabilityEvents()]
+    found = [BranchPoints(), StabilityEvents()]
     if not report.rosenberg_predicted and n == 2:
         found.append(EquilibriumCrossings())
     return tuple(found)
@@ -352,36 +332,6 @@ def _regula_falsi(view, problem, left, right, left_sign):
     return float(estimate), data
 
 
-# -- folds ---------------------------------------------------------------------------------
-
-
-class Folds(Detector):
-    """Turns of the energy along the family (under pseudo-arclength), at the vertex of the
-    parabola through the three modes around the turn."""
-
-    def before_accept(self, view, candidate):
-        modes = view.modes
-        if not view.state.arclength or len(modes) < 2:
-            return Detection()
-        before = modes[-1].energy - modes[-2].energy
-        after = candidate.energy - modes[-1].energy
-        if before * after >= 0:
-            return Detection()
-        energy = _fold_energy(modes[-2], modes[-1], candidate)
-        data = {"method": "parabola through three modes"}
-        return Detection.of([Found(PointKind.FOLD, energy, data, tuple(modes[-2:]))])
-
-
-def _fold_energy(a: Mode, b: Mode, c: Mode) -> float:
-    """Extremal energy of the parabola through three modes (parametrised by their order)."""
-    E = np.array([a.energy, b.energy, c.energy])
-    coefficients = np.polyfit([0.0, 1.0, 2.0], E, 2)
-    if coefficients[0] == 0:
-        return float(E[1])
-    vertex = -coefficients[1] / (2 * coefficients[0])
-    return float(np.polyval(coefficients, np.clip(vertex, 0.0, 2.0)))
-
-
 # -- modes through the equilibrium -----------------------------------------------------------
 
 
@@ -433,350 +383,3 @@ def _equilibrium_side(mode: Mode, qbar) -> float:
     tangent = q[index + 1] - q[index - 1]
     offset = qbar - q[index]
     return float(tangent[0] * offset[1] - tangent[1] * offset[0])
-
-
-# -- stability events ----------------------------------------------------------------------
-
-
-def _of_kind(multipliers) -> dict:
-    """The nontrivial multipliers by the event they take part in: real positive (a pair
-    through +1), real negative (through -1), complex (a quadruplet)."""
-    mu = nontrivial(multipliers)
-    real = np.abs(mu.imag) <= 1e-9 * np.abs(mu)
-    return {
-        PointKind.STABILITY_CHANGE: mu[real & (mu.real > 0)],
-        PointKind.PERIOD_DOUBLING: mu[real & (mu.real < 0)],
-        PointKind.KREIN_COLLISION: mu[~real],
-    }
-
-
-def stability_signature(multipliers, event_tol: float = EVENT_TOL) -> dict:
-    """How many nontrivial multipliers of each event's kind (`_of_kind`) lie off the unit
-    circle, |mu| > 1 + event_tol."""
-    return {
-        kind: int(np.sum(np.abs(mu) > 1.0 + event_tol))
-        for kind, mu in _of_kind(multipliers).items()
-    }
-
-
-def excursion(multipliers, kind: PointKind, count: int) -> float:
-    """How far off the unit circle the `count`-th largest multiplier of `kind` is: |mu| - 1
-    (0 if there are fewer), the one that takes `count` multipliers of `kind` off it."""
-    modulus = np.sort(np.abs(_of_kind(multipliers)[kind]))[::-1]
-    return float(max(modulus[count - 1] - 1.0, 0.0)) if modulus.size >= count else 0.0
-
-
-class StabilityEvents(Detector):
-    """Changes of the Floquet multipliers between consecutive modes: a pair through +1
-    that the brake determinant did not see (STABILITY_CHANGE: orbits that are not brake
-    orbits bifurcate there), a pair through -1 (PERIOD_DOUBLING), a complex quadruplet
-    leaving or joining the unit circle (KREIN_COLLISION, n >= 3). A step whose ends have
-    a multiplier within near_critical of +-1 or of another pair is sampled at substeps
-    energies, so that an excursion off the circle and back within one step is seen. Each
-    change is located by bisection in energy to stability_locate_tol, on meshes doubled
-    until the location moves less than that, and kept only if the variational
-    integration (independent of the collocation) sees the change between the samples
-    where it was seen. Locating costs solves on fine meshes: once the time spent exceeds
-    locate_budget plus the trace's own solve and verify time, further events are
-    recorded at their bracket, marked as not located. Each event's `data` says how far
-    off the circle the multiplier it concerns gets (`excursion`, the largest |mu| - 1
-    over the stretch off it) and whether that is `marginal` (below marginal_tol = marginal_ratio
-    x event_tol: an excursion that barely crosses the event threshold is seen or not
-    depending on the samples). A stability change that is a branch point's pair at +1
-    (`_at_branch_point`) is dropped."""
-
-    def __init__(self):
-        self.spent = 0.0  # s spent locating in this run
-
-    def accepted(self, view, mode, sign):
-        modes = view.modes
-        if len(modes) < 2 or mode.multipliers is None or modes[-2].multipliers is None:
-            return Detection()
-        if view.state.arclength:
-            return Detection()  # near a fold E is no coordinate along the family: not located
-        left, tol = modes[-2], view.options.event_tol
-        samples = _samples(view, left, mode)
-        found = []
-        for start, end, kind, counts in _changes(samples, tol):
-            low, high = sorted((start, end))
-            if _recorded_within([*view.special_points, *found], kind, low, high, view.options):
-                continue  # one event of a kind per bracket
-            located = self._locate(view, left, mode, start, end, kind)
-            if located is not None:
-                energy, data = located
-                data["counts"] = counts  # of `kind` off the circle before, after (trace order)
-                data["excursion"] = max(excursion(mu, kind, max(counts)) for _, mu in samples)
-                data["step"] = [len(modes) - 2, len(modes) - 1]  # indices of its step's ends
-                found.append(Found(kind, energy, data, (left, mode)))
-        return Detection.of(found)
-
-    def _locate(self, view, left: Mode, right: Mode, start, end, kind):
-        """(energy, data) of a change seen in [start, end] (J), located if the budget
-        allows (marked not located at its bracket if not, or if the location fails);
-        None if the independent integration does not confirm it."""
-        bracket = {"bracket": [start, end]}
-        spendable = view.options.locate_budget + view.timings["solve"] + view.timings["verify"]
-        if self.spent > spendable:
-            return 0.5 * (start + end), {
-                "method": "not located (the trace's location budget is spent)",
-                **bracket,
-            }
-        started = time.perf_counter()
-        try:
-            return _locate_stability_change(view, left, right, start, end, kind)
-        except (SolveError, ValueError) as error:  # seen between two modes, not resolved
-            return 0.5 * (start + end), {"method": f"not located ({error})", **bracket}
-        finally:
-            self.spent += time.perf_counter() - started
-
-    def finish(self, view, stop):
-        """Each event's `excursion` (|mu| - 1 of the multiplier it concerns, the largest
-        over its step's samples and the modes beyond it while the count off the circle
-        stays) and `marginal` (excursion below marginal_tol: such an event comes and goes
-        with the mesh and the step); then the stability changes at branch points dropped."""
-        modes, options = view.modes, view.options
-        points = [_with_excursion(point, modes, options) for point in view.special_points]
-        return tuple(p for p in points if not _at_branch_point(modes, points, p, options))
-
-
-def _with_excursion(point: SpecialPoint, modes, options) -> SpecialPoint:
-    """A stability event with its `excursion` over the modes beyond its step while the
-    count off the circle stays, and `marginal`; any other point as it is."""
-    if "counts" not in point.data:
-        return point
-    data = dict(point.data)
-    (before, after), (left, right) = data["counts"], data["step"]
-    side, count, index = (1, after, right) if after > before else (-1, before, left)
-    while 0 <= index < len(modes) and modes[index].multipliers is not None:
-        multipliers = modes[index].multipliers
-        if stability_signature(multipliers, options.event_tol)[point.kind] < count:
-            break
-        data["excursion"] = max(data["excursion"], excursion(multipliers, point.kind, count))
-        index += side
-    data["marginal"] = data["excursion"] < options.marginal_tol
-    return SpecialPoint(point.kind, point.energy, point.index, data)
-
-
-def _finer_mesh(left: Mode, right: Mode):
-    """The mesh of the two modes with more intervals (the step's, for its samples)."""
-    return left.mesh if left.mesh.intervals >= right.mesh.intervals else right.mesh
-
-
-def _samples(view, left: Mode, right: Mode) -> list:
-    """[(E, multipliers)] along the step from `left` to `right`: its two ends, and in a
-    watched step (one end near a collision) `substeps` samples refined around the
-    closest approaches."""
-    samples = [(left.energy, left.multipliers), (right.energy, right.multipliers)]
-    near = view.options.near_critical
-    if (
-        min(_critical_distance(left.multipliers, near), _critical_distance(right.multipliers, near))
-        >= near
-    ):
-        return samples
-    mesh = _finer_mesh(left, right)
-    inner = np.linspace(left.energy, right.energy, view.options.substeps + 1)[1:-1]
-    return _closest_approaches(
-        view, left, right, mesh, _sampled(view, left, right, mesh, samples, inner)
-    )
-
-
-def _changes(samples, event_tol: float) -> list[tuple[float, float, PointKind, list[int]]]:
-    """(start, end, kind, [count before, count after]) of every change of the
-    multipliers' signature between consecutive `samples` [(E, multipliers)]."""
-    found = []
-    for (a, mu_a), (b, mu_b) in itertools.pairwise(samples):
-        before = stability_signature(mu_a, event_tol)
-        after = stability_signature(mu_b, event_tol)
-        found += [
-            (a, b, kind, [before[kind], after[kind]])
-            for kind in before
-            if before[kind] != after[kind]
-        ]
-    return found
-
-
-def _sampled(view, left: Mode, right: Mode, mesh, samples, energies) -> list:
-    """`samples` [(E, multipliers)] with the solutions between `left` and `right` at
-    `energies` (J) added (those that do not solve left out), sorted along the step."""
-    samples = list(samples)
-    for energy in energies:
-        try:
-            problem, w, P, _ = solution_between(view.system, left, right, energy, mesh)
-        except SolveError:
-            continue
-        samples.append((energy, multipliers_of_transfer(problem.half_period_transfer(w, P))))
-    return sorted(
-        samples, key=lambda sample: (sample[0] - left.energy) / (right.energy - left.energy)
-    )
-
-
-def _closest_approaches(view, left: Mode, right: Mode, mesh, samples) -> list:
-    """`samples` refined `refine_levels` times around every local minimum of the
-    distance to a collision (`_critical_distance`) below `near_critical`: both
-    neighbouring intervals whose ends have the same stability signature are bisected, so
-    that an excursion off the circle (and back) much narrower than the sampling is seen
-    whatever the step."""
-    options = view.options
-    near, tol = options.near_critical, options.event_tol
-    for _ in range(options.refine_levels):
-        distance = [_critical_distance(mu, near) for _, mu in samples]
-        middles = set()
-        for i in range(len(samples)):
-            lower = distance[i] <= min(
-                distance[max(i - 1, 0)], distance[min(i + 1, len(samples) - 1)]
-            )
-            if not (lower and distance[i] < near):
-                continue
-            for j in (i - 1, i):
-                if 0 <= j < len(samples) - 1 and stability_signature(
-                    samples[j][1], tol
-                ) == stability_signature(samples[j + 1][1], tol):
-                    middles.add(0.5 * (samples[j][0] + samples[j + 1][0]))
-        if not middles:
-            break
-        samples = _sampled(view, left, right, mesh, samples, sorted(middles))
-    return samples
-
-
-def _critical_distance(multipliers, near_critical: float) -> float:
-    """The distance of the nontrivial multipliers from +1, from -1 and, among those within
-    `near_critical` of the unit circle, from the multipliers of other pairs: where it
-    vanishes, stability can change. (Multipliers far off the circle take no part in a
-    collision on it: the reciprocals of a strongly unstable orbit's multipliers, all
-    near 0, would otherwise keep every step watched.)"""
-    mu = nontrivial(multipliers)
-    if not mu.size:
-        return math.inf
-    closest = float(min(np.min(np.abs(mu - 1.0)), np.min(np.abs(mu + 1.0))))
-    mu = mu[np.abs(np.abs(mu) - 1.0) < near_critical]
-    distances = np.abs(mu[:, None] - mu[None, :])
-    others = ~np.isclose(mu[:, None], np.conj(mu)[None, :]) & ~np.eye(mu.size, dtype=bool)
-    return min(closest, float(np.min(distances[others]))) if np.any(others) else closest
-
-
-def _recorded_within(points, kind, low: float, high: float, options) -> bool:
-    """A point of `kind` among `points` within [low, high] J (to locate_tol)."""
-    tol = options.locate_tol
-    return any(point.kind is kind and low - tol <= point.energy <= high + tol for point in points)
-
-
-def _at_branch_point(modes, points, point, options) -> bool:
-    """A STABILITY_CHANGE that is a branch point's own pair at +1: a branch point among
-    `points` within coincide_tol J of it, or within one step of it on the side where the
-    pair is on the circle (the pair needs some way from +1 before |mu| exceeds 1 +
-    event_tol), or on either side if the change is marginal (rounding splits the double
-    +1 of a branch point, so its pair can show a small |mu| - 1 on either side). A
-    clear change with the branch point on its other side, further than coincide_tol, is
-    one of its own: the pair that leaves at a branch point and comes back later on is a
-    stability change where it comes back."""
-    if point.kind is not PointKind.STABILITY_CHANGE or "counts" not in point.data:
-        return False
-    (before, after), (left, right) = point.data["counts"], point.data["step"]
-    ends = [modes[i].energy for i in (left, right)]
-    towards = np.sign(ends[1] - ends[0]) * (-1 if after > before else 1)  # the on side, in E
-    reach = abs(ends[1] - ends[0]) + options.locate_tol
-    branch_points = [p.energy for p in points if p.kind is PointKind.BRANCH_POINT]
-    return any(
-        abs(energy - point.energy) <= options.coincide_tol
-        or (
-            abs(energy - point.energy) <= reach
-            and (point.data["marginal"] or (energy - point.energy) * towards >= 0)
-        )
-        for energy in branch_points
-    )
-
-
-def _locate_stability_change(view, left: Mode, right: Mode, start, end, kind):
-    """(energy, data) of the change of `kind` in [start, end] (J) between two modes, or
-    None if the independent integration does not confirm it. On each finer mesh the
-    search starts from a bracket of +-1e-3 J around the last location ([start, end] if
-    the change is not inside it)."""
-    mesh = _finer_mesh(left, right)
-    ends = _bisect_stability(view, left, right, start, end, kind, mesh)
-    locations = [{"mesh": mesh.intervals, "energy": 0.5 * (ends[0][0] + ends[1][0])}]
-    while 2 * mesh.intervals <= view.options.locate_max_intervals:
-        mesh, estimate = mesh.with_intervals(2 * mesh.intervals), locations[-1]["energy"]
-        low, high = sorted((start, end))
-        narrow = (max(estimate - 1e-3, low), min(estimate + 1e-3, high))
-        try:
-            ends = _bisect_stability(view, left, right, *narrow, kind, mesh)
-        except ValueError:  # not inside the narrow bracket on this mesh: the whole bracket
-            ends = _bisect_stability(view, left, right, start, end, kind, mesh)
-        locations.append({"mesh": mesh.intervals, "energy": 0.5 * (ends[0][0] + ends[1][0])})
-        if (
-            abs(locations[-1]["energy"] - locations[-2]["energy"])
-            <= view.options.stability_locate_tol
-        ):
-            break
-    confirmed = _independent_counts(view, left, right, (start, end), kind)
-    if confirmed[0] == confirmed[1]:
-        return None
-    data = {
-        "method": "bisection on the multipliers, mesh doubled until the location settles",
-        "locations": locations,
-        "bracket": [ends[0][0], ends[1][0]],
-        "largest_multipliers": [float(np.max(np.abs(nontrivial(e[1])))) for e in ends],
-        "confirmed_by": f"variational integration (CVODES) at E = {start:.9g} and {end:.9g} J",
-    }
-    return locations[-1]["energy"], data
-
-
-def _independent_counts(view, left: Mode, right: Mode, energies, kind) -> list[int]:
-    """How many multipliers of `kind` the variational integration (independent of the
-    collocation) puts off the unit circle at `energies` (J) between `left` and `right`.
-    Taken where the change was seen, not at the located bracket: there the pair is
-    within 2 event_tol of a double multiplier, whose computed value is sensitive to the
-    integration's error, and the two sides may not be told apart (a real event would be
-    dropped, on one of two mirror-image families and not the other)."""
-    mesh = _finer_mesh(left, right)
-    counts = []
-    for energy in energies:
-        stored = [m for m in (left, right) if m.energy == energy]
-        if stored:
-            q0, period = stored[0].q0, stored[0].period
-        else:
-            problem, w, _, _ = solution_between(view.system, left, right, energy, mesh)
-            q0, period = problem.layout.q0(w), problem.layout.period(w)
-        multipliers = floquet_multipliers(view.system, q0, period, view.params)
-        counts.append(stability_signature(multipliers, view.options.event_tol)[kind])
-    return counts
-
-
-def _bisect_stability(view, left: Mode, right: Mode, start, end, kind, mesh):
-    """The ends ((E, multipliers, q0, T), twice) of a bracket narrower than
-    stability_locate_tol J, on `mesh` and between the stored modes `left` and `right`,
-    across which the count of multipliers of `kind` off the unit circle changes, searched
-    in [start, end] (J); ValueError if the count is the same at both ends. Each midpoint
-    is solved by Newton from the average of the bracket's ends."""
-    problem = None
-    ends = []
-    for energy in (start, end):
-        problem, w, _, _ = solution_between(view.system, left, right, energy, mesh)
-        ends.append((energy, w))
-    (a, w_a), (b, w_b) = ends
-
-    def signature(energy, w):
-        P = view.nlp_params(problem, energy)
-        multipliers = multipliers_of_transfer(problem.half_period_transfer(w, P))
-        return stability_signature(multipliers, view.options.event_tol)[kind], multipliers
-
-    (count, mu_a), (other, mu_b) = signature(a, w_a), signature(b, w_b)
-    if other == count:
-        raise ValueError("no change of the multipliers inside the bracket")
-    while abs(b - a) > view.options.stability_locate_tol:
-        middle, seed = 0.5 * (a + b), 0.5 * (w_a + w_b)
-        P = view.nlp_params(problem, middle)  # chord steps on the last midpoint's Jacobian
-        solved = problem.newton(seed, P, duration_box(problem, seed), reuse=True)
-        w, stats = solved.unknowns, solved.stats
-        if not stats.feasible:  # the average is too far: solve between the stored modes
-            _, w, _, _ = solution_between(view.system, left, right, middle, mesh)
-        here, multipliers = signature(middle, w)
-        if here == count:
-            a, w_a, mu_a = middle, w, multipliers
-        else:
-            b, w_b, mu_b = middle, w, multipliers
-    layout = problem.layout
-    return (
-        (a, mu_a, layout.q0(w_a), layout.period(w_a)),
-        (b, mu_b, layout.q0(w_b), layout.period(w_b)),
-    )

@@ -543,6 +543,10 @@ def _stability_events(family: Family) -> str:
     for point in events:
         data = point.data
         text = f"{point.kind.value} {point.energy:.6g} J"
+        if data.get("unresolved"):
+            low, high = data["bracket"]
+            described.append(f"{point.kind.value} unresolved in {low:.6g} .. {high:.6g} J")
+            continue
         if "excursion" in data:
             marginal = ", marginal" if data.get("marginal") else ""
             text += f" (|mu| - 1 up to {data['excursion']:.1e}{marginal})"

@@ -14,7 +14,9 @@ from ..orbit.verify import VerifyOptions
 
 __all__ = ["OPTIONS_VERSION", "ContinuationOptions"]
 
-OPTIONS_VERSION = 1  # of the form `to_dict` writes
+OPTIONS_VERSION = 2  # of the form `to_dict` writes
+# fields of version 1 (the sampled watch of stability events) that test functions replaced
+_RETIRED = {1: ("near_critical", "substeps", "refine_levels")}
 
 
 @dataclass(frozen=True)
@@ -39,12 +41,12 @@ class ContinuationOptions:
         bracket width of a stability event), coincide_tol (J: a stability change this
         close to a branch point is its pair at +1), locate_budget (s of stability-event
         location per trace beyond its solve and verify time).
-    Watch: event_tol (|mu| > 1 + event_tol is off the unit circle), marginal_ratio (an
-        event not further off than marginal_ratio x event_tol is marginal),
-        near_critical (a multiplier this close to +-1 or another pair: the step is
-        watched), substeps (samples of a watched step), refine_levels (bisections around
-        a closest approach), separatrix_ratio (period / linear period beyond which the
-        family is near a separatrix).
+    Watch: event_tol (|mu| > 1 + event_tol is off the unit circle, for the branch tree's
+        switching), marginal_ratio (an event not further off than marginal_ratio x
+        event_tol is marginal), watch_checks (corrector solves per step spent checking
+        for two crossings of a test function hidden inside it, `watch`),
+        separatrix_ratio (period / linear period beyond which the family is near a
+        separatrix).
     verify : the `VerifyOptions` of every mode.
     """
 
@@ -70,9 +72,7 @@ class ContinuationOptions:
     locate_budget: float = 10.0
     event_tol: float = 1e-4
     marginal_ratio: float = 10.0
-    near_critical: float = 0.1
-    substeps: int = 8
-    refine_levels: int = 5
+    watch_checks: int = 6
     separatrix_ratio: float = 10.0
     verify: VerifyOptions = field(default_factory=VerifyOptions)
 
@@ -111,11 +111,14 @@ class ContinuationOptions:
 
     @classmethod
     def from_dict(cls, data: dict) -> ContinuationOptions:
-        """From `to_dict`'s output; ValueError for an unknown version or field."""
+        """From `to_dict`'s output (of this version, or of version 1 without its retired
+        watch fields); ValueError for an unknown version or field."""
         data = dict(data)
         version = data.pop("version", None)
-        if version != OPTIONS_VERSION:
+        if version != OPTIONS_VERSION and version not in _RETIRED:
             raise ValueError(f"continuation options of version {version!r} are not known")
+        for name in _RETIRED.get(version, ()):
+            data.pop(name, None)
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:

@@ -15,11 +15,11 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .family import PointKind, Stop, StopKind
+from .family import PointKind, SpecialPoint, Stop, StopKind
 from .options import ContinuationOptions
 from .state import ContinuationState
 
-__all__ = ["Detection", "Found", "TraceView"]
+__all__ = ["Detection", "Detector", "Found", "TraceView"]
 
 
 @dataclass(frozen=True)
@@ -105,3 +105,20 @@ class TraceView:
     def stopped(self, kind: StopKind, message: str) -> Stop:
         """A Stop at the last accepted mode."""
         return Stop(kind, message, self.modes[-1].energy if self.modes else None)
+
+
+class Detector:
+    """The interface of an event detector (each hook finds nothing by default)."""
+
+    def before_accept(self, view: TraceView, candidate) -> Detection:
+        """`candidate` is verified and will be accepted; `view.modes[-1]` is the mode
+        before it, `view.mesh` still the continuation's mesh."""
+        return Detection()
+
+    def accepted(self, view: TraceView, mode, sign: int) -> Detection:
+        """`mode` (now `view.modes[-1]`) was accepted; `sign` of its Jacobian."""
+        return Detection()
+
+    def finish(self, view: TraceView, stop: Stop) -> tuple[SpecialPoint, ...] | None:
+        """The trace ends with `stop`: the family's special points revised, or None."""
+        return None

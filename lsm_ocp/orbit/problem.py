@@ -457,15 +457,18 @@ class ModeProblem:
                 return result.unknowns, result.stats
         return self.solve(w0, P, duration_bounds)
 
-    def half_period_transfer(self, w, P) -> np.ndarray:
+    def half_period_transfer(self, w, P, keep: bool = False) -> np.ndarray:
         """(2n, 2n) d x(T/2) / d x(0) at fixed duration of the solution `w`: the product
         of the condensed interval blocks (the collocation's own variational equations, on
         the kept Jacobian if it is at (w, P)). For the quarter kind the half period
         follows from the quarter by the reversing symmetry K (q, p) -> (2 qbar - q, p),
-        which fixes x(T/4): A(T/2) = K A(T/4)^-1 K A(T/4)."""
+        which fixes x(T/4): A(T/2) = K A(T/4)^-1 K A(T/4). With `keep`, a fresh Jacobian
+        is kept (for `tangent` at w and the next solve's chord steps)."""
         if self.kind is BrakeKind.THROUGH_EQUILIBRIUM:
             raise ValueError("the two-phase problem has no single transfer matrix.")
         jacobian = self._jacobian if self._kept_at(w, P) else self.linearized(w, P)
+        if keep:
+            self._jacobian = jacobian
         transfer = jacobian.Phi[-1]
         if self.kind is BrakeKind.QUARTER:
             K = np.diag(np.r_[-np.ones(self.n), np.ones(self.n)])
