@@ -134,7 +134,8 @@ def _stability_runs(ax, x, y, stable, colour, label):
 
 def plot_generator(family, ax=None, coordinates=(0, 1), label=True):
     """The generator's two branches in the (q_i, q_j) plane and the equilibrium; stretches
-    of unstable modes (a Floquet multiplier off the unit circle) dashed."""
+    of unstable modes (a Floquet multiplier off the unit circle) dashed, special points
+    marked by kind (`mark_special_points`)."""
     ax = ax or plt.gca()
     i, j = coordinates
     first, second = _generator_curves(family, i, j)
@@ -143,6 +144,8 @@ def plot_generator(family, ax=None, coordinates=(0, 1), label=True):
     stable = np.r_[True, family.stable]  # the linear limit first
     _stability_runs(ax, *first.T, stable, colour_q0, f"{name}, $q_0$ side" if label else None)
     _stability_runs(ax, *second.T, stable, colour_q1, f"{name}, $q_1$ side" if label else None)
+    for side in (first, second):  # the curves without the equilibrium prepended
+        mark_special_points(ax, family, side[1:, 0], side[1:, 1])
     shown = r"$\bar q$" in ax.get_legend_handles_labels()[1]  # one entry for several families
     qbar_label = r"$\bar q$" if label and not shown else None
     ax.plot(*family.equilibrium[[i, j]], "k+", ms=9, mew=1.5, label=qbar_label)
@@ -168,7 +171,7 @@ def plot_backbone(family, ax=None, label=True):
     """Frequency-energy (backbone) curve: f = 1/T (Hz, not the rad/s of
     `Family.frequencies`) against E (J, log scale), dashed where the modes are unstable,
     and the linear frequency 1/T_0 of the linear limit dotted (one legend entry for any
-    number of families)."""
+    number of families), special points marked by kind (`mark_special_points`)."""
     ax = ax or plt.gca()
     colour = branch_colours(family.mode)[0]
     ax.set_xscale("log")
@@ -176,6 +179,7 @@ def plot_backbone(family, ax=None, label=True):
     linear_label = LINEAR_LABEL if label and not shown else None
     label = f"family {family.mode}" if label else None
     _stability_runs(ax, family.energies, 1.0 / family.periods, family.stable, colour, label)
+    mark_special_points(ax, family, None, 1.0 / family.periods)
     ax.axhline(1.0 / family.linear_period, color=colour, lw=0.8, ls=":", label=linear_label)
     ax.set_xlabel("energy above equilibrium $E$ (J)")
     ax.set_ylabel("frequency $1/T$ (Hz)")
@@ -549,6 +553,22 @@ POINT_MARKERS = {  # PointKind name -> (marker, label): special points in bifurc
 }
 
 
+def mark_special_points(ax, family, x_values, y_values) -> None:
+    """Every special point of `family` marked by kind (`POINT_MARKERS`, an unresolved
+    event with a cross of its own) at its place on a curve drawn from per-mode
+    `x_values` and `y_values` (each (N,); `x_values` None: the energy itself),
+    interpolated at the point's energy, labelled by kind (`legend` lists each once)."""
+    for point in family.special_points:
+        marker, kind = POINT_MARKERS.get(point.kind.name, ("*", point.kind.value))
+        if point.data.get("unresolved"):
+            marker, kind = "x", f"{kind} (unresolved)"
+        x = point.energy
+        if x_values is not None:
+            x = _value_at(family, x_values, point.energy, point.index)
+        y = _value_at(family, y_values, point.energy, point.index)
+        ax.plot(x, y, marker, color="k", mfc="none", ms=7, label=kind)
+
+
 def _tree_of(family) -> list:
     """`family` and every branch below it, depth first (`Family.branches`)."""
     return [family, *(member for branch in family.branches for member in _tree_of(branch))]
@@ -616,10 +636,7 @@ def plot_bifurcations(family, path=None, coordinate=None, title=None):
             _stability_runs(ax, member.energies, values, member.stable, colour, name)
     for member, periods, q0 in curves:  # on top of every curve, listed after them
         for ax, values in ((left, periods), (right, q0)):
-            for point in member.special_points:
-                marker, kind = POINT_MARKERS.get(point.kind.name, ("*", point.kind.value))
-                y = _value_at(member, values, point.energy, point.index)
-                ax.plot(point.energy, y, marker, color="k", mfc="none", ms=7, label=kind)
+            mark_special_points(ax, member, None, values)
     left.plot([], [], "k-", lw=1.2, label="stable")
     left.plot([], [], "k--", lw=1.2, label="unstable")
     left.set_ylabel("period $T$ (s)")
