@@ -127,15 +127,8 @@ def test_mirror_image_branches_keep_the_same_stability_events():
         assert energy == pytest.approx(minus_one_crossing(tree.branches[0], energy), abs=5e-6)
 
 
-LOST_UNDER_ARCLENGTH = pytest.mark.xfail(
-    strict=True,
-    reason="at max_step 1 (and 0.5) the trace reaches the branch point near 36.04 J under "
-    "arclength in steps of 2e-6 to 2e-5 J and does not report it (found 2026-12-22)",
-)
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("max_step", [None, pytest.param(1.0, marks=LOST_UNDER_ARCLENGTH)])
+@pytest.mark.parametrize("max_step", [None, 1.0])
 def test_a_branch_point_closer_than_the_mesh_error_is_found_and_passed(max_step):
     """Near a branch point the steps can be shorter than the mesh's error in its location,
     so the shooting determinant may change sign one step away from the collocation's
@@ -144,8 +137,8 @@ def test_a_branch_point_closer_than_the_mesh_error_is_found_and_passed(max_step)
     there, and once turned back along itself on the tangent). Traced to 37 J (30-60 s):
     the branch point is where the shooting determinant vanishes (brentq, to 1e-5 J), and
     the family goes on rising to energy_max. At the default step the trace reaches it by
-    natural steps; at max_step 1 by arclength steps of 2e-6 to 2e-5 J, and it is lost
-    (expected to fail until that is fixed)."""
+    natural steps; at max_step 1 by arclength steps of 2e-6 to 2e-5 J, where the brake
+    determinant's detector once lost it and the pair through +1 finds it (`watch`)."""
     system = lsm_ocp.library.get("pendulum-5-paper")
     family = trace_family(system, 1, 37.0, max_step=max_step, progress=False)
     assert family.stop.kind is StopKind.REACHED and family.energies[-1] == 37.0

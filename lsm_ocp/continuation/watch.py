@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SolveError
+from ..numerics.shooting import brake_jacobian_determinant
 from ..orbit.brake import BrakeKind
 from ..orbit.problem import duration_box
 from ..orbit.stability import (
@@ -60,6 +61,7 @@ SLOPE_STEP = 1e-6  # finite-difference step of the slopes, relative to max(1, |z
 FOLD = 3  # index of the fold function among a sample's values
 KINDS = (PointKind.STABILITY_CHANGE, PointKind.PERIOD_DOUBLING, PointKind.KREIN_COLLISION)
 SETTLE_BRACKET = 1e-3  # J either side of a location, searched on the next finer mesh
+BRAKE_CHECK = 1e-5  # J either side of a pair through +1 where the brake determinant is read
 DIP_RATIO = 0.25  # an inside minimum of the interpolant this far below the ends: checked
 
 
@@ -146,6 +148,11 @@ class StabilityEvents(Detector):
                     continue
                 energy, data = located
                 data["step"] = [index - 1, index]
+                if kind is PointKind.STABILITY_CHANGE and _brake_determinant_changes(
+                    view, between, energy, data
+                ):
+                    kind, data["found_by"] = PointKind.BRANCH_POINT, "test function"
+                    data["method"] += "; the shooting determinant changes sign across it"
                 found.append(Found(kind, energy, data, between))
         return found
 
@@ -173,10 +180,16 @@ class StabilityEvents(Detector):
 
     def finish(self, view, stop):
         """Each event's `excursion` and `marginal`; the stability changes at branch
-        points dropped."""
+        points dropped, and a branch point found by its pair through +1 where the brake
+        determinant found it too."""
         modes, options = view.modes, view.options
         points = [_with_excursion(point, modes, options) for point in view.special_points]
-        return tuple(p for p in points if not _at_branch_point(modes, points, p, options))
+        return tuple(
+            p
+            for p in points
+            if not _at_branch_point(modes, points, p, options)
+            and not _found_twice(modes, points, p, options)
+        )
 
 
 # -- samples -------------------------------------------------------------------------------
@@ -295,8 +308,11 @@ def _may_hide(low: Sample, high: Sample, slot: int, options) -> float | None:
     """The sigma at which to check for two zeros of watched distance `slot` hidden
     between two samples where it has one sign, or None: where the cubic Hermite
     interpolant of its values and slopes has an inside minimum (of |g|) below DIP_RATIO
-    times the smaller end, the minimum's sigma. An interval narrower than
-    stability_locate_tol J hides nothing that could be located."""
+    times the smaller end less event_tol^2, the minimum's sigma. (The multipliers move
+    as the square root of the distances: a dip that stays within event_tol^2 of zero
+    hides at most an excursion of |mu| - 1 below event_tol, a tenth of marginal_tol.)
+    An interval narrower than stability_locate_tol J hides nothing that could be
+    located."""
     g0, g1 = low.watched[slot], high.watched[slot]
     length = high.sigma - low.sigma
     d0, d1 = low.slopes[slot] * length, high.slopes[slot] * length
@@ -315,7 +331,7 @@ def _may_hide(low: Sample, high: Sample, slot: int, options) -> float | None:
     )
     lowest = int(np.argmin(hermite))
     inside = 0 < lowest < u.size - 1
-    dips = inside and hermite[lowest] < DIP_RATIO * min(g0, g1)
+    dips = inside and hermite[lowest] < DIP_RATIO * min(g0, g1) - options.event_tol**2
     return low.sigma + u[lowest] * length if dips else None
 
 
@@ -533,7 +549,7 @@ def _with_excursion(point, modes, options):
     """A stability event with its `excursion` extended over the modes beyond its step
     while the count off the circle stays, and `marginal`; any other point as it is."""
     data = point.data
-    if "counts" not in data or "excursion" not in data:
+    if point.kind not in KINDS or "counts" not in data or "excursion" not in data:
         return point
     data = dict(data)
     (before, after), (left, right) = data["counts"], data["step"]
@@ -546,6 +562,46 @@ def _with_excursion(point, modes, options):
         index += side
     data["marginal"] = data["excursion"] < options.marginal_tol
     return SpecialPoint(point.kind, point.energy, point.index, data)
+
+
+def _brake_determinant_changes(view, between, energy: float, data: dict) -> bool:
+    """Does the shooting determinant (`brake_jacobian_determinant`, CVODES flows: no
+    collocation) change sign across a pair through +1 located at `energy` (J), between
+    the orbits BRAKE_CHECK J either side (solved between the modes `between` on the
+    location's finest mesh)? Then it is a branch point of brake orbits."""
+    if "locations" not in data:
+        return False  # not located
+    mesh = between[0].mesh.with_intervals(int(data["locations"][-1]["mesh"]))
+    quarter = between[0].kind is BrakeKind.QUARTER
+    values = []
+    for side in (-1, 1):
+        try:
+            problem, w, _, _ = solution_between(
+                view.system, *between, energy + side * BRAKE_CHECK, mesh
+            )
+        except SolveError:
+            return False
+        layout = problem.layout
+        values.append(
+            brake_jacobian_determinant(
+                view.system, layout.q0(w), layout.period(w) / 2, view.params, quarter=quarter
+            )
+        )
+    return bool(values[0] * values[1] < 0)
+
+
+def _found_twice(modes, points, point, options) -> bool:
+    """A branch point the test function found (`data["found_by"]`) where the brake
+    determinant's detector found one too: within its step, or coincide_tol J."""
+    if point.kind is not PointKind.BRANCH_POINT or "found_by" not in point.data:
+        return False
+    ends = sorted(modes[i].energy for i in point.data["step"])
+    return any(
+        p.kind is PointKind.BRANCH_POINT
+        and "found_by" not in p.data
+        and ends[0] - options.coincide_tol <= p.energy <= ends[1] + options.coincide_tol
+        for p in points
+    )
 
 
 def _at_branch_point(modes, points, point, options) -> bool:

@@ -360,4 +360,5 @@ def multipliers_of(system, report, mode: Mode) -> np.ndarray:
         return stability.ordered(floquet_multipliers(system, mode.q0, mode.period, mode.params))
     problem = mode_problem(system, mode.mesh, mode.kind)
     P = problem.nlp_params(mode.energy, report.equilibrium_energy, report.equilibrium, mode.params)
-    return stability.multipliers_of_transfer(problem.half_period_transfer(mode.unknowns, P))
+    transfer = problem.half_period_transfer(mode.unknowns, P, keep=True)  # for its tangent
+    return stability.multipliers_of_transfer(transfer)
