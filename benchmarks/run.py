@@ -24,8 +24,10 @@ finished child processes (the workers of trace_families). Each method gets a fre
 system, so every build is inside its times (after one untimed warm-up of each method,
 see warm_up). lsm_ocp's time is split by its own
 Family.timings: "solve" (Newton, IPOPT), "verify" (independent integration, and the
-re-solve on a finer mesh where it fails), "locate" (branch points and equilibrium
-crossings: work the baselines do not do), "build" (collocation problems; the first one
+re-solve on a finer mesh where it fails), "locate" (the test functions' slopes and
+checks at every step, and the location of branch points, stability events, folds and
+equilibrium crossings: work the baselines do not do; "events" counts the special
+points found, "locate solves" the corrector solves spent locating them), "build" (collocation problems; the first one
 is built, and timed, before the trace starts); "other" is the rest of the wall time
 (linear analysis, predictors, bookkeeping). Family.timings holds wall seconds only, so
 the split is in wall seconds; CPU seconds are reported in total (per row, per mode).
@@ -232,9 +234,13 @@ def lsm_ocp_row(workload, method, families, wall, cpu, build=None) -> dict:
     if build is not None:  # serial: the families' timings add up to the wall time
         split = {name: sum(f.timings.get(name, 0.0) for f in families) for name in split}
         split["build"] += build
-    return family_row(
+    row = family_row(
         workload, method, closures.size, closures, wall, cpu, split, lsm_ocp_notes(families)
     )
+    points = [p for f in families for p in f.special_points]
+    row["events"] = len(points)
+    row["locate_solves"] = sum(int(p.data.get("solves", 0)) for p in points)
+    return row
 
 
 def increasing_prefix(energies) -> np.ndarray:
@@ -592,6 +598,8 @@ FAMILY_COLUMNS = (
     ("verify s", "verify_s", "{:.2f}"),
     ("locate s", "locate_s", "{:.2f}"),
     ("other s", "other_s", "{:.2f}"),
+    ("events", "events", "{}"),
+    ("locate solves", "locate_solves", "{}"),
     ("worst closure", "worst_closure", "{:.1e}"),
     ("> 1e-8", "unverified", "{}"),
     ("wall / lsm_ocp", "wall_ratio", "{:.2f}"),

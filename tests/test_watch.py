@@ -135,3 +135,85 @@ def test_the_family_figure_marks_its_special_points(tmp_path):
     assert marks[0].get_ydata()[0] == pytest.approx(frequency, rel=1e-4)
     assert len([line for line in generator.lines if line.get_marker() == "o"]) == 2
     assert "branch point" in [text.get_text() for text in backbone.get_legend().get_texts()]
+
+
+def own_monodromy(system, q0, period) -> np.ndarray:
+    """(2n, 2n) monodromy of a brake orbit from rest at q0, by scipy's DOP853 on the
+    variational equations (numpy only)."""
+    params, n = system.param_vector(), system.n
+
+    def rhs(_, y):
+        x, flow = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
+        jacobian = np.array(system.f_jacobian(x, params))
+        return np.r_[np.array(system.f(x, params)).ravel(), (jacobian @ flow).ravel()]
+
+    start = np.r_[q0, np.zeros(n), np.eye(2 * n).ravel()]
+    end = scipy.integrate.solve_ivp(
+        rhs, (0.0, period), start, method="DOP853", rtol=1e-12, atol=1e-12
+    ).y[:, -1]
+    return end[2 * n :].reshape(2 * n, 2 * n)
+
+
+def own_off_circle(system, mode) -> int:
+    """How many multipliers lie off the unit circle, from the lambdas of our own
+    monodromy's block (the trivial lambda, the one nearest 2, left out): a real lambda
+    outside [-2, 2] is one, a complex one is one (its quadruplet has two outside)."""
+    lambdas = _lambdas_of_block(own_monodromy(system, mode.q0, mode.period))
+    lambdas = np.delete(lambdas, np.argmin(np.abs(lambdas - 2)))
+    real = np.abs(lambdas.imag) < 1e-7
+    return int(np.count_nonzero(real & (np.abs(lambdas.real) > 2 + 1e-9)) + np.sum(~real))
+
+
+STABILITY_KINDS = (
+    PointKind.STABILITY_CHANGE,
+    PointKind.PERIOD_DOUBLING,
+    PointKind.KREIN_COLLISION,
+    PointKind.BRANCH_POINT,
+)
+
+
+def unexplained_steps(family) -> list:
+    """[(E_i, E_i+1)] of every step across which our own monodromies disagree in the
+    count of multipliers off the circle while the family reports no stability event or
+    branch point inside it (any kind: a count can change by several at once)."""
+    counts = [own_off_circle(family.system, mode) for mode in family.modes]
+    missing = []
+    for i in range(len(counts) - 1):
+        if counts[i] == counts[i + 1]:
+            continue
+        low, high = sorted((family.modes[i].energy, family.modes[i + 1].energy))
+        inside = [
+            p
+            for p in family.special_points
+            if p.kind in STABILITY_KINDS
+            and (p.data.get("step") == [i, i + 1] or low - 1e-6 <= p.energy <= high + 1e-6)
+        ]
+        if not inside:
+            missing.append((low, high))
+    return missing
+
+
+def test_every_change_of_stability_between_modes_is_reported():
+    """pendulum-5-paper family 2 to 2.5 J at max_step 0.5 (Krein bubbles narrower than the
+    steps, a branch point, the pair's return): wherever our own monodromies of two
+    consecutive modes disagree in stability, an event is reported in that step."""
+    family = trace_family(
+        lsm_ocp.library.get("pendulum-5-paper"), 2, 2.5, max_step=0.5, progress=False
+    )
+    assert unexplained_steps(family) == []
+
+
+@pytest.mark.slow
+def test_events_after_folds_are_reported_and_folds_located():
+    """pendulum-5 family 1 to 46 J at max_step 1 turns twice in energy, the last steps
+    under arclength: every change of stability between consecutive modes, before and
+    after the folds, is reported in its step (our own monodromies), and each fold is
+    where the traced energies turn."""
+    family = trace_family(lsm_ocp.library.get("pendulum-5"), 1, 46.0, max_step=1.0, progress=False)
+    assert len(family.folds) == 2
+    assert unexplained_steps(family) == []
+    energies = family.energies
+    for fold in family.folds:
+        nearest = int(np.argmin(np.abs(energies - fold)))
+        window = energies[max(nearest - 2, 0) : nearest + 3]
+        assert fold >= window.max() - 1e-9 or fold <= window.min() + 1e-9

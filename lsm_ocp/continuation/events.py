@@ -236,7 +236,8 @@ def _refined_branch_point(view, left: Mode, right: Mode, mesh, energy, data):
         if found is None:
             break
         problem, ends, sign = found
-        energy, _ = _regula_falsi(view, problem, ends[0], ends[1], sign)
+        energy, spent = _regula_falsi(view, problem, ends[0], ends[1], sign)
+        data = {**data, "solves": data.get("solves", 0) + spent["solves"] + 2}
         locations.append({"mesh": mesh.intervals, "energy": energy})
         if (
             abs(locations[-1]["energy"] - locations[-2]["energy"])
@@ -279,6 +280,7 @@ def _regula_falsi(view, problem, left, right, left_sign):
     fails (the Jacobian is singular there); the last estimate is returned."""
     (a, w_a), (b, w_b) = left, right
     reference = problem.jacobian_sign(w_a, view.nlp_params(problem, a))[1]
+    solves = [0]  # corrector solves spent
 
     def march(energy, w_from, energy_from, chord):
         """Solve at `energy` from (w_from, energy_from) along `chord` in 1, else 4 steps."""
@@ -289,6 +291,7 @@ def _regula_falsi(view, problem, left, right, left_sign):
                 seed = w + chord * (target - reached)
                 P = view.nlp_params(problem, target)
                 solved = problem.newton(seed, P, duration_box(problem, seed), reuse=True)
+                solves[0] += 1
                 w, stats = solved.unknowns, solved.stats
                 if not stats.feasible:
                     break
@@ -328,6 +331,7 @@ def _regula_falsi(view, problem, left, right, left_sign):
         "method": "regula falsi on the condensed determinant",
         "mesh": problem.mesh.to_dict(),
         "bracket_width": abs(b - a),
+        "solves": solves[0],
     }
     return float(estimate), data
 
