@@ -29,8 +29,9 @@ checks at every step, and the location of branch points, stability events, folds
 equilibrium crossings: work the baselines do not do; "events" counts the special
 points found, "locate solves" the corrector solves spent locating them), "build"
 (collocation problems; the first one is built, and timed, before the trace starts);
-"other" is the rest of the wall time (linear analysis, predictors, bookkeeping). Family.timings holds wall seconds only, so
-the split is in wall seconds; CPU seconds are reported in total (per row, per mode).
+"other" is the rest of the wall time (linear analysis, predictors, bookkeeping).
+Family.timings holds wall seconds only, so the split is in wall seconds; CPU seconds
+are reported in total (per row, per mode).
 """
 
 from __future__ import annotations
