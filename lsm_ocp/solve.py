@@ -12,13 +12,11 @@ from __future__ import annotations
 import warnings
 from dataclasses import replace
 
-import numpy as np
-
 from .checks import check_mesh, check_mode, positive
 from .continuation.options import ContinuationOptions
 from .continuation.trace import trace_family
 from .errors import SolveError
-from .model.analysis import analyze
+from .model.analysis import analyze, warn_if_resonant
 from .model.system import MechanicalSystem
 from .numerics.collocation import Mesh
 from .orbit.direct import mode_through_equilibrium, solve_direct
@@ -75,7 +73,7 @@ def solve_mode(
     """
     mode, energy = _check_request(system, mode, energy, mesh, method)
     report, checks = analyze(system), (options or ContinuationOptions()).verify
-    _warn_if_resonant(report, mode)
+    warn_if_resonant(report, mode)
     if rosenberg and not report.rosenberg_predicted:
         warnings.warn(
             f"{system.name}: Rosenberg manifolds are not predicted ({report.rosenberg_reason}); "
@@ -100,18 +98,6 @@ def _check_request(system, mode, energy, mesh, method):
     if method not in ("auto", "direct", "continuation"):
         raise ValueError(f'method must be "auto", "direct" or "continuation", got {method!r}.')
     return checked
-
-
-def _warn_if_resonant(report, mode):
-    if not report.non_resonant[mode - 1]:
-        ratios = report.frequency_ratios[mode - 1]
-        warnings.warn(
-            f"{report.system_info['name']}: mode {mode} is resonant (frequency ratios "
-            f"{np.round(ratios, 4)}, "
-            f"margin {report.resonance_margins[mode - 1]:.2e}); the Lyapunov subcenter theorem "
-            "does not guarantee a unique family, and the solve may land on another family.",
-            stacklevel=3,
-        )
 
 
 # -- single modes by continuation -------------------------------------------------------------

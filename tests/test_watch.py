@@ -217,3 +217,18 @@ def test_events_after_folds_are_reported_and_folds_located():
         nearest = int(np.argmin(np.abs(energies - fold)))
         window = energies[max(nearest - 2, 0) : nearest + 3]
         assert fold >= window.max() - 1e-9 or fold <= window.min() + 1e-9
+
+
+def test_a_resonant_family_is_warned_of_and_starts_off_the_circle_without_an_event():
+    """Henon-Heiles (two equal linear frequencies, a 1:1 resonance): trace_family warns
+    as solve_mode does, and family 1, unstable from the linear limit on (our own
+    monodromies), reports no stability event (|mu| once crossed a threshold there)."""
+    q = cs.SX.sym("q", 2)
+    potential = 0.5 * (q[0] ** 2 + q[1] ** 2) + q[0] ** 2 * q[1] - q[1] ** 3 / 3
+    system = lsm_ocp.MechanicalSystem(q, cs.SX(np.eye(2)), potential, name="henon-heiles")
+    with pytest.warns(UserWarning, match="mode 1 is resonant"):
+        family = trace_family(system, 1, 0.05, progress=False)
+    assert family.all_verified
+    # (the first mode, at 5e-5 J, has lambda - 2 = 1e-10, below our own resolution)
+    assert all(own_off_circle(system, mode) == 1 for mode in family.modes[1::4])
+    assert [p.kind for p in family.special_points] == []

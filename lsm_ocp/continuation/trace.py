@@ -34,7 +34,7 @@ from .. import interrupts
 from ..checks import check_mesh, check_mode, positive, signal_name
 from ..errors import FileError, ModelError, SolveError
 from ..io.files import check_writable, locked
-from ..model.analysis import analyze
+from ..model.analysis import analyze, warn_if_resonant
 from ..model.limits import outside_limits
 from ..model.system import MechanicalSystem
 from ..numerics.calls import blas_single_threaded
@@ -103,6 +103,7 @@ def trace_family(
     mode = check_mode(mode, system)
     energy_max = positive("energy_max", energy_max, "J")
     mesh = None if mesh is None else check_mesh(mesh)
+    warn_if_resonant(analyze(system), mode)
     with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
         saved = None
         if resume is not None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import itertools
+import warnings
 from dataclasses import dataclass, fields
 
 import casadi as cs
@@ -563,3 +564,19 @@ def _finite_or_none(value):
 def _fmt(values):
     """Numbers as a tuple in text, 6 significant digits."""
     return "(" + ", ".join(f"{v:.6g}" for v in np.ravel(values)) + ")"
+
+
+def warn_if_resonant(report: Report, mode: int, stacklevel: int = 3) -> None:
+    """A warning (at the caller's caller) where linear `mode` of the analysed system is
+    resonant with another: the Lyapunov subcenter theorem then guarantees no unique
+    family, and a solve or trace may land on another family."""
+    if report.non_resonant[mode - 1]:
+        return
+    ratios = report.frequency_ratios[mode - 1]
+    warnings.warn(
+        f"{report.system_info['name']}: mode {mode} is resonant (frequency ratios "
+        f"{np.round(ratios, 4)}, margin {report.resonance_margins[mode - 1]:.2e}); the "
+        "Lyapunov subcenter theorem does not guarantee a unique family, and the solve "
+        "may land on another family.",
+        stacklevel=stacklevel,
+    )
