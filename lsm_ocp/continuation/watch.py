@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -62,6 +62,7 @@ FOLD = 3  # index of the fold function among a sample's values
 KINDS = (PointKind.STABILITY_CHANGE, PointKind.PERIOD_DOUBLING, PointKind.KREIN_COLLISION)
 SETTLE_BRACKET = 1e-3  # J either side of a location, searched on the next finer mesh
 BRAKE_CHECK = 1e-5  # J either side of a pair through +1 where the brake determinant is read
+SLOPE_RATIO = 4.0  # slopes where a distance is within this times its change of zero
 DIP_RATIO = 0.25  # an inside minimum of the interpolant this far below the ends: checked
 
 
@@ -220,25 +221,46 @@ class Local:
 
 def _local(view, problem, z, slopes: bool = True, tangent: bool = True) -> Local:
     """The `Local` of the solution z on `problem`'s mesh; the tangent with `tangent` or
-    `slopes`, the derivatives with `slopes` (one linearisation at z + h t)."""
+    `slopes`, the derivatives with `slopes` (`_with_slopes`)."""
     w, energy = z[:-1], z[-1]
     P = view.nlp_params(problem, energy)
     multipliers = multipliers_of_transfer(problem.half_period_transfer(w, P, keep=True))
     values = np.asarray(event_functions(multipliers), dtype=float)
-    watched = watched_distances(multipliers)
+    local = Local(multipliers, values, watched_distances(multipliers), None, None)
     if not (slopes or tangent):
-        return Local(multipliers, values, watched, None, None)
+        return local
     unit = arclength_tangent(view, problem, w, energy, np.r_[np.zeros(w.size), 1.0])
-    if not slopes:
-        return Local(multipliers, values, watched, unit, None)
+    local = replace(local, tangent=unit)
+    return _with_slopes(view, problem, z, local) if slopes else local
+
+
+def _with_slopes(view, problem, z, local: Local) -> Local:
+    """`local` (with its tangent) with the watched distances' derivatives per unit length
+    along the tangent, by one linearisation at z + h t (h = SLOPE_STEP max(1, |z|))."""
+    if local.per_length is not None:
+        return local
     h = SLOPE_STEP * max(1.0, float(np.linalg.norm(z)))
-    moved = z + h * unit
+    moved = z + h * local.tangent
     shifted = multipliers_of_transfer(
         problem.half_period_transfer(moved[:-1], view.nlp_params(problem, moved[-1]))
     )
     moved_watched = watched_distances(shifted)
-    per_length = (moved_watched - watched) / h if moved_watched.size == watched.size else None
-    return Local(multipliers, values, watched, unit, per_length)
+    if moved_watched.size != local.watched.size:  # an event within h: no slopes
+        return local
+    return replace(local, per_length=(moved_watched - local.watched) / h)
+
+
+def _near_zero(first: Local, second: Local, options) -> bool:
+    """Could a watched distance reach zero inside the step between two solutions? Only
+    where it is, at an end, within SLOPE_RATIO times its change across the step (plus
+    event_tol^2) of zero: a smooth distance whose values at both ends are far from
+    zero compared with its change between them does not dip to zero in between, and its
+    slopes are then not computed."""
+    if first.watched.size != second.watched.size:
+        return True
+    change = np.abs(second.watched - first.watched)
+    nearest = np.minimum(np.abs(first.watched), np.abs(second.watched))
+    return bool(np.any(nearest < SLOPE_RATIO * change + options.event_tol**2))
 
 
 def _on_chord(local: Local, chord: Chord, z) -> Sample:
@@ -262,18 +284,20 @@ def _key(mode, problem) -> tuple:
 def _step_samples(view, problem, left, right, cache: dict):
     """(Chord, [Sample at a, Sample at b]) of the step from mode `left` to `right` on
     `problem`'s mesh (a mode from a coarser mesh is corrected onto it first); each
-    mode's `Local` is computed once (`cache`)."""
+    mode's `Local` is computed once (`cache`), its slopes where the step needs them
+    (`_near_zero`)."""
     ends = [_on_mesh(view, problem, m) for m in (left, right)]
     chord = Chord(problem, ends[0], ends[1] - ends[0])
-    samples = []
-    for mode, z in zip((left, right), ends, strict=True):
-        key = _key(mode, problem)
+    keys = [_key(mode, problem) for mode in (left, right)]
+    if len(cache) > 64:
+        cache.clear()
+    for key, z in zip(keys, ends, strict=True):
         if key not in cache:
-            if len(cache) > 64:
-                cache.clear()
-            cache[key] = _local(view, problem, z)
-        samples.append(_on_chord(cache[key], chord, z))
-    return chord, samples
+            cache[key] = _local(view, problem, z, slopes=False)
+    if _near_zero(cache[keys[0]], cache[keys[1]], view.options):
+        for key, z in zip(keys, ends, strict=True):
+            cache[key] = _with_slopes(view, problem, z, cache[key])
+    return chord, [_on_chord(cache[key], chord, z) for key, z in zip(keys, ends, strict=True)]
 
 
 def _on_mesh(view, problem, mode) -> np.ndarray:
