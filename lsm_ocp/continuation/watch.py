@@ -182,7 +182,8 @@ class StabilityEvents(Detector):
     def finish(self, view, stop):
         """Each event's `excursion` and `marginal`; the stability changes at branch
         points dropped, and a branch point found by its pair through +1 where the brake
-        determinant found it too."""
+        determinant found it too, and a pair through +1 at a fold (the fold's own: at a
+        turn of the energy a pair passes +1, and the brake determinant changes sign)."""
         modes, options = view.modes, view.options
         points = [_with_excursion(point, modes, options) for point in view.special_points]
         return tuple(
@@ -190,6 +191,7 @@ class StabilityEvents(Detector):
             for p in points
             if not _at_branch_point(modes, points, p, options)
             and not _found_twice(modes, points, p, options)
+            and not _at_fold(points, p, options)
         )
 
 
@@ -426,31 +428,33 @@ def _changes(low: Sample, high: Sample) -> list[tuple[int, PointKind]]:
 def _regula_falsi(view, chord: Chord, low: Sample, high: Sample, slot: int):
     """(low, high, solves): a bracket of the sign change of `slot` narrower than
     stability_locate_tol J, by Illinois regula falsi in sigma (each iterate one
-    corrector solve from the nearer end)."""
+    corrector solve from the nearer end), a bisection where two iterates did not halve
+    the bracket (a test function with a kink, where its nearest lambdas change)."""
     tol = view.options.stability_locate_tol
     f_low, f_high, kept, solves = low.values[slot], high.values[slot], 0, 0
+    widths = [np.inf, np.inf, high.sigma - low.sigma]
     for _ in range(60):
         if abs(high.energy - low.energy) <= tol and (slot != FOLD or solves):
             break
-        sigma = (low.sigma * f_high - high.sigma * f_low) / (f_high - f_low)
         width = high.sigma - low.sigma
-        sigma = min(max(sigma, low.sigma + 1e-6 * width), high.sigma - 1e-6 * width)
+        if width > 0.5 * widths[-3]:
+            sigma = low.sigma + 0.5 * width
+        else:
+            sigma = (low.sigma * f_high - high.sigma * f_low) / (f_high - f_low)
+            sigma = min(max(sigma, low.sigma + 1e-3 * width), high.sigma - 1e-3 * width)
         near = low if sigma - low.sigma < high.sigma - sigma else high
         middle = _solved_at(view, chord, sigma, near, slopes=False, tangent=slot == FOLD)
         solves += 1
         if middle is None:
             raise SolveError(f"a corrector solve at sigma = {sigma:.6g} of the step failed")
         f_middle = middle.values[slot]
-        if f_middle * f_high < 0:
-            low, f_low, high, f_high = high, f_high, middle, f_middle
-            kept = 0
+        if f_middle * f_high < 0:  # the change lies between middle and high
+            low, f_low = middle, f_middle
+            f_high, kept = (f_high / 2, 0) if kept == 1 else (f_high, 1)
         else:
             high, f_high = middle, f_middle
-            kept += 1
-            if kept >= 2:
-                f_low /= 2  # Illinois: the end kept twice counts half
-        if low.sigma > high.sigma:
-            low, high, f_low, f_high = high, low, f_high, f_low
+            f_low, kept = (f_low / 2, 0) if kept == -1 else (f_low, -1)
+        widths.append(high.sigma - low.sigma)
     return low, high, solves
 
 
@@ -612,6 +616,16 @@ def _brake_determinant_changes(view, between, energy: float, data: dict) -> bool
             )
         )
     return bool(values[0] * values[1] < 0)
+
+
+def _at_fold(points, point, options) -> bool:
+    """A pair through +1 (a STABILITY_CHANGE, or a branch point the test function found)
+    within coincide_tol J of a fold among `points`."""
+    by_pair = point.kind is PointKind.STABILITY_CHANGE or "found_by" in point.data
+    return by_pair and any(
+        p.kind is PointKind.FOLD and abs(p.energy - point.energy) <= options.coincide_tol
+        for p in points
+    )
 
 
 def _found_twice(modes, points, point, options) -> bool:
