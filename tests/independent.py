@@ -1,15 +1,36 @@
-"""Helpers shared by test modules: independent locations of events (by the variational
-equations, not the collocation) and the example-robot-data URDFs (skipped when absent)."""
+"""Helpers shared by test modules: the variational equations integrated by scipy,
+independent locations of events (by the variational equations, not the collocation) and
+the example-robot-data URDFs (skipped when absent)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from lsm_ocp.model.urdf import example_robot_urdf
+from lsm_ocp.numerics.calls import buffered
 from lsm_ocp.numerics.shooting import brake_jacobian_determinant
 from lsm_ocp.orbit.verify import floquet_multipliers
+
+
+def dop853_transfer(system, x0, duration):
+    """(x(duration) (2n,), Phi(duration) (2n, 2n)): the state from `x0` = (q, p) and its
+    transfer d x(duration) / d x0 by the variational equations x' = f(x), Phi' = df/dx Phi,
+    integrated by scipy's DOP853 at rtol = atol = 1e-12 (no collocation, no CVODES; the
+    system's f and df/dx called through their CasADi buffers, `calls.buffered`)."""
+    params, nx = system.param_vector(), 2 * system.n
+    field = buffered(system, "f", system.f)
+    jacobian = buffered(system, "f_jacobian", system.f_jacobian)
+
+    def rhs(_, y):
+        x, Phi = y[:nx], y[nx:].reshape(nx, nx)
+        return np.r_[field(x, params), (jacobian(x, params) @ Phi).ravel()]
+
+    start = np.r_[x0, np.eye(nx).ravel()]
+    end = solve_ivp(rhs, (0.0, duration), start, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    return end[:nx], end[nx:].reshape(nx, nx)
 
 
 def minus_one_crossing(family, near, width=0.02):

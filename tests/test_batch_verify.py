@@ -24,19 +24,19 @@ def brake_orbits(family):
     return np.array([m.q0 for m in family.modes]), np.array([m.period for m in family.modes])
 
 
-@pytest.fixture(scope="module")
-def dp_family(systems):
-    return trace_family(systems("double-pendulum-s1"), 1, 10.0, max_step=0.1, progress=False)
+@pytest.fixture
+def dp_family(traced):
+    return traced("double-pendulum-s1", 1, 10.0, max_step=0.1)
 
 
 @pytest.mark.parametrize(("name", "mode", "energy_max", "max_step"), FAMILIES)
-def test_batched_path_agrees_with_the_one_orbit_path(systems, name, mode, energy_max, max_step):
+def test_batched_path_agrees_with_the_one_orbit_path(traced, name, mode, energy_max, max_step):
     """Same rest points and verdicts as `verify_orbit`; closures within a factor 2 (or
     CLOSURE_FLOOR) of `verify_orbit` at 1e-14, where its own integration error is below
     the closures (at its default 1e-12 it is up to 2.6e-10 on the double pendulum, 40x
     some closures); energy drifts (the integration's own error) no larger than its."""
-    system = systems(name)
-    family = trace_family(system, mode, energy_max, max_step=max_step, progress=False)
+    family = traced(name, mode, energy_max, max_step=max_step)
+    system = family.system
     q0s, periods = brake_orbits(family)
     qbar = family.equilibrium
     batched = verify_orbits(system, q0s, periods, qbar)
@@ -96,10 +96,10 @@ def assert_same_trace(family, reference):
     [("double-pendulum-s1", 1, 10.0, 0.1), ("pendulum-5-paper", 2, 3.0, 0.05)],
 )
 def test_a_chunked_trace_is_the_trace_verifying_each_mode_alone(
-    systems, name, mode, energy_max, max_step
+    systems, traced, name, mode, energy_max, max_step
 ):
     system = systems(name)
-    chunked = trace_family(system, mode, energy_max, max_step=max_step, progress=False)
+    chunked = traced(name, mode, energy_max, max_step=max_step)
     one = ContinuationOptions(chunk_max=1)
     alone = trace_family(system, mode, energy_max, max_step=max_step, progress=False, options=one)
     assert_same_trace(chunked, alone)

@@ -12,16 +12,17 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.optimize
+from independent import dop853_transfer
 
 import lsm_ocp
 from lsm_ocp import ContinuationOptions, VerifyOptions, load_family, trace_family, verify_orbit
 from lsm_ocp.continuation.state import ContinuationState
 
 
-@pytest.fixture(scope="module")
-def dp_s1_family():
-    system = lsm_ocp.library.get("double-pendulum-s1")
-    return system, trace_family(system, 1, 10.0, max_step=0.1, progress=False)
+@pytest.fixture
+def dp_s1_family(traced):
+    family = traced("double-pendulum-s1", 1, 10.0, max_step=0.1)
+    return family.system, family
 
 
 def test_first_family_of_double_pendulum_s1(dp_s1_family):
@@ -38,22 +39,10 @@ def test_first_family_of_double_pendulum_s1(dp_s1_family):
 
 
 def shooting_determinant(system, q0, half_period):
-    """det d(p(T/2), V(q0)) / d(q0, T/2) from the variational equations (scipy DOP853)."""
-    params = system.param_vector()
-    n = system.n
-
-    def rhs(t, y):
-        x, Phi = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
-        return np.r_[
-            np.array(system.f(x, params)).ravel(),
-            (np.array(system.f_jacobian(x, params)) @ Phi).ravel(),
-        ]
-
-    y0 = np.r_[q0, np.zeros(n), np.eye(2 * n).ravel()]
-    y = scipy.integrate.solve_ivp(
-        rhs, (0, half_period), y0, method="DOP853", rtol=1e-12, atol=1e-12
-    ).y[:, -1]
-    x, Phi = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
+    """det d(p(T/2), V(q0)) / d(q0, T/2) from the variational equations (scipy DOP853,
+    `independent.dop853_transfer`)."""
+    params, n = system.param_vector(), system.n
+    x, Phi = dop853_transfer(system, np.r_[q0, np.zeros(n)], half_period)
     J = np.zeros((n + 1, n + 1))
     J[:n, :n] = Phi[n:, :n]
     J[:n, n] = np.array(system.f(x, params)).ravel()[n:]

@@ -33,8 +33,8 @@ def bias(q, qdot, k):
 
 
 @pytest.fixture(scope="module")
-def system():
-    return lsm_ocp.library.get("double-pendulum-s1")
+def system(systems):
+    return systems("double-pendulum-s1")
 
 
 @pytest.fixture(scope="module")

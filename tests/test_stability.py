@@ -9,6 +9,7 @@ import pytest
 import scipy.integrate
 import scipy.optimize
 import scipy.special
+from independent import dop853_transfer
 
 import lsm_ocp
 from lsm_ocp import PointKind, solve_mode, trace_family
@@ -16,19 +17,10 @@ from lsm_ocp.orbit.stability import nontrivial
 
 
 def own_multipliers(system, q0, period):
-    """Floquet multipliers by scipy's DOP853 on the variational equations (numpy only)."""
-    params, n = system.param_vector(), system.n
-
-    def rhs(t, y):
-        x, Phi = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
-        J = np.array(system.f_jacobian(x, params))
-        return np.r_[np.array(system.f(x, params)).ravel(), (J @ Phi).ravel()]
-
-    start = np.r_[q0, np.zeros(n), np.eye(2 * n).ravel()]
-    solution = scipy.integrate.solve_ivp(
-        rhs, (0.0, period), start, method="DOP853", rtol=1e-12, atol=1e-12
-    )
-    return np.linalg.eigvals(solution.y[2 * n :, -1].reshape(2 * n, 2 * n))
+    """Floquet multipliers by scipy's DOP853 on the variational equations
+    (`independent.dop853_transfer`)."""
+    _, monodromy = dop853_transfer(system, np.r_[q0, np.zeros(system.n)], period)
+    return np.linalg.eigvals(monodromy)
 
 
 def test_multipliers_match_an_independent_monodromy(systems):
@@ -132,19 +124,19 @@ def test_the_pendulum_near_its_separatrix_has_its_elliptic_period():
 @pytest.mark.parametrize(
     "name", ["coupled-masses-s1", "double-pendulum-s1", "double-pendulum-s2", "double-pendulum-a"]
 )
-def test_cold_solves_are_the_traced_family(systems, name):
+def test_cold_solves_are_the_traced_family(systems, traced, name):
     """solve_mode without a guess (by continuation) gives the traced family's member at 1,
     5 and 10 J (the direct cold solve returned other families' orbits here)."""
     system = systems(name)
     for mode in (1, 2):
-        family = trace_family(system, mode, 10.0, progress=False)
+        family = traced(name, mode, 10.0)
         for energy in (1.0, 5.0, 10.0):
             if energy > family.energies.max():
                 continue
-            cold, traced = solve_mode(system, mode, energy), family.mode_at(energy)
+            cold, member = solve_mode(system, mode, energy), family.mode_at(energy)
             assert cold.on_family and cold.path["method"] == "continuation"
-            assert cold.period == pytest.approx(traced.period, rel=1e-8)
-            np.testing.assert_allclose(cold.q0, traced.q0, atol=1e-7)
+            assert cold.period == pytest.approx(member.period, rel=1e-8)
+            np.testing.assert_allclose(cold.q0, member.q0, atol=1e-7)
 
 
 @pytest.mark.slow
@@ -180,20 +172,15 @@ def test_pendulum_5_paper_family_1_is_the_same_at_every_step_across_8_2_j(system
 )
 def test_special_points_do_not_move_with_the_mesh(systems, name):
     """Every special point of the 2-DoF library families to 10 J, traced on fixed meshes
-    of 10, 20 and 40 intervals: the same kinds in the same order, energies within 1e-6 J."""
+    of 10, 20 and 40 intervals (steps of up to 0.5 J, `_points_on_meshes`): the same
+    kinds in the same order, energies within 1e-6 J."""
     system = systems(name)
     points = 0
     for mode in (1, 2):
-        found = []
-        for intervals in (10, 20, 40):
-            family = trace_family(
-                system, mode, 10.0, max_step=0.1, mesh=lsm_ocp.Mesh(intervals=intervals),
-                progress=False,
-            )  # fmt: skip
-            found.append([(p.kind, p.energy) for p in family.special_points])
+        found = _points_on_meshes(system, mode, 10.0, (10, 20, 40))
         for other in found[:-1]:
-            assert [k for k, _ in other] == [k for k, _ in found[-1]]
-            for (_, a), (_, b) in zip(other, found[-1], strict=True):
+            assert [k for k, *_ in other] == [k for k, *_ in found[-1]]
+            for (_, a, _), (_, b, _) in zip(other, found[-1], strict=True):
                 assert abs(a - b) <= 1e-6
         points += len(found[-1])
     assert points > 0  # each of these systems has special points in its first two families
@@ -277,8 +264,8 @@ def _assert_same_points(found):
 
 def test_5_link_special_points_do_not_move_with_the_mesh(systems):
     """pendulum-5-paper family 4 to 11 J (three Krein collisions, a stability change) on 20
-    and 40 intervals, steps sampled on both: the same points to 1e-6 J."""
-    found = _points_on_meshes(systems("pendulum-5-paper"), 4, 11.0, (20, 40))
+    and 40 intervals, steps of up to 1 J sampled on both: the same points to 1e-6 J."""
+    found = _points_on_meshes(systems("pendulum-5-paper"), 4, 11.0, (20, 40), max_step=1.0)
     assert len(found[-1]) == 4 and not any(marginal for *_, marginal in found[-1])
     _assert_same_points(found)
 

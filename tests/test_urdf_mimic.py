@@ -136,10 +136,14 @@ def test_panda_equilibrium_outside_its_limits_is_named():
     assert equilibrium_limit_problems(ready, lsm_ocp.analyze(ready).equilibrium) == []
 
 
+@pytest.mark.slow
 @requires_adam
 def test_panda_family_from_its_ready_pose():
     """The Panda, fingers held, springs at its ready pose: family 1 to 2 J, every mode
-    verified by the independent integration, inside the joint limits."""
+    verified by the independent integration, inside the joint limits. (Slow, about 15 s:
+    a verified family of a real arm is test_urdf.py::
+    test_a_real_six_joint_arm_gives_a_verified_family, and the Panda's model, held finger
+    and ready pose inside its limits are the tests above.)"""
     path = example_robot(PANDA)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", URDFParserWarning)

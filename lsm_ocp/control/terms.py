@@ -6,6 +6,8 @@ from __future__ import annotations
 import casadi as cs
 import numpy as np
 
+from ..numerics.calls import BufferedFunction
+
 __all__ = ["Terms"]
 
 
@@ -27,18 +29,19 @@ def _build(system):
 
 class Terms:
     """Numeric M(q) (n, n), b(q, qdot) = C qdot + grad V (n,) and H (J, absolute) of
-    `system` at its current parameter values, one CasADi call per evaluation."""
+    `system` at its current parameter values, one CasADi call per evaluation (through
+    its buffer, `calls.BufferedFunction`: the regulation calls it at every step)."""
 
     def __init__(self, system):
         self.system = system
         self.n = system.n
         self.params = system.param_vector()
-        self._function = system.cached(__name__, "terms", lambda: _build(system))
+        self._function = system.cached(__name__, "terms", lambda: BufferedFunction(_build(system)))
 
     def __call__(self, q, qdot):
         """(M, b, H) at (q, qdot)."""
         n = self.n
-        out = np.asarray(self._function(q, qdot, self.params)).ravel()
+        out = self._function(q, qdot, self.params)
         return out[: n * n].reshape(n, n, order="F"), out[n * n : n * n + n], float(out[-1])
 
     def acceleration(self, q, qdot, torque):
