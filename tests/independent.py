@@ -33,6 +33,18 @@ def dop853_transfer(system, x0, duration):
     return end[:nx], end[nx:].reshape(nx, nx)
 
 
+def dop853_shooting_determinant(system, q0, half_period):
+    """det d(p(T/2), V(q0)) / d(q0, T/2) of the orbit from rest at `q0`, from the
+    variational equations (`dop853_transfer`), not the library's shooting."""
+    params, n = system.param_vector(), system.n
+    x, Phi = dop853_transfer(system, np.r_[q0, np.zeros(n)], half_period)
+    J = np.zeros((n + 1, n + 1))
+    J[:n, :n] = Phi[n:, :n]
+    J[:n, n] = np.array(system.f(x, params)).ravel()[n:]
+    J[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
+    return np.linalg.det(J)
+
+
 def minus_one_crossing(family, near, width=0.02):
     """The energy (J) within `width` of `near` where a multiplier pair of `family`'s
     orbits (`Family.mode_at`) passes -1, located by brentq to 1e-9 J on mu + 1/mu + 2

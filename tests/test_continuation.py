@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.optimize
-from independent import dop853_transfer
+from independent import dop853_shooting_determinant
 
 import lsm_ocp
 from lsm_ocp import ContinuationOptions, VerifyOptions, load_family, trace_family, verify_orbit
@@ -38,34 +38,24 @@ def test_first_family_of_double_pendulum_s1(dp_s1_family):
     assert np.max(family.potential_gaps) <= 1e-8
 
 
-def shooting_determinant(system, q0, half_period):
-    """det d(p(T/2), V(q0)) / d(q0, T/2) from the variational equations (scipy DOP853,
-    `independent.dop853_transfer`)."""
-    params, n = system.param_vector(), system.n
-    x, Phi = dop853_transfer(system, np.r_[q0, np.zeros(n)], half_period)
-    J = np.zeros((n + 1, n + 1))
-    J[:n, :n] = Phi[n:, :n]
-    J[:n, n] = np.array(system.f(x, params)).ravel()[n:]
-    J[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
-    return np.linalg.det(J)
-
-
 def test_branch_point_near_7_76_matches_shooting(dp_s1_family):
     system, family = dp_s1_family
     assert len(family.branch_points) == 1
     energy = family.branch_points[0]
     assert energy == pytest.approx(shooting_root(family, energy), abs=1e-6)
     below, above = family.mode_at(energy - 0.005), family.mode_at(energy + 0.005)
-    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)]
+    signs = [
+        np.sign(dop853_shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)
+    ]
     assert signs[0] == -signs[1]
 
 
-def test_branch_point_between_modes_on_two_meshes_is_located():
+def test_branch_point_between_modes_on_two_meshes_is_located(traced):
     """pendulum-5-paper family 2 at steps of 0.47 J: the branch point at 1.98 J falls
     between the last mode on 10 intervals and the first on 20, which was first solved on
     10 intervals: the determinant signs compare there."""
-    system = lsm_ocp.library.get("pendulum-5-paper")
-    family = trace_family(system, 2, 3.0, max_step=0.5, progress=False)
+    family = traced("pendulum-5-paper", 2, 3.0, max_step=0.5)
+    system = family.system
     assert len(family.branch_points) == 1
     energy = family.branch_points[0]
     # (the step schedule now refines the mesh after this bracket: the branch point is
@@ -73,7 +63,9 @@ def test_branch_point_between_modes_on_two_meshes_is_located():
     (point,) = [p for p in family.special_points if p.kind is lsm_ocp.PointKind.BRANCH_POINT]
     assert [loc["mesh"] for loc in point.data["locations"]][-1] >= 20
     below, above = family.mode_at(energy - 0.005), family.mode_at(energy + 0.005)
-    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)]
+    signs = [
+        np.sign(dop853_shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)
+    ]
     assert signs[0] == -signs[1]
 
 
@@ -222,7 +214,9 @@ def test_fold_in_energy_is_passed_by_pseudo_arclength():
     right = next(m for m in falling_part if m.energy < found)
     left = falling_part[falling_part.index(right) - 1]
     assert left.energy > found > right.energy
-    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (left, right)]
+    signs = [
+        np.sign(dop853_shooting_determinant(system, m.q0, m.period / 2)) for m in (left, right)
+    ]
     assert signs[0] == -signs[1]
 
 
@@ -367,13 +361,13 @@ def equilibrium_crossing_by_dop853(family, near, width=0.02):
 
 
 def shooting_root(family, near, width=0.01):
-    """The energy (J) within `width` of `near` where `shooting_determinant` (this file's
-    scipy DOP853 variational equations) of `family`'s orbits (`Family.mode_at`) is zero,
+    """The energy (J) within `width` of `near` where `dop853_shooting_determinant` (scipy
+    DOP853 on the variational equations) of `family`'s orbits (`Family.mode_at`) is zero,
     by brentq to 1e-8 J."""
 
     def determinant(energy):
         mode = family.mode_at(energy)
-        return shooting_determinant(family.system, mode.q0, mode.period / 2)
+        return dop853_shooting_determinant(family.system, mode.q0, mode.period / 2)
 
     return scipy.optimize.brentq(determinant, near - width, near + width, xtol=1e-8)
 

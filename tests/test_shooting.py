@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-import scipy.integrate
+from independent import dop853_shooting_determinant
 
 from lsm_ocp import analyze, solve_mode, verify_orbit
 from lsm_ocp.numerics.shooting import brake_jacobian_determinant, polish_brake_point
@@ -51,32 +51,17 @@ def test_polish_of_a_quarter_period_mode(systems):
 
 
 @pytest.mark.parametrize(
-    "name, mode, energy", [("double-pendulum-s1", 1, 7.0), ("pendulum-5-paper", 2, 3.0)]
+    ("name", "mode", "energy_max", "max_step", "energy"),
+    [("double-pendulum-s1", 1, 10.0, 0.1, 7.0), ("pendulum-5-paper", 2, 3.0, 0.5, 3.0)],
 )
-def test_brake_jacobian_determinant_matches_the_variational_equations(systems, name, mode, energy):
+def test_brake_jacobian_determinant_matches_the_variational_equations(
+    traced, name, mode, energy_max, max_step, energy
+):
     """The central-difference determinant against the one from the exact sensitivities
     S' = (df/dx) S integrated with the state by scipy's DOP853 (independent of lsm_ocp's
-    CVODES flows)."""
-    system = systems(name)
-    found = solve_mode(system, mode, energy)
-    params = system.param_vector()
-    n, half_period = system.n, found.period / 2
-
-    def variational(t, y):
-        x, S = y[: 2 * n], y[2 * n :].reshape(2 * n, n)
-        J = np.array(system.f_jacobian(x, params))
-        return np.r_[np.array(system.f(x, params)).ravel(), (J @ S).ravel()]
-
-    start = np.r_[found.q0, np.zeros(n), np.vstack([np.eye(n), np.zeros((n, n))]).ravel()]
-    solution = scipy.integrate.solve_ivp(
-        variational, (0.0, half_period), start, method="DOP853", rtol=1e-12, atol=1e-12
-    )
-    assert solution.success
-    x, S = solution.y[: 2 * n, -1], solution.y[2 * n :, -1].reshape(2 * n, n)
-    exact = np.zeros((n + 1, n + 1))
-    exact[:n, :n] = S[n:]
-    exact[:n, n] = np.array(system.f(x, params)).ravel()[n:]
-    exact[n, :n] = np.array(system.V_gradient(found.q0, params)).ravel()
-    reference = np.linalg.det(exact)
-    value = brake_jacobian_determinant(system, found.q0, half_period, params)
+    CVODES flows), at a member of a traced family (shared by the session, `traced`)."""
+    family = traced(name, mode, energy_max, max_step=max_step)
+    found, system = family.mode_at(energy), family.system
+    reference = dop853_shooting_determinant(system, found.q0, found.period / 2)
+    value = brake_jacobian_determinant(system, found.q0, found.period / 2, system.param_vector())
     assert abs(value - reference) <= 1e-6 * abs(reference)
