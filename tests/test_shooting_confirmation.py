@@ -34,10 +34,8 @@ def test_a_rejected_change_checks_three_steps_with_four_determinants(monkeypatch
     step, the one before and the one after: four modes, each integrated once."""
     system = lsm_ocp.library.get("double-pendulum-s1")
     trace = SimpleNamespace(system=system, params=system.param_vector())
-    modes = [
-        lsm_ocp.solve_mode(system, 1, energy, mesh=lsm_ocp.Mesh())
-        for energy in (1.0, 1.1, 1.2, 1.3)
-    ]
+    family = lsm_ocp.trace_family(system, 1, 1.3, mesh=lsm_ocp.Mesh(), progress=False)
+    modes = [family.mode_at(energy) for energy in (1.0, 1.1, 1.2, 1.3)]
     calls, original = [], events.brake_jacobian_determinant
 
     def counted(*args, **kwargs):
