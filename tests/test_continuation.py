@@ -187,16 +187,15 @@ def test_cli_run_killed_midway_resumes_to_the_same_family(tmp_path):
     np.testing.assert_allclose(resumed.brake_points, expected.brake_points, atol=1e-10)
 
 
-def test_fold_in_energy_is_passed_by_pseudo_arclength():
+def test_fold_in_energy_is_passed_by_pseudo_arclength(traced):
     """pendulum-5 (K = 20 I) family 1 folds: E peaks near 45.86 J (at the largest energy of
     the brake orbits shot at fixed half periods, `fold_energy_by_shooting`) and the branch
     comes back down (to fold again near 30.9 J and rise past 46 J, where this trace
     stops). Two verified brake orbits of the family then share an energy below the first
     fold. (Natural steps are corrected by Newton only: IPOPT, tried there once, cost a
     minute on this family before the fold, which it cannot pass either.)"""
-    system = lsm_ocp.library.get("pendulum-5")
-    family = trace_family(system, 1, 46.0, max_step=1.0, progress=False)
-    energies = family.energies
+    family = traced("pendulum-5", 1, 46.0, max_step=1.0)  # shared with test_regressions
+    system, energies = family.system, family.energies
     peak = int(np.argmax(np.diff(energies) < 0))  # the first turn
     assert family.folds[0] == pytest.approx(fold_energy_by_shooting(family, peak), abs=1e-5)
     assert 0 < peak < len(energies) - 3 and np.min(energies[peak:]) < energies[peak] - 1.0

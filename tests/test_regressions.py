@@ -58,12 +58,13 @@ def test_a_branch_points_own_pair_is_not_a_stability_change():
         assert np.max(np.abs(mu)) < 1 + 1e-3
 
 
-@pytest.fixture(scope="module")
-def folded():
-    """pendulum-5 family 1 to 46 J at max_step 1 (about 40 s): it folds near 45.86 J,
-    comes down to a fold near 30.92 J and rises again to energy_max under arclength."""
-    system = lsm_ocp.library.get("pendulum-5")
-    return system, trace_family(system, 1, 46.0, max_step=1.0, progress=False)
+@pytest.fixture
+def folded(traced):
+    """pendulum-5 family 1 to 46 J at max_step 1 (about 40 s, shared with test_continuation's
+    fold test): it folds near 45.86 J, comes down to a fold near 30.92 J and rises again to
+    energy_max under arclength."""
+    family = traced("pendulum-5", 1, 46.0, max_step=1.0)
+    return family.system, family
 
 
 @pytest.mark.slow
