@@ -17,6 +17,7 @@ from independent import dop853_shooting_determinant
 import lsm_ocp
 from lsm_ocp import ContinuationOptions, VerifyOptions, load_family, trace_family, verify_orbit
 from lsm_ocp.continuation.state import ContinuationState
+from lsm_ocp.numerics.calls import buffered
 
 
 @pytest.fixture
@@ -335,9 +336,10 @@ def equilibrium_crossing_by_dop853(family, near, width=0.02):
     system = family.system
     params, n = system.param_vector(), system.n
     qbar = lsm_ocp.analyze(system).equilibrium
+    f = buffered(system, "f", system.f)  # the system's f through its CasADi buffer
 
     def field(_, x):
-        return np.array(system.f(x, params)).ravel()
+        return f(x, params)
 
     def signed_distance(energy):
         mode = family.mode_at(energy)
