@@ -12,16 +12,18 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.optimize
+from independent import dop853_shooting_determinant
 
 import lsm_ocp
 from lsm_ocp import ContinuationOptions, VerifyOptions, load_family, trace_family, verify_orbit
 from lsm_ocp.continuation.state import ContinuationState
+from lsm_ocp.numerics.calls import buffered
 
 
-@pytest.fixture(scope="module")
-def dp_s1_family():
-    system = lsm_ocp.library.get("double-pendulum-s1")
-    return system, trace_family(system, 1, 10.0, max_step=0.1, progress=False)
+@pytest.fixture
+def dp_s1_family(traced):
+    family = traced("double-pendulum-s1", 1, 10.0, max_step=0.1)
+    return family.system, family
 
 
 def test_first_family_of_double_pendulum_s1(dp_s1_family):
@@ -37,46 +39,24 @@ def test_first_family_of_double_pendulum_s1(dp_s1_family):
     assert np.max(family.potential_gaps) <= 1e-8
 
 
-def shooting_determinant(system, q0, half_period):
-    """det d(p(T/2), V(q0)) / d(q0, T/2) from the variational equations (scipy DOP853)."""
-    params = system.param_vector()
-    n = system.n
-
-    def rhs(t, y):
-        x, Phi = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
-        return np.r_[
-            np.array(system.f(x, params)).ravel(),
-            (np.array(system.f_jacobian(x, params)) @ Phi).ravel(),
-        ]
-
-    y0 = np.r_[q0, np.zeros(n), np.eye(2 * n).ravel()]
-    y = scipy.integrate.solve_ivp(
-        rhs, (0, half_period), y0, method="DOP853", rtol=1e-12, atol=1e-12
-    ).y[:, -1]
-    x, Phi = y[: 2 * n], y[2 * n :].reshape(2 * n, 2 * n)
-    J = np.zeros((n + 1, n + 1))
-    J[:n, :n] = Phi[n:, :n]
-    J[:n, n] = np.array(system.f(x, params)).ravel()[n:]
-    J[n, :n] = np.array(system.V_gradient(q0, params)).ravel()
-    return np.linalg.det(J)
-
-
 def test_branch_point_near_7_76_matches_shooting(dp_s1_family):
     system, family = dp_s1_family
     assert len(family.branch_points) == 1
     energy = family.branch_points[0]
     assert energy == pytest.approx(shooting_root(family, energy), abs=1e-6)
     below, above = family.mode_at(energy - 0.005), family.mode_at(energy + 0.005)
-    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)]
+    signs = [
+        np.sign(dop853_shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)
+    ]
     assert signs[0] == -signs[1]
 
 
-def test_branch_point_between_modes_on_two_meshes_is_located():
+def test_branch_point_between_modes_on_two_meshes_is_located(traced):
     """pendulum-5-paper family 2 at steps of 0.47 J: the branch point at 1.98 J falls
     between the last mode on 10 intervals and the first on 20, which was first solved on
     10 intervals: the determinant signs compare there."""
-    system = lsm_ocp.library.get("pendulum-5-paper")
-    family = trace_family(system, 2, 3.0, max_step=0.5, progress=False)
+    family = traced("pendulum-5-paper", 2, 3.0, max_step=0.5)
+    system = family.system
     assert len(family.branch_points) == 1
     energy = family.branch_points[0]
     # (the step schedule now refines the mesh after this bracket: the branch point is
@@ -84,7 +64,9 @@ def test_branch_point_between_modes_on_two_meshes_is_located():
     (point,) = [p for p in family.special_points if p.kind is lsm_ocp.PointKind.BRANCH_POINT]
     assert [loc["mesh"] for loc in point.data["locations"]][-1] >= 20
     below, above = family.mode_at(energy - 0.005), family.mode_at(energy + 0.005)
-    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)]
+    signs = [
+        np.sign(dop853_shooting_determinant(system, m.q0, m.period / 2)) for m in (below, above)
+    ]
     assert signs[0] == -signs[1]
 
 
@@ -206,16 +188,15 @@ def test_cli_run_killed_midway_resumes_to_the_same_family(tmp_path):
     np.testing.assert_allclose(resumed.brake_points, expected.brake_points, atol=1e-10)
 
 
-def test_fold_in_energy_is_passed_by_pseudo_arclength():
+def test_fold_in_energy_is_passed_by_pseudo_arclength(traced):
     """pendulum-5 (K = 20 I) family 1 folds: E peaks near 45.86 J (at the largest energy of
     the brake orbits shot at fixed half periods, `fold_energy_by_shooting`) and the branch
     comes back down (to fold again near 30.9 J and rise past 46 J, where this trace
     stops). Two verified brake orbits of the family then share an energy below the first
     fold. (Natural steps are corrected by Newton only: IPOPT, tried there once, cost a
     minute on this family before the fold, which it cannot pass either.)"""
-    system = lsm_ocp.library.get("pendulum-5")
-    family = trace_family(system, 1, 46.0, max_step=1.0, progress=False)
-    energies = family.energies
+    family = traced("pendulum-5", 1, 46.0, max_step=1.0)  # shared with test_regressions
+    system, energies = family.system, family.energies
     peak = int(np.argmax(np.diff(energies) < 0))  # the first turn
     assert family.folds[0] == pytest.approx(fold_energy_by_shooting(family, peak), abs=1e-5)
     assert 0 < peak < len(energies) - 3 and np.min(energies[peak:]) < energies[peak] - 1.0
@@ -233,7 +214,9 @@ def test_fold_in_energy_is_passed_by_pseudo_arclength():
     right = next(m for m in falling_part if m.energy < found)
     left = falling_part[falling_part.index(right) - 1]
     assert left.energy > found > right.energy
-    signs = [np.sign(shooting_determinant(system, m.q0, m.period / 2)) for m in (left, right)]
+    signs = [
+        np.sign(dop853_shooting_determinant(system, m.q0, m.period / 2)) for m in (left, right)
+    ]
     assert signs[0] == -signs[1]
 
 
@@ -353,9 +336,10 @@ def equilibrium_crossing_by_dop853(family, near, width=0.02):
     system = family.system
     params, n = system.param_vector(), system.n
     qbar = lsm_ocp.analyze(system).equilibrium
+    f = buffered(system, "f", system.f)  # the system's f through its CasADi buffer
 
     def field(_, x):
-        return np.array(system.f(x, params)).ravel()
+        return f(x, params)
 
     def signed_distance(energy):
         mode = family.mode_at(energy)
@@ -378,13 +362,13 @@ def equilibrium_crossing_by_dop853(family, near, width=0.02):
 
 
 def shooting_root(family, near, width=0.01):
-    """The energy (J) within `width` of `near` where `shooting_determinant` (this file's
-    scipy DOP853 variational equations) of `family`'s orbits (`Family.mode_at`) is zero,
+    """The energy (J) within `width` of `near` where `dop853_shooting_determinant` (scipy
+    DOP853 on the variational equations) of `family`'s orbits (`Family.mode_at`) is zero,
     by brentq to 1e-8 J."""
 
     def determinant(energy):
         mode = family.mode_at(energy)
-        return shooting_determinant(family.system, mode.q0, mode.period / 2)
+        return dop853_shooting_determinant(family.system, mode.q0, mode.period / 2)
 
     return scipy.optimize.brentq(determinant, near - width, near + width, xtol=1e-8)
 
