@@ -147,10 +147,10 @@ class StabilityEvents(Detector):
                 located = self._locate(view, chord, low, high, slot, kind, between)
                 if located is None:
                     continue
-                energy, data = located
+                energy, data, ends = located
                 data["step"] = [index - 1, index]
                 if kind is PointKind.STABILITY_CHANGE and _brake_determinant_changes(
-                    view, between, energy, data
+                    view, chord, ends, energy
                 ):
                     kind, data["found_by"] = PointKind.BRANCH_POINT, "test function"
                     data["method"] += "; the shooting determinant changes sign across it"
@@ -158,24 +158,26 @@ class StabilityEvents(Detector):
         return found
 
     def _locate(self, view, chord, low, high, slot, kind, between):
-        """(energy, data) of the event of `kind` (test function `slot`) between two
-        samples; at the bracket, marked not located, once the location budget is
-        spent; None if the variational integration does not confirm it."""
+        """(energy, data, ends) of the event of `kind` (test function `slot`) between two
+        samples, `ends` the two samples on the chord that bracket it; at the bracket,
+        marked not located (`ends` None), once the location budget is spent or a solve
+        failed; None if the variational integration does not confirm it."""
         bracket = [low.energy, high.energy]
         counts = [event_counts(s.multipliers).get(kind) for s in (low, high)]
         spendable = view.options.locate_budget + view.timings["solve"] + view.timings["verify"]
         if self.spent > spendable:
             method = "not located (the trace's location budget is spent)"
-            return 0.5 * sum(bracket), {"method": method, "bracket": bracket, "counts": counts}
+            return (
+                0.5 * sum(bracket),
+                {"method": method, "bracket": bracket, "counts": counts},
+                None,
+            )
         started = time.perf_counter()
         try:
             return _located(view, chord, low, high, slot, kind, counts, between)
         except SolveError as error:
-            return 0.5 * sum(bracket), {
-                "method": f"not located ({error})",
-                "bracket": bracket,
-                "counts": counts,
-            }
+            data = {"method": f"not located ({error})", "bracket": bracket, "counts": counts}
+            return 0.5 * sum(bracket), data, None
         finally:
             self.spent += time.perf_counter() - started
 
@@ -318,12 +320,17 @@ def _sample(view, chord: Chord, z, **detail) -> Sample:
     return _on_chord(_local(view, chord.problem, z, **detail), chord, z)
 
 
-def _solved_at(view, chord: Chord, sigma: float, near: Sample, **detail) -> Sample | None:
-    """The Sample (`_sample`, with `detail`) on the plane normal to the chord at `sigma`,
-    Newton from the `near` sample moved along the chord; None where Newton fails."""
+def _solution_at(view, chord: Chord, sigma: float, near: Sample) -> np.ndarray | None:
+    """The solution z = (w, E) on the plane normal to the chord at `sigma`, Newton from
+    the `near` sample moved along the chord; None where Newton fails."""
     normal = chord.vector / np.linalg.norm(chord.vector)
     seed = near.z + (sigma - near.sigma) * chord.vector
-    z = on_plane(view, chord.problem, seed, normal, chord.point(sigma))
+    return on_plane(view, chord.problem, seed, normal, chord.point(sigma))
+
+
+def _solved_at(view, chord: Chord, sigma: float, near: Sample, **detail) -> Sample | None:
+    """The Sample (`_sample`, with `detail`) of `_solution_at`, or None."""
+    z = _solution_at(view, chord, sigma, near)
     return None if z is None else _sample(view, chord, z, **detail)
 
 
@@ -442,11 +449,8 @@ def _regula_falsi(view, chord: Chord, low: Sample, high: Sample, slot: int):
         else:
             sigma = (low.sigma * f_high - high.sigma * f_low) / (f_high - f_low)
             sigma = min(max(sigma, low.sigma + 1e-3 * width), high.sigma - 1e-3 * width)
-        near = low if sigma - low.sigma < high.sigma - sigma else high
-        middle = _solved_at(view, chord, sigma, near, slopes=False, tangent=slot == FOLD)
-        solves += 1
-        if middle is None:
-            raise SolveError(f"a corrector solve at sigma = {sigma:.6g} of the step failed")
+        middle, spent = _bracket_solve(view, chord, low, high, sigma, slot)
+        solves += spent
         f_middle = middle.values[slot]
         if f_middle * f_high < 0:  # the change lies between middle and high
             low, f_low = middle, f_middle
@@ -456,6 +460,18 @@ def _regula_falsi(view, chord: Chord, low: Sample, high: Sample, slot: int):
             f_low, kept = (f_low / 2, 0) if kept == -1 else (f_low, -1)
         widths.append(high.sigma - low.sigma)
     return low, high, solves
+
+
+def _bracket_solve(view, chord: Chord, low: Sample, high: Sample, sigma: float, slot: int):
+    """(Sample, solves): the Sample at `sigma` inside the bracket, or at its middle where
+    the corrector fails at `sigma` (near a branch point, where the family's Jacobian is
+    nearly singular); SolveError where both fail."""
+    for solves, at in enumerate((sigma, 0.5 * (low.sigma + high.sigma)), start=1):
+        near = low if at - low.sigma < high.sigma - at else high
+        middle = _solved_at(view, chord, at, near, slopes=False, tangent=slot == FOLD)
+        if middle is not None:
+            return middle, solves
+    raise SolveError(f"corrector solves at sigma = {sigma:.6g} and the bracket's middle failed")
 
 
 def _estimate(low: Sample, high: Sample, slot: int) -> float:
@@ -470,32 +486,36 @@ def _estimate(low: Sample, high: Sample, slot: int) -> float:
 
 
 def _located(view, chord, low, high, slot, kind, counts, between):
-    """(energy, data) of a sign change between two samples: located on the chord's
-    mesh, settled on finer meshes (not for folds), confirmed by the variational
-    integration; None if that does not see it."""
+    """(energy, data, ends) of a sign change between two samples, `ends` its bracket on
+    the chord: located on the chord's mesh, settled on finer meshes (not for folds),
+    confirmed by the variational integration; None if that does not see it."""
     left, right, solves = _regula_falsi(view, chord, low, high, slot)
     energy = _estimate(left, right, slot)
     locations = [{"mesh": chord.problem.mesh.intervals, "energy": energy}]
     data = {"method": "regula falsi on the test function", "counts": counts}
     if slot == FOLD:
         data["method"] = "regula falsi on dE/ds"
-        return energy, {**data, "locations": locations, "solves": solves}
+        return energy, {**data, "locations": locations, "solves": solves}, (left, right)
     if not _confirmed(view, chord, low, high, slot):
         return None
     more = _settled(view, chord, between, slot, locations)
     largest = [float(np.max(np.abs(s.multipliers))) for s in (left, right)]
     count = max(counts)
     reach = max(excursion(s.multipliers, kind, count) for s in (low, high, left, right))
-    return locations[-1]["energy"], {
-        **data,
-        "locations": locations,
-        "bracket": [left.energy, right.energy],
-        "largest_multipliers": largest,
-        "solves": solves + more,
-        "excursion": reach,
-        "confirmed_by": "variational integration (CVODES) at "
-        f"E = {low.energy:.9g} and {high.energy:.9g} J",
-    }
+    return (
+        locations[-1]["energy"],
+        {
+            **data,
+            "locations": locations,
+            "bracket": [left.energy, right.energy],
+            "largest_multipliers": largest,
+            "solves": solves + more,
+            "excursion": reach,
+            "confirmed_by": "variational integration (CVODES) at "
+            f"E = {low.energy:.9g} and {high.energy:.9g} J",
+        },
+        (left, right),
+    )
 
 
 def _confirmed(view, chord: Chord, low: Sample, high: Sample, slot: int) -> bool:
@@ -592,24 +612,31 @@ def _with_excursion(point, modes, options):
     return SpecialPoint(point.kind, point.energy, point.index, data)
 
 
-def _brake_determinant_changes(view, between, energy: float, data: dict) -> bool:
+def _brake_determinant_changes(view, chord: Chord, ends, energy: float) -> bool:
     """Does the shooting determinant (`brake_jacobian_determinant`, CVODES flows: no
-    collocation) change sign across a pair through +1 located at `energy` (J), between
-    the orbits BRAKE_CHECK J either side (solved between the modes `between` on the
-    location's finest mesh)? Then it is a branch point of brake orbits."""
-    if "locations" not in data:
-        return False  # not located
-    mesh = between[0].mesh.with_intervals(int(data["locations"][-1]["mesh"]))
-    quarter = between[0].kind is BrakeKind.QUARTER
+    collocation) change sign across a pair through +1 located at `energy` (J)? Read at
+    the orbits BRAKE_CHECK J either side, solved on the chord (one corrector solve each,
+    from the location's bracket `ends`, or False where it is not located). Then it is a
+    branch point of brake orbits."""
+    if ends is None:
+        return False
+    left, right = ends
+    per_sigma = (right.energy - left.energy) / (right.sigma - left.sigma)  # dE / dsigma
+    if not np.isfinite(per_sigma) or per_sigma == 0:
+        return False
+    layout, quarter = chord.problem.layout, chord.problem.kind is BrakeKind.QUARTER
     values = []
     for side in (-1, 1):
-        try:
-            problem, w, _, _ = solution_between(
-                view.system, *between, energy + side * BRAKE_CHECK, mesh
-            )
-        except SolveError:
+        sigma = left.sigma + (energy + side * BRAKE_CHECK - left.energy) / per_sigma
+        z = _solution_at(
+            view,
+            chord,
+            sigma,
+            left if abs(sigma - left.sigma) < abs(sigma - right.sigma) else right,
+        )
+        if z is None:
             return False
-        layout = problem.layout
+        w = z[:-1]
         values.append(
             brake_jacobian_determinant(
                 view.system, layout.q0(w), layout.period(w) / 2, view.params, quarter=quarter
@@ -644,10 +671,11 @@ def _found_twice(modes, points, point, options) -> bool:
 
 def _at_branch_point(modes, points, point, options) -> bool:
     """A STABILITY_CHANGE that is a branch point's own pair at +1: a branch point among
-    `points` within coincide_tol J of it, or within one step of it on the side where the
-    pair is on the circle, or on either side if the change is marginal (next to a branch
-    point the pair can leave the circle by a hair and come back at it, on one mesh and
-    not another). A clear change with the branch point on its other side, further than
+    `points` within coincide_tol J of its bracket (a change not located has its step's
+    energies as bracket: a branch point in that step owns it), or within one step of it
+    on the side where the pair is on the circle, or on either side if the change is
+    marginal (next to a branch point the pair can leave the circle by a hair and come
+    back at it, on one mesh and not another). A clear change with the branch point on its other side, further than
     coincide_tol, is one of its own: the pair that leaves at a branch point and comes
     back later on is a stability change where it comes back."""
     if point.kind is not PointKind.STABILITY_CHANGE or "counts" not in point.data:
@@ -657,8 +685,9 @@ def _at_branch_point(modes, points, point, options) -> bool:
     towards = np.sign(ends[1] - ends[0]) * (-1 if after > before else 1)  # the on side, in E
     reach = abs(ends[1] - ends[0]) + options.locate_tol
     marginal = point.data.get("marginal", False)
+    low, high = sorted(point.data.get("bracket", (point.energy, point.energy)))
     return any(
-        abs(p.energy - point.energy) <= options.coincide_tol
+        low - options.coincide_tol <= p.energy <= high + options.coincide_tol
         or (
             abs(p.energy - point.energy) <= reach
             and (marginal or (p.energy - point.energy) * towards >= 0)
