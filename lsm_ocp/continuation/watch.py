@@ -675,9 +675,10 @@ def _at_branch_point(modes, points, point, options) -> bool:
     energies as bracket: a branch point in that step owns it), or within one step of it
     on the side where the pair is on the circle, or on either side if the change is
     marginal (next to a branch point the pair can leave the circle by a hair and come
-    back at it, on one mesh and not another). A clear change with the branch point on its other side, further than
-    coincide_tol, is one of its own: the pair that leaves at a branch point and comes
-    back later on is a stability change where it comes back."""
+    back at it, on one mesh and not another). A clear change with the branch point on
+    its other side, further than coincide_tol, is one of its own: the pair that leaves
+    at a branch point and comes back later on is a stability change where it comes
+    back."""
     if point.kind is not PointKind.STABILITY_CHANGE or "counts" not in point.data:
         return False
     (before, after), (left, right) = point.data["counts"], point.data["step"]
