@@ -327,13 +327,8 @@ def _regula_falsi(view, problem, left, right, left_sign):
             a, w_a, f_a = b, w_b, f_b
             side = -1
         b, w_b, f_b = estimate, w_c, f_c
-    data = {
-        "method": "regula falsi on the condensed determinant",
-        "mesh": problem.mesh.to_dict(),
-        "bracket_width": abs(b - a),
-        "solves": solves[0],
-    }
-    return float(estimate), data
+    data = dict(method="regula falsi on the condensed determinant", mesh=problem.mesh.to_dict())
+    return float(estimate), {**data, "bracket_width": abs(b - a), "solves": solves[0]}
 
 
 # -- modes through the equilibrium -----------------------------------------------------------

@@ -280,8 +280,7 @@ class ModeProblem:
 
     @property
     def solver(self):
-        """The IPOPT solver, built on first use (Newton needs none; building takes 0.05 s
-        on the double pendulum and 1.5 s on the 5-link pendulum at 20 intervals)."""
+        """The IPOPT solver, built on first use (Newton needs none; building is slow)."""
         if self._solver is None:
             started = time.perf_counter()
             self._solver = cs.nlpsol(f"brake_{self.kind}", "ipopt", self._nlp, self._options)
@@ -311,8 +310,7 @@ class ModeProblem:
 
     def solve(self, w0, P, duration_bounds, energy_bounds=None):
         """Solve from w0 with the durations boxed; returns (w, SolverStats)."""
-        lbx = np.full(self.n_unknowns, -np.inf)
-        ubx = np.full(self.n_unknowns, np.inf)
+        lbx, ubx = np.full(self.n_unknowns, -np.inf), np.full(self.n_unknowns, np.inf)
         box = self.duration_index()
         lbx[box], ubx[box] = duration_bounds[0], duration_bounds[1]
         if self.kind is BrakeKind.THROUGH_EQUILIBRIUM:
@@ -462,8 +460,7 @@ class ModeProblem:
         of the condensed interval blocks (the collocation's own variational equations, on
         the kept Jacobian if it is at (w, P)). For the quarter kind the half period
         follows from the quarter by the reversing symmetry K (q, p) -> (2 qbar - q, p),
-        which fixes x(T/4): A(T/2) = K A(T/4)^-1 K A(T/4). With `keep`, a fresh Jacobian
-        is kept (for `tangent` at w and the next solve's chord steps)."""
+        which fixes x(T/4): A(T/2) = K A(T/4)^-1 K A(T/4). `keep`: keep a fresh Jacobian."""
         if self.kind is BrakeKind.THROUGH_EQUILIBRIUM:
             raise ValueError("the two-phase problem has no single transfer matrix.")
         jacobian = self._jacobian if self._kept_at(w, P) else self.linearized(w, P)
