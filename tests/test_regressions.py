@@ -113,12 +113,16 @@ def test_mirror_image_branches_keep_the_same_stability_events():
     multiplier and the integration cannot tell the sides apart (pendulum-5 family 1's
     branch 1+ once lost its period doubling at 7.675 J so, while its mirror image 1-
     kept it). Both branches off family 1's branch point, traced to 8 J (about 45 s),
-    have the same events at the same energies, and every period doubling is where the
-    variational equations' multiplier passes -1."""
+    have the same events that are not marginal at the same energies (a marginal one, a
+    pair within 1e-3 of the circle, may come and go with the mesh), and every period
+    doubling is where the variational equations' multiplier passes -1."""
     system = lsm_ocp.library.get("pendulum-5")
     family = trace_family(system, 1, 8.0, max_step=0.5, progress=False)
     tree = lsm_ocp.trace_branches(family, depth=1, energy_max=8.0, progress=False)
-    found = [[(p.kind, p.energy) for p in b.special_points] for b in tree.branches]
+    found = [
+        [(p.kind, p.energy) for p in b.special_points if not p.data.get("marginal")]
+        for b in tree.branches
+    ]
     assert len(found) == 2 and [k for k, _ in found[0]] == [k for k, _ in found[1]]
     for (_, a), (_, b) in zip(*found, strict=True):
         assert abs(a - b) <= 1e-6

@@ -169,13 +169,14 @@ STABILITY_KINDS = (
     PointKind.PERIOD_DOUBLING,
     PointKind.KREIN_COLLISION,
     PointKind.BRANCH_POINT,
+    PointKind.FOLD,  # where E turns, a pair passes +1: the fold's own
 )
 
 
 def unexplained_steps(family) -> list:
     """[(E_i, E_i+1)] of every step across which our own monodromies disagree in the
-    count of multipliers off the circle while the family reports no stability event or
-    branch point inside it (any kind: a count can change by several at once)."""
+    count of multipliers off the circle while the family reports no stability event,
+    branch point or fold inside it (any kind: a count can change by several at once)."""
     counts = [own_off_circle(family.system, mode) for mode in family.modes]
     missing = []
     for i in range(len(counts) - 1):
@@ -204,12 +205,12 @@ def test_every_change_of_stability_between_modes_is_reported():
 
 
 @pytest.mark.slow
-def test_events_after_folds_are_reported_and_folds_located():
+def test_events_after_folds_are_reported_and_folds_located(traced):
     """pendulum-5 family 1 to 46 J at max_step 1 turns twice in energy, the last steps
     under arclength: every change of stability between consecutive modes, before and
     after the folds, is reported in its step (our own monodromies), and each fold is
     where the traced energies turn."""
-    family = trace_family(lsm_ocp.library.get("pendulum-5"), 1, 46.0, max_step=1.0, progress=False)
+    family = traced("pendulum-5", 1, 46.0, max_step=1.0)  # shared with test_continuation
     assert len(family.folds) == 2
     assert unexplained_steps(family) == []
     energies = family.energies
