@@ -241,16 +241,7 @@ def test_tree_folder_resumes_as_an_uninterrupted_trace(parent, tree, tmp_path):
     assert len(lsm_ocp.load_family(path)) == 12
     resumed = lsm_ocp.trace_branches(parent, energy_max=ENERGY_MAX, progress=False,
                                      folder=folder, root_file=parent_file)  # fmt: skip
-    # the same orbits (the step sequence after the resume may differ: the first chord
-    # Newton step starts from the Jacobian at the last mode, where the uninterrupted run
-    # had the one the stability detector's last watched sub-step left)
-    for again, first in zip(resumed.branches, tree.branches, strict=True):
-        assert again.stop == first.stop and again.all_verified
-        np.testing.assert_array_equal(again.energies[:12], first.energies[:12])
-        for energy in (8.45, 8.75, 8.95):
-            a, b = again.mode_at(energy), first.mode_at(energy)
-            np.testing.assert_allclose(np.r_[a.q0, a.q1], np.r_[b.q0, b.q1], rtol=0, atol=1e-7)
-            assert a.period == pytest.approx(b.period, rel=1e-9)
+    assert_same_tree(resumed, tree)  # the same modes to the last digit
     loaded = load_branches(folder)
     assert [b.name for b in loaded.branches] == [b.name for b in tree.branches]
     assert all(b.parent is loaded for b in loaded.branches)
@@ -314,6 +305,30 @@ def test_a_tree_killed_after_any_save_resumes_to_the_same_tree(
     monkeypatch.setattr(Recorder, "save", save)
     assert_same_tree(lsm_ocp.trace_branches(parent, **arguments), reference)
     assert_same_tree(load_branches(folder, parent), reference)  # what the files store
+
+
+@pytest.mark.parametrize("label", ["1p", "1m"])
+@pytest.mark.parametrize("torn", [False, True], ids=["no update", "half update"])
+def test_a_branch_file_cut_after_a_mode_line_resumes_to_the_same_tree(
+    parent, short_tree, tmp_path, label, torn
+):
+    """A branch file ending with its 8th mode's line and no (or half its) update line, as
+    a kill can leave its one write: that mode counts as not saved, and the same command
+    gives the uninterrupted tree."""
+    root_file, reference, _ = short_tree
+    folder = tmp_path / "dp1-branches"
+    shutil.copytree(root_file.parent / "dp1-branches", folder)
+    path = folder / f"branch-{label}.jsonl"
+    lines = path.read_text().splitlines(keepends=True)
+    eighth = [i for i, line in enumerate(lines) if '"mode"' in line[:12]][7]
+    assert '"update"' in lines[eighth + 1][:12]
+    tail = lines[eighth + 1][: len(lines[eighth + 1]) // 2] if torn else ""
+    path.write_text("".join(lines[: eighth + 1]) + tail)
+    assert len(lsm_ocp.load_family(path)) == 7
+    resumed = lsm_ocp.trace_branches(parent, energy_max=CRASH_ENERGY_MAX, progress=False,
+                                     folder=folder, root_file=root_file)  # fmt: skip
+    assert_same_tree(resumed, reference)
+    assert_same_tree(load_branches(folder, parent), reference)
 
 
 def test_a_tree_interrupted_right_after_a_branchs_start_modes_resumes_exactly(

@@ -405,3 +405,51 @@ def test_a_sweep_interrupted_before_any_family_says_to_run_it_again(tmp_path, mo
     monkeypatch.setattr(sweep, "worker_system", worker_system)
     assert main([*arguments, "--resume"]) == 2
     assert main(arguments) == 0
+
+
+TORN = ("double-pendulum-s1", 1, 3.0, 0.1)  # 41 modes, about 1.5 s
+
+
+@pytest.fixture(scope="module")
+def torn_reference(systems, tmp_path_factory):
+    """(checkpoint lines, family) of the uninterrupted trace of TORN."""
+    name, mode, energy_max, max_step = TORN
+    path = tmp_path_factory.mktemp("torn") / "family.jsonl"
+    family = trace_family(systems(name), mode, energy_max, max_step=max_step,
+                          checkpoint=path, progress=False)  # fmt: skip
+    return path.read_text().splitlines(keepends=True), family
+
+
+def _cut(lines, mode_number, where):
+    """The checkpoint as a write cut short leaves it: up to mode `mode_number`'s line
+    (line 2 n - 1: the header, then (mode, update) pairs), then `where`: "no update"
+    (its update not written), "half update", or "half mode" (the mode line torn)."""
+    k = 2 * mode_number - 1
+    assert '"mode"' in lines[k][:12] and '"update"' in lines[k + 1][:12]
+    if where == "half mode":
+        return "".join(lines[:k]) + lines[k][: len(lines[k]) // 2]
+    tail = lines[k + 1][: len(lines[k + 1]) // 2] if where == "half update" else ""
+    return "".join(lines[: k + 1]) + tail
+
+
+@pytest.mark.parametrize("where", ["no update", "half update", "half mode"])
+@pytest.mark.parametrize("mode_number", [2, 12])
+def test_a_resume_from_a_write_cut_short_is_the_uninterrupted_run(
+    systems, torn_reference, tmp_path, mode_number, where
+):
+    """A kill (or a full disk) can cut a save's one write anywhere: the file then ends
+    with a mode line without its update, or a torn line. Resuming it gives the
+    uninterrupted run to the last digit; the mode whose update is missing counts as not
+    saved (it was saved with the step state before it)."""
+    lines, reference = torn_reference
+    name, mode, energy_max, _ = TORN
+    path = tmp_path / "family.jsonl"
+    path.write_text(_cut(lines, mode_number, where))
+    assert len(load_family(path)) == mode_number - 1
+    resumed = trace_family(systems(name), mode, energy_max, checkpoint=path, resume=path,
+                           progress=False)  # fmt: skip
+    for family in (resumed, load_family(path)):
+        assert family.stop.kind is StopKind.REACHED and len(family) == len(reference)
+        np.testing.assert_array_equal(family.energies, reference.energies)
+        for again, first in zip(family.modes, reference.modes, strict=True):
+            np.testing.assert_array_equal(again.unknowns, first.unknowns)

@@ -3,9 +3,10 @@
 A family file is JSON lines (`io.write_records`): a header with the fields fixed when the
 trace starts (the serialized model and the `ContinuationOptions` among them), then one
 record per accepted mode and an "update" record with what changed (special points,
-stop, timings, the `ContinuationState` in its versioned form). Files written before the
-options and the versioned state existed read with the default options (and the file's
-max_step) and their state dict.
+stop, timings, the `ContinuationState` in its versioned form). Each save ends with an
+update: it is the save's commit, and modes not followed by one are not read. Files
+written before the options and the versioned state existed read with the default
+options (and the file's max_step) and their state dict.
 """
 
 from __future__ import annotations
@@ -315,10 +316,12 @@ class Family:
 
     @classmethod
     def from_records(cls, header, records, path="family", system=None) -> Family:
-        """The family of a file's (header, records); `system` as in `stored_system`."""
+        """The family of a file's (header, records); `system` as in `stored_system`. A
+        mode is saved only with the update record after it (a save writes both at once):
+        modes after the last update, left by a write cut short, are not read."""
         system = stored_system(path, header.get("model"), system)
         family = parse_record(path, "the header", lambda: _family_of(cls, header, system))
-        for number, record in enumerate(records, start=2):
+        for number, record in enumerate(_committed(records), start=2):
             parse_record(path, f"line {number}", lambda r=record: _read_record(family, r))
         return family
 
@@ -363,6 +366,12 @@ def _family_of(cls, header, system) -> Family:
         parent_info=dict(header.get("parent") or {}),
         options=replace(options, max_step=max_step).resolved(float(header["energy_max"])),
     )
+
+
+def _committed(records: list) -> list:
+    """The records up to the last update (the saves that were written whole)."""
+    updates = [k for k, record in enumerate(records) if "update" in record]
+    return records[: updates[-1] + 1] if updates else []
 
 
 def _read_record(family: Family, record: dict) -> None:

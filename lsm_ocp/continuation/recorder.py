@@ -1,11 +1,12 @@
 """What a trace leaves behind as it goes: the checkpoint file, progress, timings.
 
 The checkpoint is rewritten whole (atomically) on the first save of a run, then grows by
-appended records: a mode and the update that follows it, so a killed run resumes from
-its last complete record. A trace from given first modes (a branch's start modes) is
-first written once it holds a mode beyond them, or has ended: a run killed earlier
-leaves no file and starts again, never one with some of its first modes or the step
-they leave not yet set, from which a resume would step differently.
+appended records: the new modes and the update that follows them, in one write. The
+update commits the save (a reader drops modes not followed by one), so a run killed
+during a write resumes from its last whole save. A trace from given first modes (a
+branch's start modes) is first written once it holds a mode beyond them, or has ended: a
+run killed earlier leaves no file and starts again, never one with some of its first
+modes or the step they leave not yet set, from which a resume would step differently.
 """
 
 from __future__ import annotations

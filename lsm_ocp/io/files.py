@@ -5,7 +5,8 @@ A document (one Mode) is one JSON object {"format": "lsm_ocp", "kind": ..., "for
 object with a "header" instead of "data" on the first line, then one JSON record per line.
 Whole files are written to a temporary file in the same folder and renamed over the
 target, so a reader never sees half a file; a checkpoint grows by appending records, and
-a record torn by a killed process (the last line) is ignored when reading. A file that
+a record torn by a killed process (the last line) is ignored when reading (which records
+complete a save is the record kind's rule: `Family.from_records`). A file that
 holds modes is replaced only when asked (`overwrite`), and one process at a time writes
 a checkpoint (`locked`: an exclusive `flock` on a companion ".NAME.lock" file).
 
