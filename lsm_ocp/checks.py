@@ -1,5 +1,11 @@
 """Checks of the options users pass (API and CLI alike): lsm_ocp's own TypeError or
-ValueError naming the option and the value, before anything reaches CasADi."""
+ValueError naming the option and the value, before anything reaches CasADi.
+
+A *kind* (`check_kind`, and the TOML spec readers) says what a value must be: `bool`
+(true or false), `int` (a whole number, not a float nor a bool), `float` (a number: an
+int or a float, not a bool), `str`, `dict` (a table), `[kind]` (a list, tuple or 1-D
+array whose every entry is of that kind), or a tuple of kinds (any one of them).
+"""
 
 from __future__ import annotations
 
@@ -7,9 +13,19 @@ import math
 import numbers
 import signal
 
+import numpy as np
+
 from .numerics.collocation import Mesh
 
-__all__ = ["MAX_SAMPLES", "check_count", "check_mesh", "check_mode", "positive", "signal_name"]
+__all__ = [
+    "MAX_SAMPLES",
+    "check_count",
+    "check_kind",
+    "check_mesh",
+    "check_mode",
+    "positive",
+    "signal_name",
+]
 
 MAX_SAMPLES = 1_000_000
 """The most samples of one orbit evaluated in one call (`Mode.sample`, a trajectory
@@ -69,3 +85,60 @@ def check_mesh(mesh) -> Mesh:
 
 def signal_name(signum: int) -> str:
     return signal.Signals(signum).name
+
+
+_KIND_NAMES = {  # kind -> (one, several)
+    bool: ("a bool (true or false)", "bools (true or false)"),
+    int: ("an int (a whole number)", "ints (whole numbers)"),
+    float: ("a number", "numbers"),
+    str: ("a str", "strs"),
+    dict: ("a table", "tables"),
+}
+
+
+def _entries(value):
+    """The entries of a list, tuple or 1-D array (None for anything else)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist() if value.ndim == 1 else None
+    return list(value) if isinstance(value, (list, tuple)) else None
+
+
+def _fits(value, kind) -> bool:
+    if isinstance(kind, tuple):
+        return any(_fits(value, option) for option in kind)
+    if isinstance(kind, list):
+        entries = _entries(value)
+        return entries is not None and all(_fits(entry, kind[0]) for entry in entries)
+    if kind is bool:
+        return isinstance(value, (bool, np.bool_))
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    number = {float: numbers.Real, int: numbers.Integral}.get(kind, kind)
+    return isinstance(value, number)
+
+
+def _kind_text(kind, plural: bool = False) -> str:
+    """How a message names `kind` ("a list of numbers")."""
+    if isinstance(kind, tuple):
+        return " or ".join(_kind_text(option, plural) for option in kind)
+    if isinstance(kind, list):
+        return f"{'lists' if plural else 'a list'} of {_kind_text(kind[0], True)}"
+    return _KIND_NAMES[kind][plural]
+
+
+def _converted(value, kind):
+    if isinstance(kind, tuple):
+        kind = next(option for option in kind if _fits(value, option))
+    if isinstance(kind, list):
+        return [_converted(entry, kind[0]) for entry in _entries(value)]
+    return {float: float, int: int, bool: bool}.get(kind, lambda v: v)(value)
+
+
+def check_kind(name: str, value, kind):
+    """`value` if it is of `kind` (see the module), its entries as Python values (a list
+    for a list kind, floats for float); TypeError naming `name` and the kind otherwise."""
+    if not _fits(value, kind):
+        raise TypeError(
+            f"{name} must be {_kind_text(kind)}, got {value!r} ({type(value).__name__})."
+        )
+    return _converted(value, kind)

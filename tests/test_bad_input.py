@@ -162,6 +162,27 @@ API_CASES = [
         "workers must be",
     ),
     (lambda s: lsm_ocp.Mesh(intervals="ten"), ValueError, "intervals must be an integer"),
+    (
+        lambda s: lsm_ocp.ModeTarget(brake_point=[0, 0.04], brake_point_mask=["no", "yes"]),
+        TypeError,
+        r"ModeTarget.brake_point_mask must be a list of bools .* got \['no', 'yes'\]",
+    ),
+    (
+        lambda s: lsm_ocp.ModeTarget(brake_point=[0, 0.04], brake_point_mask=[0, 1]),
+        TypeError,
+        "ModeTarget.brake_point_mask must be a list of bools",
+    ),
+    (
+        lambda s: lsm_ocp.ModeTarget(mode=1, energy="2", period=2.7),
+        TypeError,
+        r"ModeTarget.energy must be a number, got '2' \(str\)",
+    ),
+    (lambda s: lsm_ocp.ModeTarget(period="2.7"), TypeError, "ModeTarget.period must be a number"),
+    (
+        lambda s: lsm_ocp.ModeTarget(mode=1.0, period=2.7),
+        TypeError,
+        "ModeTarget.mode must be an int",
+    ),
 ]
 
 

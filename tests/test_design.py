@@ -82,7 +82,9 @@ def test_through_equilibrium_target_is_confirmed_by_the_integration(systems):
 
 def test_unreachable_target_gives_a_report_with_the_best_compromise(systems):
     nominal = systems("double-pendulum-s1")
-    target = ModeTarget(mode=1, energy=ENERGY, brake_point=[1.5, 0.0], brake_point_mask=[1, 0])
+    target = ModeTarget(
+        mode=1, energy=ENERGY, brake_point=[1.5, 0.0], brake_point_mask=[True, False]
+    )
     result = design(nominal, ["stiffness"], [target], bounds={"stiffness": (5.0, 20.0)})
     assert not result.feasible and not result.verified
     assert result.unmet == [1]

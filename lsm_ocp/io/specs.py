@@ -1,10 +1,8 @@
 """Reading TOML spec files (design, sweep): typed values, paths relative to the spec,
 the [output] table; every error is a FileError naming the spec file and the key.
 
-A *kind* says what a value must be: `bool` (true or false), `int` (a whole number, not
-a float nor a bool), `float` (a number: an int or a float, not a bool), `str`, `dict` (a
-table), `[kind]` (a list whose every entry is of that kind), or a tuple of kinds (any
-one of them). A schema maps each key a table may have to its kind.
+Values are typed by *kinds* (`lsm_ocp.checks.check_kind`); a schema maps each key a
+table may have to its kind.
 """
 
 from __future__ import annotations
@@ -12,46 +10,13 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
+from ..checks import check_kind
 from ..errors import FileError
 from ..model import library
 
 __all__ = ["read_spec", "spec_entries", "spec_outputs", "spec_system", "spec_table", "spec_value"]
 
-_NAMES = {  # kind -> (one, several)
-    bool: ("a bool (true or false)", "bools (true or false)"),
-    int: ("an int (a whole number)", "ints (whole numbers)"),
-    float: ("a number", "numbers"),
-    str: ("a str", "strs"),
-    dict: ("a table", "tables"),
-}
 _PARAMETER = (float, [float])  # a parameter's value: a number or a list of numbers
-
-
-def _fits(value, kind) -> bool:
-    if isinstance(kind, tuple):
-        return any(_fits(value, option) for option in kind)
-    if isinstance(kind, list):
-        return isinstance(value, list) and all(_fits(entry, kind[0]) for entry in value)
-    if kind is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    return isinstance(value, kind) and (kind is bool or not isinstance(value, bool))
-
-
-def _described(kind, plural: bool = False) -> str:
-    if isinstance(kind, tuple):
-        return " or ".join(_described(option, plural) for option in kind)
-    if isinstance(kind, list):
-        return f"{'lists' if plural else 'a list'} of {_described(kind[0], True)}"
-    return _NAMES[kind][plural]
-
-
-def _converted(value, kind):
-    """`value` (that fits `kind`) with its numbers of kind float as floats."""
-    if isinstance(kind, tuple):
-        kind = next(option for option in kind if _fits(value, option))
-    if isinstance(kind, list):
-        return [_converted(entry, kind[0]) for entry in value]
-    return float(value) if kind is float else value
 
 
 def _shown(key: str, kind) -> str:
@@ -62,13 +27,10 @@ def _shown(key: str, kind) -> str:
 def spec_value(path, table: dict, key: str, kind, where: str = ""):
     """table[key] as `kind` (its numbers as floats where the kind is float); FileError
     naming the spec file and the key (after `where`, e.g. "[output] ") otherwise."""
-    value = table[key]
-    if not _fits(value, kind):
-        raise FileError(
-            f"{path}: {where}{_shown(key, kind)} must be {_described(kind)}, got {value!r} "
-            f"({type(value).__name__}). Correct it in the spec."
-        )
-    return _converted(value, kind)
+    try:
+        return check_kind(f"{where}{_shown(key, kind)}", table[key], kind)
+    except TypeError as error:
+        raise FileError(f"{path}: {error} Correct it in the spec.") from None
 
 
 def spec_table(path, table: dict, schema: dict, where: str = "", required=()) -> dict:

@@ -37,6 +37,7 @@ from pathlib import Path
 import casadi as cs
 import numpy as np
 
+from ..checks import check_kind
 from ..continuation.trace import trace_family
 from ..errors import FileError, LsmOcpError, ModelError, SolveError
 from ..io.files import parse_record, read_document, stored_system, write_document
@@ -94,6 +95,20 @@ def _column(parts) -> np.ndarray | cs.MX:
     return np.concatenate([np.ravel(np.asarray(part, dtype=float)) for part in parts] or [[]])
 
 
+_TARGET_SCHEMA = {  # the kinds of the ModeTarget fields, in Python and in a spec
+    "mode": int,
+    "energy": float,
+    "brake_point": [float],
+    "brake_point_mask": [bool],
+    "period": float,
+    "through_equilibrium": bool,
+    "soft": bool,
+    "weight": float,
+    "other_brake_point": [float],
+    "other_brake_point_mask": [bool],
+}
+
+
 @dataclass(frozen=True)
 class ModeTarget:
     """What one brake trajectory of the designed system must do (a value).
@@ -128,7 +143,11 @@ class ModeTarget:
 
     def __post_init__(self):
         set_ = object.__setattr__
-        if int(self.mode) != self.mode or self.mode < 1:
+        for name, kind in _TARGET_SCHEMA.items():  # a field whose default is None is optional
+            value = getattr(self, name)
+            if value is not None or self.__dataclass_fields__[name].default is not None:
+                set_(self, name, check_kind(f"ModeTarget.{name}", value, kind))
+        if self.mode < 1:
             raise ValueError(f"ModeTarget.mode must be a positive integer, got {self.mode!r}.")
         if not (np.isfinite(self.energy) and self.energy > 0):
             raise ValueError(f"ModeTarget.energy must be positive (J), got {self.energy!r}.")
@@ -136,8 +155,6 @@ class ModeTarget:
             raise ValueError(f"ModeTarget.period must be positive (s), got {self.period!r}.")
         if not (np.isfinite(self.weight) and self.weight > 0):
             raise ValueError(f"ModeTarget.weight must be positive, got {self.weight!r}.")
-        set_(self, "mode", int(self.mode))
-        set_(self, "energy", float(self.energy))
         for point, mask in (
             ("brake_point", "brake_point_mask"),
             ("other_brake_point", "other_brake_point_mask"),
@@ -1108,18 +1125,6 @@ _DESIGN_SCHEMA = {
     "bounds": dict,
     "mesh": dict,
     "output": dict,
-}
-_TARGET_SCHEMA = {  # the kinds of the ModeTarget fields in a spec
-    "mode": int,
-    "energy": float,
-    "brake_point": [float],
-    "brake_point_mask": [bool],
-    "period": float,
-    "through_equilibrium": bool,
-    "soft": bool,
-    "weight": float,
-    "other_brake_point": [float],
-    "other_brake_point_mask": [bool],
 }
 _MESH_SCHEMA = {"intervals": int, "degree": int, "scheme": str}
 _BOUND = [(float, [float])]  # [low, high], each a number or one per entry
