@@ -945,7 +945,9 @@ def _tolerance(text: str) -> float:
 
 def _add_mesh_options(parser):
     parser.add_argument(
-        "--intervals", type=_positive_int, help="collocation intervals per half period"
+        "--intervals",
+        type=_bounded_count(".numerics.collocation", "MAX_MESH_INTERVALS", "intervals"),
+        help="collocation intervals per half period",
     )
     parser.add_argument(
         "--degree", type=_positive_int, help="collocation polynomial degree (1 .. 9)"

@@ -77,6 +77,11 @@ CLI_CASES = [
     ("family double-pendulum-s1 --energy-max inf --out {d}/x.jsonl", "--energy-max: 'inf'"),
     ("family double-pendulum-s1 --intervals 0 --out {d}/x.jsonl", "--intervals: '0'"),
     ("family double-pendulum-s1 --degree 0 --out {d}/x.jsonl", "--degree: '0'"),
+    (
+        "mode double-pendulum-s1 --energy 0.5 --intervals 10000000",
+        "--intervals: 10000000 intervals are more than the 4096 served (MAX_MESH_INTERVALS",
+    ),
+    ("family double-pendulum-s1 --intervals 4097 --out {d}/x.jsonl", "more than the 4096"),
     ("family double-pendulum-s1 --degree 12 --out {d}/x.jsonl", "degree must be an integer"),
     ("mode double-pendulum-s1 --energy abc", "--energy: 'abc'"),
     ("mode double-pendulum-s1 --mode 3", "from 1 to 2"),
@@ -162,6 +167,11 @@ API_CASES = [
         "workers must be",
     ),
     (lambda s: lsm_ocp.Mesh(intervals="ten"), ValueError, "intervals must be an integer"),
+    (
+        lambda s: lsm_ocp.Mesh(intervals=4097),
+        ValueError,
+        "intervals must be an integer from 1 to 4096",
+    ),
     (
         lambda s: lsm_ocp.ModeTarget(brake_point=[0, 0.04], brake_point_mask=["no", "yes"]),
         TypeError,
@@ -327,6 +337,11 @@ SPEC_CASES = [
     ("design", DESIGN + "targets = [1]\n", ["[[targets]] must be a list of tables"]),
     ("design", DESIGN + "[mesh]\nintervals = 10.0\n" + TARGET, ["[mesh] intervals must be an int"]),
     ("design", DESIGN + "[mesh]\ndegree = 12\n" + TARGET, ["[mesh]", "degree must be an integer"]),
+    (
+        "design",
+        DESIGN + "[mesh]\nintervals = 10000000\n" + TARGET,
+        ["[mesh]", "intervals must be an integer from 1 to 4096 (MAX_MESH_INTERVALS", "10000000"],
+    ),
     ("design", DESIGN + "[bounds]\nstiffness = [1, 2, 3]\n" + TARGET, ["[bounds] stiffness"]),
     ("design", DESIGN + "[bounds]\nstiffness = 'wide'\n" + TARGET, ["[bounds] stiffness must be"]),
     ("design", DESIGN + "regularization = true\n" + TARGET, ["regularization must be a number"]),

@@ -19,9 +19,15 @@ import numpy as np
 
 from .calls import BufferedFunction
 
-__all__ = ["Collocation", "Mesh", "Transfer", "grid_tau", "interpolate"]
+__all__ = ["MAX_MESH_INTERVALS", "Collocation", "Mesh", "Transfer", "grid_tau", "interpolate"]
 
 SCHEMES = ("legendre", "radau")
+
+MAX_MESH_INTERVALS = 4096
+"""The most intervals a Mesh may have: 16 times the finest mesh the verification ladder
+reaches (`orbit.refine.MAX_INTERVALS`), far finer than any closure needs. The NLP grows
+with it: the double pendulum's mode at 0.5 J took 16 s and 0.4 GB on 4096 intervals,
+54 s and 5 GB on 131072; 10 million ran out of memory inside CasADi."""
 
 
 @dataclass(frozen=True)
@@ -38,8 +44,12 @@ class Mesh:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                 raise ValueError(f"Mesh.{name} must be an integer, got {value!r}.")
-        if self.intervals < 1:
-            raise ValueError(f"Mesh.intervals must be a positive integer, got {self.intervals!r}.")
+        if not 1 <= self.intervals <= MAX_MESH_INTERVALS:
+            raise ValueError(
+                f"Mesh.intervals must be an integer from 1 to {MAX_MESH_INTERVALS} "
+                f"(MAX_MESH_INTERVALS: a finer mesh is out of memory's and time's reach), got "
+                f"{self.intervals!r}."
+            )
         if not 1 <= self.degree <= 9:
             raise ValueError(f"Mesh.degree must be an integer from 1 to 9, got {self.degree!r}.")
         if self.scheme not in SCHEMES:
