@@ -175,6 +175,16 @@ def _check_outputs(*outputs) -> None:
         check_output(path, flag, "file" if kind == "figure" else kind)
 
 
+def _spec_output_paths(args, outputs) -> tuple:
+    """((name, path) of the file, (name, path) of the figure) of a spec's command: the
+    flag's path where given (named by the flag), else the spec's [output] one (named by
+    the spec and its key), the path None where neither gives one."""
+    spec = f"{args.spec} [output]"
+    out = ("--out", Path(args.out)) if args.out else (f"{spec} file", outputs["file"])
+    figure = ("--plot", Path(args.plot)) if args.plot else (f"{spec} figure", outputs["figure"])
+    return out, figure
+
+
 def _check_figure_format(flag, path) -> None:
     """ValueError unless matplotlib writes figures of `path`'s suffix."""
     from matplotlib.backend_bases import FigureCanvasBase
@@ -692,9 +702,8 @@ def _cmd_design(args):
     from .viz.plot import design_figure
 
     arguments, outputs = read_design_spec(args.spec)
-    figure = Path(args.plot) if args.plot else outputs["figure"]
-    out = Path(args.out) if args.out else outputs["file"]
-    _check_outputs(("--out", out, "file"), ("--plot", figure, "figure"))
+    (out_name, out), (figure_name, figure) = _spec_output_paths(args, outputs)
+    _check_outputs((out_name, out, "file"), (figure_name, figure, "figure"))
     if out:
         check_writable(out, args.force)  # before the work, not after
     with warnings.catch_warnings(record=True) as caught:
@@ -725,9 +734,8 @@ def _cmd_sweep(args):
 
     _check_resume_flags(args)
     arguments, outputs = read_sweep_spec(args.spec)
-    out = Path(args.out) if args.out else outputs["file"]
-    figure = Path(args.plot) if args.plot else outputs["figure"]
-    _check_outputs(("--out", out, "any"), ("--plot", figure, "figure"))
+    (out_name, out), (figure_name, figure) = _spec_output_paths(args, outputs)
+    _check_outputs((out_name, out, "any"), (figure_name, figure, "figure"))
     with interrupts.deferred():  # a signal after the last cell: said at the end
         atlas = sweep(
             **arguments,

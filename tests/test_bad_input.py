@@ -292,6 +292,11 @@ SPEC_CASES = [
     ("sweep", SWEEP + "modes = 1\n" + GRID, ["modes must be a list of ints"]),
     ("sweep", SWEEP + "energies = ['0.5']\n" + GRID, ["energies must be a list of numbers"]),
     ("sweep", SWEEP + "max_step = '0.1'\n" + GRID, ["max_step must be a number", "'0.1'"]),
+    (
+        "sweep",
+        SWEEP + "max_step = 1e-300\n" + GRID,
+        ["max_step = 1e-300 J with energy_max = 0.5 J", "MAX_STEPS", "(the spec's max_step)"],
+    ),
     ("sweep", "system = 3\nenergy_max = 0.5\n" + GRID, ["system must be a str", "3 (int)"]),
     ("sweep", SWEEP + "[nominal]\nstiffness = 'ten'\n" + GRID, ["[nominal] stiffness must be"]),
     ("sweep", SWEEP + GRID + "[output]\nfile = 3\n", ["[output] file must be a str"]),
@@ -375,6 +380,36 @@ def test_the_design_spec_types_every_field_of_its_tables():
 
 
 # -- sweep grids from Python: the same types and bounds -------------------------------------
+
+
+def test_a_sweep_max_step_past_max_steps_is_refused_before_the_cluster(tmp_path, monkeypatch):
+    """Every cell would fail: sweep refuses it (naming max_step, not a family flag)
+    before starting a cluster or writing its file."""
+    from lsm_ocp.scale import sweep as sweep_module
+
+    def no_cluster(*_, **__):
+        raise AssertionError("a cluster was started")
+
+    monkeypatch.setattr(sweep_module, "dask_client", no_cluster)
+    out = tmp_path / "atlas.nc"
+    with pytest.raises(ValueError, match=r"max_step = 1e-300 J .* \(MAX_STEPS\)") as caught:
+        lsm_ocp.sweep("double-pendulum-s1", {"stiffness": [8.0]}, energy_max=0.5,
+                      max_step=1e-300, workers=2, out=out, progress=False)  # fmt: skip
+    assert "--max-step" not in str(caught.value) and not out.exists()
+
+
+def test_spec_outputs_are_named_by_their_spec_key(tmp_path, capsys):
+    """An output from the spec's [output] that cannot be written is named by that key,
+    not by the --out flag the command was not given."""
+    (tmp_path / "notes.txt").write_text("not a folder")
+    for command, text in (("sweep", SWEEP + GRID), ("design", DESIGN + TARGET)):
+        spec = tmp_path / f"{command}.toml"
+        spec.write_text(text + '[output]\nfile = "notes.txt/x.out"\n')
+        assert main([command, str(spec)]) == 2
+        err = capsys.readouterr().err
+        assert f"{spec} [output] file {tmp_path}/notes.txt/x.out cannot be written" in err, err
+        assert "--out" not in err
+
 
 GRID_CASES = [
     ({"stiffness": ["8"]}, "grid['stiffness'] must be a list of numbers, got ['8']"),

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from ..checks import positive
 from ..orbit.verify import VerifyOptions
 
-__all__ = ["MAX_STEPS", "OPTIONS_VERSION", "ContinuationOptions"]
+__all__ = ["MAX_STEPS", "OPTIONS_VERSION", "ContinuationOptions", "too_many_steps"]
 
 OPTIONS_VERSION = 2  # of the form `to_dict` writes
 # fields of version 1 (the sampled watch of stability events) that test functions replaced
@@ -23,6 +23,20 @@ MAX_STEPS = 100_000
 it. Each step is at least one solve and one verification (milliseconds to seconds), so
 more than this is not a trace that ends; and a max_step this far below energy_max
 (e.g. 1e-300 J) leaves the step control nothing to resolve in double precision."""
+
+
+def too_many_steps(max_step: float, energy_max: float) -> str | None:
+    """The refusal of a `max_step` (J) with which reaching `energy_max` (J) takes more
+    than MAX_STEPS steps, ending "Give max_step >= ... J" (the caller says where to give
+    it); None for one that does not."""
+    if energy_max / max_step <= MAX_STEPS:
+        return None
+    return (
+        f"max_step = {max_step:g} J with energy_max = {energy_max:g} J: reaching energy_max "
+        f"takes at least {energy_max / max_step:.3g} steps, more than the {MAX_STEPS} a trace "
+        f"may take (MAX_STEPS). Give max_step >= energy_max / {MAX_STEPS} = "
+        f"{energy_max / MAX_STEPS:.3g} J"
+    )
 
 
 @dataclass(frozen=True)
@@ -106,14 +120,9 @@ class ContinuationOptions:
         """These options with max_step set for a trace to `energy_max` J; ValueError if
         reaching it takes more than `MAX_STEPS` steps of max_step."""
         max_step = float(self.max_step or energy_max / 25)
-        if energy_max / max_step > MAX_STEPS:
-            raise ValueError(
-                f"max_step = {max_step:g} J with energy_max = {energy_max:g} J: reaching "
-                f"energy_max takes at least {energy_max / max_step:.3g} steps, more than the "
-                f"{MAX_STEPS} a trace may take (MAX_STEPS). Give max_step >= energy_max / "
-                f"{MAX_STEPS} = {energy_max / MAX_STEPS:.3g} J (CLI: --max-step), or a lower "
-                "energy_max (--energy-max)."
-            )
+        problem = too_many_steps(max_step, energy_max)
+        if problem:
+            raise ValueError(f"{problem} (CLI: --max-step), or a lower energy_max (--energy-max).")
         return replace(self, max_step=max_step)
 
     def differences(self, other: ContinuationOptions) -> list[str]:

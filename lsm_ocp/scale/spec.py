@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..continuation.options import too_many_steps
 from ..errors import FileError
 from ..io.specs import read_spec, spec_entries, spec_outputs, spec_system, spec_table
 from .grid import MAX_AXIS_VALUES, check_grid_size, grid_axes
@@ -43,6 +44,7 @@ def read_sweep_spec(path) -> tuple[dict, dict]:
     spec = read_spec(
         path, _SCHEMA, {"system": "system", "energy_max": "energy_max", "grid": "[grid]"}
     )
+    _check_steps(path, spec)
     system = spec_system(path, spec)
     arguments = {"system": system, "grid": _spec_grid(path, system, spec["grid"])}
     arguments |= {
@@ -52,6 +54,15 @@ def read_sweep_spec(path) -> tuple[dict, dict]:
     }
     outputs = spec_outputs(path, spec, {"file": ".nc", "figure": None})
     return arguments, outputs
+
+
+def _check_steps(path, spec) -> None:
+    """FileError naming the spec's max_step where reaching energy_max takes more steps
+    of it than a trace may take (`continuation.options.MAX_STEPS`)."""
+    if spec.get("max_step", 0) > 0:
+        problem = too_many_steps(spec["max_step"], spec["energy_max"])
+        if problem:
+            raise FileError(f"{path}: {problem} (the spec's max_step), or a lower energy_max.")
 
 
 def _spec_grid(path, system, table: dict) -> dict:

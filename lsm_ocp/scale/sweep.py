@@ -26,6 +26,7 @@ import numpy as np
 
 from .. import interrupts
 from ..checks import positive
+from ..continuation.options import too_many_steps
 from ..errors import FileError
 from ..io import files
 from ..model import library
@@ -133,10 +134,15 @@ def _sweep_options(system, modes, energy_max, energies, max_step, families, opti
     """The options every cell is traced with, checked (the keys stored in the atlas);
     `options` the ContinuationOptions (or None), stored as its dict."""
     energy_max = positive("energy_max", energy_max, "J")
+    max_step = None if max_step is None else positive("max_step", max_step, "J")
+    stepped = max_step or (options.max_step if options is not None else None)
+    problem = too_many_steps(stepped or energy_max / 25, energy_max)
+    if problem:  # every cell would fail: refused before the cluster starts
+        raise ValueError(f"{problem}, or a lower energy_max.")
     return {
         "modes": checked_modes(modes, system.n),
         "energy_max": energy_max,
-        "max_step": None if max_step is None else positive("max_step", max_step, "J"),
+        "max_step": max_step,
         "energies": _sampled_energies(energies, energy_max),
         "families": bool(families),
         "continuation": None if options is None else options.to_dict(),
