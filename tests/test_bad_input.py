@@ -94,11 +94,11 @@ CLI_CASES = [
     ),
     (
         "family double-pendulum-s1 --energy-max 0.3 --rosenberg --out {d}/good.jsonl --resume",
-        "rosenberg True instead of False",
+        "another run (asked for rosenberg True instead of False in the file)",
     ),
     (
         "family double-pendulum-s1 --energy-max 0.3 --max-step 0.05 --out {d}/good.jsonl --resume",
-        "max_step 0.05 instead of",
+        "another run (asked for max_step 0.05 instead of 0.012 in the file)",
     ),
     ("family double-pendulum-s1 --energy-max 0.1 --out {d}/good.jsonl --resume", "already reaches"),
     ("family double-pendulum-s2 --energy-max 0.3 --out {d}/good.jsonl --resume", "not that model"),
@@ -457,10 +457,11 @@ def unsolved_atlas(tmp_path_factory):
     return path
 
 
-def _resume(path, grid):
+def _resume(path, grid, modes=(1, 2), energy_max=0.5):
     from lsm_ocp.scale.atlas import sweep
 
-    sweep("double-pendulum-s1", grid, [1, 2], 0.5, [0.5], out=path, resume=True, workers=1)
+    sweep("double-pendulum-s1", grid, list(modes), energy_max, [energy_max], out=path,
+          resume=True, workers=1)  # fmt: skip
 
 
 def _figure(path, quantities):
@@ -485,6 +486,18 @@ ATLAS_CASES = [
         lambda path: _resume(path, {"rest_angle": [0.0]}),
         FileError,
         "grid axes stiffness in the file, rest_angle asked",
+    ),
+    # option differences in the words `family --resume` uses: the asked value first
+    (
+        lambda path: _resume(path, {"stiffness": [8.0, 10.0, 12.0]}, modes=[1]),
+        FileError,
+        "another sweep (asked for modes [1] instead of [1, 2] in the file)",
+    ),
+    (
+        lambda path: _resume(path, {"stiffness": [8.0, 10.0, 12.0]}, energy_max=0.4),
+        FileError,
+        "(asked for energy_max 0.4 instead of 0.5 in the file; asked for energies [0.4] "
+        "instead of [0.5] in the file)",
     ),
     (lambda path: _figure(path, ["q0"]), ValueError, "quantities: 'q0' cannot be drawn"),
     (lambda path: _figure(path, ["period", "nope"]), ValueError, "'nope' cannot be drawn"),

@@ -125,13 +125,13 @@ class ContinuationOptions:
             raise ValueError(f"{problem} (CLI: --max-step), or a lower energy_max (--energy-max).")
         return replace(self, max_step=max_step)
 
-    def differences(self, other: ContinuationOptions) -> list[str]:
-        """ "name: mine instead of other's" for every field that differs."""
+    def differences(self, other: ContinuationOptions) -> list[tuple]:
+        """(name, other's value, this one's) for every field that differs."""
         mine, theirs = self.to_dict(), other.to_dict()
         mine.update({f"verify.{k}": v for k, v in mine.pop("verify").items()})
         theirs.update({f"verify.{k}": v for k, v in theirs.pop("verify").items()})
         return [
-            f"{name} {theirs[name]} instead of {mine[name]}"
+            (name, theirs[name], mine[name])
             for name in mine
             if name != "version" and mine[name] != theirs[name]
         ]

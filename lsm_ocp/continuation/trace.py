@@ -33,7 +33,7 @@ import numpy as np
 from .. import interrupts
 from ..checks import check_mesh, check_mode, positive, signal_name
 from ..errors import FileError, ModelError, SolveError
-from ..io.files import check_writable, locked, nothing_to_resume
+from ..io.files import another_run, check_writable, locked, nothing_to_resume
 from ..model.analysis import analyze, warn_if_resonant
 from ..model.limits import outside_limits
 from ..model.system import MechanicalSystem
@@ -229,20 +229,18 @@ def _check_same_run(saved: Family, path, run, options, max_step=None) -> Continu
         asked = replace(asked, max_step=saved.max_step)
     asked = asked.resolved(energy_max)
     differences = [
-        f"{label} {theirs} instead of {mine}"
-        for label, mine, theirs in (
+        (label, asked_value, stored)
+        for label, stored, asked_value in (
             ("mode", saved.mode, mode),
             ("rosenberg", saved.rosenberg, bool(rosenberg)),
             ("mesh", saved.mesh, (mesh or DEFAULT_MESH).to_dict()),
             ("adaptive mesh", saved.adaptive, mesh is None),
         )
-        if mine != theirs
+        if stored != asked_value
     ] + saved.options.differences(asked)
     if differences:
-        raise FileError(
-            f"cannot resume {path}: it is another run (asked for "
-            + "; ".join(differences)
-            + "). Resume with the file's options, or start a new file."
+        raise another_run(
+            path, "run", differences, "Resume with the file's options, or start a new file."
         )
     reached = float(np.max(saved.energies)) if len(saved) else 0.0
     if energy_max < reached * (1 - 1e-12):

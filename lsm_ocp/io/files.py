@@ -32,6 +32,7 @@ from ..model.system import MechanicalSystem
 
 __all__ = [
     "FORMAT_VERSION",
+    "another_run",
     "append_records",
     "check_output",
     "check_writable",
@@ -339,6 +340,20 @@ def nothing_to_resume(path) -> FileError:
         f"cannot resume: {path} does not exist, so there is no run to continue. Give the "
         "file of the run to continue, or start a new run without --resume (resume=False)."
     )
+
+
+def another_run(path, what: str, differences: list, remedy: str) -> FileError:
+    """The refusal of a resume of `path` that holds another `what` ("run", "sweep"), the
+    same words for every command that resumes: each difference (name, asked, in the
+    file) said "asked for NAME ASKED instead of STORED in the file", one already in words
+    (a str) as it is; then `remedy`."""
+    said = [
+        item
+        if isinstance(item, str)
+        else f"asked for {item[0]} {item[1]} instead of {item[2]} in the file"
+        for item in differences
+    ]
+    return FileError(f"cannot resume {path}: it is another {what} ({'; '.join(said)}). {remedy}")
 
 
 def check_replaceable(path, overwrite: bool) -> None:

@@ -237,19 +237,22 @@ class _Sweep:
     def _check_same(self, grid, options, model, path) -> None:
         """FileError unless the file is of this sweep (system, grid, modes, options)."""
         differences = grid_differences(grid, [a.to_dict() for a in self.axes])
-        for key, value in self.options.items():
-            if options.get(key) != value:
-                differences.append(f"{key} {options.get(key)!r} instead of {value!r}")
+        differences += [
+            (key, value, options.get(key))
+            for key, value in self.options.items()
+            if options.get(key) != value
+        ]
         try:
             stored = MechanicalSystem.deserialize(model)
             differences += stored.differences(self.system)
         except ValueError as error:
             differences.append(str(error))
         if differences:
-            raise FileError(
-                f"cannot resume {path}: it is another sweep ("
-                + "; ".join(differences)
-                + "). Resume with the file's system, grid and options, or write another file."
+            raise files.another_run(
+                path,
+                "sweep",
+                differences,
+                "Resume with the file's system, grid and options, or write another file.",
             )
 
     def _keep(self, record) -> None:
