@@ -135,6 +135,49 @@ def test_cli_bad_input(files, capsys, arguments, message):
     assert "Traceback" not in err
 
 
+FAMILY_FILE = "an lsm_ocp family file was expected there"
+ATLAS_FILE = "an atlas (a .nc file, or a .zarr store: a folder named NAME.zarr) was expected"
+# (arguments, the one line naming the path and what was expected); {d} holds a folder "adir"
+INPUT_PATH_CASES = [
+    ("verify {d}/adir", f"cannot read {{d}}/adir: it is a folder; {FAMILY_FILE}"),
+    ("verify {d}/none.jsonl", f"cannot read {{d}}/none.jsonl: it does not exist; {FAMILY_FILE}"),
+    ("export {d}/adir --energy 0.2 --out {d}/x.csv", f"{{d}}/adir: it is a folder; {FAMILY_FILE}"),
+    ("branches {d}/adir --out {d}/tree", f"{{d}}/adir: it is a folder; {FAMILY_FILE}"),
+    ("plot {d}/none.jsonl --out {d}/x.png", f"{{d}}/none.jsonl: it does not exist; {FAMILY_FILE}"),
+    (
+        "plot {d}/adir --out {d}/x.png",
+        "cannot read {d}/adir/index.json: it does not exist; the index of a branch tree",
+    ),
+    ("atlas {d}/adir", f"cannot read {{d}}/adir: it is a folder; {ATLAS_FILE}"),
+    ("atlas {d}/none.zarr", f"cannot read {{d}}/none.zarr: it does not exist; {ATLAS_FILE}"),
+    ("sweep {d}/adir", "cannot read {d}/adir: it is a folder; a TOML spec file was expected"),
+]
+
+
+@pytest.mark.parametrize(("arguments", "message"), INPUT_PATH_CASES)
+def test_an_input_path_that_is_a_folder_or_missing_is_named(tmp_path, capsys, arguments, message):
+    (tmp_path / "adir").mkdir()
+    assert main(arguments.format(d=tmp_path).split()) == 2
+    err = capsys.readouterr().err
+    assert message.format(d=tmp_path) in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize(
+    "read",
+    [
+        lambda path: lsm_ocp.load_family(path),
+        lambda path: lsm_ocp.Mode.load(path),
+        lambda path: lsm_ocp.trace_family(
+            lsm_ocp.library.get("double-pendulum-s1"), 1, 0.3, resume=path, progress=False
+        ),
+    ],
+    ids=["load_family", "Mode.load", "trace_family resume"],
+)
+def test_the_api_readers_name_a_folder_given_as_a_file(tmp_path, read):
+    with pytest.raises(FileError, match=rf"cannot read {tmp_path}: it is a folder; an lsm_ocp"):
+        read(tmp_path)
+
+
 def test_argparse_errors_exit_2_with_the_usage(capsys):
     assert main(["family", "double-pendulum-s1", "--out", "x.jsonl", "--max-step", "nan"]) == 2
     err = capsys.readouterr().err

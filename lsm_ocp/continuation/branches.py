@@ -56,7 +56,7 @@ import numpy as np
 
 from .. import interrupts
 from ..errors import FileError, ModelError, SolveError
-from ..io.files import locked, read_document, read_records, write_document
+from ..io.files import check_input, locked, read_document, read_records, write_document
 from ..model.analysis import analyze
 from ..model.system import MechanicalSystem
 from ..numerics.collocation import Mesh
@@ -683,8 +683,9 @@ def load_branches(folder, root: Family | None = None) -> Family:
     """The tree of a folder written by `trace_branches(..., folder=...)`: `root` (default
     the family file the index names, beside the folder) with its branches read from
     their files (each branch's `parent` set, its `unswitched` as recorded)."""
-    folder = Path(folder)
-    data = read_document(folder / INDEX, "branches")
+    folder = check_input(folder, "a branch tree's folder (lsm-ocp branches --out)", "folder")
+    tree = "the index of a branch tree (a folder written by lsm-ocp branches --out)"
+    data = read_document(check_input(folder / INDEX, tree), "branches")
     if root is None:
         if not data.get("root_file"):
             raise FileError(f"{folder / INDEX} names no root file: pass root=...")

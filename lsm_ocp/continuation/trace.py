@@ -107,7 +107,7 @@ def trace_family(
     with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
         saved = None
         if resume is not None:
-            if not Path(resume).is_file():
+            if not Path(resume).exists():  # a folder there is refused by the reader
                 raise nothing_to_resume(resume)
             saved = load_family(resume, system)
             run = (mode, rosenberg, mesh, energy_max)

@@ -34,6 +34,7 @@ __all__ = [
     "FORMAT_VERSION",
     "another_run",
     "append_records",
+    "check_input",
     "check_output",
     "check_writable",
     "from_json",
@@ -148,7 +149,7 @@ def read_records(path, kind: str) -> tuple[dict, list]:
     """(header, records) of a record file of `kind`, each record a dict; a torn last line
     is dropped. FileError naming the file and line for anything else."""
     path = Path(path)
-    lines = _text(path).splitlines()
+    lines = _text(path, kind).splitlines()
     if not lines:
         raise FileError(f"{path} is empty, not an lsm_ocp file.")
     identity = _parse(path, lines[0])
@@ -171,9 +172,27 @@ def read_records(path, kind: str) -> tuple[dict, list]:
     return _restore(identity["header"]), records
 
 
-def _text(path) -> str:
+def check_input(path, expected: str, kind: str = "file") -> Path:
+    """`path` as a Path, after checking that it exists and is a file (`kind` "file") or
+    a folder ("folder"); FileError naming it and what was `expected` there (e.g. "an
+    lsm_ocp family file") otherwise. The one check of every reader of a path."""
+    path = Path(path)
+    if not path.exists():
+        found = "it does not exist"
+    elif kind == "file" and path.is_dir():
+        found = "it is a folder"
+    elif kind == "folder" and not path.is_dir():
+        found = "it is a file, not a folder"
+    else:
+        return path
+    raise FileError(f"cannot read {path}: {found}; {expected} was expected there.")
+
+
+def _text(path, kind: str) -> str:
+    """The text of the lsm_ocp file of `kind` at `path` (`check_input` first)."""
+    path = check_input(path, f"an lsm_ocp {kind} file")
     try:
-        return Path(path).read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise FileError(f"{path} is not an lsm_ocp file (not UTF-8 text).") from None
 
@@ -188,7 +207,7 @@ def _parse(path, text):
 def read_document(path, kind: str) -> dict:
     """The data of a document of `kind` at `path`; FileError if it is something else."""
     path = Path(path)
-    text = _text(path)
+    text = _text(path, kind)
     first = text.partition("\n")[0]
     try:
         identity = json.loads(first)
@@ -370,7 +389,7 @@ def check_replaceable(path, overwrite: bool) -> None:
 def _modes_held(path) -> int | None:
     """How many mode records a file holds (None: not countable, e.g. not lsm_ocp)."""
     try:
-        lines = _text(path).splitlines()
+        lines = _text(path, "output").splitlines()
         identity = json.loads(lines[0]) if lines else None
     except (FileError, json.JSONDecodeError, OSError):
         return None

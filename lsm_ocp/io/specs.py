@@ -13,6 +13,7 @@ from pathlib import Path
 from ..checks import check_kind
 from ..errors import FileError
 from ..model import library
+from .files import check_input
 
 __all__ = ["read_spec", "spec_entries", "spec_outputs", "spec_system", "spec_table", "spec_value"]
 
@@ -71,7 +72,7 @@ def spec_entries(path, table: dict, kind, where: str) -> dict:
 def read_spec(path, schema: dict, required) -> dict:
     """The TOML table of a spec file typed by `schema` (`spec_table`); FileError unless
     it parses and has every `required` key."""
-    path = Path(path)
+    path = check_input(path, "a TOML spec file")
     try:
         spec = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as error:

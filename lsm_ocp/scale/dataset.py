@@ -232,9 +232,9 @@ def write_dataset(dataset, path) -> None:
 
 
 def read_dataset(path):
-    path = Path(path)
-    if not path.exists():
-        raise FileError(f"{path} does not exist.")
+    store = Path(path).suffix == ".zarr"  # a .zarr store is a folder
+    expected = "an atlas (a .nc file, or a .zarr store: a folder named NAME.zarr)"
+    path = files.check_input(path, expected, "folder" if store else "file")
     require_for(path)
     import xarray as xr
 
