@@ -652,11 +652,15 @@ def _cmd_branches(args):
 
 
 def _branches_outputs(args, root, folder) -> int:
-    """The figure and summary (or JSON) of a traced tree; the exit code (1 unless it has
+    """The figure and summary (or JSON) of a traced tree, and on stderr why it has no
+    branch where its root has nothing to switch onto; the exit code (1 unless it has
     branches and all are verified)."""
-    from .continuation.branches import tree_members
+    from .continuation.branches import nothing_to_switch, tree_members
 
     members = tree_members(root)[1:]
+    reason = nothing_to_switch(root, args.energy_max or root.energy_max)
+    if reason:
+        print(f"lsm-ocp branches: {reason}", file=sys.stderr)
     if args.plot:
         from .viz.plot import plot_bifurcations
 

@@ -178,6 +178,17 @@ def test_the_api_readers_name_a_folder_given_as_a_file(tmp_path, read):
         read(tmp_path)
 
 
+def test_branches_of_a_family_without_a_branch_point_says_why_and_exits_1(files, tmp_path, capsys):
+    """good.jsonl is family 1 to 0.3 J; its first branch point is at 7.758 J."""
+    assert main(["branches", str(files / "good.jsonl"), "--out", str(tmp_path / "tree")]) == 1
+    out, err = capsys.readouterr()
+    assert "0 branches" in out
+    assert err == (
+        "lsm-ocp branches: double-pendulum-s1 family 1 has no branch point nor period "
+        "doubling up to 0.3 J: nothing to switch onto\n"
+    )
+
+
 def test_argparse_errors_exit_2_with_the_usage(capsys):
     assert main(["family", "double-pendulum-s1", "--out", "x.jsonl", "--max-step", "nan"]) == 2
     err = capsys.readouterr().err

@@ -88,6 +88,7 @@ __all__ = [
     "file_name",
     "label_of",
     "load_branches",
+    "nothing_to_switch",
     "start_modes",
     "switch_mesh",
     "trace_branches",
@@ -494,6 +495,20 @@ def trace_branches(
 def tree_members(root: Family) -> list[Family]:
     """`root` and every branch below it (`Family.branches`), depth first."""
     return [root, *(member for branch in root.branches for member in tree_members(branch))]
+
+
+def nothing_to_switch(root: Family, energy_max: float) -> str | None:
+    """Why the tree of `root` has no branch where `root` has no point to switch at (a
+    branch point or a period doubling) below `energy_max` (J); None where it has one."""
+    if root.branches or any(
+        point.kind in SWITCHED and point.energy < energy_max for point in root.special_points
+    ):
+        return None
+    reach = min(energy_max, float(root.energies.max())) if len(root) else 0.0
+    return (
+        f"{root.name} has no branch point nor period doubling up to {reach:.4g} J: nothing "
+        "to switch onto"
+    )
 
 
 def tree_interrupted(root: Family) -> bool:
