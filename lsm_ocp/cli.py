@@ -10,6 +10,7 @@ every mode (see `lsm_ocp.interrupts`); a signal that arrives once the work of `f
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import math
@@ -252,11 +253,9 @@ def _cmd_mode(args):
     samples = _trajectory_samples(args)
     if args.save:
         check_writable(args.save, args.force)  # before the work, not after
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        mode = solve_mode(
-            system, args.mode, args.energy, args.rosenberg, _mesh(args), method=args.method
-        )
+    mode = solve_mode(
+        system, args.mode, args.energy, args.rosenberg, _mesh(args), method=args.method
+    )
     if args.save:
         mode.save(args.save, overwrite=args.force)
     if args.out:
@@ -266,13 +265,11 @@ def _cmd_mode(args):
     if args.json:
         data = mode.to_dict()
         data.pop("unknowns")
-        data["warnings"] = [str(w.message) for w in caught]
+        data["warnings"] = list(args.warned)
         if args.out:
             data["trajectory"] = {"file": args.out, "samples": samples}
         print(json.dumps(data, indent=2))
     else:
-        for w in caught:
-            print(f"warning: {w.message}", file=sys.stderr)
         print(mode.summary())
         if args.out:
             print(f"  wrote {args.out} ({samples} samples over one period)")
@@ -450,11 +447,7 @@ def _cmd_export(args):
     _check_outputs(("--out", args.out, "file"))
     samples = _trajectory_samples(args)
     family = _loaded_family(args.file, None)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        mode = family.mode_at(args.energy)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+    mode = family.mode_at(args.energy)
     write_trajectory(mode, args.out, samples, overwrite=args.force)
     return _reported(mode, f"{args.out} ({samples} samples over one period)")
 
@@ -544,7 +537,7 @@ def _animated_mode(args):
 
         system = _system(args)
         energy = 1.0 if args.energy is None else args.energy
-        return _warned(lambda: solve_mode(system, args.mode, energy)), None
+        return solve_mode(system, args.mode, energy), None
     given = _given_flags(args, (*_URDF_FLAGS, "param"))
     if given:
         raise ValueError(
@@ -560,7 +553,7 @@ def _animated_mode(args):
         if args.energy is None:
             raise ValueError(f"{args.system} is a family file: give --energy (J).")
         family = _loaded_family(args.system)
-        return _warned(lambda: family.mode_at(args.energy)), family
+        return family.mode_at(args.energy), family
     from .errors import FileError
 
     raise FileError(
@@ -591,14 +584,22 @@ def _file_kind(spec):
     return identity.get("kind")
 
 
-def _warned(call):
-    """call(), its warnings printed to stderr as one line each."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = call()
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
-    return result
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Within the block (a command's run), each warning is printed once on stderr as one
+    line "warning: ..." (not Python's "file:line: UserWarning" and source line; a text
+    warned twice, e.g. by a solve and the trace inside it, once); yields the list of the
+    texts printed."""
+    printed = []
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if str(message) not in printed:
+            printed.append(str(message))
+            print(f"warning: {message}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield printed
 
 
 def _cmd_plot(args):
@@ -710,11 +711,7 @@ def _cmd_design(args):
     _check_outputs((out_name, out, "file"), (figure_name, figure, "figure"))
     if out:
         check_writable(out, args.force)  # before the work, not after
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = design(**arguments)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+    result = design(**arguments)
     if args.json:
         data = result.to_dict()
         for mode in data["modes"] + data["design_modes"]:
@@ -845,12 +842,12 @@ def _cmd_regulate(args):
 
         system = _system(args)
         energy = 1.0 if args.energy is None else args.energy
-        target = _warned(lambda: solve_mode(system, args.mode, energy))
+        target = solve_mode(system, args.mode, energy)
     elif kind == "family":
         if args.energy is None:
             raise ValueError(f"{args.system} is a family file: give --energy (J).")
         family = _loaded_family(args.system)
-        system, target = family.model(), _warned(lambda: family.mode_at(args.energy))
+        system, target = family.model(), family.mode_at(args.energy)
     elif kind == "mode":
         target = Mode.load(args.system)
         system = target.system
@@ -1302,7 +1299,8 @@ def main(argv=None) -> int:
         except SystemExit as done:  # --help, or a bad option (argparse printed why)
             return int(done.code or 0)
         try:
-            return args.run(args)
+            with _one_line_warnings() as args.warned:
+                return args.run(args)
         except (LsmOcpError, ValueError, TypeError, OSError) as exc:
             print(f"lsm-ocp {args.command}: error: {exc}", file=sys.stderr)
             return 2

@@ -72,6 +72,41 @@ def test_bad_models_give_one_paragraph_errors(tmp_path, capsys, function, messag
     assert "Traceback" not in err and err.count("\n") == 1
 
 
+RESONANT_MODEL = """
+import casadi as cs
+import numpy as np
+import lsm_ocp
+
+def henon_heiles():
+    q = cs.SX.sym("q", 2)
+    potential = 0.5 * (q[0] ** 2 + q[1] ** 2) + q[0] ** 2 * q[1] - q[1] ** 3 / 3
+    return lsm_ocp.MechanicalSystem(q, cs.SX(np.eye(2)), potential, name="henon-heiles")
+"""
+
+
+@pytest.mark.parametrize(
+    "arguments",
+    [["mode", "--energy", "0.02"], ["family", "--energy-max", "0.02", "--out", "hh.jsonl"]],
+    ids=["mode", "family"],
+)
+def test_a_warning_is_printed_once_as_one_line(tmp_path, capsys, arguments):
+    """The 1:1 resonance of Henon-Heiles is warned of by solve_mode and by the trace in
+    it: the command prints it once, as "warning: ...", without Python's file:line form."""
+    path = tmp_path / "hh.py"
+    path.write_text(RESONANT_MODEL)
+    command, *options = arguments
+    options = [str(tmp_path / o) if o.endswith(".jsonl") else o for o in options]
+    code, _out, err = run(capsys, command, f"{path}:henon_heiles", *options)
+    assert code == 0
+    warned = [line for line in err.splitlines() if "resonant" in line]
+    assert warned == [
+        "warning: henon-heiles: mode 1 is resonant (frequency ratios [1. 1.], margin 0.00e+00); "
+        "the Lyapunov subcenter theorem does not guarantee a unique family, and the solve may "
+        "land on another family."
+    ], err
+    assert "UserWarning" not in err and "cli.py" not in err
+
+
 def test_unknown_system_name(capsys):
     code, _, err = run(capsys, "check", "no-such-system")
     assert code == 2 and "unknown system" in err
