@@ -10,6 +10,7 @@ every mode (see `lsm_ocp.interrupts`); a signal that arrives once the work of `f
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import math
@@ -175,6 +176,16 @@ def _check_outputs(*outputs) -> None:
         check_output(path, flag, "file" if kind == "figure" else kind)
 
 
+def _spec_output_paths(args, outputs) -> tuple:
+    """((name, path) of the file, (name, path) of the figure) of a spec's command: the
+    flag's path where given (named by the flag), else the spec's [output] one (named by
+    the spec and its key), the path None where neither gives one."""
+    spec = f"{args.spec} [output]"
+    out = ("--out", Path(args.out)) if args.out else (f"{spec} file", outputs["file"])
+    figure = ("--plot", Path(args.plot)) if args.plot else (f"{spec} figure", outputs["figure"])
+    return out, figure
+
+
 def _check_figure_format(flag, path) -> None:
     """ValueError unless matplotlib writes figures of `path`'s suffix."""
     from matplotlib.backend_bases import FigureCanvasBase
@@ -242,11 +253,9 @@ def _cmd_mode(args):
     samples = _trajectory_samples(args)
     if args.save:
         check_writable(args.save, args.force)  # before the work, not after
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        mode = solve_mode(
-            system, args.mode, args.energy, args.rosenberg, _mesh(args), method=args.method
-        )
+    mode = solve_mode(
+        system, args.mode, args.energy, args.rosenberg, _mesh(args), method=args.method
+    )
     if args.save:
         mode.save(args.save, overwrite=args.force)
     if args.out:
@@ -256,13 +265,11 @@ def _cmd_mode(args):
     if args.json:
         data = mode.to_dict()
         data.pop("unknowns")
-        data["warnings"] = [str(w.message) for w in caught]
+        data["warnings"] = list(args.warned)
         if args.out:
             data["trajectory"] = {"file": args.out, "samples": samples}
         print(json.dumps(data, indent=2))
     else:
-        for w in caught:
-            print(f"warning: {w.message}", file=sys.stderr)
         print(mode.summary())
         if args.out:
             print(f"  wrote {args.out} ({samples} samples over one period)")
@@ -440,11 +447,7 @@ def _cmd_export(args):
     _check_outputs(("--out", args.out, "file"))
     samples = _trajectory_samples(args)
     family = _loaded_family(args.file, None)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        mode = family.mode_at(args.energy)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+    mode = family.mode_at(args.energy)
     write_trajectory(mode, args.out, samples, overwrite=args.force)
     return _reported(mode, f"{args.out} ({samples} samples over one period)")
 
@@ -534,7 +537,7 @@ def _animated_mode(args):
 
         system = _system(args)
         energy = 1.0 if args.energy is None else args.energy
-        return _warned(lambda: solve_mode(system, args.mode, energy)), None
+        return solve_mode(system, args.mode, energy), None
     given = _given_flags(args, (*_URDF_FLAGS, "param"))
     if given:
         raise ValueError(
@@ -550,7 +553,7 @@ def _animated_mode(args):
         if args.energy is None:
             raise ValueError(f"{args.system} is a family file: give --energy (J).")
         family = _loaded_family(args.system)
-        return _warned(lambda: family.mode_at(args.energy)), family
+        return family.mode_at(args.energy), family
     from .errors import FileError
 
     raise FileError(
@@ -581,14 +584,22 @@ def _file_kind(spec):
     return identity.get("kind")
 
 
-def _warned(call):
-    """call(), its warnings printed to stderr as one line each."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = call()
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
-    return result
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Within the block (a command's run), each warning is printed once on stderr as one
+    line "warning: ..." (not Python's "file:line: UserWarning" and source line; a text
+    warned twice, e.g. by a solve and the trace inside it, once); yields the list of the
+    texts printed."""
+    printed = []
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if str(message) not in printed:
+            printed.append(str(message))
+            print(f"warning: {message}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield printed
 
 
 def _cmd_plot(args):
@@ -642,11 +653,15 @@ def _cmd_branches(args):
 
 
 def _branches_outputs(args, root, folder) -> int:
-    """The figure and summary (or JSON) of a traced tree; the exit code (1 unless it has
+    """The figure and summary (or JSON) of a traced tree, and on stderr why it has no
+    branch where its root has nothing to switch onto; the exit code (1 unless it has
     branches and all are verified)."""
-    from .continuation.branches import tree_members
+    from .continuation.branches import nothing_to_switch, tree_members
 
     members = tree_members(root)[1:]
+    reason = nothing_to_switch(root, args.energy_max or root.energy_max)
+    if reason:
+        print(f"lsm-ocp branches: {reason}", file=sys.stderr)
     if args.plot:
         from .viz.plot import plot_bifurcations
 
@@ -692,16 +707,11 @@ def _cmd_design(args):
     from .viz.plot import design_figure
 
     arguments, outputs = read_design_spec(args.spec)
-    figure = Path(args.plot) if args.plot else outputs["figure"]
-    out = Path(args.out) if args.out else outputs["file"]
-    _check_outputs(("--out", out, "file"), ("--plot", figure, "figure"))
+    (out_name, out), (figure_name, figure) = _spec_output_paths(args, outputs)
+    _check_outputs((out_name, out, "file"), (figure_name, figure, "figure"))
     if out:
         check_writable(out, args.force)  # before the work, not after
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = design(**arguments)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+    result = design(**arguments)
     if args.json:
         data = result.to_dict()
         for mode in data["modes"] + data["design_modes"]:
@@ -725,9 +735,8 @@ def _cmd_sweep(args):
 
     _check_resume_flags(args)
     arguments, outputs = read_sweep_spec(args.spec)
-    out = Path(args.out) if args.out else outputs["file"]
-    figure = Path(args.plot) if args.plot else outputs["figure"]
-    _check_outputs(("--out", out, "any"), ("--plot", figure, "figure"))
+    (out_name, out), (figure_name, figure) = _spec_output_paths(args, outputs)
+    _check_outputs((out_name, out, "any"), (figure_name, figure, "figure"))
     with interrupts.deferred():  # a signal after the last cell: said at the end
         atlas = sweep(
             **arguments,
@@ -833,12 +842,12 @@ def _cmd_regulate(args):
 
         system = _system(args)
         energy = 1.0 if args.energy is None else args.energy
-        target = _warned(lambda: solve_mode(system, args.mode, energy))
+        target = solve_mode(system, args.mode, energy)
     elif kind == "family":
         if args.energy is None:
             raise ValueError(f"{args.system} is a family file: give --energy (J).")
         family = _loaded_family(args.system)
-        system, target = family.model(), _warned(lambda: family.mode_at(args.energy))
+        system, target = family.model(), family.mode_at(args.energy)
     elif kind == "mode":
         target = Mode.load(args.system)
         system = target.system
@@ -945,7 +954,9 @@ def _tolerance(text: str) -> float:
 
 def _add_mesh_options(parser):
     parser.add_argument(
-        "--intervals", type=_positive_int, help="collocation intervals per half period"
+        "--intervals",
+        type=_bounded_count(".numerics.collocation", "MAX_MESH_INTERVALS", "intervals"),
+        help="collocation intervals per half period",
     )
     parser.add_argument(
         "--degree", type=_positive_int, help="collocation polynomial degree (1 .. 9)"
@@ -1288,7 +1299,8 @@ def main(argv=None) -> int:
         except SystemExit as done:  # --help, or a bad option (argparse printed why)
             return int(done.code or 0)
         try:
-            return args.run(args)
+            with _one_line_warnings() as args.warned:
+                return args.run(args)
         except (LsmOcpError, ValueError, TypeError, OSError) as exc:
             print(f"lsm-ocp {args.command}: error: {exc}", file=sys.stderr)
             return 2

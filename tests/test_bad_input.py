@@ -77,6 +77,11 @@ CLI_CASES = [
     ("family double-pendulum-s1 --energy-max inf --out {d}/x.jsonl", "--energy-max: 'inf'"),
     ("family double-pendulum-s1 --intervals 0 --out {d}/x.jsonl", "--intervals: '0'"),
     ("family double-pendulum-s1 --degree 0 --out {d}/x.jsonl", "--degree: '0'"),
+    (
+        "mode double-pendulum-s1 --energy 0.5 --intervals 10000000",
+        "--intervals: 10000000 intervals are more than the 4096 served (MAX_MESH_INTERVALS",
+    ),
+    ("family double-pendulum-s1 --intervals 4097 --out {d}/x.jsonl", "more than the 4096"),
     ("family double-pendulum-s1 --degree 12 --out {d}/x.jsonl", "degree must be an integer"),
     ("mode double-pendulum-s1 --energy abc", "--energy: 'abc'"),
     ("mode double-pendulum-s1 --mode 3", "from 1 to 2"),
@@ -89,11 +94,11 @@ CLI_CASES = [
     ),
     (
         "family double-pendulum-s1 --energy-max 0.3 --rosenberg --out {d}/good.jsonl --resume",
-        "rosenberg True instead of False",
+        "another run (asked for rosenberg True instead of False in the file)",
     ),
     (
         "family double-pendulum-s1 --energy-max 0.3 --max-step 0.05 --out {d}/good.jsonl --resume",
-        "max_step 0.05 instead of",
+        "another run (asked for max_step 0.05 instead of 0.012 in the file)",
     ),
     ("family double-pendulum-s1 --energy-max 0.1 --out {d}/good.jsonl --resume", "already reaches"),
     ("family double-pendulum-s2 --energy-max 0.3 --out {d}/good.jsonl --resume", "not that model"),
@@ -130,6 +135,60 @@ def test_cli_bad_input(files, capsys, arguments, message):
     assert "Traceback" not in err
 
 
+FAMILY_FILE = "an lsm_ocp family file was expected there"
+ATLAS_FILE = "an atlas (a .nc file, or a .zarr store: a folder named NAME.zarr) was expected"
+# (arguments, the one line naming the path and what was expected); {d} holds a folder "adir"
+INPUT_PATH_CASES = [
+    ("verify {d}/adir", f"cannot read {{d}}/adir: it is a folder; {FAMILY_FILE}"),
+    ("verify {d}/none.jsonl", f"cannot read {{d}}/none.jsonl: it does not exist; {FAMILY_FILE}"),
+    ("export {d}/adir --energy 0.2 --out {d}/x.csv", f"{{d}}/adir: it is a folder; {FAMILY_FILE}"),
+    ("branches {d}/adir --out {d}/tree", f"{{d}}/adir: it is a folder; {FAMILY_FILE}"),
+    ("plot {d}/none.jsonl --out {d}/x.png", f"{{d}}/none.jsonl: it does not exist; {FAMILY_FILE}"),
+    (
+        "plot {d}/adir --out {d}/x.png",
+        "cannot read {d}/adir/index.json: it does not exist; the index of a branch tree",
+    ),
+    ("atlas {d}/adir", f"cannot read {{d}}/adir: it is a folder; {ATLAS_FILE}"),
+    ("atlas {d}/none.zarr", f"cannot read {{d}}/none.zarr: it does not exist; {ATLAS_FILE}"),
+    ("sweep {d}/adir", "cannot read {d}/adir: it is a folder; a TOML spec file was expected"),
+]
+
+
+@pytest.mark.parametrize(("arguments", "message"), INPUT_PATH_CASES)
+def test_an_input_path_that_is_a_folder_or_missing_is_named(tmp_path, capsys, arguments, message):
+    (tmp_path / "adir").mkdir()
+    assert main(arguments.format(d=tmp_path).split()) == 2
+    err = capsys.readouterr().err
+    assert message.format(d=tmp_path) in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize(
+    "read",
+    [
+        lambda path: lsm_ocp.load_family(path),
+        lambda path: lsm_ocp.Mode.load(path),
+        lambda path: lsm_ocp.trace_family(
+            lsm_ocp.library.get("double-pendulum-s1"), 1, 0.3, resume=path, progress=False
+        ),
+    ],
+    ids=["load_family", "Mode.load", "trace_family resume"],
+)
+def test_the_api_readers_name_a_folder_given_as_a_file(tmp_path, read):
+    with pytest.raises(FileError, match=rf"cannot read {tmp_path}: it is a folder; an lsm_ocp"):
+        read(tmp_path)
+
+
+def test_branches_of_a_family_without_a_branch_point_says_why_and_exits_1(files, tmp_path, capsys):
+    """good.jsonl is family 1 to 0.3 J; its first branch point is at 7.758 J."""
+    assert main(["branches", str(files / "good.jsonl"), "--out", str(tmp_path / "tree")]) == 1
+    out, err = capsys.readouterr()
+    assert "0 branches" in out
+    assert err == (
+        "lsm-ocp branches: double-pendulum-s1 family 1 has no branch point nor period "
+        "doubling up to 0.3 J: nothing to switch onto\n"
+    )
+
+
 def test_argparse_errors_exit_2_with_the_usage(capsys):
     assert main(["family", "double-pendulum-s1", "--out", "x.jsonl", "--max-step", "nan"]) == 2
     err = capsys.readouterr().err
@@ -162,6 +221,32 @@ API_CASES = [
         "workers must be",
     ),
     (lambda s: lsm_ocp.Mesh(intervals="ten"), ValueError, "intervals must be an integer"),
+    (
+        lambda s: lsm_ocp.Mesh(intervals=4097),
+        ValueError,
+        "intervals must be an integer from 1 to 4096",
+    ),
+    (
+        lambda s: lsm_ocp.ModeTarget(brake_point=[0, 0.04], brake_point_mask=["no", "yes"]),
+        TypeError,
+        r"ModeTarget.brake_point_mask must be a list of bools .* got \['no', 'yes'\]",
+    ),
+    (
+        lambda s: lsm_ocp.ModeTarget(brake_point=[0, 0.04], brake_point_mask=[0, 1]),
+        TypeError,
+        "ModeTarget.brake_point_mask must be a list of bools",
+    ),
+    (
+        lambda s: lsm_ocp.ModeTarget(mode=1, energy="2", period=2.7),
+        TypeError,
+        r"ModeTarget.energy must be a number, got '2' \(str\)",
+    ),
+    (lambda s: lsm_ocp.ModeTarget(period="2.7"), TypeError, "ModeTarget.period must be a number"),
+    (
+        lambda s: lsm_ocp.ModeTarget(mode=1.0, period=2.7),
+        TypeError,
+        "ModeTarget.mode must be an int",
+    ),
 ]
 
 
@@ -261,6 +346,11 @@ SPEC_CASES = [
     ("sweep", SWEEP + "modes = 1\n" + GRID, ["modes must be a list of ints"]),
     ("sweep", SWEEP + "energies = ['0.5']\n" + GRID, ["energies must be a list of numbers"]),
     ("sweep", SWEEP + "max_step = '0.1'\n" + GRID, ["max_step must be a number", "'0.1'"]),
+    (
+        "sweep",
+        SWEEP + "max_step = 1e-300\n" + GRID,
+        ["max_step = 1e-300 J with energy_max = 0.5 J", "MAX_STEPS", "(the spec's max_step)"],
+    ),
     ("sweep", "system = 3\nenergy_max = 0.5\n" + GRID, ["system must be a str", "3 (int)"]),
     ("sweep", SWEEP + "[nominal]\nstiffness = 'ten'\n" + GRID, ["[nominal] stiffness must be"]),
     ("sweep", SWEEP + GRID + "[output]\nfile = 3\n", ["[output] file must be a str"]),
@@ -306,6 +396,11 @@ SPEC_CASES = [
     ("design", DESIGN + "targets = [1]\n", ["[[targets]] must be a list of tables"]),
     ("design", DESIGN + "[mesh]\nintervals = 10.0\n" + TARGET, ["[mesh] intervals must be an int"]),
     ("design", DESIGN + "[mesh]\ndegree = 12\n" + TARGET, ["[mesh]", "degree must be an integer"]),
+    (
+        "design",
+        DESIGN + "[mesh]\nintervals = 10000000\n" + TARGET,
+        ["[mesh]", "intervals must be an integer from 1 to 4096 (MAX_MESH_INTERVALS", "10000000"],
+    ),
     ("design", DESIGN + "[bounds]\nstiffness = [1, 2, 3]\n" + TARGET, ["[bounds] stiffness"]),
     ("design", DESIGN + "[bounds]\nstiffness = 'wide'\n" + TARGET, ["[bounds] stiffness must be"]),
     ("design", DESIGN + "regularization = true\n" + TARGET, ["regularization must be a number"]),
@@ -339,6 +434,36 @@ def test_the_design_spec_types_every_field_of_its_tables():
 
 
 # -- sweep grids from Python: the same types and bounds -------------------------------------
+
+
+def test_a_sweep_max_step_past_max_steps_is_refused_before_the_cluster(tmp_path, monkeypatch):
+    """Every cell would fail: sweep refuses it (naming max_step, not a family flag)
+    before starting a cluster or writing its file."""
+    from lsm_ocp.scale import sweep as sweep_module
+
+    def no_cluster(*_, **__):
+        raise AssertionError("a cluster was started")
+
+    monkeypatch.setattr(sweep_module, "dask_client", no_cluster)
+    out = tmp_path / "atlas.nc"
+    with pytest.raises(ValueError, match=r"max_step = 1e-300 J .* \(MAX_STEPS\)") as caught:
+        lsm_ocp.sweep("double-pendulum-s1", {"stiffness": [8.0]}, energy_max=0.5,
+                      max_step=1e-300, workers=2, out=out, progress=False)  # fmt: skip
+    assert "--max-step" not in str(caught.value) and not out.exists()
+
+
+def test_spec_outputs_are_named_by_their_spec_key(tmp_path, capsys):
+    """An output from the spec's [output] that cannot be written is named by that key,
+    not by the --out flag the command was not given."""
+    (tmp_path / "notes.txt").write_text("not a folder")
+    for command, text in (("sweep", SWEEP + GRID), ("design", DESIGN + TARGET)):
+        spec = tmp_path / f"{command}.toml"
+        spec.write_text(text + '[output]\nfile = "notes.txt/x.out"\n')
+        assert main([command, str(spec)]) == 2
+        err = capsys.readouterr().err
+        assert f"{spec} [output] file {tmp_path}/notes.txt/x.out cannot be written" in err, err
+        assert "--out" not in err
+
 
 GRID_CASES = [
     ({"stiffness": ["8"]}, "grid['stiffness'] must be a list of numbers, got ['8']"),
@@ -386,10 +511,11 @@ def unsolved_atlas(tmp_path_factory):
     return path
 
 
-def _resume(path, grid):
+def _resume(path, grid, modes=(1, 2), energy_max=0.5):
     from lsm_ocp.scale.atlas import sweep
 
-    sweep("double-pendulum-s1", grid, [1, 2], 0.5, [0.5], out=path, resume=True, workers=1)
+    sweep("double-pendulum-s1", grid, list(modes), energy_max, [energy_max], out=path,
+          resume=True, workers=1)  # fmt: skip
 
 
 def _figure(path, quantities):
@@ -414,6 +540,18 @@ ATLAS_CASES = [
         lambda path: _resume(path, {"rest_angle": [0.0]}),
         FileError,
         "grid axes stiffness in the file, rest_angle asked",
+    ),
+    # option differences in the words `family --resume` uses: the asked value first
+    (
+        lambda path: _resume(path, {"stiffness": [8.0, 10.0, 12.0]}, modes=[1]),
+        FileError,
+        "another sweep (asked for modes [1] instead of [1, 2] in the file)",
+    ),
+    (
+        lambda path: _resume(path, {"stiffness": [8.0, 10.0, 12.0]}, energy_max=0.4),
+        FileError,
+        "(asked for energy_max 0.4 instead of 0.5 in the file; asked for energies [0.4] "
+        "instead of [0.5] in the file)",
     ),
     (lambda path: _figure(path, ["q0"]), ValueError, "quantities: 'q0' cannot be drawn"),
     (lambda path: _figure(path, ["period", "nope"]), ValueError, "'nope' cannot be drawn"),

@@ -56,7 +56,7 @@ import numpy as np
 
 from .. import interrupts
 from ..errors import FileError, ModelError, SolveError
-from ..io.files import locked, read_document, read_records, write_document
+from ..io.files import check_input, locked, read_document, read_records, write_document
 from ..model.analysis import analyze
 from ..model.system import MechanicalSystem
 from ..numerics.collocation import Mesh
@@ -88,6 +88,7 @@ __all__ = [
     "file_name",
     "label_of",
     "load_branches",
+    "nothing_to_switch",
     "start_modes",
     "switch_mesh",
     "trace_branches",
@@ -496,6 +497,20 @@ def tree_members(root: Family) -> list[Family]:
     return [root, *(member for branch in root.branches for member in tree_members(branch))]
 
 
+def nothing_to_switch(root: Family, energy_max: float) -> str | None:
+    """Why the tree of `root` has no branch where `root` has no point to switch at (a
+    branch point or a period doubling) below `energy_max` (J); None where it has one."""
+    if root.branches or any(
+        point.kind in SWITCHED and point.energy < energy_max for point in root.special_points
+    ):
+        return None
+    reach = min(energy_max, float(root.energies.max())) if len(root) else 0.0
+    return (
+        f"{root.name} has no branch point nor period doubling up to {reach:.4g} J: nothing "
+        "to switch onto"
+    )
+
+
 def tree_interrupted(root: Family) -> bool:
     """Whether the tree below `root` was cut by SIGINT or SIGTERM: a branch stopped
     INTERRUPTED, or a switch not traced because of the request (NOT_TRACED)."""
@@ -683,8 +698,9 @@ def load_branches(folder, root: Family | None = None) -> Family:
     """The tree of a folder written by `trace_branches(..., folder=...)`: `root` (default
     the family file the index names, beside the folder) with its branches read from
     their files (each branch's `parent` set, its `unswitched` as recorded)."""
-    folder = Path(folder)
-    data = read_document(folder / INDEX, "branches")
+    folder = check_input(folder, "a branch tree's folder (lsm-ocp branches --out)", "folder")
+    tree = "the index of a branch tree (a folder written by lsm-ocp branches --out)"
+    data = read_document(check_input(folder / INDEX, tree), "branches")
     if root is None:
         if not data.get("root_file"):
             raise FileError(f"{folder / INDEX} names no root file: pass root=...")

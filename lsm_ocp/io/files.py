@@ -5,7 +5,8 @@ A document (one Mode) is one JSON object {"format": "lsm_ocp", "kind": ..., "for
 object with a "header" instead of "data" on the first line, then one JSON record per line.
 Whole files are written to a temporary file in the same folder and renamed over the
 target, so a reader never sees half a file; a checkpoint grows by appending records, and
-a record torn by a killed process (the last line) is ignored when reading. A file that
+a record torn by a killed process (the last line) is ignored when reading (which records
+complete a save is the record kind's rule: `Family.from_records`). A file that
 holds modes is replaced only when asked (`overwrite`), and one process at a time writes
 a checkpoint (`locked`: an exclusive `flock` on a companion ".NAME.lock" file).
 
@@ -31,7 +32,9 @@ from ..model.system import MechanicalSystem
 
 __all__ = [
     "FORMAT_VERSION",
+    "another_run",
     "append_records",
+    "check_input",
     "check_output",
     "check_writable",
     "from_json",
@@ -146,7 +149,7 @@ def read_records(path, kind: str) -> tuple[dict, list]:
     """(header, records) of a record file of `kind`, each record a dict; a torn last line
     is dropped. FileError naming the file and line for anything else."""
     path = Path(path)
-    lines = _text(path).splitlines()
+    lines = _text(path, kind).splitlines()
     if not lines:
         raise FileError(f"{path} is empty, not an lsm_ocp file.")
     identity = _parse(path, lines[0])
@@ -169,9 +172,27 @@ def read_records(path, kind: str) -> tuple[dict, list]:
     return _restore(identity["header"]), records
 
 
-def _text(path) -> str:
+def check_input(path, expected: str, kind: str = "file") -> Path:
+    """`path` as a Path, after checking that it exists and is a file (`kind` "file") or
+    a folder ("folder"); FileError naming it and what was `expected` there (e.g. "an
+    lsm_ocp family file") otherwise. The one check of every reader of a path."""
+    path = Path(path)
+    if not path.exists():
+        found = "it does not exist"
+    elif kind == "file" and path.is_dir():
+        found = "it is a folder"
+    elif kind == "folder" and not path.is_dir():
+        found = "it is a file, not a folder"
+    else:
+        return path
+    raise FileError(f"cannot read {path}: {found}; {expected} was expected there.")
+
+
+def _text(path, kind: str) -> str:
+    """The text of the lsm_ocp file of `kind` at `path` (`check_input` first)."""
+    path = check_input(path, f"an lsm_ocp {kind} file")
     try:
-        return Path(path).read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise FileError(f"{path} is not an lsm_ocp file (not UTF-8 text).") from None
 
@@ -186,7 +207,7 @@ def _parse(path, text):
 def read_document(path, kind: str) -> dict:
     """The data of a document of `kind` at `path`; FileError if it is something else."""
     path = Path(path)
-    text = _text(path)
+    text = _text(path, kind)
     first = text.partition("\n")[0]
     try:
         identity = json.loads(first)
@@ -340,6 +361,20 @@ def nothing_to_resume(path) -> FileError:
     )
 
 
+def another_run(path, what: str, differences: list, remedy: str) -> FileError:
+    """The refusal of a resume of `path` that holds another `what` ("run", "sweep"), the
+    same words for every command that resumes: each difference (name, asked, in the
+    file) said "asked for NAME ASKED instead of STORED in the file", one already in words
+    (a str) as it is; then `remedy`."""
+    said = [
+        item
+        if isinstance(item, str)
+        else f"asked for {item[0]} {item[1]} instead of {item[2]} in the file"
+        for item in differences
+    ]
+    return FileError(f"cannot resume {path}: it is another {what} ({'; '.join(said)}). {remedy}")
+
+
 def check_replaceable(path, overwrite: bool) -> None:
     """FileError if `path` (an output that is never appended to or merged: a trajectory,
     an animation) exists and `overwrite` is False, or cannot be written (`check_output`)."""
@@ -354,7 +389,7 @@ def check_replaceable(path, overwrite: bool) -> None:
 def _modes_held(path) -> int | None:
     """How many mode records a file holds (None: not countable, e.g. not lsm_ocp)."""
     try:
-        lines = _text(path).splitlines()
+        lines = _text(path, "output").splitlines()
         identity = json.loads(lines[0]) if lines else None
     except (FileError, json.JSONDecodeError, OSError):
         return None
