@@ -397,11 +397,11 @@ def tangent_guard(view: TraceView, problem, before, w, energy, w_last) -> StepFa
 
 def on_plane(view: TraceView, problem, seed, normal, anchor) -> np.ndarray | None:
     """The solution (w, E) on the hyperplane through `anchor` normal to `normal`,
-    Newton from `seed` (both (w, E)), or None where Newton fails."""
+    Newton from `seed` (both (w, E)) on the problem's kept Jacobian first (the solves on
+    one step's planes lie close together), or None where Newton fails."""
     P = view.nlp_params(problem, anchor[-1])
-    solved = problem.newton(
-        seed[:-1], P, duration_box(problem, seed[:-1]), arclength=(normal, anchor)
-    )
+    box = duration_box(problem, seed[:-1])
+    solved = problem.newton(seed[:-1], P, box, arclength=(normal, anchor), reuse=True)
     return np.r_[solved.unknowns, solved.energy] if solved.stats.feasible else None
 
 

@@ -435,20 +435,25 @@ def _changes(low: Sample, high: Sample) -> list[tuple[int, PointKind]]:
 def _regula_falsi(view, chord: Chord, low: Sample, high: Sample, slot: int):
     """(low, high, solves): a bracket of the sign change of `slot` narrower than
     stability_locate_tol J, by Illinois regula falsi in sigma (each iterate one
-    corrector solve from the nearer end), a bisection where two iterates did not halve
-    the bracket (a test function with a kink, where its nearest lambdas change)."""
+    corrector solve from the nearer end), a bisection where three iterates did not
+    halve the bracket (a test function with a kink, where its nearest lambdas change). An
+    iterate is kept at least half the tolerance (or 1e-3 of the bracket) from the ends:
+    once the secant lands next to the zero, the next iterate steps over it and closes
+    the bracket, instead of creeping up on it from one side."""
     tol = view.options.stability_locate_tol
     f_low, f_high, kept, solves = low.values[slot], high.values[slot], 0, 0
-    widths = [np.inf, np.inf, high.sigma - low.sigma]
+    widths = [np.inf, np.inf, np.inf, high.sigma - low.sigma]
     for _ in range(60):
         if abs(high.energy - low.energy) <= tol and (slot != FOLD or solves):
             break
         width = high.sigma - low.sigma
-        if width > 0.5 * widths[-3]:
+        if width > 0.5 * widths[-4]:
             sigma = low.sigma + 0.5 * width
         else:
             sigma = (low.sigma * f_high - high.sigma * f_low) / (f_high - f_low)
-            sigma = min(max(sigma, low.sigma + 1e-3 * width), high.sigma - 1e-3 * width)
+            per_joule = width / max(abs(high.energy - low.energy), tol)
+            gap = min(max(0.5 * tol * per_joule, 1e-3 * width), 0.5 * width)
+            sigma = min(max(sigma, low.sigma + gap), high.sigma - gap)
         middle, spent = _bracket_solve(view, chord, low, high, sigma, slot)
         solves += spent
         f_middle = middle.values[slot]
@@ -671,9 +676,9 @@ def _found_twice(modes, points, point, options) -> bool:
 
 def _at_branch_point(modes, points, point, options) -> bool:
     """A STABILITY_CHANGE that is a branch point's own pair at +1: a branch point among
-    `points` within coincide_tol J of its bracket (a change not located has its step's
-    energies as bracket: a branch point in that step owns it), or within one step of it
-    on the side where the pair is on the circle, or on either side if the change is
+    `points` within coincide_tol J of it or of its bracket (a change not located has its
+    step's energies as bracket: a branch point in that step owns it), or within one step
+    of it on the side where the pair is on the circle, or on either side if the change is
     marginal (next to a branch point the pair can leave the circle by a hair and come
     back at it, on one mesh and not another). A clear change with the branch point on
     its other side, further than coincide_tol, is one of its own: the pair that leaves
@@ -688,7 +693,8 @@ def _at_branch_point(modes, points, point, options) -> bool:
     marginal = point.data.get("marginal", False)
     low, high = sorted(point.data.get("bracket", (point.energy, point.energy)))
     return any(
-        low - options.coincide_tol <= p.energy <= high + options.coincide_tol
+        abs(p.energy - point.energy) <= options.coincide_tol
+        or low - options.coincide_tol <= p.energy <= high + options.coincide_tol
         or (
             abs(p.energy - point.energy) <= reach
             and (marginal or (p.energy - point.energy) * towards >= 0)
