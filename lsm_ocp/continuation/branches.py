@@ -47,7 +47,6 @@ collisions.
 from __future__ import annotations
 
 import contextlib
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -65,6 +64,7 @@ from ..orbit.mode import Mode
 from ..orbit.problem import CondensedJacobian, duration_box
 from ..orbit.refine import build_mode, multipliers_of
 from ..orbit.stability import STABILITY_TOL, nontrivial
+from ..progress import Meter
 from .events import EVENT_TOL
 from .family import (
     Family,
@@ -595,13 +595,12 @@ def _branch(parent: Family, point, number: int, sign: int, options) -> Family:
         timings=timings,
         options=continuation,
     )
-    if progress is True:
-        energies = branch.energies
-        span = f"{energies.min():.6g} .. {energies.max():.6g} J" if len(branch) else "none"
-        sys.stderr.write(
-            f"branch {label} ({branch.name}): {len(branch)} modes, E = {span}, all "
-            f"verified: {branch.all_verified}; {branch.stop_reason}\n"
-        )
+    energies = branch.energies
+    span = f"{energies.min():.6g} .. {energies.max():.6g} J" if len(branch) else "none"
+    Meter(progress is True).stage(
+        f"branch {label} ({branch.name}): {len(branch)} modes, E = {span}, all "
+        f"verified: {branch.all_verified}; {branch.stop_reason}"
+    )
     return branch
 
 

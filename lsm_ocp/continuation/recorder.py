@@ -11,9 +11,8 @@ modes or the step they leave not yet set, from which a resume would step differe
 
 from __future__ import annotations
 
-import sys
-
 from ..io.files import append_records
+from ..progress import Meter
 from .family import Family, StopKind
 
 __all__ = ["Recorder"]
@@ -29,6 +28,7 @@ class Recorder:
         self.first_modes = first_modes
         self.timings = {"build": 0.0, "solve": 0.0, "verify": 0.0, "locate": 0.0}
         self.saved_modes = None  # modes already in the checkpoint during this run
+        self.meter = Meter(progress is True)
 
     def save(self, family: Family) -> None:
         """Checkpoint `family` (whether the file may be replaced was checked at the start)."""
@@ -51,25 +51,19 @@ class Recorder:
         if callable(self.progress):
             self.progress(family)
         elif self.progress:
-            _print_progress(family)
+            self.meter.running(_progress_line(family), due=len(family) % 25 == 1)
 
     def close(self) -> None:
-        if self.progress is True:
-            sys.stderr.write("\n")
+        self.meter.close()
 
 
-def _print_progress(family: Family):
+def _progress_line(family: Family) -> str:
+    """The running line of a trace: its energy bar, modes, step and last closure."""
     last = family.modes[-1]
     fraction = min(1.0, max(0.0, last.energy / family.energy_max))
     bar = "#" * int(30 * fraction) + "-" * (30 - int(30 * fraction))
-    text = (
-        f"\r{family.system.name} mode {family.mode} [{bar}] E = {last.energy:.4g}/"
+    return (
+        f"{family.system.name} mode {family.mode} [{bar}] E = {last.energy:.4g}/"
         f"{family.energy_max:g} J, {len(family)} modes, step {family.state.step:.3g} J, "
         f"closure {last.verification.closure_error:.1e}"
     )
-    stream = sys.stderr
-    if stream.isatty():
-        stream.write(text)
-    elif len(family) % 25 == 1:
-        stream.write(text.lstrip("\r") + "\n")
-    stream.flush()

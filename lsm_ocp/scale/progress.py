@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import collections
 import math
-import sys
 import time
+
+from ..progress import Meter
 
 __all__ = ["Progress"]
 
@@ -23,17 +24,13 @@ class Progress:
         self.per_cell = collections.Counter(cell for cell, _ in sweep.records)
         self.cells_done = sum(count == self.modes for count in self.per_cell.values())
         self.begin = time.perf_counter()
-        self.stream = sys.stderr
-        self.tty = self.enabled and self.stream.isatty()
+        self.meter = Meter(self.enabled)
         self.every = max(1, todo // 20)
-        if self.enabled:
-            done = len(sweep.tasks) - todo
-            modes = len(sweep.options["modes"])
-            self.stream.write(
-                f"sweep {sweep.system.name}: {len(sweep.cells)} cells x {modes} modes = "
-                f"{len(sweep.tasks)} families" + (f", {done} already done" if done else "") + "\n"
-            )
-            self.stream.flush()
+        done = len(sweep.tasks) - todo
+        self.meter.stage(
+            f"sweep {sweep.system.name}: {len(sweep.cells)} cells x {self.modes} modes = "
+            f"{len(sweep.tasks)} families" + (f", {done} already done" if done else "")
+        )
 
     def started(self) -> None:
         self.begin = time.perf_counter()  # the cluster is up: time the work from here
@@ -44,17 +41,15 @@ class Progress:
         self.cells_done += self.per_cell[tuple(cell)] == self.modes
         failed = record["status"] == "failed"
         self.failed += failed
-        if not self.enabled:
-            return
         if failed:
             values = ", ".join(
                 f"{a.label} = {a.values[i]:g}" for a, i in zip(self.sweep.axes, cell, strict=True)
             )
-            text = f"cell {values}, mode {record['mode']} failed: {record['error']}"
-            self.stream.write(("\r" if self.tty else "") + text[:300] + "\n")
-        if self.tty or self.count % self.every == 0 or self.count == self.todo:
-            self.stream.write(("\r" if self.tty else "") + self.line() + ("" if self.tty else "\n"))
-        self.stream.flush()
+            self.meter.stage(
+                f"cell {values}, mode {record['mode']} failed: {record['error']}"[:300]
+            )
+        due = self.count % self.every == 0 or self.count == self.todo
+        self.meter.running(self.line(), due)
 
     def line(self) -> str:
         elapsed = time.perf_counter() - self.begin
@@ -68,9 +63,7 @@ class Progress:
         )
 
     def close(self) -> None:
-        if self.tty and self.count:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.meter.close()
 
 
 def _duration(seconds: float) -> str:
