@@ -492,3 +492,20 @@ def test_sweep_options_are_checked_before_any_work(tmp_path):
         )
     with pytest.raises(ValueError, match="workers must be"):
         sweep(SYSTEM, {"stiffness": [10.0]}, energy_max=1.0, workers=0)
+
+
+def test_a_cell_that_computed_no_mode_counts_as_failed(tmp_path, capsys):
+    """energy_max = 1e300: the family stops START_FAILED with no mode; the cell is a
+    failure (status, kind NO_MODE, the stop in its error), and the sweep exits 1."""
+    spec = tmp_path / "absurd.toml"
+    spec.write_text(
+        'system = "double-pendulum-s1"\nmodes = [1]\nenergy_max = 1e300\nenergies = [0.2]\n'
+        "[grid]\nstiffness = [10.0]\n"
+    )
+    out = tmp_path / "absurd.nc"
+    assert main(["sweep", str(spec), "--workers", "1", "--out", str(out)]) == 1
+    stdout, err = capsys.readouterr()
+    assert "0 done, 1 failed" in stdout
+    assert "mode 1 failed: no mode computed (START_FAILED" in err
+    (failure,) = load_atlas(out).failures
+    assert failure["failure"].kind.name == "NO_MODE"

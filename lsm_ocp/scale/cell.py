@@ -33,6 +33,7 @@ class FailureKind(enum.Enum):
     RAISED = "raised"  # the computation raised (no equilibrium, a solver error)
     WORKER_DIED = "worker died"  # its worker process died on every try (killed, crashed)
     TASK_ERROR = "task error"  # the task could not run (an error outside the computation)
+    NO_MODE = "no mode"  # the family stopped before its first mode (its stop says why)
 
 
 @dataclass(frozen=True)
@@ -123,6 +124,9 @@ def _compute(system, mode, options, record):
     reached = [s for s in samples["stable"] if not math.isnan(s)]
     record["stable_fraction"] = float(np.mean(reached)) if reached else math.nan
     record["notes"] = "; ".join(notes)
+    if not len(family):  # a cell that computed no mode failed: its stop says why
+        stop = f"{family.stop.kind.name}: {family.stop.message}"
+        record.update(CellFailure(FailureKind.NO_MODE, f"no mode computed ({stop})").fields())
     if options.get("families"):
         record[FAMILY] = family_json(family)
     return record
