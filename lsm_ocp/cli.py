@@ -254,7 +254,13 @@ def _cmd_mode(args):
     if args.save:
         check_writable(args.save, args.force)  # before the work, not after
     mode = solve_mode(
-        system, args.mode, args.energy, args.rosenberg, _mesh(args), method=args.method
+        system,
+        args.mode,
+        args.energy,
+        args.rosenberg,
+        _mesh(args),
+        method=args.method,
+        progress=True,  # on stderr: --json concerns stdout
     )
     if args.save:
         mode.save(args.save, overwrite=args.force)

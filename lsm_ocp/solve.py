@@ -35,6 +35,7 @@ def solve_mode(
     solver_options: dict | None = None,
     method: str = "auto",
     options: ContinuationOptions | None = None,
+    progress: bool = True,
 ) -> Mode:
     """The brake trajectory of linear mode `mode` (1 = lowest) at `energy` J above qbar.
 
@@ -60,6 +61,7 @@ def solve_mode(
         family is established only near the linear limit (`Mode.on_family`).
         "continuation": always by continuation.
     options : `ContinuationOptions` (max_step energy / PATH_STEPS); `verify` verifies the result
+    progress : True (default, as `trace_family`'s): the progress of its trace on stderr
 
     The direct solve is guarded against known traps (`lsm_ocp.orbit.direct`: a zero or
     negative duration, several traversals, another mode or branch, sliding to the
@@ -75,16 +77,24 @@ def solve_mode(
     report, checks = analyze(system), (options or ContinuationOptions()).verify
     warn_if_resonant(report, mode)
     if rosenberg and not report.rosenberg_predicted:
-        warnings.warn(
-            f"{system.name}: Rosenberg manifolds are not predicted ({report.rosenberg_reason}); "
-            f"looking for an isolated mode through the equilibrium near E = {energy:g} J.",
-            stacklevel=2,
+        _warn_not_predicted(system, report, energy)
+        base = solve_mode(
+            system, mode, energy, False, mesh, guess, solver_options, "auto", options, progress
         )
-        base = solve_mode(system, mode, energy, False, mesh, guess, solver_options, options=options)
         return mode_through_equilibrium(system, base, guess, solver_options, checks)
     if method == "continuation" or (method == "auto" and guess is None):
-        return mode_by_continuation(system, mode, energy, rosenberg, mesh, options)
+        return mode_by_continuation(system, mode, energy, rosenberg, mesh, options, progress)
     return solve_direct(system, mode, energy, rosenberg, mesh, guess, solver_options, checks)
+
+
+def _warn_not_predicted(system, report, energy) -> None:
+    """The warning of a Rosenberg solve where the manifolds are not predicted (at the
+    caller of `solve_mode`)."""
+    warnings.warn(
+        f"{system.name}: Rosenberg manifolds are not predicted ({report.rosenberg_reason}); "
+        f"looking for an isolated mode through the equilibrium near E = {energy:g} J.",
+        stacklevel=3,
+    )
 
 
 def _check_request(system, mode, energy, mesh, method):
@@ -106,25 +116,28 @@ PATH_STEPS = 8  # the path's largest step is energy / PATH_STEPS
 
 
 def mode_by_continuation(
-    system, mode: int, energy: float, rosenberg=False, mesh=None, options=None
+    system, mode: int, energy: float, rosenberg=False, mesh=None, options=None, progress=True
 ) -> Mode:
     """The member of Eigenmanifold `mode` at `energy` (J), reached by continuation from
     the linear limit (`trace_family` to `energy`, largest step energy / PATH_STEPS, every
-    guard). The result is kept by the system (`MechanicalSystem.cached`) under (parameter
-    values, mode, rosenberg, mesh, energy, options): it depends on the request alone,
-    and each call returns a copy. SolveError if the family ends first."""
+    guard; `progress` as `trace_family`'s). The result is kept by the system
+    (`MechanicalSystem.cached`) under (parameter values, mode, rosenberg, mesh, energy,
+    options): it depends on the request alone (not on `progress`), and each call returns
+    a copy. SolveError if the family ends first."""
     options = replace(options or ContinuationOptions(), max_step=energy / PATH_STEPS)
     params = tuple(system.param_vector())
     key = ("mode_by_continuation", params, mode, bool(rosenberg), mesh, float(energy), options)
     found = system.cached(
-        __name__, key, lambda: _mode_by_path(system, mode, energy, rosenberg, mesh, options)
+        __name__,
+        key,
+        lambda: _mode_by_path(system, mode, energy, rosenberg, mesh, options, progress),
     )
     return replace(found)
 
 
-def _mode_by_path(system, mode, energy, rosenberg, mesh, options) -> Mode:
+def _mode_by_path(system, mode, energy, rosenberg, mesh, options, progress) -> Mode:
     """`mode_by_continuation`, computed: the family traced to `energy`, its last mode."""
-    family = trace_family(system, mode, energy, rosenberg, mesh, progress=False, options=options)
+    family = trace_family(system, mode, energy, rosenberg, mesh, progress=progress, options=options)
     if not len(family) or family.energies.max() < energy * (1 - 1e-12):
         reached = family.energies.max() if len(family) else 0.0
         raise SolveError(

@@ -463,3 +463,15 @@ def test_family_progress_goes_to_stderr_with_json_too(tmp_path, capsys):
     assert code == 0, err
     assert json.loads(stdout)["modes"] == len(lsm_ocp.load_family(out))  # stdout: JSON only
     assert "double-pendulum-s1 mode 1 [" in err and "E = " in err
+
+
+def test_mode_progress_goes_to_stderr_with_json_too(capsys):
+    """mode traces from the linear limit: its progress on stderr, stdout the JSON alone;
+    solve_mode(progress=False) prints nothing (energies of this test alone: a mode solved
+    before is kept by the system, and its trace is not run again)."""
+    code, stdout, err = run(capsys, "mode", "double-pendulum-s1", "--energy", "0.137", "--json")
+    assert code == 0, err
+    assert json.loads(stdout)["energy"] == pytest.approx(0.137)
+    assert "double-pendulum-s1 mode 1 [" in err and "E = " in err
+    lsm_ocp.solve_mode(lsm_ocp.library.get("double-pendulum-s1"), 1, 0.141, progress=False)
+    assert capsys.readouterr().err == ""
