@@ -839,43 +839,27 @@ def _bounded_count(module: str, constant: str, unit: str):
 def _cmd_regulate(args):
     """The plant (the model, --plant-param changes, --damping) regulated onto the mode of
     a family file at --energy, of a mode file, or of SYSTEM --mode at --energy."""
-    from . import Mode, regulate
+    from . import regulate
 
     _check_regulation_request(args)
-    kind = _file_kind(args.system)
-    if kind is None:
-        from . import solve_mode
-
-        system = _system(args)
-        energy = 1.0 if args.energy is None else args.energy
-        target = solve_mode(system, args.mode, energy)
-    elif kind == "family":
-        if args.energy is None:
-            raise ValueError(f"{args.system} is a family file: give --energy (J).")
-        family = _loaded_family(args.system)
-        system, target = family.model(), family.mode_at(args.energy)
-    elif kind == "mode":
-        target = Mode.load(args.system)
-        system = target.system
-    else:
-        raise ValueError(f"{args.system} holds a {kind!r}: give a family or mode file or a SYSTEM.")
+    system, target, (damping, limit) = _regulation_target(args)
     changes = _assignments(args.plant_param, "--plant-param", "stiffness=10.5")
     plant = None
     if changes:
         plant = system.with_params(
             **{k: _numbers(v, f"--plant-param {k}") for k, v in changes.items()}
         )
-    limit = None if args.torque_limit is None else _numbers(args.torque_limit, "--torque-limit")
     result = regulate(
         system,
         target,
-        _numbers(args.damping, "--damping"),
+        damping,
         controller=args.controller,
         reference=args.reference,
         plant=plant,
         periods=args.periods,
         torque_limit=limit,
         samples_per_period=args.samples_per_period,
+        progress=True,  # on stderr
     )
     print(result.summary())
     if args.out:
@@ -890,6 +874,39 @@ def _cmd_regulate(args):
         plot_regulation(result, _figure_path(args.plot))
         print(f"  figure {args.plot}")
     return 0
+
+
+def _regulation_target(args):
+    """(model, target mode, (damping, torque limit)) of `regulate`'s source: a family
+    file's mode at --energy, a mode file's, or SYSTEM's mode --mode at --energy (default
+    1 J). --damping and --torque-limit are checked against the model before the target is
+    found (a solve, for SYSTEM), and named in their refusals."""
+    from . import Mode, solve_mode
+    from .control.regulation import check_damping, check_torque_limit
+
+    kind = _file_kind(args.system)
+    if kind is None:
+        system, source = _system(args), None
+    elif kind == "family":
+        if args.energy is None:
+            raise ValueError(f"{args.system} is a family file: give --energy (J).")
+        source = _loaded_family(args.system)
+        system = source.model()
+    elif kind == "mode":
+        source = Mode.load(args.system)
+        system = source.system
+    else:
+        raise ValueError(f"{args.system} holds a {kind!r}: give a family or mode file or a SYSTEM.")
+    damping = check_damping(_numbers(args.damping, "--damping"), system.n, "--damping")
+    limit = None
+    if args.torque_limit is not None:
+        limit = _numbers(args.torque_limit, "--torque-limit")
+        limit = check_torque_limit(limit, system.n, "--torque-limit")
+    if source is None:
+        target = solve_mode(system, args.mode, 1.0 if args.energy is None else args.energy)
+    else:
+        target = source if kind == "mode" else source.mode_at(args.energy)
+    return system, target, (damping, limit)
 
 
 def _check_regulation_request(args) -> None:
@@ -936,7 +953,12 @@ def _add_regulate(commands):
         metavar="NAME=VALUE",
         help="a parameter of the simulated robot that differs from the model (repeatable)",
     )
-    regulate.add_argument("--periods", type=_positive_int, default=20, help="simulated periods")
+    regulate.add_argument(
+        "--periods",
+        type=_bounded_count(".control.regulation", "MAX_PERIODS", "periods"),
+        default=20,
+        help="simulated periods (at most 1000)",
+    )
     regulate.add_argument(
         "--samples-per-period", type=_positive_int, default=200, help="output samples per period"
     )

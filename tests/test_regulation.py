@@ -205,6 +205,7 @@ def test_save_load_and_export(tmp_path, system, damped):
         ({"controller": "pid"}, ValueError, "controller must be one of"),
         ({"torque_limit": -1.0}, ValueError, "torque_limit"),
         ({"periods": 0}, ValueError, "periods"),
+        ({"periods": 1001}, ValueError, "periods must be an integer from 1 to 1000"),
     ],
 )
 def test_bad_options(system, mode, changes, error, match):
@@ -247,10 +248,37 @@ def test_cli_regulate(tmp_path, capsys):
         ]
     )  # fmt: skip
     assert code == 0
-    text = capsys.readouterr().out
+    text, err = capsys.readouterr()
     assert "tracking controller" in text and "stiffness = 10.5" in text and "power in" in text
+    # progress on stderr only: what is simulated, then the periods reached
+    assert "regulate: simulating 3 periods of double-pendulum-s1 mode 1" in err
+    assert "regulate: period 1/3" in err and "regulate: period 3/3" in err
+    assert "regulate:" not in text
     assert np.load(out)["u"].shape == (601, 2)
     back = lsm_ocp.Regulation.load(saved)
     assert back.plant.params["stiffness"] == 10.5
     assert main(["regulate", "double-pendulum-s1", "--damping=-0.05,0.1", "--periods", "1"]) == 2
-    assert "positive semidefinite" in capsys.readouterr().err
+    assert "error: --damping must be positive semidefinite" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        ("--damping 0.1 --periods 100000 --samples-per-period 8", "argument --periods: 100000"),
+        ("--damping 0.1,0.2,0.3", "error: --damping must be a number, 2 numbers"),
+        ("--damping 0.1 --torque-limit=-1", "error: --torque-limit must be a positive number"),
+    ],
+)
+def test_cli_regulate_refuses_before_any_work_naming_the_flag(capsys, argv, message):
+    """Refused before the target is solved (no progress line), in the flags' names."""
+    from lsm_ocp.cli import main
+
+    assert main(["regulate", "double-pendulum-s1", *argv.split()]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "regulate: simulating" not in err
+    assert "double-pendulum-s1 mode 1 [" not in err  # no trace to the target either
+
+
+def test_regulate_progress_false_prints_nothing(system, mode, capsys):
+    lsm_ocp.regulate(system, mode, 0.05, periods=1, progress=False)
+    assert capsys.readouterr().err == ""

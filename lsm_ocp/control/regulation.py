@@ -45,23 +45,27 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..checks import positive
+from ..checks import check_count, positive
 from ..continuation.family import Family
 from ..errors import ModelError, SolveError
 from ..io.export import write_table
 from ..io.files import parse_record, read_document, stored_system, write_document
 from ..model.system import MechanicalSystem
 from ..orbit.mode import Mode
+from ..progress import Meter
 from .reference import REFERENCES, harmonic_table, natural_table
 from .terms import Terms
 
 __all__ = [
     "ATOL",
     "CONTROLLERS",
+    "MAX_PERIODS",
     "RTOL",
     "SETTLING_TOL",
     "STEADY_PERIODS",
     "Regulation",
+    "check_damping",
+    "check_torque_limit",
     "regulate",
 ]
 
@@ -70,6 +74,11 @@ RTOL = ATOL = 1e-11  # the closed-loop integration (DOP853)
 SETTLING_TOL = 1e-6  # distance (rad or m, scaled phase norm) below which the plant has settled
 STEADY_PERIODS = 5  # the steady-state figures are over the last 5 periods of the mode
 DEFAULT_ENERGY_GAIN = 0.5
+MAX_PERIODS = 1000
+"""The most periods one run simulates. The default gains settle a lightly damped plant
+within 5 periods and the steady figures are over the last STEADY_PERIODS = 5: 1000 are
+200 times that, about 3 minutes on a 2-DoF model (0.2 s a period); 100000 would be 5
+hours of one integration that reports nothing new."""
 _GAINS = ("energy", "stiffness", "damping")
 
 
@@ -85,6 +94,7 @@ def regulate(
     gains: dict | None = None,
     torque_limit=None,
     samples_per_period: int = 200,
+    progress: bool = True,
 ) -> Regulation:
     """Simulate the plant regulated onto `target` and report what it costs.
 
@@ -101,12 +111,14 @@ def regulate(
     plant : MechanicalSystem with the same coordinates (e.g. `system.with_params(...)`):
         what is simulated; default `system` (an exact model)
     start : (q, qdot) of the plant at t = 0; default at rest at the brake point q0
-    periods : simulated time in periods of the mode
+    periods : simulated time in periods of the mode, 1 .. MAX_PERIODS
     gains : {"energy": k_E, "stiffness": k_p (1/s^2), "damping": k_d (1/s)}, any subset;
         defaults 0.5, w^2, 2 w with w = 2 pi / T
     torque_limit : per-joint saturation |u_i| <= limit_i (N m or N), a number or (n,);
         where it is hit is recorded (`saturation_events`, `saturated`)
     samples_per_period : samples of the returned uniform time grid per period
+    progress : True (default, as `trace_family`'s): what it simulates and the periods
+        done (every tenth of them) on stderr
 
     The default gains are chosen so that a lightly damped plant started at rest inside
     the orbit (at half the brake point, or near the equilibrium) settles (distance <
@@ -117,8 +129,16 @@ def regulate(
     ModelError for a target or plant of another model, SolveError if the integration
     fails (e.g. the plant diverges).
     """
-    setup = _setup(**locals())  # every argument, checked
-    solution, torque = _simulate(setup)
+    arguments = dict(locals())
+    meter = Meter(arguments.pop("progress"))
+    setup = _setup(**arguments)  # every argument, checked
+    mode = setup.mode
+    meter.stage(
+        f"regulate: simulating {setup.periods} periods of {system.name} mode {mode.mode} at "
+        f"E = {mode.energy:.6g} J ({setup.controller} controller) ..."
+    )
+    solution, torque = _simulate(setup, meter)
+    meter.close()
     return _regulation(setup, solution, torque)
 
 
@@ -141,6 +161,7 @@ class _Setup:
     floor: float
     start: np.ndarray
     grid: np.ndarray
+    periods: int
 
 
 def _setup(
@@ -169,8 +190,8 @@ def _setup(
             "reference='harmonic', or reference='natural'."
         )
     n, w = system.n, 2 * np.pi / mode.period
-    D, gains = _damping(damping, n), _gains(gains, w)
-    periods = _count("periods", periods, 1)
+    D, gains = check_damping(damping, n), _gains(gains, w)
+    periods = check_count("periods", periods, 1, MAX_PERIODS)
     samples = _count("samples_per_period", samples_per_period, 8)
     q_start, qdot_start = _start(start, mode, n)
     model = Terms(system)
@@ -193,26 +214,30 @@ def _setup(
         reference,
         gains,
         D,
-        _torque_limit(torque_limit, n),
+        check_torque_limit(torque_limit, n),
         table,
         law,
         floor,
         np.concatenate([q_start, qdot_start]),
         np.linspace(0.0, periods * mode.period, periods * samples + 1),
+        periods,
     )
 
 
-def _simulate(setup: _Setup):
+def _simulate(setup: _Setup, meter: Meter):
     """The closed loop integrated by DOP853 at RTOL/ATOL over the grid, with the brake
-    and saturation events: (scipy's solution, torque(t, x) -> (applied, commanded, M, b))."""
+    and saturation events: (scipy's solution, torque(t, x) -> (applied, commanded, M, b)).
+    `meter` counts the periods the integration has reached."""
     n, D, limit, law = setup.system.n, setup.damping, setup.limit, setup.law
     plant_terms = None if setup.plant is None else Terms(setup.plant)
+    reached = _PeriodCount(setup.periods, setup.mode.period, meter)
 
     def torque(t, x):
         u, M, b = law(t, x[:n], x[n:])
         return (u if limit is None else np.clip(u, -limit, limit)), u, M, b
 
     def rhs(t, x):
+        reached(t)
         u, _, M, b = torque(t, x)
         q, qdot = x[:n], x[n:]
         if plant_terms is not None:
@@ -237,7 +262,21 @@ def _simulate(setup: _Setup):
             f"{duration:.6g} s: {solution.message}. The plant may diverge: lower the gains, "
             "start nearer the orbit, or raise the torque limit."
         )
+    reached(duration)
     return solution, torque
+
+
+class _PeriodCount:
+    """Called with the integration's times: counts on `meter` each period reached."""
+
+    def __init__(self, periods: int, period: float, meter: Meter):
+        self.periods, self.period, self.meter, self.done = periods, period, meter, 0
+
+    def __call__(self, t: float) -> None:
+        done = min(self.periods, int(t / self.period * (1 + 1e-12)))
+        for count in range(self.done + 1, done + 1):
+            self.meter.count(count, self.periods, "regulate: period")
+        self.done = max(self.done, done)
 
 
 def _regulation(setup: _Setup, solution, torque) -> Regulation:
@@ -383,12 +422,15 @@ def _choice(name, value, choices):
     return value
 
 
-def _damping(damping, n) -> np.ndarray:
+def check_damping(damping, n: int, name: str = "damping") -> np.ndarray:
+    """The damping D as an (n, n) symmetric positive semidefinite matrix from a number
+    (D = d I), (n,) (diagonal) or (n, n); TypeError or ValueError naming `name` (the
+    argument, or the flag that gave it)."""
     try:
         array = np.asarray(damping, dtype=float)
     except (TypeError, ValueError):
         raise TypeError(
-            f"damping must be a number, (n,) or (n, n) array, got {damping!r}."
+            f"{name} must be a number, (n,) or (n, n) array, got {damping!r}."
         ) from None
     if array.ndim == 0:
         array = np.full(n, float(array))
@@ -396,18 +438,18 @@ def _damping(damping, n) -> np.ndarray:
         array = np.diag(array)
     if array.shape != (n, n):
         raise ValueError(
-            f"damping must be a number, ({n},) or ({n}, {n}) for {n} coordinates, got shape "
-            f"{array.shape}."
+            f"{name} must be a number, {n} numbers (the diagonal) or an ({n}, {n}) matrix "
+            f"for {n} coordinates, got {array.size} values of shape {array.shape}."
         )
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"damping has values that are NaN or infinite: {damping!r}.")
+        raise ValueError(f"{name} has values that are NaN or infinite: {damping!r}.")
     scale = max(1.0, float(np.max(np.abs(array))))
     if np.max(np.abs(array - array.T)) > 1e-12 * scale:
-        raise ValueError(f"damping must be a symmetric matrix, got\n{array}.")
+        raise ValueError(f"{name} must be a symmetric matrix, got\n{array}.")
     lowest = float(np.min(np.linalg.eigvalsh(array)))
     if lowest < -1e-12 * scale:
         raise ValueError(
-            f"damping must be positive semidefinite (a damper takes energy, it does not "
+            f"{name} must be positive semidefinite (a damper takes energy, it does not "
             f"give it): its smallest eigenvalue is {lowest:.6g} N m s/rad."
         )
     return (array + array.T) / 2
@@ -449,15 +491,16 @@ def _gains(gains, w) -> dict:
     return out
 
 
-def _torque_limit(limit, n):
+def check_torque_limit(limit, n: int, name: str = "torque_limit"):
+    """The saturation (n,) of a positive number or n of them, or None; ValueError naming
+    `name` (the argument, or the flag that gave it)."""
     if limit is None:
         return None
     array = np.asarray(limit, dtype=float)
     array = np.full(n, float(array)) if array.ndim == 0 else array
     if array.shape != (n,) or not np.all(np.isfinite(array)) or np.any(array <= 0):
         raise ValueError(
-            f"torque_limit must be a positive number or {n} positive numbers (N m or N), "
-            f"got {limit!r}."
+            f"{name} must be a positive number or {n} positive numbers (N m or N), got {limit!r}."
         )
     return array
 
