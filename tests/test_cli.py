@@ -475,3 +475,13 @@ def test_mode_progress_goes_to_stderr_with_json_too(capsys):
     assert "double-pendulum-s1 mode 1 [" in err and "E = " in err
     lsm_ocp.solve_mode(lsm_ocp.library.get("double-pendulum-s1"), 1, 0.141, progress=False)
     assert capsys.readouterr().err == ""
+
+
+def test_export_says_its_phases_on_stderr(tmp_path, capsys, small_family):
+    out = tmp_path / "e.csv"
+    argv = ["export", small_family, "--energy", "0.3", "--samples", "11", "--out", out]
+    code, stdout, err = run(capsys, *map(str, argv))
+    assert code == 0, err
+    assert "trajectory: sampling 11 points over one period" in err
+    assert f"trajectory: writing {out} (11 rows)" in err
+    assert "trajectory:" not in stdout and f"wrote {out}" in stdout

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..checks import MAX_SAMPLES, check_count
 from ..numerics.calls import mapped
+from ..progress import Meter
 from .files import check_replaceable, write_atomically
 
 __all__ = ["SUFFIXES", "trajectory", "write_table", "write_trajectory"]
@@ -58,14 +59,24 @@ def trajectory(mode, samples: int = 1001) -> dict:
     }
 
 
-def write_trajectory(mode, path, samples: int = 1001, overwrite: bool = False) -> Path:
+def write_trajectory(
+    mode, path, samples: int = 1001, overwrite: bool = False, progress: bool = True
+) -> Path:
     """Write `trajectory(mode, samples)` to `path`: CSV for a ``.csv`` suffix, NumPy's
     npz for ``.npz`` (the columns and arrays of the module docstring). An existing file
     is replaced only with `overwrite=True` (FileError otherwise); the file is written
-    atomically (a temporary file renamed over it). Returns the path."""
+    atomically (a temporary file renamed over it). `progress` (default True, as
+    `trace_family`'s): a line on stderr per phase (sampling, writing). Returns the path."""
     path = Path(path)
     check_trajectory_writable(path, overwrite)
-    return write_table(trajectory(mode, samples), path, overwrite)
+    samples = _check_samples(samples)
+    meter = Meter(progress)
+    meter.stage(
+        f"trajectory: sampling {samples} points over one period (T = {mode.period:.6g} s) ..."
+    )
+    data = trajectory(mode, samples)
+    meter.stage(f"trajectory: writing {path} ({samples} rows) ...")
+    return write_table(data, path, overwrite)
 
 
 def write_table(data: dict, path, overwrite: bool = False) -> Path:
