@@ -485,3 +485,15 @@ def test_export_says_its_phases_on_stderr(tmp_path, capsys, small_family):
     assert "trajectory: sampling 11 points over one period" in err
     assert f"trajectory: writing {out} (11 rows)" in err
     assert "trajectory:" not in stdout and f"wrote {out}" in stdout
+
+
+def test_animate_counts_its_frames_on_stderr_every_tenth(tmp_path, capsys):
+    saved = tmp_path / "mode.json"
+    assert run(capsys, "mode", "pendulum-5", "--energy", "0.2", "--save", str(saved))[0] == 0
+    gif = tmp_path / "a.gif"
+    code, stdout, err = run(capsys, "animate", str(saved), "--frames", "20", "--out", str(gif))
+    assert code == 0, err
+    counted = [line for line in err.splitlines() if line.startswith("animate: frame")]
+    assert counted == [f"animate: frame {k}/20" for k in range(2, 21, 2)]
+    assert f"animate: writing {gif} (20 frames)" in err
+    assert "animate:" not in stdout

@@ -28,6 +28,7 @@ from PIL import Image
 
 from ..checks import check_count
 from ..io.files import check_output, check_replaceable
+from ..progress import Meter
 from .plot import (
     branch_colours,
     coordinate_label,
@@ -190,7 +191,7 @@ def stroboscope_figure(modes, path=None, planes=("auto",), count=7, titles=None)
 
 
 def animate_mode(
-    mode, path, family=None, frames=60, fps=20, dpi=100, plane="auto", title=None
+    mode, path, family=None, frames=60, fps=20, dpi=100, plane="auto", title=None, progress=True
 ) -> Path:
     """Write one period of `mode` as an animation: GIF (``.gif``, Pillow) or MP4
     (``.mp4``, needs ffmpeg on the PATH), `frames` frames at `fps` per second.
@@ -199,7 +200,9 @@ def animate_mode(
     `family` of two or more coordinates, the mode's path over the family's generator in
     the (q1, q2) plane, else every coordinate against time; a marker follows the mode.
     The poses are computed once as arrays; the still parts are drawn once and only the
-    moving lines are drawn over them in each frame. Returns the path. ValueError for
+    moving lines are drawn over them in each frame. `progress` (default True, as
+    `trace_family`'s): the frames drawn (every tenth of them) and the writing on stderr.
+    Returns the path. ValueError for
     another suffix, MP4 without ffmpeg, frames beyond 1 .. `MAX_FRAMES`, or a mode
     without its model; FileError for a path that cannot be written (`check_output`),
     all before any drawing."""
@@ -218,8 +221,9 @@ def animate_mode(
             f"equilibrium, T = {mode.period:.4g} s",
             fontsize=8,
         )
-        indices = _SUBSTEPS * np.arange(frames)
-        images = _rendered_frames(figure, [mechanism.draw, follow], indices)
+        meter = Meter(progress)
+        images = _rendered_frames(figure, [mechanism.draw, follow], frames, meter)
+        meter.stage(f"animate: writing {path} ({frames} frames) ...")
         path.parent.mkdir(parents=True, exist_ok=True)
         _write_frames(path, images, fps)
     finally:
@@ -227,23 +231,25 @@ def animate_mode(
     return path
 
 
-def _rendered_frames(figure, updates, indices) -> list[np.ndarray]:
-    """The RGBA images (H, W, 4) of `figure` at each sample of `indices`: the still
-    artists drawn once, then per frame each update(index) moves the animated artists,
-    which are drawn over a copy of the still image."""
+def _rendered_frames(figure, updates, frames, meter) -> list[np.ndarray]:
+    """The RGBA images (H, W, 4) of `figure` at each of `frames` frames (every
+    _SUBSTEPS-th sample): the still artists drawn once, then per frame each
+    update(index) moves the animated artists, which are drawn over a copy of the still
+    image; `meter` counts the frames drawn."""
     canvas = figure.canvas
     canvas.draw()  # the layout, then the still image (a draw leaves animated artists out)
     figure.set_layout_engine("none")
     still = canvas.copy_from_bbox(figure.bbox)
     moving = [artist for artist in figure.findobj() if artist.get_animated()]
     images = []
-    for index in indices:
+    for count, index in enumerate(_SUBSTEPS * np.arange(frames), start=1):
         canvas.restore_region(still)
         for update in updates:
             update(int(index))
         for artist in moving:
             artist.axes.draw_artist(artist)
         images.append(np.asarray(canvas.buffer_rgba()).copy())
+        meter.count(count, frames, "animate: frame")
     return images
 
 
