@@ -497,3 +497,20 @@ def test_animate_counts_its_frames_on_stderr_every_tenth(tmp_path, capsys):
     assert counted == [f"animate: frame {k}/20" for k in range(2, 21, 2)]
     assert f"animate: writing {gif} (20 frames)" in err
     assert "animate:" not in stdout
+
+
+def test_design_says_its_stages_on_stderr_and_json_stays_clean(tmp_path, capsys):
+    (tmp_path / "design.toml").write_text(DESIGN_SPEC)
+    argv = ["design", tmp_path / "design.toml", "--out", tmp_path / "d.json", "--json"]
+    code, stdout, err = run(capsys, *map(str, argv))
+    assert code in (0, 1), err
+    assert json.loads(stdout)["free"] == ["stiffness"]  # stdout: JSON only
+    lines = err.splitlines()
+    for stage in (
+        "design: tracing target(s) 1: family 1 of the nominal system to 2 J by trace_family",
+        "design: building the NLP (1 target(s), 1 free)",
+        "design: solving (IPOPT), target values at 1 ...",
+        "design: checking target(s) 1: family 1 of the designed system to 2 J by trace_family",
+    ):
+        assert any(line.startswith(stage) for line in lines), stage
+    assert any(line.startswith("design: IPOPT ") and "iterations" in line for line in lines)

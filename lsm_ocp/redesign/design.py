@@ -56,6 +56,7 @@ from ..orbit.brake import (
 from ..orbit.mode import Mode, SolverStats, decode
 from ..orbit.problem import DEFAULT_MESH, IPOPT_OPTIONS, run_ipopt
 from ..orbit.verify import verify_orbit
+from ..progress import Meter
 from ..solve import solve_mode
 
 __all__ = [
@@ -462,6 +463,7 @@ def design(
     bounds: dict | None = None,
     regularization: float = 1e-10,
     mesh: Mesh | None = None,
+    progress: bool = True,
 ) -> Design:
     """Choose the `parameters` of `system` so that its modes meet `targets`.
 
@@ -479,6 +481,7 @@ def design(
         to bias a least-squares fit noticeably. With exact targets only, the design
         minimises R alone subject to them, whatever this weight (used: 1e-2)
     mesh : collocation mesh of every block (default `Mesh()` per half period)
+    progress : True (default, as `trace_family`'s): each stage and IPOPT solve on stderr
 
     Exact targets are constraints. When they give more equations than there are free
     parameter entries the problem is degenerate: this warns and treats every target as
@@ -489,26 +492,25 @@ def design(
     Raises ValueError for malformed requests, SolveError when the nominal family of a
     targeted mode does not reach its target energy (nothing to start the design from).
     """
-    started = time.perf_counter()
+    started, meter = time.perf_counter(), Meter(progress)
     targets, free = _checked_request(system, parameters, targets, bounds, regularization)
     mesh = mesh or DEFAULT_MESH
     report, timings = analyze(system), {}
-    starts = _warm_starts(system, targets)
+    starts = _warm_starts(system, targets, meter)
     timings["warm start"] = time.perf_counter() - started
     posed, notes = _posed_targets(system, targets, free)
     mark = time.perf_counter()
+    meter.stage(f"design: building the NLP ({len(targets)} target(s), {free.size} free) ...")
     problem = design_problem(system, mesh, free, posed)
     timings["build"] = time.perf_counter() - mark
     w0, box = _start_unknowns(problem, free, targets, starts, report.equilibrium)
     nlp_params = _target_schedule(problem, system, targets, posed, starts, regularization)
     mark = time.perf_counter()
-    w, solves, feasible = _solve_targets(
-        system, mesh, free, posed, problem, w0, box, nlp_params, notes
-    )
+    solved = _solve_targets(system, mesh, free, posed, problem, w0, box, nlp_params, notes, meter)
     timings["solve"] = time.perf_counter() - mark
     mark = time.perf_counter()
     shortfall = "the least-squares solution" if posed is not targets else "the best compromise"
-    result = _assess(system, report, free, targets, problem, w, box, solves, feasible, shortfall)
+    result = _assess(system, report, free, targets, problem, box, solved, shortfall, meter)
     timings["verify"] = time.perf_counter() - mark
     timings["total"] = time.perf_counter() - started
     result.notes = notes + result.notes
@@ -550,18 +552,19 @@ def _target_schedule(problem, system, targets, posed, starts, regularization):
     return nlp_params
 
 
-def _solve_targets(system, mesh, free, posed, problem, w0, box, nlp_params, notes):
+def _solve_targets(system, mesh, free, posed, problem, w0, box, nlp_params, notes, meter):
     """(w, solves, feasible): the targets stepped from the nominal modes' values; where
-    the exact targets are not all met, the best compromise (every target soft)."""
-    lbx, ubx = box
-    w, solves, reached = _step_targets(problem, w0, nlp_params, lbx, ubx)
+    the exact targets are not all met, the best compromise (every target soft); each
+    solve said on `meter`."""
+    w, solves, reached = _step_targets(problem, w0, nlp_params, box, meter)
     if len(solves) > 1:
         notes.append(f"target values stepped from the nominal modes' values ({len(solves)} solves)")
     feasible = reached == 1
     if not feasible:
         compromise = design_problem(system, mesh, free, [replace(t, soft=True) for t in posed])
-        w_soft, stats = compromise.solve(w, nlp_params(1.0, soft=True), lbx, ubx)
-        solves.append(("compromise: every target soft", stats))
+        stage = "compromise: every target soft"
+        w_soft, stats = _solve(compromise, w, nlp_params(1.0, soft=True), box, meter, stage)
+        solves.append((stage, stats))
         if stats.feasible:
             w = w_soft
     return w, solves, feasible
@@ -599,12 +602,17 @@ def _check_targets(system, targets) -> list[ModeTarget]:
     return targets
 
 
-def _families(system, targets) -> dict:
-    """mode -> the Family traced on `system` from the linear limit up to the largest
-    target energy of that mode."""
+def _families(system, targets, meter, which) -> dict:
+    """mode -> the Family traced on `system` (the `which` one: nominal, designed) from
+    the linear limit up to the largest target energy of that mode, each said on `meter`."""
     families = {}
     for mode in sorted({t.mode for t in targets}):
         energy = max(t.energy for t in targets if t.mode == mode)
+        numbers = ", ".join(str(k) for k, t in enumerate(targets, start=1) if t.mode == mode)
+        meter.stage(
+            f"design: {'checking' if which == 'designed' else 'tracing'} target(s) {numbers}: "
+            f"family {mode} of the {which} system to {energy:g} J by trace_family ..."
+        )
         families[mode] = trace_family(system, mode, energy, max_step=energy / 4, progress=False)
     return families
 
@@ -619,9 +627,9 @@ def _short_of_energy(family) -> str | None:
     )
 
 
-def _warm_starts(system, targets) -> list[Mode]:
+def _warm_starts(system, targets, meter) -> list[Mode]:
     """Each target's mode on the nominal system, from the family traced up to its energy."""
-    families = _families(system, targets)
+    families = _families(system, targets, meter, "nominal")
     for family in families.values():
         reason = _short_of_energy(family)
         if reason:
@@ -646,7 +654,7 @@ def _unknown_box(problem, free, targets, starts):
     return lbx, ubx
 
 
-def _step_targets(problem, w0, nlp_params, lbx, ubx):
+def _step_targets(problem, w0, nlp_params, box, meter):
     """Solve with the target values at fraction 1 of the way from the nominal modes'
     values; where that fails, step the fraction (halving, down to 1/16, doubling after
     a success; at most 8 solves). Returns (w at the largest fraction met,
@@ -654,8 +662,9 @@ def _step_targets(problem, w0, nlp_params, lbx, ubx):
     w, solves, reached, step = w0, [], 0.0, 1.0
     while reached < 1.0 and step >= _MIN_HOMOTOPY_STEP and len(solves) < _MAX_HOMOTOPY_SOLVES:
         trial = min(1.0, reached + step)
-        candidate, stats = problem.solve(w, nlp_params(trial), lbx, ubx)
-        solves.append((f"target values at {trial:.4g}", stats))
+        stage = f"target values at {trial:.4g}"
+        candidate, stats = _solve(problem, w, nlp_params(trial), box, meter, stage)
+        solves.append((stage, stats))
         if stats.status in _SUCCESS and stats.feasible:
             w, reached, step = candidate, trial, 2 * step
         else:
@@ -663,9 +672,20 @@ def _step_targets(problem, w0, nlp_params, lbx, ubx):
     return w, solves, reached
 
 
-def _assess(system, report, free, targets, problem, w, box, solves, feasible, shortfall):
-    """The Design of an NLP solution `w`: checks, independent re-solves and residuals;
+def _solve(problem, w, P, box, meter, stage) -> tuple[np.ndarray, SolverStats]:
+    """`problem.solve` from `w`, said on `meter` before (the `stage`) and after (IPOPT's
+    status and iterations)."""
+    meter.stage(f"design: solving (IPOPT), {stage} ...")
+    found, stats = problem.solve(w, P, *box)
+    meter.stage(f"design: IPOPT {stats.status} after {stats.iterations} iterations")
+    return found, stats
+
+
+def _assess(system, report, free, targets, problem, box, solved, shortfall, meter):
+    """The Design of an NLP solution (`solved`: w, solves, feasible): checks,
+    independent re-solves and residuals, the families traced said on `meter`;
     `shortfall` names the solution in the text of a target it misses."""
+    w, solves, feasible = solved
     free_values, qbar = problem.split(w)
     theta = system.param_vector()
     theta[free.index] = free_values
@@ -673,10 +693,7 @@ def _assess(system, report, free, targets, problem, w, box, solves, feasible, sh
     hessian = np.linalg.eigvalsh(np.array(designed.V_hessian(qbar, theta)))
     problems = _equilibrium_problems(designed, report.equilibrium, qbar, hessian)
     notes = free.on_bounds(free_values)
-    try:
-        families = _families(designed, targets)
-    except LsmOcpError as error:  # no equilibrium to trace from: reported above
-        families = dict.fromkeys({t.mode for t in targets}, f"no family traced: {error}")
+    families = _checked_families(designed, targets, meter)
     stats = solves[-1][1]
     outcomes = [
         _assess_target(designed, target, block, w, qbar, theta, stats, box, families[target.mode])
@@ -721,6 +738,15 @@ def _assess(system, report, free, targets, problem, w, box, solves, feasible, sh
         solves=[{"stage": stage, **s.to_dict()} for stage, s in solves],
         system=designed,
     )
+
+
+def _checked_families(designed, targets, meter) -> dict:
+    """`_families` of the designed system, or for each mode the reason there is none
+    (no equilibrium to trace from: reported by `_equilibrium_problems`)."""
+    try:
+        return _families(designed, targets, meter, "designed")
+    except LsmOcpError as error:
+        return dict.fromkeys({t.mode for t in targets}, f"no family traced: {error}")
 
 
 def _unmet(targets, residuals) -> list[int]:
@@ -1199,14 +1225,15 @@ def _spec_outputs(path, spec) -> dict:
     return spec_outputs(path, spec, {"figure": ".png", "file": None})
 
 
-def designed_families(result: Design, max_step: float | None = None) -> list:
-    """The designed system's targeted families, traced up to their largest target energy."""
+def designed_families(result: Design, max_step: float | None = None, progress=True) -> list:
+    """The designed system's targeted families, traced up to their largest target energy
+    (`progress` of each trace as `trace_family`'s)."""
     families = []
     for mode in sorted({t.mode for t in result.targets}):
         energy = max(t.energy for t in result.targets if t.mode == mode)
         families.append(
             trace_family(
-                result.system, mode, energy, max_step=max_step or energy / 8, progress=False
+                result.system, mode, energy, max_step=max_step or energy / 8, progress=progress
             )
         )
     return families
