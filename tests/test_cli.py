@@ -270,9 +270,9 @@ def small_family(tmp_path_factory):
             "t.csv",
         ),
         (
-            "regulate {family} --energy 0.3 --damping 0.1 --periods 100000 "
+            "regulate {family} --energy 0.3 --damping 0.1 --periods 1000 "
             "--samples-per-period 1000 --out {d}/r.csv",
-            "--periods 100000 x --samples-per-period 1000 is 100000001 samples",
+            "--periods 1000 x --samples-per-period 1000 is 1000001 samples",
             "r.csv",
         ),
         (
