@@ -270,9 +270,9 @@ def small_family(tmp_path_factory):
             "t.csv",
         ),
         (
-            "regulate {family} --energy 0.3 --damping 0.1 --periods 100000 "
+            "regulate {family} --energy 0.3 --damping 0.1 --periods 1000 "
             "--samples-per-period 1000 --out {d}/r.csv",
-            "--periods 100000 x --samples-per-period 1000 is 100000001 samples",
+            "--periods 1000 x --samples-per-period 1000 is 1000001 samples",
             "r.csv",
         ),
         (
@@ -463,3 +463,54 @@ def test_family_progress_goes_to_stderr_with_json_too(tmp_path, capsys):
     assert code == 0, err
     assert json.loads(stdout)["modes"] == len(lsm_ocp.load_family(out))  # stdout: JSON only
     assert "double-pendulum-s1 mode 1 [" in err and "E = " in err
+
+
+def test_mode_progress_goes_to_stderr_with_json_too(capsys):
+    """mode traces from the linear limit: its progress on stderr, stdout the JSON alone;
+    solve_mode(progress=False) prints nothing (energies of this test alone: a mode solved
+    before is kept by the system, and its trace is not run again)."""
+    code, stdout, err = run(capsys, "mode", "double-pendulum-s1", "--energy", "0.137", "--json")
+    assert code == 0, err
+    assert json.loads(stdout)["energy"] == pytest.approx(0.137)
+    assert "double-pendulum-s1 mode 1 [" in err and "E = " in err
+    lsm_ocp.solve_mode(lsm_ocp.library.get("double-pendulum-s1"), 1, 0.141, progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_export_says_its_phases_on_stderr(tmp_path, capsys, small_family):
+    out = tmp_path / "e.csv"
+    argv = ["export", small_family, "--energy", "0.3", "--samples", "11", "--out", out]
+    code, stdout, err = run(capsys, *map(str, argv))
+    assert code == 0, err
+    assert "trajectory: sampling 11 points over one period" in err
+    assert f"trajectory: writing {out} (11 rows)" in err
+    assert "trajectory:" not in stdout and f"wrote {out}" in stdout
+
+
+def test_animate_counts_its_frames_on_stderr_every_tenth(tmp_path, capsys):
+    saved = tmp_path / "mode.json"
+    assert run(capsys, "mode", "pendulum-5", "--energy", "0.2", "--save", str(saved))[0] == 0
+    gif = tmp_path / "a.gif"
+    code, stdout, err = run(capsys, "animate", str(saved), "--frames", "20", "--out", str(gif))
+    assert code == 0, err
+    counted = [line for line in err.splitlines() if line.startswith("animate: frame")]
+    assert counted == [f"animate: frame {k}/20" for k in range(2, 21, 2)]
+    assert f"animate: writing {gif} (20 frames)" in err
+    assert "animate:" not in stdout
+
+
+def test_design_says_its_stages_on_stderr_and_json_stays_clean(tmp_path, capsys):
+    (tmp_path / "design.toml").write_text(DESIGN_SPEC)
+    argv = ["design", tmp_path / "design.toml", "--out", tmp_path / "d.json", "--json"]
+    code, stdout, err = run(capsys, *map(str, argv))
+    assert code in (0, 1), err
+    assert json.loads(stdout)["free"] == ["stiffness"]  # stdout: JSON only
+    lines = err.splitlines()
+    for stage in (
+        "design: tracing target(s) 1: family 1 of the nominal system to 2 J by trace_family",
+        "design: building the NLP (1 target(s), 1 free)",
+        "design: solving (IPOPT), target values at 1 ...",
+        "design: checking target(s) 1: family 1 of the designed system to 2 J by trace_family",
+    ):
+        assert any(line.startswith(stage) for line in lines), stage
+    assert any(line.startswith("design: IPOPT ") and "iterations" in line for line in lines)
