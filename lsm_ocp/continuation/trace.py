@@ -349,6 +349,7 @@ class Trace:
             special_points=tuple(self.family.special_points),
             state=self.state,
             unrefined=self.stepper.unrefined,
+            tangents=MappingProxyType(self.stepper.tangents),
             timings=MappingProxyType(self.recorder.timings),
         )
 

@@ -57,8 +57,9 @@ class TraceView:
     options : the `ContinuationOptions` (resolved: max_step set)
     modes : the accepted modes (trace order); special_points : found so far
     state : the `ContinuationState`; unrefined : the stepper's last candidate on the
-        continuation's mesh, ((E, w), determinant sign), or None; timings : seconds
-        spent so far per activity
+        continuation's mesh, ((E, w), determinant sign), or None; tangents : dw/dE of
+        accepted modes by index, where the stepper kept one (natural steps, the mode's
+        own mesh); timings : seconds spent so far per activity
     build : (mesh, kind) -> the mode problem; bill : (activity, seconds) -> None
     """
 
@@ -76,6 +77,7 @@ class TraceView:
     special_points: tuple
     state: ContinuationState
     unrefined: tuple | None
+    tangents: MappingProxyType
     timings: MappingProxyType
     build: Callable
     bill: Callable

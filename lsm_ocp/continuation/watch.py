@@ -223,17 +223,24 @@ class Local:
         )
 
 
-def _local(view, problem, z, slopes: bool = True, tangent: bool = True) -> Local:
-    """The `Local` of the solution z on `problem`'s mesh; the tangent with `tangent` or
-    `slopes`, the derivatives with `slopes` (`_with_slopes`)."""
+def _local(view, problem, z, slopes=True, tangent=True, known=(None, None)) -> Local:
+    """The `Local` of the solution z on `problem`'s mesh; `known` = (multipliers, dw/dE)
+    where the trace has them (an accepted mode's own, on its own mesh), else None each;
+    the tangent with `tangent` or `slopes`, the derivatives with `slopes`
+    (`_with_slopes`)."""
     w, energy = z[:-1], z[-1]
-    P = view.nlp_params(problem, energy)
-    multipliers = multipliers_of_transfer(problem.half_period_transfer(w, P, keep=True))
+    multipliers, response = known
+    if multipliers is None:
+        P = view.nlp_params(problem, energy)
+        multipliers = multipliers_of_transfer(problem.half_period_transfer(w, P, keep=True))
     values = np.asarray(event_functions(multipliers), dtype=float)
     local = Local(multipliers, values, watched_distances(multipliers), None, None)
     if not (slopes or tangent):
         return local
-    unit = arclength_tangent(view, problem, w, energy, np.r_[np.zeros(w.size), 1.0])
+    if response is None:
+        unit = arclength_tangent(view, problem, w, energy, np.r_[np.zeros(w.size), 1.0])
+    else:
+        unit = np.r_[response, 1.0] / np.linalg.norm(np.r_[response, 1.0])
     local = replace(local, tangent=unit)
     return _with_slopes(view, problem, z, local) if slopes else local
 
@@ -288,16 +295,19 @@ def _key(mode, problem) -> tuple:
 def _step_samples(view, problem, left, right, cache: dict):
     """(Chord, [Sample at a, Sample at b]) of the step from mode `left` to `right` on
     `problem`'s mesh (a mode from a coarser mesh is corrected onto it first); each
-    mode's `Local` is computed once (`cache`), its slopes where the step needs them
-    (`_near_zero`)."""
+    mode's `Local` is computed once (`cache`; from the mode's own multipliers and dw/dE
+    on its own mesh), its slopes where the step needs them (`_near_zero`)."""
     ends = [_on_mesh(view, problem, m) for m in (left, right)]
     chord = Chord(problem, ends[0], ends[1] - ends[0])
     keys = [_key(mode, problem) for mode in (left, right)]
     if len(cache) > 64:
         cache.clear()
-    for key, z in zip(keys, ends, strict=True):
+    indices = (len(view.modes) - 2, len(view.modes) - 1)
+    for mode, index, key, z in zip((left, right), indices, keys, ends, strict=True):
         if key not in cache:
-            cache[key] = _local(view, problem, z, slopes=False)
+            own = mode.mesh == problem.mesh and mode.kind == problem.kind
+            known = (mode.multipliers, view.tangents.get(index)) if own else (None, None)
+            cache[key] = _local(view, problem, z, slopes=False, known=known)
     if _near_zero(cache[keys[0]], cache[keys[1]], view.options):
         for key, z in zip(keys, ends, strict=True):
             cache[key] = _with_slopes(view, problem, z, cache[key])
