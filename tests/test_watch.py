@@ -204,6 +204,22 @@ def test_every_change_of_stability_between_modes_is_reported():
     assert unexplained_steps(family) == []
 
 
+def test_a_krein_bubble_narrower_than_the_step_is_found_at_its_edges(traced):
+    """pendulum-5-paper family 2 at max_step 0.5 has two Krein bubbles, at 0.0097-0.0113 J
+    and at 0.4142-0.4148 J (0.5 mJ wide, |mu| - 1 below 1e-3, inside one step of 0.09 J):
+    all four collisions are reported, and our own monodromies see the count off the
+    circle change across each, 2e-6 J either side of it."""
+    family = traced("pendulum-5-paper", 2, 0.6, max_step=0.5)
+    collisions = [p for p in family.special_points if p.kind is PointKind.KREIN_COLLISION]
+    energies = [p.energy for p in collisions]
+    assert len(energies) == 4 and not any(p.data.get("unresolved") for p in collisions)
+    assert 0.009 < energies[0] < energies[1] < 0.012 and 0.414 < energies[2] < energies[3] < 0.415
+    assert collisions[2].data["step"] == collisions[3].data["step"]  # both inside one step
+    for energy in energies:
+        below, above = (family.mode_at(energy + side * 2e-6) for side in (-1, 1))
+        assert own_off_circle(family.system, below) != own_off_circle(family.system, above)
+
+
 @pytest.mark.slow
 def test_events_after_folds_are_reported_and_folds_located(traced):
     """pendulum-5 family 1 to 46 J at max_step 1 turns twice in energy, the last steps
