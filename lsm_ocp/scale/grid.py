@@ -4,11 +4,11 @@ values of a cell (a tuple of indices, one per axis)."""
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.entries import ParameterEntry, parameter_entry
 from ..model.system import MechanicalSystem
 
 __all__ = [
@@ -47,7 +47,6 @@ class Axis:
         return {"label": self.label, "values": list(self.values)}
 
 
-_LABEL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[\s*(\d+)\s*\])?\s*$")
 _RESERVED = {"mode", "energy", "coordinate", "point"}
 
 
@@ -62,41 +61,15 @@ def grid_axes(system: MechanicalSystem, grid) -> list[Axis]:
     axes, taken = [], set()
     sizes = dict(zip(system.param_names, system.param_sizes, strict=True))
     for label, values in grid.items():
-        match = _LABEL.match(str(label))
-        if match is None or match.group(1) not in sizes:
-            raise ValueError(
-                f"grid key {label!r} is not a parameter of {system.name}: give one of "
-                f"{list(system.param_names)}, or one entry of a vector parameter as NAME[i] "
-                "(i from 1)."
-            )
-        name, index = match.group(1), match.group(2)
-        size = sizes[name]
-        if index is not None:
-            entry = int(index) - 1
-            if size == 1:
-                raise ValueError(f"grid key {label!r}: {name} is a scalar parameter, use {name!r}.")
-            if not 0 <= entry < size:
-                raise ValueError(
-                    f"grid key {label!r}: {name} has entries {name}[1] .. {name}[{size}]."
-                )
-        else:
-            entry = None
-        entries = set(range(size)) if entry is None else {entry}
+        found = parameter_entry(system, label, "grid key")
+        name, entry = found.name, found.entry
+        entries = set(range(sizes[name])) if entry is None else {entry}
         if any((name, e) in taken for e in entries):
             raise ValueError(f"grid key {label!r} sets an entry of {name} another key sets too.")
         taken |= {(name, e) for e in entries}
-        dim = name if entry is None else f"{name}_{entry + 1}"
-        if dim in _RESERVED:
-            raise ValueError(f"grid key {label!r}: the dimension {dim!r} is reserved.")
-        axes.append(
-            Axis(
-                f"{name}[{entry + 1}]" if entry is not None else name,
-                dim,
-                name,
-                entry,
-                _axis_values(label, values),
-            )
-        )
+        if found.dim in _RESERVED:
+            raise ValueError(f"grid key {label!r}: the dimension {found.dim!r} is reserved.")
+        axes.append(Axis(found.label, found.dim, name, entry, _axis_values(label, values)))
     check_grid_size({axis.label: len(axis.values) for axis in axes})
     return axes
 
@@ -174,14 +147,8 @@ def cell_params(system: MechanicalSystem, axes, cell) -> dict:
     others as in `system`."""
     values = {}
     for axis, index in zip(axes, cell, strict=True):
-        value = axis.values[index]
         current = values.get(axis.name, system.params[axis.name])
-        if axis.entry is None:
-            values[axis.name] = [value] * np.size(current) if np.ndim(current) else value
-        else:
-            current = list(np.ravel(current))
-            current[axis.entry] = value
-            values[axis.name] = current
+        values[axis.name] = ParameterEntry(axis.name, axis.entry).set(current, axis.values[index])
     return values
 
 
