@@ -45,6 +45,27 @@ def dop853_shooting_determinant(system, q0, half_period):
     return np.linalg.det(J)
 
 
+def dop853_brake_orbit(system, q0, half_period, energy, qbar, tol=1e-12):
+    """(q0 (n,), q1 (n,), T/2) of the brake orbit at `energy` J above V(`qbar`) of
+    `system` (its parameter values) near the guess (`q0`, `half_period`): Newton on
+    (q0, T/2) for p(T/2) = 0 and V(q0) - V(qbar) = energy, each residual and Jacobian
+    from the variational equations by scipy's DOP853 (`dop853_transfer`), to `tol`."""
+    params, n = system.param_vector(), system.n
+    Vbar = float(system.V(qbar, params))
+    z = np.r_[np.asarray(q0, dtype=float), half_period]
+    for _ in range(20):
+        x, Phi = dop853_transfer(system, np.r_[z[:n], np.zeros(n)], z[n])
+        g = np.r_[x[n:], float(system.V(z[:n], params)) - Vbar - energy]
+        if np.max(np.abs(g)) <= tol:
+            return z[:n], x[:n], z[n]
+        J = np.zeros((n + 1, n + 1))
+        J[:n, :n] = Phi[n:, :n]
+        J[:n, n] = np.array(system.f(x, params)).ravel()[n:]
+        J[n, :n] = np.array(system.V_gradient(z[:n], params)).ravel()
+        z = z - np.linalg.solve(J, g)
+    raise AssertionError(f"the shooting Newton did not converge (residual {np.max(np.abs(g)):.1e})")
+
+
 def minus_one_crossing(family, near, width=0.02):
     """The energy (J) within `width` of `near` where a multiplier pair of `family`'s
     orbits (`Family.mode_at`) passes -1, located by brentq to 1e-9 J on mu + 1/mu + 2

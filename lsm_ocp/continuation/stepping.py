@@ -37,6 +37,7 @@ class FailureReason(enum.Enum):
     CORRECTOR = "corrector"  # Newton did not converge
     BRANCH_GUARD = "branch guard"  # the corrected step left the branch
     SINGULAR_INERTIA = "singular inertia"  # M singular on the orbit
+    VERIFICATION = "verification"  # the orbit did not verify, the mesh refined
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,7 @@ class Stepper:
         if not stats.feasible:
             return StepFailure(FailureReason.CORRECTOR, str(stats.status))
         failure = (
-            branch_guard(view, problem, w, predicted_w, w_last)
+            branch_guard(view.options, view.report, problem, w, predicted_w, w_last)
             or tangent_guard(
                 view, problem, self.tangent_on(problem, len(view.modes) - 1), w, energy, w_last
             )
@@ -201,9 +202,9 @@ class Stepper:
         view.bill("solve", time.perf_counter() - started)
         if not stats.feasible:
             return StepFailure(FailureReason.CORRECTOR, str(stats.status))
-        failure = branch_guard(view, problem, w, predicted_w, w_last) or self.index_guard(
-            problem, start, np.r_[w, energy], direction
-        )
+        failure = branch_guard(
+            view.options, view.report, problem, w, predicted_w, w_last
+        ) or self.index_guard(problem, start, np.r_[w, energy], direction)
         if failure:
             return failure
         self.unrefined = (energy, w), stats.jacobian_sign
@@ -360,17 +361,17 @@ def extrapolate(modes, tangents, problem, energy, w_last, secant_w, secant_E) ->
     return w_last + secant_w * ((energy - last.energy) / secant_E)
 
 
-def branch_guard(view: TraceView, problem, w, predicted, w_last) -> StepFailure | None:
+def branch_guard(options, report, problem, w, predicted, w_last) -> StepFailure | None:
     """A failure if the corrected step jumped off the branch (its period, its modal
-    content, or a correction larger than the step), else None."""
-    options = view.options
+    content in `report`'s linear modes, or a correction larger than the step), else None;
+    the tolerances are `options`' (`ContinuationOptions`)."""
     span = problem.duration_index()
     ratio = w[span][0] / predicted[span][0]
     if abs(ratio - 1) > options.period_tol:
         return _guard(f"T/2 moved {100 * (ratio - 1):+.1f}% from the prediction")
     q0, expected_q0, last_q0 = (_brake_point(problem, v) for v in (w, predicted, w_last))
-    found = modal_coordinates(view.report, q0)
-    expected = modal_coordinates(view.report, expected_q0)
+    found = modal_coordinates(report, q0)
+    expected = modal_coordinates(report, expected_q0)
     cosine = found @ expected / (np.linalg.norm(found) * np.linalg.norm(expected))
     if cosine < options.similarity_tol:
         return _guard(f"modal content cosine {cosine:.4f} with the prediction")
@@ -435,7 +436,9 @@ def walk(view: TraceView, problem, w, start, end, sign, tangent=None, depth: int
         P = view.nlp_params(problem, energy)
         solved = problem.newton(predicted, P, duration_box(problem, predicted))
         corrected, stats = solved.unknowns, solved.stats
-        if not stats.feasible or branch_guard(view, problem, corrected, predicted, w):
+        if not stats.feasible or branch_guard(
+            options, view.report, problem, corrected, predicted, w
+        ):
             return None
         if depth and stats.jacobian_sign not in (None, sign):
             again = walk(view, problem, w, start, energy, sign, tangent, depth - 1)

@@ -1,0 +1,227 @@
+"""One mode followed in a parameter at fixed energy, as a value: `ParameterFamily`, its
+stop (`ParameterStop`, `ParameterStopKind`) and its file.
+
+The file is JSON lines (`io.write_records`, kind "parameter family"): a header with the
+nominal model (serialized), the parameter's label, the mode, the energy and the
+options, then one record per mode with its parameter value, then the stop. Each mode
+is a mode of the stored model with that parameter value (`ParameterEntry.applied`).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..io.files import package_version, parse_record, read_records, stored_system, write_records
+from ..model.entries import ParameterEntry
+from ..model.system import MechanicalSystem
+from ..orbit.mode import Mode
+from .options import ContinuationOptions
+
+__all__ = ["ParameterFamily", "ParameterStop", "ParameterStopKind", "load_parameter_family"]
+
+KIND = "parameter family"  # the file kind
+
+
+class ParameterStopKind(enum.Enum):
+    """Why a continuation in a parameter ended."""
+
+    NOT_STARTED = "not started"
+    REACHED = "reached stop"
+    STEP_TOO_SMALL = "step too small"  # repeated failures (a fold in the parameter, ...)
+    MODEL_REFUSED = "model refused"  # analyze refused the system (M, the equilibrium)
+    INTERRUPTED = "interrupted"
+
+
+@dataclass(frozen=True)
+class ParameterStop:
+    """The end of a continuation in a parameter: its `kind`, a sentence for people and
+    the parameter `value` of the last mode (None before the first)."""
+
+    kind: ParameterStopKind = ParameterStopKind.NOT_STARTED
+    message: str = "not started"
+    value: float | None = None
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind.name, "message": self.message, "value": self.value}
+
+    @classmethod
+    def from_dict(cls, data) -> ParameterStop:
+        value = data.get("value")
+        kind = ParameterStopKind[data["kind"]]
+        return cls(kind, str(data["message"]), None if value is None else float(value))
+
+
+@dataclass
+class ParameterFamily:
+    """The brake orbits of linear mode `mode` at `energy` (J above V(qbar), re-evaluated
+    at each parameter value) as the parameter `entry` goes from `start_value` towards
+    `stop_value` (a value).
+
+    system : the nominal MechanicalSystem (the start's); each mode's `system` is it with
+        the parameter at that mode's value. modes : verified Modes in continuation
+        order, each with its Floquet multipliers; values : their parameter values.
+    stop : a `ParameterStop`; max_step : the largest parameter step (the parameter's
+    units); options : the `ContinuationOptions` of the tolerances and verification.
+    """
+
+    system: MechanicalSystem
+    system_info: dict
+    entry: ParameterEntry
+    mode: int
+    energy: float
+    start_value: float
+    stop_value: float
+    max_step: float
+    options: ContinuationOptions = field(default_factory=ContinuationOptions)
+    modes: list = field(default_factory=list)
+    values: list = field(default_factory=list)
+    stop: ParameterStop = field(default_factory=ParameterStop)
+    timings: dict = field(default_factory=dict)
+    package_version: str = field(default_factory=package_version)
+
+    @property
+    def parameter(self) -> str:
+        """The parameter's label ("stiffness", "stiffness[2]")."""
+        return self.entry.label
+
+    @property
+    def parameter_values(self) -> np.ndarray:
+        """(N,) the parameter value of each mode."""
+        return np.array(self.values, dtype=float)
+
+    @property
+    def periods(self) -> np.ndarray:
+        """(N,) periods T, s."""
+        return np.array([m.period for m in self.modes])
+
+    @property
+    def brake_points(self) -> np.ndarray:
+        """(N, 2, n): q0 and q1 of each mode."""
+        n = self.system.n
+        return np.array([[m.q0, m.q1] for m in self.modes]).reshape(len(self), 2, n)
+
+    @property
+    def equilibria(self) -> np.ndarray:
+        """(N, n): the equilibrium qbar at each parameter value."""
+        return np.array([m.equilibrium for m in self.modes]).reshape(len(self), self.system.n)
+
+    @property
+    def multipliers(self) -> np.ndarray:
+        """(N, 2n) complex Floquet multipliers of every mode."""
+        rows = [m.multipliers for m in self.modes]
+        return np.array(rows, dtype=complex).reshape(len(self), 2 * self.system.n)
+
+    @property
+    def stable(self) -> np.ndarray:
+        """(N,) bool: every mode's multipliers on the unit circle (`Mode.stable`)."""
+        return np.array([bool(m.stable) for m in self.modes], dtype=bool)
+
+    @property
+    def closures(self) -> np.ndarray:
+        """(N,) the independent closure error of each mode."""
+        return np.array([m.verification.closure_error for m in self.modes])
+
+    @property
+    def all_verified(self) -> bool:
+        return all(m.verified for m in self.modes)
+
+    def __len__(self) -> int:
+        return len(self.modes)
+
+    def summary(self) -> str:
+        """A few lines for people: the span, the stop, verification, periods, stability."""
+        values = self.parameter_values
+        span = f"{values[0]:.6g} .. {values[-1]:.6g}" if len(self) else "none"
+        changes = np.flatnonzero(np.diff(self.stable.astype(int))) if len(self) else []
+        return "\n".join(
+            [
+                f"{self.system_info['name']} mode {self.mode} at E = {self.energy:g} J: "
+                f"{len(self)} modes, {self.parameter} = {span} (asked {self.stop_value:g})",
+                f"  stop: {self.stop.message}",
+                f"  worst closure {np.max(self.closures) if len(self) else float('nan'):.2e}, "
+                f"all verified: {self.all_verified}",
+                f"  period {self.periods[0] if len(self) else float('nan'):.6g} s -> "
+                f"{self.periods[-1] if len(self) else float('nan'):.6g} s",
+                "  stability changes between "
+                + (
+                    ", ".join(f"{values[i]:.6g} and {values[i + 1]:.6g}" for i in changes) or "none"
+                ),
+            ]
+        )
+
+    # -- files --------------------------------------------------------------------------
+
+    def header(self) -> dict:
+        """The fields fixed when the continuation starts, with the nominal model."""
+        return {
+            "system": self.system_info,
+            "model": self.system.serialize(),
+            "parameter": {"name": self.entry.name, "entry": self.entry.entry},
+            "mode": self.mode,
+            "energy": self.energy,
+            "start_value": self.start_value,
+            "stop_value": self.stop_value,
+            "max_step": self.max_step,
+            "options": self.options.to_dict(),
+            "package_version": self.package_version,
+        }
+
+    def save(self, path, overwrite: bool = False) -> None:
+        """Write the family (its model, every mode with its parameter value and
+        verification, the stop) as one file, atomically; a file holding modes is
+        replaced only with `overwrite=True`."""
+        records = [
+            {"mode": mode.to_dict(), "value": value}  # "mode" first: check_writable counts it
+            for value, mode in zip(self.values, self.modes, strict=True)
+        ]
+        records.append({"stop": self.stop.to_dict(), "timings": self.timings})
+        write_records(path, KIND, self.header(), records, overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path, system: MechanicalSystem | None = None) -> ParameterFamily:
+        """Read a file written by `save`; its modes are of the model stored in it
+        (`system`, if given, must be that model)."""
+        header, records = read_records(path, KIND)
+        system = stored_system(path, header.get("model"), system)
+        family = parse_record(path, "the header", lambda: _family_of(cls, header, system))
+        for number, record in enumerate(records, start=2):
+            parse_record(path, f"line {number}", lambda r=record: _read_record(family, r))
+        return family
+
+
+def _family_of(cls, header, system) -> ParameterFamily:
+    """The ParameterFamily (no modes yet) of a file's header."""
+    parameter = header["parameter"]
+    entry = parameter["entry"]
+    return cls(
+        system=system,
+        system_info=dict(header["system"]),
+        entry=ParameterEntry(str(parameter["name"]), None if entry is None else int(entry)),
+        mode=int(header["mode"]),
+        energy=float(header["energy"]),
+        start_value=float(header["start_value"]),
+        stop_value=float(header["stop_value"]),
+        max_step=float(header["max_step"]),
+        options=ContinuationOptions.from_dict(header["options"]),
+        package_version=str(header.get("package_version", "unknown")),
+    )
+
+
+def _read_record(family: ParameterFamily, record: dict) -> None:
+    """Add a file record to `family`: a mode at its parameter value, or the stop."""
+    if "mode" in record:
+        value = float(record["value"])
+        system = family.entry.applied(family.system, value)
+        family.modes.append(Mode.from_dict(record["mode"], system))
+        family.values.append(value)
+        return
+    family.stop = ParameterStop.from_dict(record["stop"])
+    family.timings = dict(record.get("timings") or {})
+
+
+def load_parameter_family(path, system: MechanicalSystem | None = None) -> ParameterFamily:
+    """Read a file written by `ParameterFamily.save`; see `ParameterFamily.load`."""
+    return ParameterFamily.load(path, system)

@@ -1,0 +1,163 @@
+"""Continuation in a parameter at fixed energy (`lsm_ocp.trace_parameter`).
+
+Truths from outside the code under test: at parameter values written here, each orbit
+is compared with a shooting solve by scipy's DOP853 on the system's own equations
+(`independent.dop853_brake_orbit`, the equilibrium found by scipy's root on grad V),
+and with `trace_family` of the system at that value."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from independent import dop853_brake_orbit
+from scipy.optimize import root
+
+import lsm_ocp
+from lsm_ocp import ParameterFamily
+from lsm_ocp.continuation.parameter_family import ParameterStopKind
+
+ENERGY = 2.0  # J above the equilibrium
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    return lsm_ocp.library.get("double-pendulum-s1")
+
+
+@pytest.fixture(scope="module")
+def stiffer(pendulum):
+    """Mode 1 at 2 J as the stiffness goes from 10 to 12 N m/rad in steps of at most 1."""
+    return lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 12.0, max_step=1.0, progress=False
+    )
+
+
+def _equilibrium(system):
+    """qbar of `system` by scipy's root on grad V from q = 0 (not lsm_ocp's analysis)."""
+    params = system.param_vector()
+
+    def gradient(q):
+        return np.array(system.V_gradient(q, params)).ravel()
+
+    found = root(gradient, np.zeros(system.n), tol=1e-13)
+    assert np.max(np.abs(gradient(found.x))) < 1e-12
+    return found.x
+
+
+def _at(family: ParameterFamily, value: float):
+    index = int(np.flatnonzero(family.parameter_values == value)[0])
+    return family.modes[index]
+
+
+def _check_against_shooting(system, mode):
+    """The brake points of `mode` against the DOP853 shooting solve at its energy."""
+    qbar = _equilibrium(system)
+    assert np.allclose(mode.equilibrium, qbar, atol=1e-10)
+    q0, q1, half = dop853_brake_orbit(system, mode.q0, mode.period / 2, ENERGY, qbar)
+    assert np.max(np.abs(mode.q0 - q0)) < 1e-8
+    assert np.max(np.abs(mode.q1 - q1)) < 1e-8
+    assert abs(mode.period / 2 - half) < 1e-8
+
+
+def test_orbits_along_the_stiffness_match_shooting_and_families(pendulum, stiffer):
+    assert stiffer.stop.kind is ParameterStopKind.REACHED
+    assert stiffer.parameter_values[0] == 10.0 and stiffer.parameter_values[-1] == 12.0
+    assert np.all(np.diff(stiffer.parameter_values) > 0)
+    assert np.all(np.diff(stiffer.parameter_values) <= 1.0 + 1e-12)
+    assert stiffer.all_verified and len(stiffer) >= 3
+    for k in (11.0, 12.0):
+        system = pendulum.with_params(stiffness=k)
+        mode = _at(stiffer, k)
+        assert np.allclose(mode.params, system.param_vector())
+        _check_against_shooting(system, mode)
+        family = lsm_ocp.trace_family(system, 1, ENERGY, max_step=0.25, progress=False)
+        traced = family.modes[-1]
+        assert traced.energy == ENERGY
+        assert np.max(np.abs(traced.q0 - mode.q0)) < 1e-8
+        assert np.max(np.abs(traced.q1 - mode.q1)) < 1e-8
+
+
+def test_multipliers_and_stability_of_every_orbit(stiffer):
+    multipliers = stiffer.multipliers
+    assert multipliers.shape == (len(stiffer), 4)
+    assert np.all(np.isfinite(multipliers))
+    assert stiffer.stable.shape == (len(stiffer),)
+    # a conservative system: the multipliers come in pairs (mu, 1/mu)
+    for row in multipliers:
+        assert np.allclose(np.sort_complex(row), np.sort_complex(1 / row), atol=1e-6)
+
+
+def test_a_moving_equilibrium_keeps_the_energy_above_it(pendulum):
+    """rest_angle moves qbar: the energy is re-measured above V(qbar) at each value."""
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "rest_angle", 0.2, max_step=0.1, progress=False
+    )
+    assert family.stop.kind is ParameterStopKind.REACHED and family.all_verified
+    system = pendulum.with_params(rest_angle=0.2)
+    mode = _at(family, 0.2)
+    assert np.linalg.norm(mode.equilibrium) > 0.05  # it moved
+    _check_against_shooting(system, mode)
+
+
+def test_stop_below_the_start(pendulum):
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 8.0, max_step=1.0, progress=False
+    )
+    assert family.stop.kind is ParameterStopKind.REACHED
+    assert family.parameter_values[-1] == 8.0
+    assert np.all(np.diff(family.parameter_values) < 0)
+    assert family.all_verified
+    _check_against_shooting(pendulum.with_params(stiffness=8.0), _at(family, 8.0))
+
+
+def test_save_and_load_keep_the_model_and_every_mode(stiffer, tmp_path):
+    path = tmp_path / "k.jsonl"
+    stiffer.save(path)
+    loaded = lsm_ocp.load_parameter_family(path)
+    assert loaded.parameter == "stiffness" and loaded.stop == stiffer.stop
+    assert np.array_equal(loaded.parameter_values, stiffer.parameter_values)
+    assert np.array_equal(loaded.brake_points, stiffer.brake_points)
+    assert np.array_equal(loaded.multipliers, stiffer.multipliers)
+    assert loaded.system.differences(stiffer.system) == []
+    last = loaded.modes[-1]
+    assert last.system.params["stiffness"] == 12.0 and last.verified
+    with pytest.raises(lsm_ocp.FileError, match="holds 3 modes; refusing to overwrite"):
+        stiffer.save(path)
+
+
+@pytest.mark.parametrize(
+    ("name", "arguments", "error", "message"),
+    [
+        ("double-pendulum-s1", {"parameter": "stiff"}, ValueError, "parameter 'stiff' is not a"),
+        (
+            "double-pendulum-s1",
+            {"parameter": "stiffness[2]"},
+            ValueError,
+            "stiffness is a scalar parameter",
+        ),
+        (
+            "pendulum-5",
+            {"parameter": "stiffness[6]"},
+            ValueError,
+            r"stiffness has entries stiffness\[1\] .. stiffness\[5\]",
+        ),
+        ("double-pendulum-s1", {"stop": 10.0}, ValueError, "stop = 10 is the start value"),
+        ("double-pendulum-s1", {"stop": float("nan")}, ValueError, "stop must be a finite"),
+        ("double-pendulum-s1", {"energy": 0.0}, ValueError, "energy"),
+        ("double-pendulum-s1", {"energy": -1.0}, ValueError, "energy"),
+        ("double-pendulum-s1", {"max_step": 0.0}, ValueError, "max_step"),
+        ("double-pendulum-s1", {"mode": 3}, ValueError, "mode"),
+    ],
+)
+def test_bad_requests_are_refused_naming_the_argument(name, arguments, error, message):
+    system = lsm_ocp.library.get(name)
+    request = {"mode": 1, "energy": ENERGY, "parameter": "stiffness", "stop": 12.0}
+    with pytest.raises(error, match=message):
+        lsm_ocp.trace_parameter(system, **{**request, **arguments}, progress=False)
+
+
+def test_a_start_of_another_system_is_refused(pendulum, stiffer):
+    with pytest.raises(ValueError, match=r"start cannot begin .* parameter values"):
+        lsm_ocp.trace_parameter(
+            pendulum, 1, ENERGY, "stiffness", 8.0, start=stiffer.modes[-1], progress=False
+        )
