@@ -33,6 +33,7 @@ def trace_parameter(
     start: Mode | None = None,
     max_step: float | None = None,
     options: ContinuationOptions | None = None,
+    locate_tol: float = 1e-6,
     progress=True,
 ) -> ParameterFamily:
     """Follow the brake orbit of linear mode `mode` at `energy` (J above the equilibrium,
@@ -47,10 +48,13 @@ def trace_parameter(
         `solve_mode(system, mode, energy)`, the member of family `mode`
     max_step : the largest step in the parameter (its units); default |stop - start| / 10
     options : `ContinuationOptions` (branch guard tolerances, verification)
+    locate_tol : special points are located to this width in the parameter (its units)
     progress : a progress line on stderr (and that of the default start's trace)
 
     Returns a `ParameterFamily`: `parameter_values` (N,), `modes` (each verified, a mode
-    of `system` with the parameter at that value), `multipliers`, `stable`, `stop`.
+    of `system` with the parameter at that value), `multipliers`, `stable`,
+    `special_points` (`ParameterPoint`: branch points, stability changes, period
+    doublings, Krein collisions, from sign changes between consecutive orbits), `stop`.
     ValueError or TypeError naming the argument for a bad request.
     """
     if not isinstance(system, MechanicalSystem):
@@ -61,13 +65,14 @@ def trace_parameter(
     first = entry.value_in(system)
     stop = _checked_stop(stop, entry.label, first)
     max_step = abs(stop - first) / 10 if max_step is None else positive("max_step", max_step)
+    locate_tol = positive("locate_tol", locate_tol)
     options = options or ContinuationOptions()
     if start is None:
         start = solve_mode(system, mode, energy, options=options, progress=progress)
     _check_start(start, system, mode, energy)
     problem = ParameterProblem(system, entry, mode, energy, options)
     with interrupts.deferred(), blas_single_threaded():
-        return trace_from_mode(problem, start, stop, max_step, progress)
+        return trace_from_mode(problem, start, stop, max_step, locate_tol, progress)
 
 
 def _checked_stop(stop, label: str, first: float) -> float:

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from independent import dop853_brake_orbit
+from independent import dop853_brake_orbit, dop853_shooting_determinant
 from scipy.optimize import root
 
 import lsm_ocp
-from lsm_ocp import ParameterFamily
+from lsm_ocp import ParameterFamily, PointKind
 from lsm_ocp.continuation.parameter_family import ParameterStopKind
 
 ENERGY = 2.0  # J above the equilibrium
@@ -110,6 +110,33 @@ def test_stop_below_the_start(pendulum):
     _check_against_shooting(pendulum.with_params(stiffness=8.0), _at(family, 8.0))
 
 
+def test_the_branch_point_of_family_1_at_k_10_is_found_in_the_stiffness(pendulum, traced):
+    """At the energy of family 1's branch point at k = 10 (`trace_family`), the branch
+    point along the stiffness is at k = 10, to 1e-6, from either side; the DOP853
+    shooting determinant has opposite signs 1e-3 on either side of it."""
+    energy = traced("double-pendulum-s1", 1, 9.0, max_step=0.1).branch_points[0]
+    for first, last, step in ((9.8, 10.2, 0.1), (10.3, 9.7, 0.25)):
+        nominal = pendulum.with_params(stiffness=first)
+        family = lsm_ocp.trace_parameter(
+            nominal, 1, energy, "stiffness", last, max_step=step, progress=False
+        )
+        assert family.stop.kind is ParameterStopKind.REACHED and family.all_verified
+        points = family.special_points
+        assert [p.kind for p in points] == [PointKind.BRANCH_POINT]
+        assert abs(points[0].value - 10.0) < 1e-6
+        low, high = points[0].data["bracket"]
+        assert high - low <= 1e-6
+    guess = family.modes[int(np.argmin(np.abs(family.parameter_values - 10.0)))]
+    signs = []
+    for k in (points[0].value - 1e-3, points[0].value + 1e-3):
+        system = pendulum.with_params(stiffness=k)
+        qbar = _equilibrium(system)
+        q0, _, half = dop853_brake_orbit(system, guess.q0, guess.period / 2, energy, qbar)
+        assert np.max(np.abs(q0 - guess.q0)) < 1e-2  # the same branch
+        signs.append(np.sign(dop853_shooting_determinant(system, q0, half)))
+    assert signs[0] == -signs[1]
+
+
 def test_save_and_load_keep_the_model_and_every_mode(stiffer, tmp_path):
     path = tmp_path / "k.jsonl"
     stiffer.save(path)
@@ -119,6 +146,7 @@ def test_save_and_load_keep_the_model_and_every_mode(stiffer, tmp_path):
     assert np.array_equal(loaded.brake_points, stiffer.brake_points)
     assert np.array_equal(loaded.multipliers, stiffer.multipliers)
     assert loaded.system.differences(stiffer.system) == []
+    assert loaded.special_points == stiffer.special_points
     last = loaded.modes[-1]
     assert last.system.params["stiffness"] == 12.0 and last.verified
     with pytest.raises(lsm_ocp.FileError, match="holds 3 modes; refusing to overwrite"):

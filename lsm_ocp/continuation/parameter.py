@@ -32,12 +32,14 @@ from ..errors import ModelError
 from ..model.analysis import Report, analyze
 from ..model.entries import ParameterEntry
 from ..model.system import MechanicalSystem
+from ..orbit import stability
 from ..orbit.mode import Mode
 from ..orbit.problem import NlpParameters, duration_box, mode_problem
 from ..orbit.refine import MAX_INTERVALS, build_mode, multipliers_of, refine_mesh
 from ..progress import Meter
 from .family import unknowns_on
 from .options import ContinuationOptions
+from .parameter_events import locate_events, merged, test_values
 from .parameter_family import ParameterFamily, ParameterStop, ParameterStopKind
 from .stepping import FailureReason, StepFailure, branch_guard
 
@@ -68,14 +70,96 @@ class ParameterProblem:
             self.energy, report.equilibrium_energy, report.equilibrium, system.param_vector()
         )
 
+    def solve(self, value: float, near: _Point, problem, predicted):
+        """The corrected solution at parameter `value` by Newton from the `predicted`
+        unknowns of `problem` (a `ModeProblem` of the model), checked by the branch guard
+        against the orbit `near`: a `_Solved`, a StepFailure, or a `_Refusal`."""
+        try:
+            system, report = self.at(value, near.report.equilibrium)
+        except ModelError as error:
+            return _Refusal(str(error))
+        P = self.nlp_params(system, report)
+        solved = problem.newton(predicted, P, duration_box(problem, predicted), reuse=True)
+        if not solved.stats.feasible:
+            return StepFailure(FailureReason.CORRECTOR, str(solved.stats.status))
+        w, w_near = solved.unknowns, unknowns_on(problem, near.report, near.mode)
+        failure = branch_guard(self.options, report, problem, w, predicted, w_near)
+        return failure or _Solved(value, system, report, problem, w, P, solved.stats)
+
+    def accepted(self, solved: _Solved, scale: float) -> _Point | StepFailure:
+        """The orbit of a `solved` solution, verified independently (the mesh refined
+        where the closure asks), with its multipliers and test values (the determinant
+        scaled by exp(-`scale`))."""
+        checks = self.options.verify
+        system, report = solved.system, solved.report
+        try:
+            mode = build_mode(
+                system,
+                report,
+                solved.problem,
+                self.mode,
+                solved.w,
+                solved.P,
+                solved.stats,
+                True,
+                checks,
+            )
+        except ModelError as error:  # M singular on the orbit
+            return StepFailure(FailureReason.SINGULAR_INERTIA, str(error))
+        if mode.verification.closure_error > checks.closure_tol:
+            mode = refine_mesh(system, report, mode, None, MAX_INTERVALS, checks)
+        if not mode.verified:
+            closure = mode.verification.closure_error
+            return StepFailure(FailureReason.VERIFICATION, f"not verified (closure {closure:.1e})")
+        path = {"method": "parameter", "parameter": self.entry.label}
+        return self.point(solved.value, replace(mode, path=path), report, scale)
+
+    def point(self, value: float, mode: Mode, report: Report, scale: float) -> _Point:
+        """The accepted `_Point` of a verified `mode` at `value`, with its multipliers
+        and test values."""
+        mode = replace(mode, multipliers=multipliers_of(mode.system, report, mode))
+        problem = mode_problem(self.system, mode.mesh, mode.kind)
+        P = self.nlp_params(mode.system, report)
+        tests = test_values(mode.multipliers, problem.jacobian_sign(mode.unknowns, P), scale)
+        return _Point(value, mode, report, tests)
+
+    def tests_at(self, value: float, a: _Point, b: _Point, scale: float):
+        """The test values at `value` between the orbits `a` and `b` (the corrector from
+        their chord, on b's mesh), or None where it fails."""
+        problem = mode_problem(self.system, b.mode.mesh, b.mode.kind)
+        w_a, w_b = (unknowns_on(problem, p.report, p.mode) for p in (a, b))
+        predicted = w_a + (value - a.value) / (b.value - a.value) * (w_b - w_a)
+        solved = self.solve(value, a, problem, predicted)
+        if not isinstance(solved, _Solved):
+            return None
+        w, P = solved.w, solved.P
+        multipliers = stability.multipliers_of_transfer(problem.half_period_transfer(w, P))
+        return test_values(multipliers, problem.jacobian_sign(w, P), scale)
+
+
+@dataclass(frozen=True)
+class _Solved:
+    """A corrected solution: parameter `value`, the system and its report there, the
+    mode `problem`, unknowns `w`, NLP parameters `P` and the solver's `stats`."""
+
+    value: float
+    system: MechanicalSystem
+    report: Report
+    problem: object
+    w: np.ndarray
+    P: NlpParameters
+    stats: object
+
 
 @dataclass(frozen=True)
 class _Point:
-    """An accepted orbit: its parameter `value`, verified `mode` and the `report` there."""
+    """An accepted orbit: its parameter `value`, verified `mode`, the `report` there
+    and its `tests` (`parameter_events.test_values`)."""
 
     value: float
     mode: Mode
     report: Report
+    tests: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -86,29 +170,37 @@ class _Refusal:
 
 
 def trace_from_mode(
-    problem: ParameterProblem, start: Mode, stop: float, max_step: float, progress=True
+    problem: ParameterProblem,
+    start: Mode,
+    stop: float,
+    max_step: float,
+    locate_tol: float = 1e-6,
+    progress=True,
 ) -> ParameterFamily:
     """Follow `start` (a verified Mode of `problem.system` at `problem.energy`) in the
-    parameter from its value in the system to `stop`, steps at most `max_step` (the
-    parameter's units). SIGINT or SIGTERM ends it after the current step (stop kind
-    INTERRUPTED), the modes kept."""
-    return ParameterTrace(problem, start, stop, max_step, Meter(progress is True)).run()
+    parameter from its value in the system to `stop`, steps at most `max_step`, special
+    points located to `locate_tol` (both in the parameter's units). SIGINT or SIGTERM
+    ends it after the current step (stop kind INTERRUPTED), the modes kept."""
+    trace = ParameterTrace(problem, start, stop, max_step, locate_tol, Meter(progress is True))
+    return trace.run()
 
 
 class ParameterTrace:
-    """One continuation in a parameter: its accepted `points`, the `step` it goes on
-    with and the last failure; `run` steps until a stop."""
+    """One continuation in a parameter: its accepted `points`, special `events`, the
+    `step` it goes on with and the last failure; `run` steps until a stop."""
 
-    def __init__(self, problem: ParameterProblem, start: Mode, stop, max_step, meter: Meter):
+    def __init__(self, problem: ParameterProblem, start: Mode, stop, max_step, locate_tol, meter):
         self.problem, self.target, self.max_step, self.meter = problem, float(stop), max_step, meter
-        self.min_step = problem.options.min_step_ratio * max_step
+        self.min_step, self.locate_tol = problem.options.min_step_ratio * max_step, locate_tol
         report = analyze(problem.system)
-        multipliers = multipliers_of(problem.system, report, start)
-        path = {"method": "parameter", "parameter": problem.entry.label, "from": "start"}
         value = problem.entry.value_in(problem.system)
-        self.points = [_Point(value, replace(start, multipliers=multipliers, path=path), report)]
-        self.step, self.failure = max_step, None
-        self.timings = {"solve": 0.0, "verify": 0.0}
+        path = {"method": "parameter", "parameter": problem.entry.label, "from": "start"}
+        P = problem.nlp_params(problem.system, report)
+        brake = mode_problem(problem.system, start.mesh, start.kind)
+        self.scale = brake.jacobian_sign(start.unknowns, P)[1]  # log |det| at the start
+        self.points = [problem.point(value, replace(start, path=path), report, self.scale)]
+        self.events, self.step, self.failure = [], max_step, None
+        self.timings = {"solve": 0.0, "verify": 0.0, "locate": 0.0}
 
     def run(self) -> ParameterFamily:
         """Step until `stop` is reached, the step is too small, or an interrupt."""
@@ -116,10 +208,8 @@ class ParameterTrace:
         stop = None
         while stop is None:
             stop = self._interrupted() or self._reached() or self.advance()
-            self.meter.running(
-                f"{self.problem.entry.label} = {self.points[-1].value:.6g}, "
-                f"{len(self.points)} modes"
-            )
+            last = self.points[-1].value
+            self.meter.running(f"{self.problem.entry.label} = {last:.6g}, {len(self.points)} modes")
         self.meter.close()
         self.timings["total"] = time.perf_counter() - started
         return self._family(stop)
@@ -140,8 +230,9 @@ class ParameterTrace:
 
     def advance(self) -> ParameterStop | None:
         """One step towards the target: accepted (the step doubles after a correction of
-        at most 5 chord steps and shrinks after 10 or more, as in energy), or halved; the
-        Stop where it falls below the smallest step."""
+        at most 5 chord steps and shrinks after 10 or more, as in energy; the special
+        points since the last orbit located), or halved; the Stop where it falls below
+        the smallest step."""
         last = self.points[-1].value
         remaining = self.target - last
         size = min(self.step, abs(remaining))
@@ -149,14 +240,15 @@ class ParameterTrace:
             size = abs(remaining)  # land on the target rather than just short of it
         value = self.target if size == abs(remaining) else last + np.sign(remaining) * size
         outcome = self.attempt(value)
-        if isinstance(outcome, _Point):
-            self.points.append(outcome)
-            iterations = outcome.mode.solver.iterations
-            grown = 2 * size if iterations <= 5 else 0.7 * size if iterations >= 10 else size
-            self.step = min(grown, self.max_step)
-            return None
-        self.failure, self.step = outcome, 0.5 * size
-        return self._too_small(last) if self.step < self.min_step else None
+        if not isinstance(outcome, _Point):
+            self.failure, self.step = outcome, 0.5 * size
+            return self._too_small(last) if self.step < self.min_step else None
+        self.points.append(outcome)
+        iterations = outcome.mode.solver.iterations
+        grown = 2 * size if iterations <= 5 else 0.7 * size if iterations >= 10 else size
+        self.step = min(grown, self.max_step)
+        self._locate(*self.points[-2:])
+        return None
 
     def _too_small(self, last: float) -> ParameterStop:
         """The Stop after the step fell below the smallest step at `last`."""
@@ -177,56 +269,51 @@ class ParameterTrace:
     def attempt(self, value: float) -> _Point | StepFailure | _Refusal:
         """The verified orbit at parameter `value`, or why there is none."""
         last = self.points[-1]
-        try:
-            system, report = self.problem.at(value, last.report.equilibrium)
-        except ModelError as error:
-            return _Refusal(str(error))
         started = time.perf_counter()
         problem = mode_problem(self.problem.system, last.mode.mesh, last.mode.kind)
-        P = self.problem.nlp_params(system, report)
-        w_last = unknowns_on(problem, last.report, last.mode)
-        predicted = self.predict(problem, value, w_last, P)
-        solved = problem.newton(predicted, P, duration_box(problem, predicted), reuse=True)
+        predicted = self.predict(problem, value, unknowns_on(problem, last.report, last.mode))
+        solved = self.problem.solve(value, last, problem, predicted)
         self.timings["solve"] += time.perf_counter() - started
-        if not solved.stats.feasible:
-            return StepFailure(FailureReason.CORRECTOR, str(solved.stats.status))
-        w = solved.unknowns
-        failure = branch_guard(self.problem.options, report, problem, w, predicted, w_last)
-        return failure or self.verified(value, system, report, problem, w, P, solved.stats)
+        if not isinstance(solved, _Solved):
+            return solved
+        started = time.perf_counter()
+        point = self.problem.accepted(solved, self.scale)
+        self.timings["verify"] += time.perf_counter() - started
+        return point
 
-    def predict(self, problem, value: float, w_last, P) -> np.ndarray:
+    def predict(self, problem, value: float, w_last) -> np.ndarray:
         """The predicted unknowns at `value`: the secant through the last two orbits
         (on `problem`'s mesh), or from the first orbit one Newton step at `value` (its
-        tangent dw/dp times the step, to first order)."""
+        tangent dw/dp times the step, to first order; the start's equilibrium)."""
         if len(self.points) >= 2:
             before, last = self.points[-2], self.points[-1]
             w_before = unknowns_on(problem, before.report, before.mode)
             fraction = (value - last.value) / (last.value - before.value)
             return w_last + fraction * (w_last - w_before)
+        try:
+            system, report = self.problem.at(value, self.points[0].report.equilibrium)
+        except ModelError:
+            return w_last  # refused there: the corrector says so
+        P = self.problem.nlp_params(system, report)
         _, step = problem.newton_step(problem.linearized(w_last, P), w_last, P)
         return w_last if step is None else w_last + step
 
-    def verified(self, value, system, report, problem, w, P, stats) -> _Point | StepFailure:
-        """The accepted point of a corrected solution `w`: verified independently (the
-        mesh refined where the closure asks), with its multipliers."""
+    def _locate(self, a: _Point, b: _Point) -> None:
+        """The special points between the last two orbits into `events`."""
         started = time.perf_counter()
-        checks = self.problem.options.verify
-        try:
-            mode = build_mode(system, report, problem, self.problem.mode, w, P, stats, True, checks)
-        except ModelError as error:  # M singular on the orbit
-            return StepFailure(FailureReason.SINGULAR_INERTIA, str(error))
-        if mode.verification.closure_error > checks.closure_tol:
-            mode = refine_mesh(system, report, mode, None, MAX_INTERVALS, checks)
-        self.timings["verify"] += time.perf_counter() - started
-        if not mode.verified:
-            closure = mode.verification.closure_error
-            return StepFailure(FailureReason.VERIFICATION, f"not verified (closure {closure:.1e})")
-        multipliers = multipliers_of(system, report, mode)
-        path = {"method": "parameter", "parameter": self.problem.entry.label}
-        return _Point(value, replace(mode, multipliers=multipliers, path=path), report)
+        found = locate_events(
+            (a.value, b.value),
+            (a.tests, b.tests),
+            lambda value: self.problem.tests_at(value, a, b, self.scale),
+            len(self.points) - 1,
+            self.locate_tol,
+            self.problem.entry.label,
+        )
+        self.events += found
+        self.timings["locate"] += time.perf_counter() - started
 
     def _family(self, stop: ParameterStop) -> ParameterFamily:
-        """The result: every accepted point, the stop."""
+        """The result: every accepted point, the special points, the stop."""
         problem = self.problem
         return ParameterFamily(
             system=problem.system,
@@ -237,9 +324,11 @@ class ParameterTrace:
             start_value=self.points[0].value,
             stop_value=self.target,
             max_step=self.max_step,
+            locate_tol=self.locate_tol,
             options=problem.options,
             modes=[point.mode for point in self.points],
             values=[point.value for point in self.points],
+            special_points=merged(self.events),
             stop=stop,
             timings=dict(self.timings),
         )

@@ -18,9 +18,16 @@ from ..io.files import package_version, parse_record, read_records, stored_syste
 from ..model.entries import ParameterEntry
 from ..model.system import MechanicalSystem
 from ..orbit.mode import Mode
+from .family import PointKind
 from .options import ContinuationOptions
 
-__all__ = ["ParameterFamily", "ParameterStop", "ParameterStopKind", "load_parameter_family"]
+__all__ = [
+    "ParameterFamily",
+    "ParameterPoint",
+    "ParameterStop",
+    "ParameterStopKind",
+    "load_parameter_family",
+]
 
 KIND = "parameter family"  # the file kind
 
@@ -54,6 +61,26 @@ class ParameterStop:
         return cls(kind, str(data["message"]), None if value is None else float(value))
 
 
+@dataclass(frozen=True)
+class ParameterPoint:
+    """A special point along the parameter: its `kind` (a `PointKind`), parameter
+    `value`, `index` of the nearer orbit and `data`, what located it (JSON-ready: the
+    final "bracket" of values, "solves", "method", "found_by")."""
+
+    kind: PointKind
+    value: float
+    index: int
+    data: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind.name, "value": self.value, "index": self.index, "data": self.data}
+
+    @classmethod
+    def from_dict(cls, data) -> ParameterPoint:
+        kind = PointKind[data["kind"]]
+        return cls(kind, float(data["value"]), int(data["index"]), dict(data.get("data", {})))
+
+
 @dataclass
 class ParameterFamily:
     """The brake orbits of linear mode `mode` at `energy` (J above V(qbar), re-evaluated
@@ -63,8 +90,11 @@ class ParameterFamily:
     system : the nominal MechanicalSystem (the start's); each mode's `system` is it with
         the parameter at that mode's value. modes : verified Modes in continuation
         order, each with its Floquet multipliers; values : their parameter values.
-    stop : a `ParameterStop`; max_step : the largest parameter step (the parameter's
-    units); options : the `ContinuationOptions` of the tolerances and verification.
+    special_points : `ParameterPoint`s in continuation order (branch points, stability
+    changes, period doublings, Krein collisions), each located to `locate_tol` in the
+    parameter (its units). stop : a `ParameterStop`; max_step : the largest parameter
+    step (the parameter's units); options : the `ContinuationOptions` of the
+    tolerances and verification.
     """
 
     system: MechanicalSystem
@@ -75,9 +105,11 @@ class ParameterFamily:
     start_value: float
     stop_value: float
     max_step: float
+    locate_tol: float = 1e-6
     options: ContinuationOptions = field(default_factory=ContinuationOptions)
     modes: list = field(default_factory=list)
     values: list = field(default_factory=list)
+    special_points: list = field(default_factory=list)
     stop: ParameterStop = field(default_factory=ParameterStop)
     timings: dict = field(default_factory=dict)
     package_version: str = field(default_factory=package_version)
@@ -91,6 +123,10 @@ class ParameterFamily:
     def parameter_values(self) -> np.ndarray:
         """(N,) the parameter value of each mode."""
         return np.array(self.values, dtype=float)
+
+    def values_of(self, kind: PointKind) -> list[float]:
+        """The parameter values of the special points of `kind`, in continuation order."""
+        return [point.value for point in self.special_points if point.kind is kind]
 
     @property
     def periods(self) -> np.ndarray:
@@ -132,10 +168,10 @@ class ParameterFamily:
         return len(self.modes)
 
     def summary(self) -> str:
-        """A few lines for people: the span, the stop, verification, periods, stability."""
+        """A few lines for people: the span, the stop, verification, periods, special points."""
         values = self.parameter_values
         span = f"{values[0]:.6g} .. {values[-1]:.6g}" if len(self) else "none"
-        changes = np.flatnonzero(np.diff(self.stable.astype(int))) if len(self) else []
+        points = [f"{p.kind.value} at {p.value:.8g}" for p in self.special_points]
         return "\n".join(
             [
                 f"{self.system_info['name']} mode {self.mode} at E = {self.energy:g} J: "
@@ -145,10 +181,7 @@ class ParameterFamily:
                 f"all verified: {self.all_verified}",
                 f"  period {self.periods[0] if len(self) else float('nan'):.6g} s -> "
                 f"{self.periods[-1] if len(self) else float('nan'):.6g} s",
-                "  stability changes between "
-                + (
-                    ", ".join(f"{values[i]:.6g} and {values[i + 1]:.6g}" for i in changes) or "none"
-                ),
+                "  special points: " + (", ".join(points) or "none"),
             ]
         )
 
@@ -165,6 +198,7 @@ class ParameterFamily:
             "start_value": self.start_value,
             "stop_value": self.stop_value,
             "max_step": self.max_step,
+            "locate_tol": self.locate_tol,
             "options": self.options.to_dict(),
             "package_version": self.package_version,
         }
@@ -177,7 +211,10 @@ class ParameterFamily:
             {"mode": mode.to_dict(), "value": value}  # "mode" first: check_writable counts it
             for value, mode in zip(self.values, self.modes, strict=True)
         ]
-        records.append({"stop": self.stop.to_dict(), "timings": self.timings})
+        points = [point.to_dict() for point in self.special_points]
+        records.append(
+            {"stop": self.stop.to_dict(), "timings": self.timings, "special_points": points}
+        )
         write_records(path, KIND, self.header(), records, overwrite=overwrite)
 
     @classmethod
@@ -205,6 +242,7 @@ def _family_of(cls, header, system) -> ParameterFamily:
         start_value=float(header["start_value"]),
         stop_value=float(header["stop_value"]),
         max_step=float(header["max_step"]),
+        locate_tol=float(header["locate_tol"]),
         options=ContinuationOptions.from_dict(header["options"]),
         package_version=str(header.get("package_version", "unknown")),
     )
@@ -220,6 +258,7 @@ def _read_record(family: ParameterFamily, record: dict) -> None:
         return
     family.stop = ParameterStop.from_dict(record["stop"])
     family.timings = dict(record.get("timings") or {})
+    family.special_points = [ParameterPoint.from_dict(p) for p in record["special_points"]]
 
 
 def load_parameter_family(path, system: MechanicalSystem | None = None) -> ParameterFamily:

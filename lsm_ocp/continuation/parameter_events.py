@@ -1,0 +1,122 @@
+"""Special points along a continuation in a parameter, from values read at every orbit.
+
+Each accepted orbit has its test values (`test_values`): the three signed distances of
+its multipliers' lambdas (`stability.event_functions`: a pair through +1, through -1,
+a Krein collision) and the fixed-energy brake determinant, signed and scaled. A sign
+change of one of them between two consecutive orbits is located by regula falsi
+(Illinois) in the parameter, each iterate one corrector solve, to `tol` in the
+parameter: a determinant sign change is a BRANCH_POINT (natural steps do not pass
+folds, where it changes sign too), a pair through +1 without one a STABILITY_CHANGE,
+through -1 a PERIOD_DOUBLING, a collision a KREIN_COLLISION. Two crossings inside one
+step leave the signs alike and are not seen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from ..orbit import stability
+from .family import PointKind
+from .parameter_family import ParameterPoint
+
+__all__ = ["locate_events", "merged", "test_values"]
+
+_KINDS = (PointKind.STABILITY_CHANGE, PointKind.PERIOD_DOUBLING, PointKind.KREIN_COLLISION)
+_DETERMINANT = 3  # the slot of the determinant among the test values
+MAX_ITERATIONS = 60
+
+
+def test_values(multipliers, determinant: tuple[int, float], scale: float) -> np.ndarray:
+    """(4,) the test values of an orbit: `event_functions` of its (2n,) `multipliers`,
+    then its determinant (sign, log |det|) as sign * exp(log |det| - `scale`)."""
+    sign, log_determinant = determinant
+    functions = np.asarray(stability.event_functions(multipliers), dtype=float)
+    return np.r_[functions, sign * np.exp(log_determinant - scale)]
+
+
+def locate_events(
+    ends, values, solve: Callable, index: int, tol: float, label: str
+) -> list[ParameterPoint]:
+    """The special points between two consecutive orbits at parameter values `ends`
+    (p_a, p_b) with test values `values` ((4,), (4,)); `solve(p)` gives the test
+    values at p (None where the corrector fails). `index` is that of the orbit at p_b."""
+    (a, b), (fa, fb) = ends, values
+    changed = [slot for slot in range(4) if np.sign(fa[slot]) != np.sign(fb[slot])]
+    points = []
+    for slot in changed:
+        if slot == 0 and _DETERMINANT in changed:
+            continue  # a pair through +1 with the brake determinant: the branch point
+        kind = PointKind.BRANCH_POINT if slot == _DETERMINANT else _KINDS[slot]
+        located = _regula_falsi(lambda p, s=slot: _slot(solve(p), s), a, b, fa[slot], fb[slot], tol)
+        nearer = index - 1 if abs(located["value"] - a) <= abs(located["value"] - b) else index
+        data = {key: v for key, v in located.items() if key != "value"}
+        data["found_by"] = "determinant" if slot == _DETERMINANT else "test function"
+        data["parameter"], data["interval"] = label, index
+        points.append(ParameterPoint(kind, located["value"], nearer, data))
+    return sorted(points, key=lambda point: abs(point.value - a))
+
+
+def _slot(values, slot: int):
+    return None if values is None else float(values[slot])
+
+
+def _regula_falsi(function, a, b, fa, fb, tol) -> dict:
+    """The zero of `function` between `a` and `b` (signs of fa, fb differ) by regula
+    falsi with the Illinois rule, iterates kept tol / 2 from the ends so that the
+    bracket closes: {"value", "bracket", "solves"} ("method" "not located" where an
+    iterate's solve fails, the bracket then the last one)."""
+    solves, side = 0, 0
+    while abs(b - a) > tol and solves < MAX_ITERATIONS:
+        x = b - fb * (b - a) / (fb - fa)
+        low, high = min(a, b) + 0.5 * tol, max(a, b) - 0.5 * tol
+        x = min(max(x, low), high)  # the bracket is wider than tol: low < high
+        fx = function(x)
+        solves += 1
+        if fx is None:
+            return {
+                "value": 0.5 * (a + b),
+                "bracket": sorted([a, b]),
+                "solves": solves,
+                "method": "not located (a corrector solve failed)",
+            }
+        if np.sign(fx) == np.sign(fb):
+            b, fb = x, fx
+            fa, side = (0.5 * fa, side) if side == 1 else (fa, 1)
+        else:
+            a, fa = x, fx
+            fb, side = (0.5 * fb, side) if side == -1 else (fb, -1)
+    value = a - fa * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+    return {
+        "value": float(value),
+        "bracket": sorted([float(a), float(b)]),
+        "solves": solves,
+        "method": "regula falsi",
+    }
+
+
+def merged(points: list[ParameterPoint]) -> list[ParameterPoint]:
+    """`points` with each stability change in the step of a branch point or next to it
+    taken as that branch point's pair through +1 (its value in the branch point's
+    data["pair_through_one"]): at a branch point the nontrivial pair meets the trivial
+    one at +1, where the multipliers are accurate to about eps^(1/4) only, so that the
+    pair's own sign change may be located a step away from the determinant's."""
+    branch = [p for p in points if p.kind is PointKind.BRANCH_POINT]
+    kept, pairs = [], {id(p): [] for p in branch}
+    for point in points:
+        near = [
+            b
+            for b in branch
+            if point.kind is PointKind.STABILITY_CHANGE
+            and abs(b.data["interval"] - point.data["interval"]) <= 1
+        ]
+        if near:
+            pairs[id(near[0])].append(point.value)
+        else:
+            kept.append(point)
+    return [
+        replace(p, data={**p.data, "pair_through_one": pairs[id(p)]}) if id(p) in pairs else p
+        for p in kept
+    ]
