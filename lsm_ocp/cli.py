@@ -336,6 +336,52 @@ def _cmd_family(args):
             return _trace_family(args, system)
 
 
+def _cmd_vary(args):
+    """`lsm-ocp vary`: outputs checked first, then `trace_parameter`, the file, the
+    figure and the summary; exit 0 when the value was reached with every mode verified."""
+    from . import interrupts
+    from .io.files import check_writable
+
+    _check_outputs(("--out", args.out, "file"), ("--plot", args.plot, "figure"))
+    check_writable(Path(args.out), args.force)
+    varied = [p for p in args.param or [] if "=" not in p]
+    if len(varied) != 1:
+        raise ValueError(
+            "give the parameter to vary as --param NAME (one, e.g. --param stiffness or "
+            "--param 'stiffness[2]'); --param NAME=VALUE sets the nominal system's values."
+        )
+    args.param = [p for p in args.param if "=" in p]
+    system = _system(args)
+    with interrupts.deferred():
+        return _vary(args, system, varied[0])
+
+
+def _vary(args, system, parameter: str) -> int:
+    from . import interrupts
+    from .continuation.parameter_family import ParameterStopKind
+    from .vary import trace_parameter
+
+    family = trace_parameter(
+        system, args.mode, args.energy, parameter, args.to, max_step=args.max_step
+    )
+    family.save(args.out, overwrite=args.force)
+    if family.stop.kind is ParameterStopKind.INTERRUPTED:
+        print(
+            f"lsm-ocp vary: {family.stop.message}: {len(family)} modes in {args.out}",
+            file=sys.stderr,
+        )
+        return interrupts.exit_code(interrupts.received())
+    if args.plot:
+        from .viz.plot import parameter_figure
+
+        parameter_figure(family, _figure_path(args.plot))
+    print(family.summary())
+    print(f"  saved {args.out}" + (f", figure {args.plot}" if args.plot else ""))
+    complete = f"the file is complete ({len(family)} modes in {args.out})"
+    reached = family.stop.kind is ParameterStopKind.REACHED and family.all_verified
+    return _interrupted_after("vary", "the continuation", complete) or (0 if reached else 1)
+
+
 def _check_resume_flags(args) -> None:
     """ValueError for --resume with --force (family, sweep: the same rule)."""
     if args.resume and args.force:
@@ -1062,6 +1108,7 @@ def _parser():
         _add_check,
         _add_mode,
         _add_family,
+        _add_vary,
         _add_export,
         _add_verify,
         _add_animate,
@@ -1135,6 +1182,24 @@ def _add_family(commands):
     _add_mesh_options(family)
     family.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     family.set_defaults(run=_cmd_family)
+
+
+def _add_vary(commands):
+    """The `vary` command."""
+    vary = commands.add_parser(
+        "vary", help="one mode at fixed energy followed as a parameter of the system varies"
+    )
+    _add_system_options(vary)  # --param NAME=VALUE sets the nominal system; --param NAME varies
+    vary.add_argument("--mode", type=_positive_int, default=1, help="linear mode (1 = lowest)")
+    vary.add_argument(
+        "--energy", type=_positive_float, required=True, help="J above the equilibrium"
+    )
+    vary.add_argument("--to", type=float, required=True, help="the parameter value to reach")
+    vary.add_argument("--max-step", type=_positive_float, help="largest step in the parameter")
+    vary.add_argument("--out", required=True, help="the parameter family file (JSON lines)")
+    _add_force(vary, "--out")
+    vary.add_argument("--plot", help="also write a figure (PNG or PDF)")
+    vary.set_defaults(run=_cmd_vary)
 
 
 def _add_export(commands):

@@ -189,3 +189,24 @@ def test_a_start_of_another_system_is_refused(pendulum, stiffer):
         lsm_ocp.trace_parameter(
             pendulum, 1, ENERGY, "stiffness", 8.0, start=stiffer.modes[-1], progress=False
         )
+
+
+def test_the_vary_command_writes_the_file_and_the_figure(tmp_path, capsys):
+    from lsm_ocp.cli import main
+
+    out, figure = tmp_path / "k.jsonl", tmp_path / "k.png"
+    argv = ["vary", "double-pendulum-s1", "--mode", "1", "--energy", "2", "--param"]
+    request = [*argv, "stiffness", "--to", "12", "--max-step", "1"]
+    code = main([*request, "--out", str(out), "--plot", str(figure)])
+    assert code == 0, capsys.readouterr().err
+    assert "reached stiffness = 12" in capsys.readouterr().out
+    loaded = lsm_ocp.load_parameter_family(out)
+    assert loaded.parameter_values.tolist() == [10.0, 11.0, 12.0] and figure.stat().st_size
+    # the outputs are checked before any work, the argument named
+    again = main([*argv, "stiffness", "--to", "12", "--out", str(out)])
+    assert again == 2 and "holds 3 modes" in capsys.readouterr().err
+    bad = main([*request, "--out", str(tmp_path / "x.jsonl"), "--plot", str(tmp_path / "x.txt")])
+    assert bad == 2 and "--plot" in capsys.readouterr().err
+    assert not (tmp_path / "x.jsonl").exists()
+    missing = main([*argv[:-1], "--to", "12", "--out", str(tmp_path / "y.jsonl")])
+    assert missing == 2 and "give the parameter to vary as --param NAME" in capsys.readouterr().err

@@ -204,15 +204,26 @@ class ParameterTrace:
 
     def run(self) -> ParameterFamily:
         """Step until `stop` is reached, the step is too small, or an interrupt."""
-        started = time.perf_counter()
+        started, tenths = time.perf_counter(), 0
         stop = None
         while stop is None:
+            count = len(self.points)
             stop = self._interrupted() or self._reached() or self.advance()
-            last = self.points[-1].value
-            self.meter.running(f"{self.problem.entry.label} = {last:.6g}, {len(self.points)} modes")
+            if len(self.points) > count or stop is not None:
+                tenths = self._report(tenths, stop is not None)
         self.meter.close()
         self.timings["total"] = time.perf_counter() - started
         return self._family(stop)
+
+    def _report(self, tenths: int, final: bool) -> int:
+        """The progress line after an accepted orbit: rewritten on a terminal, else
+        written every tenth of the way and at the end; the tenths reached."""
+        first, last = self.points[0].value, self.points[-1].value
+        reached = int(10 * abs(last - first) / abs(self.target - first))
+        label = self.problem.entry.label
+        text = f"{label} = {last:.6g} ({first:g} .. {self.target:g}), {len(self.points)} modes"
+        self.meter.running(f"{text}, step {self.step:.3g}", due=final or reached > tenths)
+        return max(reached, tenths)
 
     def _reached(self) -> ParameterStop | None:
         last = self.points[-1].value
@@ -262,7 +273,8 @@ class ParameterTrace:
         return ParameterStop(
             ParameterStopKind.STEP_TOO_SMALL,
             f"the step in {label} fell below {self.min_step:.3g} at {label} = {last:.6g} "
-            f"({failure}); natural steps cannot pass a fold in {label}",
+            f"({failure}); a fold in {label} (natural steps cannot pass one) or a failing "
+            "corrector",
             last,
         )
 

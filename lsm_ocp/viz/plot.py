@@ -41,6 +41,7 @@ __all__ = [
     "hatch_cells",
     "legend",
     "no_offset",
+    "parameter_figure",
     "plot_backbone",
     "plot_bifurcations",
     "plot_chain",
@@ -756,3 +757,36 @@ def _regulation_targets(ax, runs, joint):
 
 
 __all__.append("plot_regulation")  # appended with its block
+
+
+def parameter_figure(family, path=None, title=None):
+    """A `ParameterFamily`: the brake point q0 (left, one curve per coordinate) and the
+    period (right) against the parameter, dashed where unstable, special points marked
+    by kind (`POINT_MARKERS`)."""
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9.0, 4.0), constrained_layout=True)
+    x, stable = family.parameter_values, family.stable
+    curves = [
+        (left, family.brake_points[:, 0, i], coordinate_label(family, i), f"C{i}")
+        for i in range(family.system.n)
+    ]
+    curves.append((right, family.periods, "period T (s)", "k"))
+    for ax, y, label, colour in curves:
+        _stability_runs(ax, x, y, stable, colour, label)
+        order = np.argsort(x)
+        for point in family.special_points:
+            marker, kind = POINT_MARKERS.get(point.kind.name, ("*", point.kind.value))
+            y_point = np.interp(point.value, x[order], y[order])
+            ax.plot(point.value, y_point, marker, color="k", mfc="none", ms=7, label=kind)
+        ax.set_xlabel(family.parameter)
+        no_offset(ax)
+    left.set_ylabel("brake point $q_0$")
+    right.set_ylabel("period T (s)")
+    left.set_title(
+        title or f"{family.system_info['name']} mode {family.mode}, E = {family.energy:g} J"
+    )
+    legend(left, fontsize=7, loc="best")
+    legend(right, fontsize=7, loc="best")
+    if path is not None:
+        figure.savefig(path, dpi=150)
+        plt.close(figure)
+    return figure
