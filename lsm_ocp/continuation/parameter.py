@@ -204,26 +204,28 @@ class ParameterTrace:
 
     def run(self) -> ParameterFamily:
         """Step until `stop` is reached, the step is too small, or an interrupt."""
-        started, tenths = time.perf_counter(), 0
+        started, shown = time.perf_counter(), (0, True)
         stop = None
         while stop is None:
             count = len(self.points)
             stop = self._interrupted() or self._reached() or self.advance()
-            if len(self.points) > count or stop is not None:
-                tenths = self._report(tenths, stop is not None)
+            if len(self.points) > count or (stop is not None and not shown[1]):
+                shown = self._report(shown[0], stop is not None)
         self.meter.close()
         self.timings["total"] = time.perf_counter() - started
         return self._family(stop)
 
-    def _report(self, tenths: int, final: bool) -> int:
+    def _report(self, tenths: int, final: bool) -> tuple[int, bool]:
         """The progress line after an accepted orbit: rewritten on a terminal, else
-        written every tenth of the way and at the end; the tenths reached."""
+        written every tenth of the way and at the end; (the tenths reached, whether
+        this line was written)."""
         first, last = self.points[0].value, self.points[-1].value
         reached = int(10 * abs(last - first) / abs(self.target - first))
         label = self.problem.entry.label
         text = f"{label} = {last:.6g} ({first:g} .. {self.target:g}), {len(self.points)} modes"
-        self.meter.running(f"{text}, step {self.step:.3g}", due=final or reached > tenths)
-        return max(reached, tenths)
+        due = final or reached > tenths or last == self.target
+        self.meter.running(f"{text}, step {self.step:.3g}", due=due)
+        return max(reached, tenths), due
 
     def _reached(self) -> ParameterStop | None:
         last = self.points[-1].value
