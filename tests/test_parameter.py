@@ -7,6 +7,7 @@ and with `trace_family` of the system at that value."""
 
 from __future__ import annotations
 
+import casadi as cs
 import numpy as np
 import pytest
 from independent import dop853_brake_orbit, dop853_shooting_determinant
@@ -210,3 +211,18 @@ def test_the_vary_command_writes_the_file_and_the_figure(tmp_path, capsys):
     assert not (tmp_path / "x.jsonl").exists()
     missing = main([*argv[:-1], "--to", "12", "--out", str(tmp_path / "y.jsonl")])
     assert missing == 2 and "give the parameter to vary as --param NAME" in capsys.readouterr().err
+
+
+def test_a_model_refused_past_a_value_stops_there():
+    """V is NaN for c < 0 (a model analyze refuses): the continuation from c = 1 towards
+    -1 ends at c = 0, MODEL_REFUSED, naming the parameter and analyze's reason."""
+    q, c = cs.SX.sym("q", 1), cs.SX.sym("c")
+    V = 0.5 * q[0] ** 2 + 0.25 * q[0] ** 4 + 0.1 * c * q[0] ** 2
+    V += cs.if_else(c < 0, cs.SX(np.nan), cs.SX(0.0))
+    system = lsm_ocp.MechanicalSystem(q, cs.SX.eye(1), V, params={"c": (c, 1.0)}, name="duffing")
+    family = lsm_ocp.trace_parameter(system, 1, 0.5, "c", -1.0, max_step=0.5, progress=False)
+    assert family.stop.kind is ParameterStopKind.MODEL_REFUSED
+    assert family.parameter_values[-1] == 0.0 and family.all_verified
+    assert "the model is refused at c = -" in family.stop.message
+    # the orbit at c = 0 is the Duffing oscillator's: E = 0.5 = q0^2 / 2 + q0^4 / 4
+    assert abs(family.modes[-1].q0[0] - np.sqrt(np.sqrt(3.0) - 1.0)) < 1e-9

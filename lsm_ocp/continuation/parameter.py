@@ -200,6 +200,7 @@ class ParameterTrace:
         self.scale = brake.jacobian_sign(start.unknowns, P)[1]  # log |det| at the start
         self.points = [problem.point(value, replace(start, path=path), report, self.scale)]
         self.events, self.step, self.failure = [], max_step, None
+        self.refusal = None  # (value, _Refusal) of a refusal since the last orbit
         self.timings = {"solve": 0.0, "verify": 0.0, "locate": 0.0}
 
     def run(self) -> ParameterFamily:
@@ -255,8 +256,11 @@ class ParameterTrace:
         outcome = self.attempt(value)
         if not isinstance(outcome, _Point):
             self.failure, self.step = outcome, 0.5 * size
+            if isinstance(outcome, _Refusal):
+                self.refusal = (value, outcome)
             return self._too_small(last) if self.step < self.min_step else None
         self.points.append(outcome)
+        self.refusal = None
         iterations = outcome.mode.solver.iterations
         grown = 2 * size if iterations <= 5 else 0.7 * size if iterations >= 10 else size
         self.step = min(grown, self.max_step)
@@ -264,12 +268,16 @@ class ParameterTrace:
         return None
 
     def _too_small(self, last: float) -> ParameterStop:
-        """The Stop after the step fell below the smallest step at `last`."""
+        """The Stop after the step fell below the smallest step at `last`: MODEL_REFUSED
+        where the model was refused at a value tried since the last orbit (the nearer
+        ones failing, if they did, next to the boundary), else STEP_TOO_SMALL."""
         label, failure = self.problem.entry.label, self.failure
-        if isinstance(failure, _Refusal):
+        if self.refusal is not None:
+            value, refusal = self.refusal
             return ParameterStop(
                 ParameterStopKind.MODEL_REFUSED,
-                f"the model is refused just past {label} = {last:.6g}: {failure.message}",
+                f"the model is refused at {label} = {value:.6g}, {abs(value - last):.3g} past "
+                f"the last orbit at {last:.6g}: {refusal.message}",
                 last,
             )
         return ParameterStop(
