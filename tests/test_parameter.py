@@ -10,8 +10,8 @@ from __future__ import annotations
 import casadi as cs
 import numpy as np
 import pytest
-from independent import dop853_brake_orbit, dop853_shooting_determinant
-from scipy.optimize import root
+from independent import dop853_brake_orbit, dop853_shooting_determinant, dop853_transfer
+from scipy.optimize import fsolve, minimize_scalar, root
 
 import lsm_ocp
 from lsm_ocp import ParameterFamily, PointKind
@@ -226,3 +226,56 @@ def test_a_model_refused_past_a_value_stops_there():
     assert "the model is refused at c = -" in family.stop.message
     # the orbit at c = 0 is the Duffing oscillator's: E = 0.5 = q0^2 / 2 + q0^4 / 4
     assert abs(family.modes[-1].q0[0] - np.sqrt(np.sqrt(3.0) - 1.0)) < 1e-9
+
+
+def _fold_of_shooting(pendulum, guess, first_coordinate):
+    """The largest stiffness k at 2 J along the brake orbits with q0[0] in
+    `first_coordinate` (a bracket), each solved for (q0[1], T/2, k) by DOP853 shooting
+    (scipy's fsolve on p(T/2) = 0 and V(q0) - V(0) = E): the fold's k by scipy's
+    bounded scalar search, not lsm_ocp's continuation."""
+    state = {"x": np.asarray(guess, dtype=float)}
+
+    def residual(x, c):
+        system = pendulum.with_params(stiffness=x[2])
+        params, q0 = system.param_vector(), np.array([c, x[0]])
+        end, _ = dop853_transfer(system, np.r_[q0, 0.0, 0.0], x[1])
+        potential = float(system.V(q0, params)) - float(system.V(np.zeros(2), params))
+        return [end[2], end[3], potential - ENERGY]
+
+    def minus_k(c):
+        state["x"] = fsolve(residual, state["x"], args=(c,), xtol=1e-13)
+        return -state["x"][2]
+
+    found = minimize_scalar(minus_k, bounds=first_coordinate, method="bounded")
+    return -found.fun
+
+
+def test_the_folds_in_the_stiffness_are_passed_by_arclength(pendulum):
+    """At 2 J, mode 1 folds back at k = 5.8595 and again at k = 7.4005 (near the 1:3
+    resonance): natural steps stop at the first fold, pseudo-arclength in (w, k) passes
+    both and reaches k = 5, where the orbit is family 1's of the system at k = 5 (its
+    brake points in the other order) and the DOP853 shooting solve's. Across the first
+    fold the DOP853 shooting determinant of the fixed-(E, k) problem changes sign; the
+    second is the largest k of the brake orbits solved by shooting with k free."""
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 5.0, max_step=1.0, progress=False
+    )
+    assert family.stop.kind is ParameterStopKind.REACHED and family.all_verified
+    assert [p.kind for p in family.special_points] == [PointKind.FOLD] * 2
+    first, second = family.special_points
+    signs = []
+    for index in (first.index - 1, first.index):
+        mode = family.modes[index]
+        system = pendulum.with_params(stiffness=family.parameter_values[index])
+        q0, _, half = dop853_brake_orbit(system, mode.q0, mode.period / 2, ENERGY, np.zeros(2))
+        signs.append(np.sign(dop853_shooting_determinant(system, q0, half)))
+    assert signs[0] == -signs[1] and abs(first.value - 5.85953) < 1e-5
+    mode = family.modes[second.index]
+    guess = [mode.q0[1], mode.period / 2, second.value]
+    assert abs(second.value - _fold_of_shooting(pendulum, guess, (-0.26, -0.24))) < 1e-5
+    system = pendulum.with_params(stiffness=5.0)
+    last = family.modes[-1]
+    _check_against_shooting(system, last)
+    traced = lsm_ocp.trace_family(system, 1, ENERGY, max_step=0.25, progress=False).modes[-1]
+    assert np.max(np.abs(traced.q0 - last.q1)) < 1e-8
+    assert np.max(np.abs(traced.q1 - last.q0)) < 1e-8

@@ -14,10 +14,12 @@ Newton on the square fixed-energy system, the energy trace's branch guard
 (`stepping.branch_guard`), and each orbit verified alone by an independent integration
 (`refine.build_mode`, the mesh refined where its closure asks: the parameter values
 differ from mode to mode, so the energy trace's stacked verification does not apply).
-Steps double after easy corrections, halve on failure, and the continuation stops where
-they fall below the smallest step (a fold in p, which natural steps cannot pass) or
-where the model is refused at the parameter value (M not positive definite, the
-equilibrium lost).
+Steps double after easy corrections and halve on failure. Where they fall below the
+smallest step (a fold in p, which natural steps cannot pass) the continuation goes on
+by pseudo-arclength in (w, p) (`parameter_arclength`), reporting a FOLD where dp/ds
+changes sign; it stops where the arclength steps fall below their smallest too, where
+the model is refused at the parameter value (M not positive definite, the equilibrium
+lost), or where the branch goes back past its start.
 """
 
 from __future__ import annotations
@@ -37,10 +39,11 @@ from ..orbit.mode import Mode
 from ..orbit.problem import NlpParameters, duration_box, mode_problem
 from ..orbit.refine import MAX_INTERVALS, build_mode, multipliers_of, refine_mesh
 from ..progress import Meter
-from .family import unknowns_on
+from .family import PointKind, unknowns_on
 from .options import ContinuationOptions
+from .parameter_arclength import arclength_solve, parameter_response, unit_tangent
 from .parameter_events import locate_events, merged, test_values
-from .parameter_family import ParameterFamily, ParameterStop, ParameterStopKind
+from .parameter_family import ParameterFamily, ParameterPoint, ParameterStop, ParameterStopKind
 from .stepping import FailureReason, StepFailure, branch_guard
 
 __all__ = ["ParameterProblem", "ParameterTrace", "trace_from_mode"]
@@ -169,6 +172,49 @@ class _Refusal:
     message: str
 
 
+def _secant(problem, before: _Point, last: _Point):
+    """(w of `last`, the length of the secant from `before`, the secant) over (w, p)
+    on `problem`'s mesh."""
+    w_last = unknowns_on(problem, last.report, last.mode)
+    w_before = unknowns_on(problem, before.report, before.mode)
+    secant = np.r_[w_last - w_before, last.value - before.value]
+    return w_last, float(np.linalg.norm(secant)), secant
+
+
+def _tangent(parameter_problem, problem, point: _Point, w, along) -> np.ndarray:
+    """The unit tangent over (w, p) at the orbit `point` (unknowns `w` of `problem`),
+    oriented along `along`."""
+    P = parameter_problem.nlp_params(point.mode.system, point.report)
+    jacobian = problem.linearized(w, P)
+    near = point.report.equilibrium
+    response = parameter_response(parameter_problem, problem, jacobian, w, point.value, near)
+    return unit_tangent(response, along)
+
+
+def _folded_back(first: float, value: float, target: float, entry) -> ParameterStop | None:
+    """FOLDED_BACK where the branch went back past the start value `first` (to `value`,
+    away from `target`), else None."""
+    if (value - first) * (target - first) >= 0:
+        return None
+    return ParameterStop(
+        ParameterStopKind.FOLDED_BACK,
+        f"the branch folded back past the start {entry.label} = {first:g} (at {value:.6g})",
+        value,
+    )
+
+
+def _fold(a: _Point, b: _Point, slopes, length: float, index: int) -> ParameterPoint:
+    """The FOLD between the orbits `a` and `b`, where dp/ds (`slopes` at a and b, s the
+    arclength over (w, p), `length` from a to b) changes sign: p at the vertex of the
+    parabola p(s) with those slopes (estimated: not located to locate_tol)."""
+    start, end = slopes
+    vertex = start * length / (start - end)
+    value = a.value + 0.5 * start * vertex
+    data = {"found_by": "dp/ds", "method": "parabola of the slopes", "interval": index}
+    data["between"] = [float(a.value), float(b.value)]  # the fold lies beyond both
+    return ParameterPoint(PointKind.FOLD, float(value), index, data)
+
+
 def trace_from_mode(
     problem: ParameterProblem,
     start: Mode,
@@ -201,6 +247,7 @@ class ParameterTrace:
         self.points = [problem.point(value, replace(start, path=path), report, self.scale)]
         self.events, self.step, self.failure = [], max_step, None
         self.refusal = None  # (value, _Refusal) of a refusal since the last orbit
+        self.ds = self.ds_min = self.ds_max = None  # arclength steps, once natural ones fail
         self.timings = {"solve": 0.0, "verify": 0.0, "locate": 0.0}
 
     def run(self) -> ParameterFamily:
@@ -245,8 +292,10 @@ class ParameterTrace:
     def advance(self) -> ParameterStop | None:
         """One step towards the target: accepted (the step doubles after a correction of
         at most 5 chord steps and shrinks after 10 or more, as in energy; the special
-        points since the last orbit located), or halved; the Stop where it falls below
-        the smallest step."""
+        points since the last orbit located), or halved; where it falls below the
+        smallest step, pseudo-arclength from then on (a fold), or the Stop."""
+        if self.ds is not None:
+            return self.arclength_advance()
         last = self.points[-1].value
         remaining = self.target - last
         size = min(self.step, abs(remaining))
@@ -258,7 +307,17 @@ class ParameterTrace:
             self.failure, self.step = outcome, 0.5 * size
             if isinstance(outcome, _Refusal):
                 self.refusal = (value, outcome)
-            return self._too_small(last) if self.step < self.min_step else None
+            if self.step >= self.min_step:
+                return None
+            if self.refusal is None and len(self.points) >= 2:
+                mode = self.points[-1].mode  # maybe a fold: arclength, steps of the secant
+                brake = mode_problem(self.problem.system, mode.mesh, mode.kind)
+                self.ds = _secant(brake, *self.points[-2:])[1]
+                first = _secant(brake, *self.points[:2])  # the (w, p) length of max_step
+                self.ds_max = first[1] * self.max_step / abs(first[2][-1])
+                self.ds_min = self.problem.options.min_step_ratio * self.ds
+                return None
+            return self._too_small(last)
         self.points.append(outcome)
         self.refusal = None
         iterations = outcome.mode.solver.iterations
@@ -280,11 +339,12 @@ class ParameterTrace:
                 f"the last orbit at {last:.6g}: {refusal.message}",
                 last,
             )
+        how = "natural and pseudo-arclength steps" if self.ds is not None else "the step"
         return ParameterStop(
             ParameterStopKind.STEP_TOO_SMALL,
-            f"the step in {label} fell below {self.min_step:.3g} at {label} = {last:.6g} "
-            f"({failure}); a fold in {label} (natural steps cannot pass one) or a failing "
-            "corrector",
+            f"{how} in {label} fell below {self.problem.options.min_step_ratio:g} of their "
+            f"largest at {label} = {last:.6g} "
+            f"({failure})",
             last,
         )
 
@@ -319,6 +379,69 @@ class ParameterTrace:
         P = self.problem.nlp_params(system, report)
         _, step = problem.newton_step(problem.linearized(w_last, P), w_last, P)
         return w_last if step is None else w_last + step
+
+    def arclength_advance(self) -> ParameterStop | None:
+        """One pseudo-arclength step of length ds in (w, p) along the tangent at the last
+        orbit: accepted (a FOLD recorded where dp/ds changes sign over it, else its
+        special points located; the target landed on by a natural step where the step
+        passes it), ds doubled after at most 3 Newton steps; or ds halved, the Stop
+        where it falls below 1e-6 of its first value, or where p goes back past the
+        start (FOLDED_BACK)."""
+        before, last = self.points[-2:]
+        problem = mode_problem(self.problem.system, last.mode.mesh, last.mode.kind)
+        w_last, _, secant = _secant(problem, before, last)
+        try:
+            tangent = _tangent(self.problem, problem, last, w_last, secant)
+            anchor = np.r_[w_last, last.value] + self.ds * tangent
+            near = last.report.equilibrium
+            w, value, stats = arclength_solve(self.problem, problem, anchor, tangent, near)
+        except ModelError as error:
+            return self._arclength_failed(_Refusal(str(error)), last.value, anchor[-1])
+        if w is None:
+            failure = StepFailure(FailureReason.CORRECTOR, str(stats.status))
+            return self._arclength_failed(failure, last.value, anchor[-1])
+        point = self._arclength_point(problem, last, w_last, anchor[:-1], w, value, stats)
+        if not isinstance(point, _Point):
+            return self._arclength_failed(point, last.value, value)
+        self.points.append(point)
+        self.refusal = None
+        growth = 2.0 if stats.iterations <= 3 else 0.7 if stats.iterations >= 6 else 1.0
+        self.ds = min(self.ds * growth, self.ds_max)
+        w_new = unknowns_on(problem, point.report, point.mode)
+        step = np.r_[w_new - w_last, point.value - last.value]
+        slopes = (tangent[-1], _tangent(self.problem, problem, point, w_new, step)[-1])
+        if slopes[0] * slopes[1] < 0:  # p turns: a fold (the determinant changes sign too)
+            fold = _fold(last, point, slopes, float(np.linalg.norm(step)), len(self.points) - 1)
+            self.events.append(fold)
+        else:
+            self._locate(last, point)
+        return _folded_back(self.points[0].value, point.value, self.target, self.problem.entry)
+
+    def _arclength_point(self, problem, last, w_last, predicted, w, value, stats):
+        """The accepted orbit of an arclength solution (w, value), through the branch
+        guard; where the step passed the target, the orbit at the target instead (a
+        natural step from the chord). A _Point, StepFailure or _Refusal."""
+        if (value - self.target) * (last.value - self.target) <= 0:
+            fraction = (self.target - last.value) / (value - last.value)
+            chord = w_last + fraction * (w - w_last)
+            solved = self.problem.solve(self.target, last, problem, chord)
+        else:
+            try:
+                system, report = self.problem.at(value, last.report.equilibrium)
+            except ModelError as error:
+                return _Refusal(str(error))
+            P = self.problem.nlp_params(system, report)
+            failure = branch_guard(self.problem.options, report, problem, w, predicted, w_last)
+            solved = failure or _Solved(value, system, report, problem, w, P, stats)
+        return self.problem.accepted(solved, self.scale) if isinstance(solved, _Solved) else solved
+
+    def _arclength_failed(self, failure, last: float, value: float) -> ParameterStop | None:
+        """A failed arclength step (tried towards parameter `value`): ds halved, the
+        Stop where it falls below ds_min."""
+        self.failure, self.ds = failure, 0.5 * self.ds
+        if isinstance(failure, _Refusal):
+            self.refusal = (float(value), failure)
+        return self._too_small(last) if self.ds < self.ds_min else None
 
     def _locate(self, a: _Point, b: _Point) -> None:
         """The special points between the last two orbits into `events`."""

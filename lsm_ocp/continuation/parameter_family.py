@@ -39,6 +39,7 @@ class ParameterStopKind(enum.Enum):
     REACHED = "reached stop"
     STEP_TOO_SMALL = "step too small"  # repeated failures (a fold in the parameter, ...)
     MODEL_REFUSED = "model refused"  # analyze refused the system (M, the equilibrium)
+    FOLDED_BACK = "folded back past the start"  # past a fold, p went back beyond its start
     INTERRUPTED = "interrupted"
 
 

@@ -761,8 +761,8 @@ __all__.append("plot_regulation")  # appended with its block
 
 def parameter_figure(family, path=None, title=None):
     """A `ParameterFamily`: the brake point q0 (left, one curve per coordinate) and the
-    period (right) against the parameter, dashed where unstable, special points marked
-    by kind (`POINT_MARKERS`)."""
+    period (right) against the parameter (folded curves too), dashed where unstable,
+    special points marked by kind (`POINT_MARKERS`) at their nearer orbit."""
     figure, (left, right) = plt.subplots(1, 2, figsize=(9.0, 4.0), constrained_layout=True)
     x, stable = family.parameter_values, family.stable
     curves = [
@@ -772,11 +772,9 @@ def parameter_figure(family, path=None, title=None):
     curves.append((right, family.periods, "period T (s)", "k"))
     for ax, y, label, colour in curves:
         _stability_runs(ax, x, y, stable, colour, label)
-        order = np.argsort(x)
-        for point in family.special_points:
+        for point in family.special_points:  # at its nearer orbit's y (a folded curve)
             marker, kind = POINT_MARKERS.get(point.kind.name, ("*", point.kind.value))
-            y_point = np.interp(point.value, x[order], y[order])
-            ax.plot(point.value, y_point, marker, color="k", mfc="none", ms=7, label=kind)
+            ax.plot(point.value, y[point.index], marker, color="k", mfc="none", ms=7, label=kind)
         ax.set_xlabel(family.parameter)
         no_offset(ax)
     left.set_ylabel("brake point $q_0$")
