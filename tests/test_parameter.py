@@ -279,3 +279,16 @@ def test_the_folds_in_the_stiffness_are_passed_by_arclength(pendulum):
     traced = lsm_ocp.trace_family(system, 1, ENERGY, max_step=0.25, progress=False).modes[-1]
     assert np.max(np.abs(traced.q0 - last.q1)) < 1e-8
     assert np.max(np.abs(traced.q1 - last.q0)) < 1e-8
+
+
+def test_an_interrupt_keeps_the_orbits_so_far(pendulum, monkeypatch):
+    from lsm_ocp import interrupts
+
+    start = lsm_ocp.solve_mode(pendulum, 1, ENERGY, progress=False)
+    asked = iter([False, False, True])  # asked to stop after the second step
+    monkeypatch.setattr(interrupts, "requested", lambda: next(asked, True))
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 14.0, start=start, max_step=1.0, progress=False
+    )
+    assert family.stop.kind is ParameterStopKind.INTERRUPTED
+    assert family.parameter_values.tolist() == [10.0, 11.0, 12.0] and family.all_verified
