@@ -228,11 +228,11 @@ def test_a_model_refused_past_a_value_stops_there():
     assert abs(family.modes[-1].q0[0] - np.sqrt(np.sqrt(3.0) - 1.0)) < 1e-9
 
 
-def _fold_of_shooting(pendulum, guess, first_coordinate):
-    """The largest stiffness k at 2 J along the brake orbits with q0[0] in
-    `first_coordinate` (a bracket), each solved for (q0[1], T/2, k) by DOP853 shooting
-    (scipy's fsolve on p(T/2) = 0 and V(q0) - V(0) = E): the fold's k by scipy's
-    bounded scalar search, not lsm_ocp's continuation."""
+def _fold_of_shooting(pendulum, guess, first_coordinate, sign):
+    """The largest (`sign` 1) or smallest (-1) stiffness k at 2 J along the brake
+    orbits with q0[0] in `first_coordinate` (a bracket), each solved for (q0[1], T/2,
+    k) by DOP853 shooting (scipy's fsolve on p(T/2) = 0 and V(q0) - V(0) = E): the
+    fold's k by scipy's bounded scalar search, not lsm_ocp's continuation."""
     state = {"x": np.asarray(guess, dtype=float)}
 
     def residual(x, c):
@@ -244,19 +244,21 @@ def _fold_of_shooting(pendulum, guess, first_coordinate):
 
     def minus_k(c):
         state["x"] = fsolve(residual, state["x"], args=(c,), xtol=1e-13)
-        return -state["x"][2]
+        return -sign * state["x"][2]
 
     found = minimize_scalar(minus_k, bounds=first_coordinate, method="bounded")
-    return -found.fun
+    return -sign * found.fun
 
 
 def test_the_folds_in_the_stiffness_are_passed_by_arclength(pendulum):
     """At 2 J, mode 1 folds back at k = 5.8595 and again at k = 7.4005 (near the 1:3
     resonance): natural steps stop at the first fold, pseudo-arclength in (w, k) passes
     both and reaches k = 5, where the orbit is family 1's of the system at k = 5 (its
-    brake points in the other order) and the DOP853 shooting solve's. Across the first
-    fold the DOP853 shooting determinant of the fixed-(E, k) problem changes sign; the
-    second is the largest k of the brake orbits solved by shooting with k free."""
+    brake points in the other order) and the DOP853 shooting solve's. Each fold is the
+    smallest or largest k of the brake orbits solved by DOP853 shooting with k free, to
+    1e-6; across the first the DOP853 shooting determinant of the fixed-(E, k) problem
+    changes sign, across the second it does not (it vanishes twice: a branch point
+    next to the fold, in the same step)."""
     family = lsm_ocp.trace_parameter(
         pendulum, 1, ENERGY, "stiffness", 5.0, max_step=1.0, progress=False
     )
@@ -269,10 +271,12 @@ def test_the_folds_in_the_stiffness_are_passed_by_arclength(pendulum):
         system = pendulum.with_params(stiffness=family.parameter_values[index])
         q0, _, half = dop853_brake_orbit(system, mode.q0, mode.period / 2, ENERGY, np.zeros(2))
         signs.append(np.sign(dop853_shooting_determinant(system, q0, half)))
-    assert signs[0] == -signs[1] and abs(first.value - 5.85953) < 1e-5
-    mode = family.modes[second.index]
-    guess = [mode.q0[1], mode.period / 2, second.value]
-    assert abs(second.value - _fold_of_shooting(pendulum, guess, (-0.26, -0.24))) < 1e-5
+    assert signs[0] == -signs[1] and not first.data["branch_point_in_step"]
+    assert second.data["branch_point_in_step"]
+    for point, bracket, sign in ((first, (0.52, 0.532), -1), (second, (-0.26, -0.24), 1)):
+        mode = family.modes[point.index]
+        guess = [mode.q0[1], mode.period / 2, point.value]
+        assert abs(point.value - _fold_of_shooting(pendulum, guess, bracket, sign)) < 1e-6
     system = pendulum.with_params(stiffness=5.0)
     last = family.modes[-1]
     _check_against_shooting(system, last)

@@ -41,7 +41,12 @@ from ..orbit.refine import MAX_INTERVALS, build_mode, multipliers_of, refine_mes
 from ..progress import Meter
 from .family import PointKind, unknowns_on
 from .options import ContinuationOptions
-from .parameter_arclength import arclength_solve, parameter_response, unit_tangent
+from .parameter_arclength import (
+    arclength_solve,
+    fold_between,
+    parameter_response,
+    unit_tangent,
+)
 from .parameter_events import locate_events, merged, test_values
 from .parameter_family import ParameterFamily, ParameterPoint, ParameterStop, ParameterStopKind
 from .stepping import FailureReason, StepFailure, branch_guard
@@ -203,16 +208,18 @@ def _folded_back(first: float, value: float, target: float, entry) -> ParameterS
     )
 
 
-def _fold(a: _Point, b: _Point, slopes, length: float, index: int) -> ParameterPoint:
-    """The FOLD between the orbits `a` and `b`, where dp/ds (`slopes` at a and b, s the
-    arclength over (w, p), `length` from a to b) changes sign: p at the vertex of the
-    parabola p(s) with those slopes (estimated: not located to locate_tol)."""
-    start, end = slopes
-    vertex = start * length / (start - end)
-    value = a.value + 0.5 * start * vertex
-    data = {"found_by": "dp/ds", "method": "parabola of the slopes", "interval": index}
-    data["between"] = [float(a.value), float(b.value)]  # the fold lies beyond both
-    return ParameterPoint(PointKind.FOLD, float(value), index, data)
+def _fold(parameter_problem, problem, a: _Point, b: _Point, slopes, tol, index) -> ParameterPoint:
+    """The FOLD between the orbits `a` and `b` (unknowns of `problem`), where dp/ds has
+    `slopes` of opposite signs: located along the chord (`fold_between`) to `tol` in p.
+    data["branch_point_in_step"]: the brake determinant has one sign at a and b, so that
+    besides the fold it vanishes in the step again (not located)."""
+    ends = [np.r_[unknowns_on(problem, p.report, p.mode), p.value] for p in (a, b)]
+    near = a.report.equilibrium
+    data = fold_between(parameter_problem, problem, ends, slopes, near, tol)
+    value = data.pop("value")
+    data.update(found_by="dp/ds", interval=index, between=[float(a.value), float(b.value)])
+    data["branch_point_in_step"] = bool(np.sign(a.tests[3]) == np.sign(b.tests[3]))
+    return ParameterPoint(PointKind.FOLD, value, index, data)
 
 
 def trace_from_mode(
@@ -411,8 +418,8 @@ class ParameterTrace:
         step = np.r_[w_new - w_last, point.value - last.value]
         slopes = (tangent[-1], _tangent(self.problem, problem, point, w_new, step)[-1])
         if slopes[0] * slopes[1] < 0:  # p turns: a fold (the determinant changes sign too)
-            fold = _fold(last, point, slopes, float(np.linalg.norm(step)), len(self.points) - 1)
-            self.events.append(fold)
+            index, tol = len(self.points) - 1, self.locate_tol
+            self.events.append(_fold(self.problem, problem, last, point, slopes, tol, index))
         else:
             self._locate(last, point)
         return _folded_back(self.points[0].value, point.value, self.target, self.problem.entry)

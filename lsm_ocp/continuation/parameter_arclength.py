@@ -16,8 +16,9 @@ import numpy as np
 
 from ..orbit.mode import SolverStats
 from ..orbit.problem import duration_box
+from .parameter_events import regula_falsi
 
-__all__ = ["arclength_solve", "parameter_response", "unit_tangent"]
+__all__ = ["arclength_solve", "fold_between", "parameter_response", "unit_tangent"]
 
 _RELATIVE_STEP = 1e-6  # of the central differences in p, relative to max(1, |p|)
 
@@ -78,3 +79,37 @@ def arclength_solve(parameter_problem, problem, anchor, tangent, near, tol=1e-10
     status = "singular Jacobian" if step is None else "max_iter"
     stats = SolverStats(status, iteration, time.perf_counter() - started, np.inf, "newton")
     return None, None, stats
+
+
+def fold_between(parameter_problem, problem, ends, slopes, near, tol: float) -> dict:
+    """The fold between two solutions `ends` (z_a, z_b over (w, p)) where dp/ds has the
+    `slopes` (at a, b; of opposite signs, s along b - a): dp/ds on the hyperplanes
+    normal to the chord at fractions theta of it, each one `arclength_solve`, its zero
+    by `regula_falsi` in theta to `tol` / |p_b - p_a| (p is stationary there, so
+    tol-close in p). {"value" (p there), "theta", "theta_bracket", "solves",
+    "method"}; "method" says "not located" where a solve failed (value the larger or
+    smaller end, as the slopes say)."""
+    z_a, z_b = (np.asarray(z, dtype=float) for z in ends)
+    chord = z_b - z_a
+    normal = chord / np.linalg.norm(chord)
+    solved = {}
+
+    def slope(theta):
+        w, p, _ = arclength_solve(parameter_problem, problem, z_a + theta * chord, normal, near)
+        if w is None:
+            return None
+        system, report = parameter_problem.at(p, near)
+        jacobian = problem.linearized(w, parameter_problem.nlp_params(system, report))
+        response = parameter_response(parameter_problem, problem, jacobian, w, p, near)
+        solved[theta] = p
+        return float(unit_tangent(response, chord)[-1])
+
+    span = max(abs(z_b[-1] - z_a[-1]), tol)
+    located = regula_falsi(slope, 0.0, 1.0, slopes[0], slopes[1], min(tol / span, 1e-3))
+    theta = located.pop("value")
+    located["theta_bracket"] = located.pop("bracket")
+    if theta not in solved and slope(theta) is None:
+        located["method"] = "not located (a corrector solve failed)"
+    extreme = max if slopes[0] > 0 else min
+    value = solved.get(theta, extreme(z_a[-1], z_b[-1]))
+    return {**located, "value": float(value), "theta": float(theta)}

@@ -22,7 +22,7 @@ from ..orbit import stability
 from .family import PointKind
 from .parameter_family import ParameterPoint
 
-__all__ = ["locate_events", "merged", "test_values"]
+__all__ = ["locate_events", "merged", "regula_falsi", "test_values"]
 
 _KINDS = (PointKind.STABILITY_CHANGE, PointKind.PERIOD_DOUBLING, PointKind.KREIN_COLLISION)
 _DETERMINANT = 3  # the slot of the determinant among the test values
@@ -50,7 +50,7 @@ def locate_events(
         if slot == 0 and _DETERMINANT in changed:
             continue  # a pair through +1 with the brake determinant: the branch point
         kind = PointKind.BRANCH_POINT if slot == _DETERMINANT else _KINDS[slot]
-        located = _regula_falsi(lambda p, s=slot: _slot(solve(p), s), a, b, fa[slot], fb[slot], tol)
+        located = regula_falsi(lambda p, s=slot: _slot(solve(p), s), a, b, fa[slot], fb[slot], tol)
         nearer = index - 1 if abs(located["value"] - a) <= abs(located["value"] - b) else index
         data = {key: v for key, v in located.items() if key != "value"}
         data["found_by"] = "determinant" if slot == _DETERMINANT else "test function"
@@ -63,8 +63,9 @@ def _slot(values, slot: int):
     return None if values is None else float(values[slot])
 
 
-def _regula_falsi(function, a, b, fa, fb, tol) -> dict:
-    """The zero of `function` between `a` and `b` (signs of fa, fb differ) by regula
+def regula_falsi(function, a, b, fa, fb, tol) -> dict:
+    """The zero of `function` (None where it cannot be evaluated) between `a` and `b`
+    (signs of fa, fb differ) by regula
     falsi with the Illinois rule, iterates kept tol / 2 from the ends so that the
     bracket closes: {"value", "bracket", "solves"} ("method" "not located" where an
     iterate's solve fails, the bracket then the last one)."""
