@@ -53,8 +53,9 @@ def trace_parameter(
 
     Returns a `ParameterFamily`: `parameter_values` (N,), `modes` (each verified, a mode
     of `system` with the parameter at that value), `multipliers`, `stable`,
-    `special_points` (`ParameterPoint`: branch points, stability changes, period
+    `special_points` (`ParameterPoint`: branch points, folds, stability changes, period
     doublings, Krein collisions, from sign changes between consecutive orbits), `stop`.
+    Folds in the parameter are passed by pseudo-arclength in (w, p).
     ValueError or TypeError naming the argument for a bad request.
     """
     if not isinstance(system, MechanicalSystem):

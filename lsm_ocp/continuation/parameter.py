@@ -17,9 +17,10 @@ differ from mode to mode, so the energy trace's stacked verification does not ap
 Steps double after easy corrections and halve on failure. Where they fall below the
 smallest step (a fold in p, which natural steps cannot pass) the continuation goes on
 by pseudo-arclength in (w, p) (`parameter_arclength`), reporting a FOLD where dp/ds
-changes sign; it stops where the arclength steps fall below their smallest too, where
-the model is refused at the parameter value (M not positive definite, the equilibrium
-lost), or where the branch goes back past its start.
+changes sign (located along the step's chord); it stops where the arclength steps
+fall below their smallest too, where the model is refused at the parameter value (M
+not positive definite, the equilibrium lost), or where the branch goes back past its
+start.
 """
 
 from __future__ import annotations

@@ -91,8 +91,8 @@ class ParameterFamily:
     system : the nominal MechanicalSystem (the start's); each mode's `system` is it with
         the parameter at that mode's value. modes : verified Modes in continuation
         order, each with its Floquet multipliers; values : their parameter values.
-    special_points : `ParameterPoint`s in continuation order (branch points, stability
-    changes, period doublings, Krein collisions), each located to `locate_tol` in the
+    special_points : `ParameterPoint`s in continuation order (branch points, folds,
+    stability changes, period doublings, Krein collisions), each located to `locate_tol` in the
     parameter (its units). stop : a `ParameterStop`; max_step : the largest parameter
     step (the parameter's units); options : the `ContinuationOptions` of the
     tolerances and verification.
