@@ -340,7 +340,7 @@ def _cmd_vary(args):
     """`lsm-ocp vary`: outputs checked first, then `trace_parameter`, the file, the
     figure and the summary; exit 0 when the value was reached with every mode verified."""
     from . import interrupts
-    from .io.files import check_writable
+    from .io.files import check_writable, locked
 
     _check_outputs(("--out", args.out, "file"), ("--plot", args.plot, "figure"))
     check_writable(Path(args.out), args.force)
@@ -351,9 +351,10 @@ def _cmd_vary(args):
             "--param 'stiffness[2]'); --param NAME=VALUE sets the nominal system's values."
         )
     args.param = [p for p in args.param if "=" in p]
-    system = _system(args)
-    with interrupts.deferred():
-        return _vary(args, system, varied[0])
+    with locked(args.out):  # a second writer is refused before any work
+        system = _system(args)
+        with interrupts.deferred():
+            return _vary(args, system, varied[0])
 
 
 def _vary(args, system, parameter: str) -> int:
@@ -362,9 +363,15 @@ def _vary(args, system, parameter: str) -> int:
     from .vary import trace_parameter
 
     family = trace_parameter(
-        system, args.mode, args.energy, parameter, args.to, max_step=args.max_step
+        system,
+        args.mode,
+        args.energy,
+        parameter,
+        args.to,
+        max_step=args.max_step,
+        checkpoint=args.out,  # rewritten after every orbit, and at the end
+        overwrite=args.force,
     )
-    family.save(args.out, overwrite=args.force)
     if family.stop.kind is ParameterStopKind.INTERRUPTED:
         print(
             f"lsm-ocp vary: {family.stop.message}: {len(family)} modes in {args.out}",

@@ -8,6 +8,7 @@ itself sits in the continuation layer.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 from . import interrupts
@@ -15,6 +16,7 @@ from .checks import check_mode, positive
 from .continuation.options import ContinuationOptions
 from .continuation.parameter import ParameterProblem, trace_from_mode
 from .continuation.parameter_family import ParameterFamily
+from .io.files import check_output, check_writable, locked
 from .model.entries import parameter_entry
 from .model.system import MechanicalSystem
 from .numerics.calls import blas_single_threaded
@@ -35,6 +37,8 @@ def trace_parameter(
     options: ContinuationOptions | None = None,
     locate_tol: float = 1e-6,
     progress=True,
+    checkpoint=None,
+    overwrite: bool = False,
 ) -> ParameterFamily:
     """Follow the brake orbit of linear mode `mode` at `energy` (J above the equilibrium,
     re-evaluated at every parameter value) as `parameter` goes from its value in `system`
@@ -50,6 +54,9 @@ def trace_parameter(
     options : `ContinuationOptions` (branch guard tolerances, verification)
     locate_tol : special points are located to this width in the parameter (its units)
     progress : a progress line on stderr (and that of the default start's trace)
+    checkpoint : a path the family is rewritten to (atomically) after every orbit and
+        at the end, locked against other writers meanwhile; checked before any work, a
+        file there that holds modes replaced only with `overwrite=True` (no resume yet)
 
     Returns a `ParameterFamily`: `parameter_values` (N,), `modes` (each verified, a mode
     of `system` with the parameter at that value), `multipliers`, `stable`,
@@ -68,12 +75,15 @@ def trace_parameter(
     max_step = abs(stop - first) / 10 if max_step is None else positive("max_step", max_step)
     locate_tol = positive("locate_tol", locate_tol)
     options = options or ContinuationOptions()
-    if start is None:
-        start = solve_mode(system, mode, energy, options=options, progress=progress)
-    _check_start(start, system, mode, energy)
-    problem = ParameterProblem(system, entry, mode, energy, options)
-    with interrupts.deferred(), blas_single_threaded():
-        return trace_from_mode(problem, start, stop, max_step, locate_tol, progress)
+    if checkpoint is not None:
+        check_writable(check_output(checkpoint, "checkpoint"), overwrite)
+    with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
+        if start is None:
+            start = solve_mode(system, mode, energy, options=options, progress=progress)
+        _check_start(start, system, mode, energy)
+        problem = ParameterProblem(system, entry, mode, energy, options)
+        with interrupts.deferred(), blas_single_threaded():
+            return trace_from_mode(problem, start, stop, max_step, locate_tol, progress, checkpoint)
 
 
 def _checked_stop(stop, label: str, first: float) -> float:

@@ -296,3 +296,16 @@ def test_an_interrupt_keeps_the_orbits_so_far(pendulum, monkeypatch):
     )
     assert family.stop.kind is ParameterStopKind.INTERRUPTED
     assert family.parameter_values.tolist() == [10.0, 11.0, 12.0] and family.all_verified
+
+
+def test_a_checkpoint_is_written_and_not_replaced_without_overwrite(pendulum, tmp_path):
+    path = tmp_path / "k.jsonl"
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 12.0, max_step=1.0, checkpoint=path, progress=False
+    )
+    saved = lsm_ocp.load_parameter_family(path)
+    assert saved.stop == family.stop and len(saved) == len(family) == 3
+    with pytest.raises(lsm_ocp.FileError, match="holds 3 modes"):
+        lsm_ocp.trace_parameter(pendulum, 1, ENERGY, "stiffness", 8.0, checkpoint=path)
+    with pytest.raises(lsm_ocp.FileError, match=r"checkpoint .* is a folder"):
+        lsm_ocp.trace_parameter(pendulum, 1, ENERGY, "stiffness", 8.0, checkpoint=tmp_path)

@@ -230,13 +230,19 @@ def trace_from_mode(
     max_step: float,
     locate_tol: float = 1e-6,
     progress=True,
+    checkpoint=None,
 ) -> ParameterFamily:
     """Follow `start` (a verified Mode of `problem.system` at `problem.energy`) in the
     parameter from its value in the system to `stop`, steps at most `max_step`, special
     points located to `locate_tol` (both in the parameter's units). SIGINT or SIGTERM
-    ends it after the current step (stop kind INTERRUPTED), the modes kept."""
+    ends it after the current step (stop kind INTERRUPTED), the modes kept. With a
+    `checkpoint` path the family is rewritten there (atomically) after every orbit and
+    at the end (the caller checks and locks the path)."""
     trace = ParameterTrace(problem, start, stop, max_step, locate_tol, Meter(progress is True))
-    return trace.run()
+    family = trace.run(checkpoint)
+    if checkpoint is not None:
+        family.save(checkpoint, overwrite=True)
+    return family
 
 
 class ParameterTrace:
@@ -258,13 +264,17 @@ class ParameterTrace:
         self.ds = self.ds_min = self.ds_max = None  # arclength steps, once natural ones fail
         self.timings = {"solve": 0.0, "verify": 0.0, "locate": 0.0}
 
-    def run(self) -> ParameterFamily:
-        """Step until `stop` is reached, the step is too small, or an interrupt."""
+    def run(self, checkpoint=None) -> ParameterFamily:
+        """Step until `stop` is reached, the step is too small, or an interrupt; the
+        family so far rewritten to `checkpoint` (if given) after every orbit."""
         started, shown = time.perf_counter(), (0, True)
         stop = None
         while stop is None:
             count = len(self.points)
             stop = self._interrupted() or self._reached() or self.advance()
+            if len(self.points) > count and checkpoint is not None:
+                running = ParameterStop(message="running (the continuation had not ended)")
+                self._family(running).save(checkpoint, overwrite=True)
             if len(self.points) > count or (stop is not None and not shown[1]):
                 shown = self._report(shown[0], stop is not None)
         self.meter.close()
