@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import contextlib
 import math
+import numbers
 
 from . import interrupts
 from .checks import check_mode, positive
-from .continuation.options import ContinuationOptions
+from .continuation.options import MAX_STEPS, ContinuationOptions
 from .continuation.parameter import ParameterProblem, trace_from_mode
 from .continuation.parameter_family import ParameterFamily
 from .io.files import check_output, check_writable, locked
@@ -73,6 +74,11 @@ def trace_parameter(
     first = entry.value_in(system)
     stop = _checked_stop(stop, entry.label, first)
     max_step = abs(stop - first) / 10 if max_step is None else positive("max_step", max_step)
+    if abs(stop - first) / max_step > MAX_STEPS:
+        raise ValueError(
+            f"max_step = {max_step:g} takes more than {MAX_STEPS} steps from {first:g} to "
+            f"{stop:g} (MAX_STEPS): give max_step >= {abs(stop - first) / MAX_STEPS:.3g}."
+        )
     locate_tol = positive("locate_tol", locate_tol)
     options = options or ContinuationOptions()
     if checkpoint is not None:
@@ -88,7 +94,7 @@ def trace_parameter(
 
 def _checked_stop(stop, label: str, first: float) -> float:
     """`stop` as a float; ValueError unless it is a finite number other than `first`."""
-    if isinstance(stop, bool) or not isinstance(stop, (int, float)) or not math.isfinite(stop):
+    if isinstance(stop, bool) or not isinstance(stop, numbers.Real) or not math.isfinite(stop):
         raise ValueError(
             f"stop must be a finite number (the value of {label} to reach), got {stop!r}."
         )

@@ -175,6 +175,7 @@ def test_save_and_load_keep_the_model_and_every_mode(stiffer, tmp_path):
         ("double-pendulum-s1", {"energy": 0.0}, ValueError, "energy"),
         ("double-pendulum-s1", {"energy": -1.0}, ValueError, "energy"),
         ("double-pendulum-s1", {"max_step": 0.0}, ValueError, "max_step"),
+        ("double-pendulum-s1", {"max_step": 1e-6}, ValueError, "give max_step >= 2e-05"),
         ("double-pendulum-s1", {"mode": 3}, ValueError, "mode"),
     ],
 )
