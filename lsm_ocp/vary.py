@@ -66,6 +66,23 @@ def trace_parameter(
     Folds in the parameter are passed by pseudo-arclength in (w, p).
     ValueError or TypeError naming the argument for a bad request.
     """
+    mode, energy, entry, stop, max_step = _checked(system, mode, energy, parameter, stop, max_step)
+    locate_tol = positive("locate_tol", locate_tol)
+    options = options or ContinuationOptions()
+    if checkpoint is not None:
+        check_writable(check_output(checkpoint, "checkpoint"), overwrite)
+    with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
+        if start is None:
+            start = solve_mode(system, mode, energy, options=options, progress=progress)
+        _check_start(start, system, mode, energy)
+        problem = ParameterProblem(system, entry, mode, energy, options)
+        with interrupts.deferred(), blas_single_threaded():
+            return trace_from_mode(problem, start, stop, max_step, locate_tol, progress, checkpoint)
+
+
+def _checked(system, mode, energy, parameter, stop, max_step):
+    """(mode, energy, ParameterEntry, stop, max_step) of a request, each checked;
+    TypeError or ValueError naming the argument."""
     if not isinstance(system, MechanicalSystem):
         raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {type(system).__name__}.")
     mode = check_mode(mode, system)
@@ -79,17 +96,7 @@ def trace_parameter(
             f"max_step = {max_step:g} takes more than {MAX_STEPS} steps from {first:g} to "
             f"{stop:g} (MAX_STEPS): give max_step >= {abs(stop - first) / MAX_STEPS:.3g}."
         )
-    locate_tol = positive("locate_tol", locate_tol)
-    options = options or ContinuationOptions()
-    if checkpoint is not None:
-        check_writable(check_output(checkpoint, "checkpoint"), overwrite)
-    with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
-        if start is None:
-            start = solve_mode(system, mode, energy, options=options, progress=progress)
-        _check_start(start, system, mode, energy)
-        problem = ParameterProblem(system, entry, mode, energy, options)
-        with interrupts.deferred(), blas_single_threaded():
-            return trace_from_mode(problem, start, stop, max_step, locate_tol, progress, checkpoint)
+    return mode, energy, entry, stop, max_step
 
 
 def _checked_stop(stop, label: str, first: float) -> float:
