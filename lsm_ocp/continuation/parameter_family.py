@@ -1,0 +1,267 @@
+"""One mode followed in a parameter at fixed energy, as a value: `ParameterFamily`, its
+stop (`ParameterStop`, `ParameterStopKind`) and its file.
+
+The file is JSON lines (`io.write_records`, kind "parameter family"): a header with the
+nominal model (serialized), the parameter's label, the mode, the energy and the
+options, then one record per mode with its parameter value, then the stop. Each mode
+is a mode of the stored model with that parameter value (`ParameterEntry.applied`).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..io.files import package_version, parse_record, read_records, stored_system, write_records
+from ..model.entries import ParameterEntry
+from ..model.system import MechanicalSystem
+from ..orbit.mode import Mode
+from .family import PointKind
+from .options import ContinuationOptions
+
+__all__ = [
+    "ParameterFamily",
+    "ParameterPoint",
+    "ParameterStop",
+    "ParameterStopKind",
+    "load_parameter_family",
+]
+
+KIND = "parameter family"  # the file kind
+
+
+class ParameterStopKind(enum.Enum):
+    """Why a continuation in a parameter ended."""
+
+    NOT_STARTED = "not started"
+    REACHED = "reached stop"
+    STEP_TOO_SMALL = "step too small"  # repeated failures (a fold in the parameter, ...)
+    MODEL_REFUSED = "model refused"  # analyze refused the system (M, the equilibrium)
+    FOLDED_BACK = "folded back past the start"  # past a fold, p went back beyond its start
+    INTERRUPTED = "interrupted"
+
+
+@dataclass(frozen=True)
+class ParameterStop:
+    """The end of a continuation in a parameter: its `kind`, a sentence for people and
+    the parameter `value` of the last mode (None before the first)."""
+
+    kind: ParameterStopKind = ParameterStopKind.NOT_STARTED
+    message: str = "not started"
+    value: float | None = None
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind.name, "message": self.message, "value": self.value}
+
+    @classmethod
+    def from_dict(cls, data) -> ParameterStop:
+        value = data.get("value")
+        kind = ParameterStopKind[data["kind"]]
+        return cls(kind, str(data["message"]), None if value is None else float(value))
+
+
+@dataclass(frozen=True)
+class ParameterPoint:
+    """A special point along the parameter: its `kind` (a `PointKind`), parameter
+    `value`, `index` of the nearer orbit and `data`, what located it (JSON-ready: the
+    final "bracket" of values, "solves", "method", "found_by")."""
+
+    kind: PointKind
+    value: float
+    index: int
+    data: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind.name, "value": self.value, "index": self.index, "data": self.data}
+
+    @classmethod
+    def from_dict(cls, data) -> ParameterPoint:
+        kind = PointKind[data["kind"]]
+        return cls(kind, float(data["value"]), int(data["index"]), dict(data.get("data", {})))
+
+
+@dataclass
+class ParameterFamily:
+    """The brake orbits of linear mode `mode` at `energy` (J above V(qbar), re-evaluated
+    at each parameter value) as the parameter `entry` goes from `start_value` towards
+    `stop_value` (a value).
+
+    system : the nominal MechanicalSystem (the start's); each mode's `system` is it with
+        the parameter at that mode's value. modes : verified Modes in continuation
+        order, each with its Floquet multipliers; values : their parameter values.
+    special_points : `ParameterPoint`s in continuation order (branch points, folds,
+    stability changes, period doublings, Krein collisions), each located to `locate_tol` in the
+    parameter (its units). stop : a `ParameterStop`; max_step : the largest parameter
+    step (the parameter's units); options : the `ContinuationOptions` of the
+    tolerances and verification.
+    """
+
+    system: MechanicalSystem
+    system_info: dict
+    entry: ParameterEntry
+    mode: int
+    energy: float
+    start_value: float
+    stop_value: float
+    max_step: float
+    locate_tol: float = 1e-6
+    options: ContinuationOptions = field(default_factory=ContinuationOptions)
+    modes: list = field(default_factory=list)
+    values: list = field(default_factory=list)
+    special_points: list = field(default_factory=list)
+    stop: ParameterStop = field(default_factory=ParameterStop)
+    timings: dict = field(default_factory=dict)
+    package_version: str = field(default_factory=package_version)
+
+    @property
+    def parameter(self) -> str:
+        """The parameter's label ("stiffness", "stiffness[2]")."""
+        return self.entry.label
+
+    @property
+    def parameter_values(self) -> np.ndarray:
+        """(N,) the parameter value of each mode."""
+        return np.array(self.values, dtype=float)
+
+    def values_of(self, kind: PointKind) -> list[float]:
+        """The parameter values of the special points of `kind`, in continuation order."""
+        return [point.value for point in self.special_points if point.kind is kind]
+
+    @property
+    def periods(self) -> np.ndarray:
+        """(N,) periods T, s."""
+        return np.array([m.period for m in self.modes])
+
+    @property
+    def brake_points(self) -> np.ndarray:
+        """(N, 2, n): q0 and q1 of each mode."""
+        n = self.system.n
+        return np.array([[m.q0, m.q1] for m in self.modes]).reshape(len(self), 2, n)
+
+    @property
+    def equilibria(self) -> np.ndarray:
+        """(N, n): the equilibrium qbar at each parameter value."""
+        return np.array([m.equilibrium for m in self.modes]).reshape(len(self), self.system.n)
+
+    @property
+    def multipliers(self) -> np.ndarray:
+        """(N, 2n) complex Floquet multipliers of every mode."""
+        rows = [m.multipliers for m in self.modes]
+        return np.array(rows, dtype=complex).reshape(len(self), 2 * self.system.n)
+
+    @property
+    def stable(self) -> np.ndarray:
+        """(N,) bool: every mode's multipliers on the unit circle (`Mode.stable`)."""
+        return np.array([bool(m.stable) for m in self.modes], dtype=bool)
+
+    @property
+    def closures(self) -> np.ndarray:
+        """(N,) the independent closure error of each mode."""
+        return np.array([m.verification.closure_error for m in self.modes])
+
+    @property
+    def all_verified(self) -> bool:
+        return all(m.verified for m in self.modes)
+
+    def __len__(self) -> int:
+        return len(self.modes)
+
+    def summary(self) -> str:
+        """A few lines for people: the span, the stop, verification, periods, special points."""
+        values = self.parameter_values
+        span = f"{values[0]:.6g} .. {values[-1]:.6g}" if len(self) else "none"
+        points = [f"{p.kind.value} at {p.value:.8g}" for p in self.special_points]
+        return "\n".join(
+            [
+                f"{self.system_info['name']} mode {self.mode} at E = {self.energy:g} J: "
+                f"{len(self)} modes, {self.parameter} = {span} (asked {self.stop_value:g})",
+                f"  stop: {self.stop.message}",
+                f"  worst closure {np.max(self.closures) if len(self) else float('nan'):.2e}, "
+                f"all verified: {self.all_verified}",
+                f"  period {self.periods[0] if len(self) else float('nan'):.6g} s -> "
+                f"{self.periods[-1] if len(self) else float('nan'):.6g} s",
+                "  special points: " + (", ".join(points) or "none"),
+            ]
+        )
+
+    # -- files --------------------------------------------------------------------------
+
+    def header(self) -> dict:
+        """The fields fixed when the continuation starts, with the nominal model."""
+        return {
+            "system": self.system_info,
+            "model": self.system.serialize(),
+            "parameter": {"name": self.entry.name, "entry": self.entry.entry},
+            "mode": self.mode,
+            "energy": self.energy,
+            "start_value": self.start_value,
+            "stop_value": self.stop_value,
+            "max_step": self.max_step,
+            "locate_tol": self.locate_tol,
+            "options": self.options.to_dict(),
+            "package_version": self.package_version,
+        }
+
+    def save(self, path, overwrite: bool = False) -> None:
+        """Write the family (its model, every mode with its parameter value and
+        verification, the stop) as one file, atomically; a file holding modes is
+        replaced only with `overwrite=True`."""
+        records = [
+            {"mode": mode.to_dict(), "value": value}  # "mode" first: check_writable counts it
+            for value, mode in zip(self.values, self.modes, strict=True)
+        ]
+        points = [point.to_dict() for point in self.special_points]
+        records.append(
+            {"stop": self.stop.to_dict(), "timings": self.timings, "special_points": points}
+        )
+        write_records(path, KIND, self.header(), records, overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path, system: MechanicalSystem | None = None) -> ParameterFamily:
+        """Read a file written by `save`; its modes are of the model stored in it
+        (`system`, if given, must be that model)."""
+        header, records = read_records(path, KIND)
+        system = stored_system(path, header.get("model"), system)
+        family = parse_record(path, "the header", lambda: _family_of(cls, header, system))
+        for number, record in enumerate(records, start=2):
+            parse_record(path, f"line {number}", lambda r=record: _read_record(family, r))
+        return family
+
+
+def _family_of(cls, header, system) -> ParameterFamily:
+    """The ParameterFamily (no modes yet) of a file's header."""
+    parameter = header["parameter"]
+    entry = parameter["entry"]
+    return cls(
+        system=system,
+        system_info=dict(header["system"]),
+        entry=ParameterEntry(str(parameter["name"]), None if entry is None else int(entry)),
+        mode=int(header["mode"]),
+        energy=float(header["energy"]),
+        start_value=float(header["start_value"]),
+        stop_value=float(header["stop_value"]),
+        max_step=float(header["max_step"]),
+        locate_tol=float(header["locate_tol"]),
+        options=ContinuationOptions.from_dict(header["options"]),
+        package_version=str(header.get("package_version", "unknown")),
+    )
+
+
+def _read_record(family: ParameterFamily, record: dict) -> None:
+    """Add a file record to `family`: a mode at its parameter value, or the stop."""
+    if "mode" in record:
+        value = float(record["value"])
+        system = family.entry.applied(family.system, value)
+        family.modes.append(Mode.from_dict(record["mode"], system))
+        family.values.append(value)
+        return
+    family.stop = ParameterStop.from_dict(record["stop"])
+    family.timings = dict(record.get("timings") or {})
+    family.special_points = [ParameterPoint.from_dict(p) for p in record["special_points"]]
+
+
+def load_parameter_family(path, system: MechanicalSystem | None = None) -> ParameterFamily:
+    """Read a file written by `ParameterFamily.save`; see `ParameterFamily.load`."""
+    return ParameterFamily.load(path, system)

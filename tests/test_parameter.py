@@ -1,0 +1,312 @@
+"""Continuation in a parameter at fixed energy (`lsm_ocp.trace_parameter`).
+
+Truths from outside the code under test: at parameter values written here, each orbit
+is compared with a shooting solve by scipy's DOP853 on the system's own equations
+(`independent.dop853_brake_orbit`, the equilibrium found by scipy's root on grad V),
+and with `trace_family` of the system at that value."""
+
+from __future__ import annotations
+
+import casadi as cs
+import numpy as np
+import pytest
+from independent import dop853_brake_orbit, dop853_shooting_determinant, dop853_transfer
+from scipy.optimize import fsolve, minimize_scalar, root
+
+import lsm_ocp
+from lsm_ocp import ParameterFamily, PointKind
+from lsm_ocp.continuation.parameter_family import ParameterStopKind
+
+ENERGY = 2.0  # J above the equilibrium
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    return lsm_ocp.library.get("double-pendulum-s1")
+
+
+@pytest.fixture(scope="module")
+def stiffer(pendulum):
+    """Mode 1 at 2 J as the stiffness goes from 10 to 12 N m/rad in steps of at most 1."""
+    return lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 12.0, max_step=1.0, progress=False
+    )
+
+
+def _equilibrium(system):
+    """qbar of `system` by scipy's root on grad V from q = 0 (not lsm_ocp's analysis)."""
+    params = system.param_vector()
+
+    def gradient(q):
+        return np.array(system.V_gradient(q, params)).ravel()
+
+    found = root(gradient, np.zeros(system.n), tol=1e-13)
+    assert np.max(np.abs(gradient(found.x))) < 1e-12
+    return found.x
+
+
+def _at(family: ParameterFamily, value: float):
+    index = int(np.flatnonzero(family.parameter_values == value)[0])
+    return family.modes[index]
+
+
+def _check_against_shooting(system, mode):
+    """The brake points of `mode` against the DOP853 shooting solve at its energy."""
+    qbar = _equilibrium(system)
+    assert np.allclose(mode.equilibrium, qbar, atol=1e-10)
+    q0, q1, half = dop853_brake_orbit(system, mode.q0, mode.period / 2, ENERGY, qbar)
+    assert np.max(np.abs(mode.q0 - q0)) < 1e-8
+    assert np.max(np.abs(mode.q1 - q1)) < 1e-8
+    assert abs(mode.period / 2 - half) < 1e-8
+
+
+def test_orbits_along_the_stiffness_match_shooting_and_families(pendulum, stiffer):
+    assert stiffer.stop.kind is ParameterStopKind.REACHED
+    assert stiffer.parameter_values[0] == 10.0 and stiffer.parameter_values[-1] == 12.0
+    assert np.all(np.diff(stiffer.parameter_values) > 0)
+    assert np.all(np.diff(stiffer.parameter_values) <= 1.0 + 1e-12)
+    assert stiffer.all_verified and len(stiffer) >= 3
+    for k in (11.0, 12.0):
+        system = pendulum.with_params(stiffness=k)
+        mode = _at(stiffer, k)
+        assert np.allclose(mode.params, system.param_vector())
+        _check_against_shooting(system, mode)
+        family = lsm_ocp.trace_family(system, 1, ENERGY, max_step=0.25, progress=False)
+        traced = family.modes[-1]
+        assert traced.energy == ENERGY
+        assert np.max(np.abs(traced.q0 - mode.q0)) < 1e-8
+        assert np.max(np.abs(traced.q1 - mode.q1)) < 1e-8
+
+
+def test_multipliers_and_stability_of_every_orbit(stiffer):
+    multipliers = stiffer.multipliers
+    assert multipliers.shape == (len(stiffer), 4)
+    assert np.all(np.isfinite(multipliers))
+    assert stiffer.stable.shape == (len(stiffer),)
+    # a conservative system: the multipliers come in pairs (mu, 1/mu)
+    for row in multipliers:
+        assert np.allclose(np.sort_complex(row), np.sort_complex(1 / row), atol=1e-6)
+
+
+def test_a_moving_equilibrium_keeps_the_energy_above_it(pendulum):
+    """rest_angle moves qbar: the energy is re-measured above V(qbar) at each value."""
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "rest_angle", 0.2, max_step=0.1, progress=False
+    )
+    assert family.stop.kind is ParameterStopKind.REACHED and family.all_verified
+    system = pendulum.with_params(rest_angle=0.2)
+    mode = _at(family, 0.2)
+    assert np.linalg.norm(mode.equilibrium) > 0.05  # it moved
+    _check_against_shooting(system, mode)
+
+
+def test_stop_below_the_start(pendulum):
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 8.0, max_step=1.0, progress=False
+    )
+    assert family.stop.kind is ParameterStopKind.REACHED
+    assert family.parameter_values[-1] == 8.0
+    assert np.all(np.diff(family.parameter_values) < 0)
+    assert family.all_verified
+    _check_against_shooting(pendulum.with_params(stiffness=8.0), _at(family, 8.0))
+
+
+def test_the_branch_point_of_family_1_at_k_10_is_found_in_the_stiffness(pendulum, traced):
+    """At the energy of family 1's branch point at k = 10 (`trace_family`), the branch
+    point along the stiffness is at k = 10, to 1e-6, from either side; the DOP853
+    shooting determinant has opposite signs 1e-3 on either side of it."""
+    energy = traced("double-pendulum-s1", 1, 9.0, max_step=0.1).branch_points[0]
+    for first, last, step in ((9.8, 10.2, 0.1), (10.3, 9.7, 0.25)):
+        nominal = pendulum.with_params(stiffness=first)
+        family = lsm_ocp.trace_parameter(
+            nominal, 1, energy, "stiffness", last, max_step=step, progress=False
+        )
+        assert family.stop.kind is ParameterStopKind.REACHED and family.all_verified
+        points = family.special_points
+        assert [p.kind for p in points] == [PointKind.BRANCH_POINT]
+        assert abs(points[0].value - 10.0) < 1e-6
+        low, high = points[0].data["bracket"]
+        assert high - low <= 1e-6
+    guess = family.modes[int(np.argmin(np.abs(family.parameter_values - 10.0)))]
+    signs = []
+    for k in (points[0].value - 1e-3, points[0].value + 1e-3):
+        system = pendulum.with_params(stiffness=k)
+        qbar = _equilibrium(system)
+        q0, _, half = dop853_brake_orbit(system, guess.q0, guess.period / 2, energy, qbar)
+        assert np.max(np.abs(q0 - guess.q0)) < 1e-2  # the same branch
+        signs.append(np.sign(dop853_shooting_determinant(system, q0, half)))
+    assert signs[0] == -signs[1]
+
+
+def test_save_and_load_keep_the_model_and_every_mode(stiffer, tmp_path):
+    path = tmp_path / "k.jsonl"
+    stiffer.save(path)
+    loaded = lsm_ocp.load_parameter_family(path)
+    assert loaded.parameter == "stiffness" and loaded.stop == stiffer.stop
+    assert np.array_equal(loaded.parameter_values, stiffer.parameter_values)
+    assert np.array_equal(loaded.brake_points, stiffer.brake_points)
+    assert np.array_equal(loaded.multipliers, stiffer.multipliers)
+    assert loaded.system.differences(stiffer.system) == []
+    assert loaded.special_points == stiffer.special_points
+    last = loaded.modes[-1]
+    assert last.system.params["stiffness"] == 12.0 and last.verified
+    with pytest.raises(lsm_ocp.FileError, match="holds 3 modes; refusing to overwrite"):
+        stiffer.save(path)
+
+
+@pytest.mark.parametrize(
+    ("name", "arguments", "error", "message"),
+    [
+        ("double-pendulum-s1", {"parameter": "stiff"}, ValueError, "parameter 'stiff' is not a"),
+        (
+            "double-pendulum-s1",
+            {"parameter": "stiffness[2]"},
+            ValueError,
+            "stiffness is a scalar parameter",
+        ),
+        (
+            "pendulum-5",
+            {"parameter": "stiffness[6]"},
+            ValueError,
+            r"stiffness has entries stiffness\[1\] .. stiffness\[5\]",
+        ),
+        ("double-pendulum-s1", {"stop": 10.0}, ValueError, "stop = 10 is the start value"),
+        ("double-pendulum-s1", {"stop": float("nan")}, ValueError, "stop must be a finite"),
+        ("double-pendulum-s1", {"energy": 0.0}, ValueError, "energy"),
+        ("double-pendulum-s1", {"energy": -1.0}, ValueError, "energy"),
+        ("double-pendulum-s1", {"max_step": 0.0}, ValueError, "max_step"),
+        ("double-pendulum-s1", {"max_step": 1e-6}, ValueError, "give max_step >= 2e-05"),
+        ("double-pendulum-s1", {"mode": 3}, ValueError, "mode"),
+    ],
+)
+def test_bad_requests_are_refused_naming_the_argument(name, arguments, error, message):
+    system = lsm_ocp.library.get(name)
+    request = {"mode": 1, "energy": ENERGY, "parameter": "stiffness", "stop": 12.0}
+    with pytest.raises(error, match=message):
+        lsm_ocp.trace_parameter(system, **{**request, **arguments}, progress=False)
+
+
+def test_a_start_of_another_system_is_refused(pendulum, stiffer):
+    with pytest.raises(ValueError, match=r"start cannot begin .* parameter values"):
+        lsm_ocp.trace_parameter(
+            pendulum, 1, ENERGY, "stiffness", 8.0, start=stiffer.modes[-1], progress=False
+        )
+
+
+def test_the_vary_command_writes_the_file_and_the_figure(tmp_path, capsys):
+    from lsm_ocp.cli import main
+
+    out, figure = tmp_path / "k.jsonl", tmp_path / "k.png"
+    argv = ["vary", "double-pendulum-s1", "--mode", "1", "--energy", "2", "--param"]
+    request = [*argv, "stiffness", "--to", "12", "--max-step", "1"]
+    code = main([*request, "--out", str(out), "--plot", str(figure)])
+    assert code == 0, capsys.readouterr().err
+    assert "reached stiffness = 12" in capsys.readouterr().out
+    loaded = lsm_ocp.load_parameter_family(out)
+    assert loaded.parameter_values.tolist() == [10.0, 11.0, 12.0] and figure.stat().st_size
+    # the outputs are checked before any work, the argument named
+    again = main([*argv, "stiffness", "--to", "12", "--out", str(out)])
+    assert again == 2 and "holds 3 modes" in capsys.readouterr().err
+    bad = main([*request, "--out", str(tmp_path / "x.jsonl"), "--plot", str(tmp_path / "x.txt")])
+    assert bad == 2 and "--plot" in capsys.readouterr().err
+    assert not (tmp_path / "x.jsonl").exists()
+    missing = main([*argv[:-1], "--to", "12", "--out", str(tmp_path / "y.jsonl")])
+    assert missing == 2 and "give the parameter to vary as --param NAME" in capsys.readouterr().err
+
+
+def test_a_model_refused_past_a_value_stops_there():
+    """V is NaN for c < 0 (a model analyze refuses): the continuation from c = 1 towards
+    -1 ends at c = 0, MODEL_REFUSED, naming the parameter and analyze's reason."""
+    q, c = cs.SX.sym("q", 1), cs.SX.sym("c")
+    V = 0.5 * q[0] ** 2 + 0.25 * q[0] ** 4 + 0.1 * c * q[0] ** 2
+    V += cs.if_else(c < 0, cs.SX(np.nan), cs.SX(0.0))
+    system = lsm_ocp.MechanicalSystem(q, cs.SX.eye(1), V, params={"c": (c, 1.0)}, name="duffing")
+    family = lsm_ocp.trace_parameter(system, 1, 0.5, "c", -1.0, max_step=0.5, progress=False)
+    assert family.stop.kind is ParameterStopKind.MODEL_REFUSED
+    assert family.parameter_values[-1] == 0.0 and family.all_verified
+    assert "the model is refused at c = -" in family.stop.message
+    # the orbit at c = 0 is the Duffing oscillator's: E = 0.5 = q0^2 / 2 + q0^4 / 4
+    assert abs(family.modes[-1].q0[0] - np.sqrt(np.sqrt(3.0) - 1.0)) < 1e-9
+
+
+def _fold_of_shooting(pendulum, guess, first_coordinate, sign):
+    """The largest (`sign` 1) or smallest (-1) stiffness k at 2 J along the brake
+    orbits with q0[0] in `first_coordinate` (a bracket), each solved for (q0[1], T/2,
+    k) by DOP853 shooting (scipy's fsolve on p(T/2) = 0 and V(q0) - V(0) = E): the
+    fold's k by scipy's bounded scalar search, not lsm_ocp's continuation."""
+    state = {"x": np.asarray(guess, dtype=float)}
+
+    def residual(x, c):
+        system = pendulum.with_params(stiffness=x[2])
+        params, q0 = system.param_vector(), np.array([c, x[0]])
+        end, _ = dop853_transfer(system, np.r_[q0, 0.0, 0.0], x[1])
+        potential = float(system.V(q0, params)) - float(system.V(np.zeros(2), params))
+        return [end[2], end[3], potential - ENERGY]
+
+    def minus_k(c):
+        state["x"] = fsolve(residual, state["x"], args=(c,), xtol=1e-13)
+        return -sign * state["x"][2]
+
+    found = minimize_scalar(minus_k, bounds=first_coordinate, method="bounded")
+    return -sign * found.fun
+
+
+def test_the_folds_in_the_stiffness_are_passed_by_arclength(pendulum):
+    """At 2 J, mode 1 folds back at k = 5.8595 and again at k = 7.4005 (near the 1:3
+    resonance): natural steps stop at the first fold, pseudo-arclength in (w, k) passes
+    both and reaches k = 5, where the orbit is family 1's of the system at k = 5 (its
+    brake points in the other order) and the DOP853 shooting solve's. Each fold is the
+    smallest or largest k of the brake orbits solved by DOP853 shooting with k free, to
+    1e-6; across the first the DOP853 shooting determinant of the fixed-(E, k) problem
+    changes sign, across the second it does not (it vanishes twice: a branch point
+    next to the fold, in the same step)."""
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 5.0, max_step=1.0, progress=False
+    )
+    assert family.stop.kind is ParameterStopKind.REACHED and family.all_verified
+    assert [p.kind for p in family.special_points] == [PointKind.FOLD] * 2
+    first, second = family.special_points
+    signs = []
+    for index in (first.index - 1, first.index):
+        mode = family.modes[index]
+        system = pendulum.with_params(stiffness=family.parameter_values[index])
+        q0, _, half = dop853_brake_orbit(system, mode.q0, mode.period / 2, ENERGY, np.zeros(2))
+        signs.append(np.sign(dop853_shooting_determinant(system, q0, half)))
+    assert signs[0] == -signs[1] and not first.data["branch_point_in_step"]
+    assert second.data["branch_point_in_step"]
+    for point, bracket, sign in ((first, (0.52, 0.532), -1), (second, (-0.26, -0.24), 1)):
+        mode = family.modes[point.index]
+        guess = [mode.q0[1], mode.period / 2, point.value]
+        assert abs(point.value - _fold_of_shooting(pendulum, guess, bracket, sign)) < 1e-6
+    system = pendulum.with_params(stiffness=5.0)
+    last = family.modes[-1]
+    _check_against_shooting(system, last)
+    traced = lsm_ocp.trace_family(system, 1, ENERGY, max_step=0.25, progress=False).modes[-1]
+    assert np.max(np.abs(traced.q0 - last.q1)) < 1e-8
+    assert np.max(np.abs(traced.q1 - last.q0)) < 1e-8
+
+
+def test_an_interrupt_keeps_the_orbits_so_far(pendulum, monkeypatch):
+    from lsm_ocp import interrupts
+
+    start = lsm_ocp.solve_mode(pendulum, 1, ENERGY, progress=False)
+    asked = iter([False, False, True])  # asked to stop after the second step
+    monkeypatch.setattr(interrupts, "requested", lambda: next(asked, True))
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 14.0, start=start, max_step=1.0, progress=False
+    )
+    assert family.stop.kind is ParameterStopKind.INTERRUPTED
+    assert family.parameter_values.tolist() == [10.0, 11.0, 12.0] and family.all_verified
+
+
+def test_a_checkpoint_is_written_and_not_replaced_without_overwrite(pendulum, tmp_path):
+    path = tmp_path / "k.jsonl"
+    family = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 12.0, max_step=1.0, checkpoint=path, progress=False
+    )
+    saved = lsm_ocp.load_parameter_family(path)
+    assert saved.stop == family.stop and len(saved) == len(family) == 3
+    with pytest.raises(lsm_ocp.FileError, match="holds 3 modes"):
+        lsm_ocp.trace_parameter(pendulum, 1, ENERGY, "stiffness", 8.0, checkpoint=path)
+    with pytest.raises(lsm_ocp.FileError, match=r"checkpoint .* is a folder"):
+        lsm_ocp.trace_parameter(pendulum, 1, ENERGY, "stiffness", 8.0, checkpoint=tmp_path)
