@@ -113,8 +113,27 @@ class SpecialPoint:
         )
 
 
+class ModeSequence:
+    """What a family of verified modes (`modes`, a list of `Mode`) says of them all,
+    whatever parameter indexes it: energy (`Family`) or a system parameter."""
+
+    modes: list
+
+    @property
+    def closures(self) -> np.ndarray:
+        """(N,) the independent closure error of each mode."""
+        return np.array([m.verification.closure_error for m in self.modes])
+
+    @property
+    def all_verified(self) -> bool:
+        return all(m.verified for m in self.modes)
+
+    def __len__(self) -> int:
+        return len(self.modes)
+
+
 @dataclass
-class Family:
+class Family(ModeSequence):
     """A traced family of brake trajectories of one linear mode (a value).
 
     system : the MechanicalSystem (after loading, the model stored in the file; None
@@ -225,17 +244,6 @@ class Family:
     def potential_gaps(self) -> np.ndarray:
         """(N,) min over each orbit of V - V(qbar), J (independent integration)."""
         return np.array([m.verification.potential_gap for m in self.modes])
-
-    @property
-    def closures(self) -> np.ndarray:
-        return np.array([m.verification.closure_error for m in self.modes])
-
-    @property
-    def all_verified(self) -> bool:
-        return all(m.verified for m in self.modes)
-
-    def __len__(self) -> int:
-        return len(self.modes)
 
     # -- re-solving ---------------------------------------------------------------------
 

@@ -18,7 +18,7 @@ from ..io.files import package_version, parse_record, read_records, stored_syste
 from ..model.entries import ParameterEntry
 from ..model.system import MechanicalSystem
 from ..orbit.mode import Mode
-from .family import PointKind
+from .family import ModeSequence, PointKind
 from .options import ContinuationOptions
 
 __all__ = [
@@ -83,7 +83,7 @@ class ParameterPoint:
 
 
 @dataclass
-class ParameterFamily:
+class ParameterFamily(ModeSequence):
     """The brake orbits of linear mode `mode` at `energy` (J above V(qbar), re-evaluated
     at each parameter value) as the parameter `entry` goes from `start_value` towards
     `stop_value` (a value).
@@ -155,18 +155,6 @@ class ParameterFamily:
     def stable(self) -> np.ndarray:
         """(N,) bool: every mode's multipliers on the unit circle (`Mode.stable`)."""
         return np.array([bool(m.stable) for m in self.modes], dtype=bool)
-
-    @property
-    def closures(self) -> np.ndarray:
-        """(N,) the independent closure error of each mode."""
-        return np.array([m.verification.closure_error for m in self.modes])
-
-    @property
-    def all_verified(self) -> bool:
-        return all(m.verified for m in self.modes)
-
-    def __len__(self) -> int:
-        return len(self.modes)
 
     def summary(self) -> str:
         """A few lines for people: the span, the stop, verification, periods, special points."""

@@ -340,9 +340,7 @@ class Trace:
         """The trace as its parts see it: the accepted modes with the `provisional` ones
         of the chunk (the stepper's and the step rules' view) or without them (the
         family as it is: the detectors' and the candidate rules' view)."""
-        modes = tuple(self.family.modes)
-        if provisional:
-            modes += tuple(entry.mode for entry in self.pending)
+        modes = (*self.family.modes, *(e.mode for e in self.pending if provisional))
         return TraceView(
             **self._fixed,
             modes=modes,

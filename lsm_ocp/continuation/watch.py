@@ -120,6 +120,7 @@ class StabilityEvents(Detector):
     def __init__(self):
         self.spent = 0.0  # s spent locating in this run
         self.samples: dict = {}  # the Sample of an accepted mode, by `_key`
+        self.integrated: dict = {}  # variational multipliers of a solution, by its z
 
     def accepted(self, view, mode, sign):
         modes = view.modes
@@ -174,7 +175,8 @@ class StabilityEvents(Detector):
             )
         started = time.perf_counter()
         try:
-            return _located(view, chord, low, high, slot, kind, counts, between)
+            ends = (low, high)
+            return _located(view, chord, ends, slot, kind, counts, between, self.integrated)
         except SolveError as error:
             data = {"method": f"not located ({error})", "bracket": bracket, "counts": counts}
             return 0.5 * sum(bracket), data, None
@@ -500,10 +502,12 @@ def _estimate(low: Sample, high: Sample, slot: int) -> float:
     return float(low.energy + weight * (high.energy - low.energy))
 
 
-def _located(view, chord, low, high, slot, kind, counts, between):
-    """(energy, data, ends) of a sign change between two samples, `ends` its bracket on
-    the chord: located on the chord's mesh, settled on finer meshes (not for folds),
-    confirmed by the variational integration; None if that does not see it."""
+def _located(view, chord, ends, slot, kind, counts, between, integrated: dict):
+    """(energy, data, bracket) of a sign change between the two samples `ends`, `bracket`
+    its final two samples on the chord: located on the chord's mesh, settled on finer
+    meshes (not for folds), confirmed by the variational integration (`integrated`: the
+    orbits integrated so far); None if that does not see it."""
+    low, high = ends
     left, right, solves = _regula_falsi(view, chord, low, high, slot)
     energy = _estimate(left, right, slot)
     locations = [{"mesh": chord.problem.mesh.intervals, "energy": energy}]
@@ -511,7 +515,7 @@ def _located(view, chord, low, high, slot, kind, counts, between):
     if slot == FOLD:
         data["method"] = "regula falsi on dE/ds"
         return energy, {**data, "locations": locations, "solves": solves}, (left, right)
-    if not _confirmed(view, chord, low, high, slot):
+    if not _confirmed(view, chord, ends, slot, integrated):
         return None
     more = _settled(view, chord, between, slot, locations)
     largest = [float(np.max(np.abs(s.multipliers))) for s in (left, right)]
@@ -533,15 +537,20 @@ def _located(view, chord, low, high, slot, kind, counts, between):
     )
 
 
-def _confirmed(view, chord: Chord, low: Sample, high: Sample, slot: int) -> bool:
+def _confirmed(view, chord: Chord, ends, slot: int, integrated: dict) -> bool:
     """Does the variational integration (independent of the collocation) see the sign
-    change of `slot` between the two samples' orbits?"""
+    change of `slot` between the orbits of the two samples `ends`? Each orbit is
+    integrated once (`integrated`, by z: events in one step share its ends)."""
     layout = chord.problem.layout
     values = []
-    for sample in (low, high):
-        w = sample.z[:-1]
-        multipliers = floquet_multipliers(view.system, layout.q0(w), layout.period(w), view.params)
-        values.append(event_functions(multipliers)[slot])
+    if len(integrated) > 64:
+        integrated.clear()
+    for sample in ends:
+        key, w = sample.z.tobytes(), sample.z[:-1]
+        if key not in integrated:
+            q0, period = layout.q0(w), layout.period(w)
+            integrated[key] = floquet_multipliers(view.system, q0, period, view.params)
+        values.append(event_functions(integrated[key])[slot])
     return bool(values[0] * values[1] < 0)
 
 
