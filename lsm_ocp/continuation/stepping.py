@@ -398,11 +398,12 @@ def tangent_guard(view: TraceView, problem, before, w, energy, w_last) -> StepFa
 
 def on_plane(view: TraceView, problem, seed, normal, anchor) -> np.ndarray | None:
     """The solution (w, E) on the hyperplane through `anchor` normal to `normal`,
-    Newton from `seed` (both (w, E)) on the problem's kept Jacobian first (the solves on
-    one step's planes lie close together), or None where Newton fails."""
+    Newton from `seed` (both (w, E)) on a Jacobian linearised there (the problem's kept
+    one may be another mode's, far along the family, whose first steps can lead Newton
+    astray next to a branch point), or None where Newton fails."""
     P = view.nlp_params(problem, anchor[-1])
     box = duration_box(problem, seed[:-1])
-    solved = problem.newton(seed[:-1], P, box, arclength=(normal, anchor), reuse=True)
+    solved = problem.newton(seed[:-1], P, box, arclength=(normal, anchor))
     return np.r_[solved.unknowns, solved.energy] if solved.stats.feasible else None
 
 
