@@ -65,10 +65,10 @@ def _slot(values, slot: int):
 
 def regula_falsi(function, a, b, fa, fb, tol) -> dict:
     """The zero of `function` (None where it cannot be evaluated) between `a` and `b`
-    (signs of fa, fb differ) by regula
-    falsi with the Illinois rule, iterates kept tol / 2 from the ends so that the
-    bracket closes: {"value", "bracket", "solves"} ("method" "not located" where an
-    iterate's solve fails, the bracket then the last one)."""
+    (signs of fa, fb differ) by regula falsi with the Illinois rule, iterates kept
+    tol / 2 from the ends so that the bracket closes: {"value", "bracket", "solves"}
+    ("method" "not located" where an iterate's solve fails, the bracket then the last
+    one)."""
     solves, side = 0, 0
     while abs(b - a) > tol and solves < MAX_ITERATIONS:
         x = b - fb * (b - a) / (fb - fa)
