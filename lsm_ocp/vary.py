@@ -24,7 +24,7 @@ from .numerics.calls import blas_single_threaded
 from .orbit.mode import Mode
 from .solve import solve_mode
 
-__all__ = ["trace_parameter"]
+__all__ = ["checked_parameter", "trace_parameter"]
 
 
 def trace_parameter(
@@ -87,6 +87,12 @@ def _checked(system, mode, energy, parameter, stop, max_step):
         raise TypeError(f"system must be a lsm_ocp.MechanicalSystem, got {type(system).__name__}.")
     mode = check_mode(mode, system)
     energy = positive("energy", energy, "J above the equilibrium")
+    return (mode, energy, *checked_parameter(system, parameter, stop, max_step))
+
+
+def checked_parameter(system, parameter, stop, max_step):
+    """(ParameterEntry, stop, max_step) of a continuation of `parameter` of `system` to
+    `stop` (max_step default a tenth of the way); ValueError naming the argument."""
     entry = parameter_entry(system, parameter, "parameter")
     first = entry.value_in(system)
     stop = _checked_stop(stop, entry.label, first)
@@ -96,7 +102,7 @@ def _checked(system, mode, energy, parameter, stop, max_step):
             f"max_step = {max_step:g} takes more than {MAX_STEPS} steps from {first:g} to "
             f"{stop:g} (MAX_STEPS): give max_step >= {abs(stop - first) / MAX_STEPS:.3g}."
         )
-    return mode, energy, entry, stop, max_step
+    return entry, stop, max_step
 
 
 def _checked_stop(stop, label: str, first: float) -> float:

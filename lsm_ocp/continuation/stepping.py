@@ -38,6 +38,7 @@ class FailureReason(enum.Enum):
     BRANCH_GUARD = "branch guard"  # the corrected step left the branch
     SINGULAR_INERTIA = "singular inertia"  # M singular on the orbit
     VERIFICATION = "verification"  # the orbit did not verify, the mesh refined
+    CONDITION = "condition"  # a special point's defining condition was not bracketed
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,483 @@
+"""Continuation of a special point of an energy family in a system parameter.
+
+At each parameter value p the point is the solution (w, E) of the augmented system
+
+    F(w; E, p) = 0   the fixed-energy brake equations (the energy trace's corrector)
+    g(w; E, p) = 0   the point's defining condition, a test function of the orbit:
+
+BRANCH_POINT: the fixed-energy brake determinant (its sign times |det| scaled by the
+start's); STABILITY_CHANGE: the signed distance of the lambdas (mu + 1/mu) from 2, a
+multiplier pair at +1; PERIOD_DOUBLING: from -2, a pair at -1; KREIN_COLLISION: the
+signed smallest squared distance of two lambdas (`stability.event_functions`).
+
+The system is solved with w eliminated: at each trial energy Newton on F (from the
+nearest solution found at that p, through the branch guard) gives w(E) and g(E); g is
+bracketed by a secant search from the predicted energy (steps 1.5 times the secant's,
+so that it overshoots the zero) and the bracket is closed by regula falsi (Illinois) to
+`energy_tol` J. The orbit at the located energy is verified by an independent
+integration (`ParameterProblem.accepted`). Two checks follow, recorded with the point:
+the sign change is found again within +-`stability_locate_tol` J on the mesh of twice
+the intervals ("settled"; where it is not, it is located again on that mesh, which the
+curve then keeps), and an integration independent of the collocation (the shooting
+determinant for a branch point, the CVODES monodromy otherwise) changes sign between
+the orbits `CHECK` J either side ("confirmed").
+
+Steps in p are natural: the predictor is the secant through the last two points in
+(w, E) (the first step starts from the first point); a step doubles after a location
+of at most 8 solves and halves on failure. The curve stops where the step falls below
+`min_step_ratio` of the largest (a turn of the curve in p, or two points meeting), where
+the model is refused, at the target, or on an interrupt.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .. import interrupts
+from ..errors import ModelError
+from ..model.analysis import analyze
+from ..numerics.shooting import brake_jacobian_determinant
+from ..orbit.brake import BrakeKind
+from ..orbit.mode import Mode
+from ..orbit.problem import duration_box, mode_problem
+from ..orbit.refine import build_mode
+from ..orbit.stability import event_functions, multipliers_of_transfer
+from ..orbit.verify import floquet_multipliers
+from .family import PointKind, unknowns_on
+from .parameter import ParameterProblem, _Point, _Refusal, _Solved
+from .parameter_events import regula_falsi
+from .parameter_family import ParameterStop, ParameterStopKind
+from .special_curve import SpecialCurve
+from .stepping import FailureReason, StepFailure, branch_guard
+
+__all__ = ["CONDITION_SLOTS", "CurveProblem", "CurveTrace"]
+
+# the test function of each kind: its slot in `event_functions`, or DETERMINANT
+DETERMINANT = -1
+CONDITION_SLOTS = {
+    PointKind.BRANCH_POINT: DETERMINANT,
+    PointKind.STABILITY_CHANGE: 0,
+    PointKind.PERIOD_DOUBLING: 1,
+    PointKind.KREIN_COLLISION: 2,
+}
+SEARCH_WIDTH = 1e-4  # J either side of a predicted point where the search starts, at least
+CHECK = 1e-5  # J either side of a located point where the independent integration reads g
+OVERSHOOT = 1.5  # the bracket search's steps, in secant steps
+MAX_SEARCH = 12  # solves of the bracket search at one parameter value
+FIRST_STEP = 0.02  # of max_step: the first step, from a zero-order prediction
+EASY = 10  # solves of a location after which the step in p may double
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """A solution on a chord: its `sigma` along the chord, `energy` (J), the `solved`
+    solution and the condition's value `g` there."""
+
+    sigma: float
+    energy: float
+    solved: _Solved
+    g: float
+
+    @property
+    def z(self) -> np.ndarray:
+        """(w, E) of the solution."""
+        return np.r_[self.solved.w, self.energy]
+
+
+@dataclass(frozen=True)
+class CurveProblem:
+    """The defining condition of a point of `kind` of mode `base.mode`'s family, at any
+    energy and value of the parameter `base.entry` (`base.energy` unused);
+    `energy_tol`: J, the width of each point's final bracket."""
+
+    base: ParameterProblem
+    kind: PointKind
+    energy_tol: float
+
+    def condition(self, solved: _Solved, scale: float) -> float:
+        """g of a `solved` orbit (the determinant scaled by exp(-`scale`))."""
+        problem, w, P = solved.problem, solved.w, solved.P
+        slot = CONDITION_SLOTS[self.kind]
+        if slot == DETERMINANT:
+            sign, log_determinant = problem.jacobian_sign(w, P)
+            return float(sign * math.exp(log_determinant - scale))
+        transfer = problem.half_period_transfer(w, P)
+        return float(event_functions(multipliers_of_transfer(transfer))[slot])
+
+    def independent(self, solved: _Solved) -> float:
+        """g of a `solved` orbit from an integration independent of the collocation (the
+        shooting determinant, or the CVODES monodromy's test function)."""
+        layout, system = solved.problem.layout, solved.system
+        q0, period = layout.q0(solved.w), layout.period(solved.w)
+        params = system.param_vector()
+        if CONDITION_SLOTS[self.kind] == DETERMINANT:
+            quarter = solved.problem.kind is BrakeKind.QUARTER
+            return brake_jacobian_determinant(system, q0, period / 2, params, quarter=quarter)
+        multipliers = floquet_multipliers(system, q0, period, params)
+        return float(event_functions(multipliers)[CONDITION_SLOTS[self.kind]])
+
+
+class _Chord:
+    """The solutions at one parameter value on the planes normal to a chord in (w, E)
+    (the bordered corrector: well posed next to a branch point, where the fixed-energy
+    one is not), each seeded from the nearest found so far; `failure` the last reason
+    one was not found."""
+
+    def __init__(self, curve: CurveProblem, at: tuple, problem, origin, direction, near, scale):
+        """`at`: (value, system, report) of the parameter value; origin, direction: (w, E)
+        of the chord's origin and its unit direction; near: the last accepted `_Point`."""
+        self.curve, (self.value, self.system, self.report) = curve, at
+        self.problem, self.origin, self.direction = problem, origin, direction
+        self.w_near = unknowns_on(problem, near.report, near.mode)
+        self.scale, self.trials, self.failure = scale, [], None
+
+    def sigma_of(self, energy: float) -> float:
+        """The chord coordinate at which the chord reaches `energy` (J)."""
+        return (energy - self.origin[-1]) / self.direction[-1]
+
+    def at(self, sigma: float) -> _Trial | None:
+        """The solution on the plane at `sigma`, or None (the failure kept)."""
+        anchor = self.origin + sigma * self.direction
+        seed = anchor
+        if self.trials:
+            nearest = min(self.trials, key=lambda t: abs(t.sigma - sigma))
+            seed = nearest.z + (sigma - nearest.sigma) * self.direction
+        base, problem = self.curve.base, self.problem
+        P = base.nlp_params(self.system, self.report).with_energy(float(seed[-1]))
+        box = duration_box(problem, seed[:-1])
+        solved = problem.newton(seed[:-1], P, box, arclength=(self.direction, anchor))
+        if not solved.stats.feasible:
+            self.failure = StepFailure(FailureReason.CORRECTOR, str(solved.stats.status))
+            return None
+        w, energy = solved.unknowns, solved.energy
+        guard = branch_guard(base.options, self.report, problem, w, seed[:-1], self.w_near)
+        if guard is not None:
+            self.failure = guard
+            return None
+        at = _Solved(
+            self.value, self.system, self.report, problem, w, P.with_energy(energy), solved.stats
+        )
+        trial = _Trial(float(sigma), float(energy), at, self.curve.condition(at, self.scale))
+        self.trials.append(trial)
+        return trial
+
+    def bracket(self, energy: float, half: float) -> tuple[_Trial, _Trial] | None:
+        """Two trials whose g differ in sign: at `energy` -+ `half` (J: solutions away
+        from the point, where Newton converges from far), then by a secant search
+        from the nearer; None where none is found."""
+        previous, current = (self.at(self.sigma_of(energy + side * half)) for side in (-1, 1))
+        if previous is not None and current is not None and abs(previous.g) < abs(current.g):
+            previous, current = current, previous
+        for _ in range(MAX_SEARCH):
+            if previous is None or current is None:
+                return None
+            if current.g == 0 or np.sign(current.g) != np.sign(previous.g):
+                return previous, current
+            last = current.sigma - previous.sigma
+            slope = (current.g - previous.g) / last
+            secant = -OVERSHOOT * current.g / slope if slope != 0 else 2 * last
+            limit = 8 * abs(last)
+            previous, current = current, self.towards(current, np.clip(secant, -limit, limit))
+        return None
+
+    def towards(self, trial: _Trial, shift: float) -> _Trial | None:
+        """The trial at `trial.sigma` + `shift`, else at half that shift, and a quarter
+        (far from the solutions found, Newton may not converge); None if none is found."""
+        for fraction in (1.0, 0.5, 0.25):
+            found = self.at(trial.sigma + fraction * shift)
+            if found is not None:
+                return found
+        return None
+
+    def located(self, energy: float, half: float) -> tuple[_Trial, dict] | StepFailure:
+        """(the trial at the zero of g, how it was located) near `energy` (J; first
+        bracket `energy` -+ `half` J), or why not."""
+        ends = self.bracket(energy, half)
+        if ends is None:
+            return self.failure or StepFailure(
+                FailureReason.CONDITION,
+                f"g keeps one sign over {len(self.trials)} solves near E = {energy:.8g} J",
+            )
+        low, high = ends
+
+        def g(sigma):
+            trial = self.at(sigma)
+            return None if trial is None else trial.g
+
+        tol, energy_tol = self.curve.energy_tol / abs(self.direction[-1]), self.curve.energy_tol
+        for _ in range(4):  # closed in sigma; again, tighter, until it is closed in E too
+            found = regula_falsi(g, low.sigma, high.sigma, low.g, high.g, tol)
+            if found["method"] != "regula falsi":
+                return self.failure or StepFailure(FailureReason.CORRECTOR, found["method"])
+            low, high = (next(t for t in self.trials if t.sigma == s) for s in found["bracket"])
+            width = abs(high.energy - low.energy)
+            if width <= energy_tol:
+                break
+            tol *= 0.5 * energy_tol / width
+        trial = self.at(found["value"])
+        if trial is None:
+            return self.failure
+        ends = (low, high)
+        data = {
+            "bracket": sorted(t.energy for t in ends),
+            "test": [t.g for t in sorted(ends, key=lambda t: t.energy)],
+            "mesh": self.problem.mesh.intervals,
+        }
+        return trial, {**data, "solves": len(self.trials), "g": trial.g}
+
+    def pair(self, trial: _Trial, width: float) -> tuple[_Trial, _Trial] | None:
+        """The solutions on the chord `width` J below and above `trial`, or None."""
+        ends = [self.at(trial.sigma + side * width / abs(self.direction[-1])) for side in (-1, 1)]
+        return (
+            None
+            if None in ends
+            else (min(ends, key=lambda t: t.energy), max(ends, key=lambda t: t.energy))
+        )
+
+
+class CurveTrace:
+    """One special point followed in the parameter: its accepted `points` (`_Point`s,
+    each the verified orbit at the point), their `conditions`, the `step`, the mesh
+    (`problem`) and chord `direction` ((w, E), unit) the next point is sought on; `run`
+    steps until a stop."""
+
+    def __init__(self, curve: CurveProblem, start: dict, stop: float, max_step: float, meter):
+        """`start`: the family around its point: "mode" (the nearest verified member),
+        "problem", "seed" (unknowns at the point's energy), "direction" (the unit chord
+        in (w, E) between the members either side), "energy" (J), "point" (a dict)."""
+        self.curve, self.target, self.max_step, self.meter = curve, float(stop), max_step, meter
+        base = curve.base
+        self.min_step = base.options.min_step_ratio * max_step
+        self.first_value = base.entry.value_in(base.system)
+        report = analyze(base.system)
+        self.problem, self.direction = start["problem"], start["direction"]
+        P = base.nlp_params(base.system, report)
+        self.scale = self.problem.jacobian_sign(start["seed"], P)[1]
+        self.start = start
+        self.near = base.point(self.first_value, start["mode"], report, self.scale)
+        self.points, self.conditions, self.failure = [], [], None
+        self.step, self.refusal = FIRST_STEP * max_step, None
+        self.timings = {"locate": 0.0, "verify": 0.0, "check": 0.0}
+
+    def run(self, checkpoint=None) -> SpecialCurve:
+        """Locate the point at the start value, then step until a stop; the curve so far
+        rewritten to `checkpoint` (if given) after every point."""
+        started = time.perf_counter()
+        stop = self.first()
+        while stop is None:
+            count = len(self.points)
+            stop = self._interrupted() or self._reached() or self.advance()
+            if len(self.points) > count:
+                self._show()
+                if checkpoint is not None:
+                    running = ParameterStop(message="running (the curve had not ended)")
+                    self.result(running).save(checkpoint, overwrite=True)
+        self.meter.close()
+        self.timings["total"] = time.perf_counter() - started
+        return self.result(stop)
+
+    def first(self) -> ParameterStop | None:
+        """The point at the start value (the family's, located again), or the Stop."""
+        origin = np.r_[self.start["seed"], self.start["energy"]]
+        outcome = self.locate(self.first_value, origin, SEARCH_WIDTH)
+        if isinstance(outcome, _Point):
+            self.points.append(outcome)
+            self._show()
+            return None
+        return ParameterStop(
+            ParameterStopKind.STEP_TOO_SMALL,
+            f"the {self.curve.kind.value} is not found again at the start "
+            f"{self.curve.base.entry.label} = {self.first_value:g}: {outcome}",
+        )
+
+    def _show(self) -> None:
+        last = self.points[-1]
+        self.meter.running(
+            f"{self.curve.base.entry.label} = {last.value:.6g} "
+            f"({self.first_value:g} .. {self.target:g}), E = {last.mode.energy:.8g} J, "
+            f"{len(self.points)} points, step {self.step:.3g}"
+        )
+
+    def _reached(self) -> ParameterStop | None:
+        last = self.points[-1].value
+        if last != self.target:
+            return None
+        label = self.curve.base.entry.label
+        return ParameterStop(ParameterStopKind.REACHED, f"reached {label} = {last:.6g}", last)
+
+    def _interrupted(self) -> ParameterStop | None:
+        if not interrupts.requested():
+            return None
+        value = self.points[-1].value
+        label = self.curve.base.entry.label
+        message = f"interrupted at {label} = {value:.6g}; the points are kept"
+        return ParameterStop(ParameterStopKind.INTERRUPTED, message, value)
+
+    def advance(self) -> ParameterStop | None:
+        """One natural step towards the target: the point there accepted (the step
+        doubled after an easy location), or the step halved; the Stop where it falls
+        below the smallest."""
+        last = self.points[-1]
+        remaining = self.target - last.value
+        size = min(self.step, abs(remaining))
+        if abs(remaining) - size < 0.05 * size:
+            size = abs(remaining)  # land on the target rather than just short of it
+        value = self.target if size == abs(remaining) else last.value + np.sign(remaining) * size
+        origin = self.predicted(value)
+        half = max(SEARCH_WIDTH, 0.05 * abs(origin[-1] - last.mode.energy))
+        outcome = self.locate(value, origin, half)
+        if isinstance(outcome, _Point):
+            self.points.append(outcome)
+            self.refusal = None
+            easy = self.conditions[-1]["solves"] <= EASY
+            self.step = min(2 * size if easy else size, self.max_step)
+            return None
+        self.failure, self.step = outcome, 0.5 * size
+        if isinstance(outcome, _Refusal):
+            self.refusal = (value, outcome)
+        return None if self.step >= self.min_step else self._too_small(last.value)
+
+    def predicted(self, value: float) -> np.ndarray:
+        """(w, E) predicted at `value` on the current mesh: the secant through the last
+        two points, or the last point's (the first step is short: FIRST_STEP)."""
+        last = self.points[-1]
+        z_last = np.r_[unknowns_on(self.problem, last.report, last.mode), last.mode.energy]
+        if len(self.points) < 2:
+            return z_last
+        before = self.points[-2]
+        z_before = np.r_[unknowns_on(self.problem, before.report, before.mode), before.mode.energy]
+        return z_last + (value - last.value) / (last.value - before.value) * (z_last - z_before)
+
+    def _too_small(self, last: float) -> ParameterStop:
+        label = self.curve.base.entry.label
+        if self.refusal is not None:
+            value, refusal = self.refusal
+            return ParameterStop(
+                ParameterStopKind.MODEL_REFUSED,
+                f"the model is refused at {label} = {value:.6g}, past the last point at "
+                f"{last:.6g}: {refusal.message}",
+                last,
+            )
+        return ParameterStop(
+            ParameterStopKind.STEP_TOO_SMALL,
+            f"the step in {label} fell below {self.curve.base.options.min_step_ratio:g} of "
+            f"its largest at {label} = {last:.6g} (the curve may turn in {label} there, or "
+            f"the point end): {self.failure}",
+            last,
+        )
+
+    def locate(self, value, origin, half) -> _Point | StepFailure | _Refusal:
+        """The verified orbit at the point at parameter `value`, located on the chord
+        from `origin` ((w, E) predicted) along `direction` (the search from -+ `half`
+        J), settled and confirmed (its record into `conditions`); or why not."""
+        near = self.points[-1] if self.points else self.near
+        started = time.perf_counter()
+        try:
+            system, report = self.curve.base.at(value, near.report.equilibrium)
+        except ModelError as error:
+            return _Refusal(str(error))
+        at = (value, system, report)
+        chord = _Chord(self.curve, at, self.problem, origin, self.direction, near, self.scale)
+        found = chord.located(origin[-1], half)
+        pair = None if isinstance(found, StepFailure) else chord.pair(found[0], CHECK)
+        if pair is None:
+            return found if isinstance(found, StepFailure) else chord.failure
+        trial, data, pair = self._settled(at, near, found, pair)
+        self.timings["locate"] += time.perf_counter() - started
+        started = time.perf_counter()
+        point = replace(self.curve.base, energy=trial.energy).accepted(trial.solved, self.scale)
+        self.timings["verify"] += time.perf_counter() - started
+        if not isinstance(point, _Point):
+            return point
+        started = time.perf_counter()
+        independent = [self.curve.independent(t.solved) for t in pair]
+        data["confirmed"] = bool(independent[0] * independent[1] < 0)
+        data["independent"] = {"energies": [t.energy for t in pair], "test": independent}
+        self.timings["check"] += time.perf_counter() - started
+        self.problem, self.direction = trial.solved.problem, _unit(pair[1].z - pair[0].z)
+        self.conditions.append(data)
+        path = {"method": "special curve", "parameter": self.curve.base.entry.label}
+        return replace(point, mode=replace(point.mode, path={**path, "kind": self.curve.kind.name}))
+
+    def _settled(self, at, near, found, pair):
+        """(trial, data, pair) of the location `found` = (trial, data) checked on meshes
+        of twice the intervals: settled where the sign change lies within
+        +-stability_locate_tol J there, else located again on that mesh (up to
+        locate_max_intervals); `pair`: the solutions CHECK J either side on the mesh of
+        the final location."""
+        options = self.curve.base.options
+        width = options.stability_locate_tol
+        trial, data = found
+        data = {**data, "settled": False, "locations": [[data["mesh"], trial.energy]]}
+        while 2 * trial.solved.problem.mesh.intervals <= options.locate_max_intervals:
+            chord = self._finer(at, near, trial, pair)
+            outer = [chord.at(chord.sigma_of(t.energy)) for t in pair]  # seeds of the inner
+            inner = [chord.sigma_of(trial.energy + side * width) for side in (-1, 1)]
+            ends = None if None in outer else [chord.at(sigma) for sigma in inner]
+            if ends is None or None in ends:
+                break
+            if np.sign(ends[0].g) != np.sign(ends[1].g):
+                data.update(
+                    settled=True, settled_within=width, settled_on=chord.problem.mesh.intervals
+                )
+                break
+            again = chord.located(trial.energy, 2 * width)
+            pair = None if isinstance(again, StepFailure) else chord.pair(again[0], CHECK)
+            if pair is None:
+                break
+            trial, more = again
+            data = {**data, **more, "solves": data["solves"] + more["solves"]}
+            data["locations"].append([more["mesh"], trial.energy])
+        return trial, data, pair
+
+    def _finer(self, at, near, trial: _Trial, pair) -> _Chord:
+        """The chord through `trial` along `pair` resampled on the mesh of twice the
+        intervals."""
+        coarse = trial.solved.problem
+        fine = mode_problem(
+            self.curve.base.system,
+            coarse.mesh.with_intervals(2 * coarse.mesh.intervals),
+            coarse.kind,
+        )
+        mode = self.curve.base.mode
+        z = [
+            np.r_[unknowns_on(fine, t.solved.report, _mode_of(t, mode)), t.energy]
+            for t in (trial, *pair)
+        ]
+        return _Chord(self.curve, at, fine, z[0], _unit(z[2] - z[1]), near, self.scale)
+
+    def result(self, stop: ParameterStop) -> SpecialCurve:
+        base = self.curve.base
+        return SpecialCurve(
+            system=base.system,
+            system_info=base.system.describe(),
+            entry=base.entry,
+            kind=self.curve.kind,
+            mode=base.mode,
+            family_point=self.start["point"],
+            start_value=self.first_value,
+            stop_value=self.target,
+            max_step=self.max_step,
+            energy_tol=self.curve.energy_tol,
+            options=base.options,
+            modes=[p.mode for p in self.points],
+            values=[p.value for p in self.points],
+            conditions=list(self.conditions),
+            stop=stop,
+            timings=dict(self.timings),
+        )
+
+
+def _unit(vector) -> np.ndarray:
+    return vector / np.linalg.norm(vector)
+
+
+def _mode_of(trial: _Trial, mode: int) -> Mode:
+    """The unverified Mode of a trial's solution (of linear mode `mode`), to resample it
+    onto another mesh (`unknowns_on`)."""
+    s = trial.solved
+    return build_mode(s.system, s.report, s.problem, mode, s.w, s.P, s.stats, verify=False)
