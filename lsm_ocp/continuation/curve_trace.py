@@ -219,9 +219,12 @@ class _Chord:
                 break
             tol *= 0.5 * energy_tol / width
         trial = self.at(found["value"])
-        if trial is None:
-            return self.failure
         ends = (low, high)
+        inside = trial is not None and min(t.energy for t in ends) <= trial.energy <= max(
+            t.energy for t in ends
+        )
+        if not inside:  # the chord's interpolation left the bracket: its better end
+            trial = min(ends, key=lambda t: abs(t.g))
         data = {
             "bracket": sorted(t.energy for t in ends),
             "test": [t.g for t in sorted(ends, key=lambda t: t.energy)],

@@ -1,0 +1,117 @@
+"""Special points followed in a system parameter (`lsm_ocp.trace_special_point`).
+
+Truths from outside the code under test: the paper's branch point of double-pendulum-s1
+family 1 at k = 10 (7.758 J); at parameter values of the curve, the branch point of
+`trace_family` of the system at that value (located by its own event machinery on its
+own family), and the sign change of the shooting determinant of orbits solved by scipy's
+DOP853 either side of the curve's energy (`independent`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from independent import dop853_brake_orbit, dop853_shooting_determinant
+
+import lsm_ocp
+from lsm_ocp import PointKind, SpecialCurve
+from lsm_ocp.continuation.parameter_family import ParameterStopKind
+
+PAPER_BRANCH_POINT = 7.758  # J, double-pendulum-s1 family 1 at k = 10 (the paper)
+SIDE = 1e-4  # J either side of a curve point where the DOP853 determinant is read
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    return lsm_ocp.library.get("double-pendulum-s1")
+
+
+@pytest.fixture(scope="module")
+def family(pendulum):
+    return lsm_ocp.trace_family(pendulum, 1, 9.0, progress=False)
+
+
+@pytest.fixture(scope="module")
+def curve(family):
+    """Family 1's branch point as the stiffness goes from 10 to 11 N m/rad."""
+    return lsm_ocp.trace_special_point(family, 1, "stiffness", 11.0, max_step=0.5, progress=False)
+
+
+def _dop853_determinant_changes(family, energy):
+    """Does the DOP853 shooting determinant change sign between the brake orbits of
+    `family` at `energy` -+ SIDE J (solved by DOP853 shooting from the family's orbits
+    there, which keep the shooting on the family: from the branch point's own orbit it
+    may land on the branch that emanates there)?"""
+    system, signs = family.system, []
+    for side in (-1, 1):
+        guess = family.mode_at(energy + side * SIDE)
+        q0, _, half = dop853_brake_orbit(
+            system, guess.q0, guess.period / 2, guess.energy, guess.equilibrium
+        )
+        assert np.max(np.abs(q0 - guess.q0)) < 1e-6  # the same orbit
+        signs.append(np.sign(dop853_shooting_determinant(system, q0, half)))
+    return signs[0] != signs[1]
+
+
+def test_the_curve_starts_at_the_paper_branch_point(curve, family):
+    assert curve.stop.kind is ParameterStopKind.REACHED
+    assert curve.kind is PointKind.BRANCH_POINT
+    assert curve.parameter_values[0] == 10.0 and curve.parameter_values[-1] == 11.0
+    assert abs(curve.energies[0] - PAPER_BRANCH_POINT) < 5e-4
+    assert _dop853_determinant_changes(family, curve.energies[0])
+
+
+def test_the_curve_agrees_with_the_branch_points_of_energy_families(curve, pendulum):
+    """At three parameter values of the curve, the branch point of family 1 of the
+    system at that value traced from its linear limit, to 1e-6 J, and the DOP853
+    determinant's sign change across the curve's energy."""
+    picks = sorted({0, len(curve) // 2, len(curve) - 1})
+    assert len(picks) == 3
+    for index in picks:
+        value, energy = curve.parameter_values[index], curve.energies[index]
+        system = pendulum.with_params(stiffness=value)
+        traced = lsm_ocp.trace_family(system, 1, energy + 0.5, progress=False)
+        assert traced.branch_points, f"no branch point at k = {value}"
+        assert abs(traced.branch_points[0] - energy) < 1e-6, (value, energy)
+        assert _dop853_determinant_changes(traced, energy)
+
+
+def test_each_point_is_verified_and_held_to_its_tolerance(curve):
+    assert len(curve) >= 3 and curve.all_verified
+    assert np.all(np.diff(curve.parameter_values) > 0)
+    assert np.all(np.diff(curve.energies) < 0)  # a stiffer pendulum branches lower
+    for mode, value, condition in zip(curve.modes, curve.values, curve.conditions, strict=True):
+        low, high = condition["bracket"]
+        assert high - low <= curve.energy_tol and low <= mode.energy <= high
+        assert np.sign(condition["test"][0]) != np.sign(condition["test"][1])
+        assert condition["settled"] and condition["confirmed"]
+        assert mode.system.params["stiffness"] == pytest.approx(value)
+        assert mode.verification.closure_error < 1e-8
+
+
+def test_a_curve_saves_with_its_model_and_loads(curve, tmp_path):
+    path = tmp_path / "curve.jsonl"
+    curve.save(path)
+    loaded = lsm_ocp.load_special_curve(path)
+    assert isinstance(loaded, SpecialCurve)
+    assert loaded.kind is curve.kind and loaded.parameter == "stiffness"
+    assert np.array_equal(loaded.parameter_values, curve.parameter_values)
+    assert np.array_equal(loaded.energies, curve.energies)
+    assert loaded.conditions == curve.conditions
+    assert loaded.stop == curve.stop
+    assert loaded.system.fingerprint == curve.system.fingerprint
+    assert loaded.modes[-1].system.params["stiffness"] == pytest.approx(11.0)
+    with pytest.raises(lsm_ocp.FileError, match="exists"):
+        curve.save(path)
+
+
+def test_a_point_that_is_not_there_is_refused(family):
+    with pytest.raises(ValueError, match="1 special points, counted from 1"):
+        lsm_ocp.trace_special_point(family, 2, "stiffness", 11.0)
+    with pytest.raises(ValueError, match="counted from 1"):
+        lsm_ocp.trace_special_point(family, 0, "stiffness", 11.0)
+    with pytest.raises(TypeError, match="int K"):
+        lsm_ocp.trace_special_point(family, "1", "stiffness", 11.0)
+    with pytest.raises(ValueError, match="stop = 10 is the start value"):
+        lsm_ocp.trace_special_point(family, 1, "stiffness", 10.0)
+    with pytest.raises(ValueError, match="damping"):
+        lsm_ocp.trace_special_point(family, 1, "damping", 11.0)
