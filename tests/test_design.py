@@ -92,7 +92,7 @@ def test_unreachable_target_gives_a_report_with_the_best_compromise(systems):
     assert 5.0 <= result.parameters["stiffness"] <= 20.0
     assert result.residuals[0]["q0[1]"] < -0.5  # the compromise stays far below 1.5 rad
     assert any("upper bound" in text for text in result.notes)
-    assert any("w2/w1 = 4" in text for text in result.notes)  # k = 20 pushes w2/w1 past 4
+    assert any("w2/w1 = 4" in text for text in result.problems)  # k = 20 pushes w2/w1 past 4
     assert result.modes[0].verified  # the compromise itself is a verified mode
 
 

@@ -1,8 +1,9 @@
 """One parameter entry of a system, named by a label: "stiffness" (a scalar parameter, or
-every entry of a vector one) or "stiffness[2]" (the second entry, counted from 1).
+every entry of a vector one) or "stiffness[2]" (the second entry, counted from 1); and a
+straight path through several entries at once (`ParameterPath`, the design's homotopy).
 
 The atlas's axes (`scale.grid`) and the continuation in a parameter
-(`continuation.parameter`) read and set parameters through it.
+(`continuation.parameter`) read and set parameters through them.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 
 from .system import MechanicalSystem
 
-__all__ = ["ParameterEntry", "parameter_entry"]
+__all__ = ["ParameterEntry", "ParameterPath", "parameter_entry"]
 
 _LABEL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[\s*(\d+)\s*\])?\s*$")
 
@@ -63,6 +64,61 @@ class ParameterEntry:
         """`system` with this entry set to `value` (`MechanicalSystem.with_params`)."""
         new = self.set(system.params[self.name], float(value))
         return system.with_params(**{self.name: np.asarray(new, dtype=float)})
+
+
+@dataclass(frozen=True, eq=False)
+class ParameterPath:
+    """The straight homotopy theta(t) = start + t (end - start), t in [0, 1] (unitless),
+    through the entries `index` (m,) of the stacked parameter vector
+    (`MechanicalSystem.param_vector`); the other entries keep their values in the system
+    it is applied to. It stands where a `ParameterEntry` does in the continuation in a
+    parameter (`label`, `applied`, `value_in`), with t as the parameter. `labels` (m,)
+    name the entries ("stiffness[2]")."""
+
+    index: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    labels: tuple[str, ...]
+
+    label = "t"  # the continuation's parameter: the fraction of the way from start to end
+    dim = "t"
+
+    def __post_init__(self):
+        for name in ("index", "start", "end"):
+            object.__setattr__(self, name, np.array(getattr(self, name), dtype=float).ravel())
+        object.__setattr__(self, "index", self.index.astype(int))
+        if not self.index.size == self.start.size == self.end.size == len(self.labels):
+            raise ValueError(
+                "ParameterPath: index, start, end and labels must have one entry per moved "
+                f"parameter entry, got {self.index.size}, {self.start.size}, "
+                f"{self.end.size}, {len(self.labels)}."
+            )
+        if np.array_equal(self.start, self.end):
+            raise ValueError("ParameterPath: start and end are equal, the path has no length.")
+
+    def entries_at(self, t: float) -> np.ndarray:
+        """(m,) the moved entries at t: exactly `start` at 0 and `end` at 1."""
+        return (1.0 - float(t)) * self.start + float(t) * self.end
+
+    def applied(self, system: MechanicalSystem, t: float) -> MechanicalSystem:
+        """`system` with the path's entries at t (`MechanicalSystem.with_params`)."""
+        theta = system.param_vector()
+        theta[self.index] = self.entries_at(t)
+        return system.with_params(**system.params_from_vector(theta))
+
+    def value_in(self, system: MechanicalSystem) -> float:
+        """The t of `system`'s entries; ValueError where they are off the path."""
+        values = system.param_vector()[self.index]
+        direction = self.end - self.start
+        t = float(np.dot(values - self.start, direction) / np.dot(direction, direction))
+        miss = np.abs(values - self.entries_at(t))
+        if np.any(miss > 1e-12 * np.maximum(1.0, np.abs(values))):
+            moved = dict(zip(self.labels, values.tolist(), strict=True))
+            raise ValueError(
+                f"{system.name}'s parameters {moved} are not on the path from the start "
+                "to the end values."
+            )
+        return t
 
 
 def parameter_entry(system: MechanicalSystem, label, what: str) -> ParameterEntry:

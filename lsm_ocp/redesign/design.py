@@ -58,6 +58,7 @@ from ..orbit.problem import DEFAULT_MESH, IPOPT_OPTIONS, run_ipopt
 from ..orbit.verify import verify_orbit
 from ..progress import Meter
 from ..solve import solve_mode
+from .homotopy import CROSSING_KINDS, Homotopy, follow_design, homotopy_findings, vector_text
 
 __all__ = [
     "Design",
@@ -464,6 +465,7 @@ def design(
     regularization: float = 1e-10,
     mesh: Mesh | None = None,
     progress: bool = True,
+    allow=(),
 ) -> Design:
     """Choose the `parameters` of `system` so that its modes meet `targets`.
 
@@ -482,6 +484,17 @@ def design(
         minimises R alone subject to them, whatever this weight (used: 1e-2)
     mesh : collocation mesh of every block (default `Mesh()` per half period)
     progress : True (default, as `trace_family`'s): each stage and IPOPT solve on stderr
+    allow : kinds of crossing accepted on the homotopy, some of "resonance", "branch
+        point", "fold" (`homotopy.CROSSING_KINDS`): reported as notes instead of problems
+
+    The designed parameters are reached by the homotopy theta(t) = nominal + t (designed
+    - nominal): each target's nominal mode is followed along it by continuation in t
+    (`Design.homotopies`). A crossing of a branch point or fold of that continuation, or
+    of an internal resonance of the linear frequencies (w_k / w_mode, k > mode, through
+    an integer), is a problem unless allowed, and so is a continuation that stops short
+    or ends on another orbit than the designed one. `Design.on_family` says per target
+    whether family `mode` of the designed system, traced from the linear limit, reaches
+    the designed orbit at the target energy.
 
     Exact targets are constraints. When they give more equations than there are free
     parameter entries the problem is degenerate: this warns and treats every target as
@@ -494,6 +507,7 @@ def design(
     """
     started, meter = time.perf_counter(), Meter(progress)
     targets, free = _checked_request(system, parameters, targets, bounds, regularization)
+    allow = _checked_allow(allow)
     mesh = mesh or DEFAULT_MESH
     report, timings = analyze(system), {}
     starts = _warm_starts(system, targets, meter)
@@ -510,7 +524,8 @@ def design(
     timings["solve"] = time.perf_counter() - mark
     mark = time.perf_counter()
     shortfall = "the least-squares solution" if posed is not targets else "the best compromise"
-    result = _assess(system, report, free, targets, problem, box, solved, shortfall, meter)
+    request = _Request(system, report, free, targets, starts, allow)
+    result = _assess(request, problem, box, solved, shortfall, meter)
     timings["verify"] = time.perf_counter() - mark
     timings["total"] = time.perf_counter() - started
     result.notes = notes + result.notes
@@ -526,6 +541,31 @@ def _checked_request(system, parameters, targets, bounds, regularization):
     if not (np.isfinite(regularization) and regularization > 0):
         raise ValueError(f"regularization must be positive, got {regularization!r}.")
     return targets, free
+
+
+def _checked_allow(allow) -> tuple[str, ...]:
+    """`allow` as a tuple of crossing kinds; ValueError naming it for anything else."""
+    kinds = (allow,) if isinstance(allow, str) else tuple(allow)
+    unknown = [kind for kind in kinds if kind not in CROSSING_KINDS]
+    if unknown:
+        raise ValueError(
+            f"allow must hold kinds of crossing among {list(CROSSING_KINDS)}, got {unknown}."
+        )
+    return kinds
+
+
+@dataclass(frozen=True)
+class _Request:
+    """A checked design request: the nominal system and its analysis, the free
+    parameters, the targets, their nominal modes (the warm starts) and the crossing kinds
+    allowed."""
+
+    system: MechanicalSystem
+    report: object
+    free: _Free
+    targets: list
+    starts: list
+    allow: tuple
 
 
 def _start_unknowns(problem, free, targets, starts, qbar):
@@ -681,10 +721,11 @@ def _solve(problem, w, P, box, meter, stage) -> tuple[np.ndarray, SolverStats]:
     return found, stats
 
 
-def _assess(system, report, free, targets, problem, box, solved, shortfall, meter):
-    """The Design of an NLP solution (`solved`: w, solves, feasible): checks,
-    independent re-solves and residuals, the families traced said on `meter`;
-    `shortfall` names the solution in the text of a target it misses."""
+def _assess(request, problem, box, solved, shortfall, meter):
+    """The Design of an NLP solution (`solved`: w, solves, feasible) of a `_Request`:
+    checks, independent re-solves, the homotopy and residuals, the families traced said
+    on `meter`; `shortfall` names the solution in the text of a target it misses."""
+    system, report, free, targets = request.system, request.report, request.free, request.targets
     w, solves, feasible = solved
     free_values, qbar = problem.split(w)
     theta = system.param_vector()
@@ -699,23 +740,16 @@ def _assess(system, report, free, targets, problem, box, solved, shortfall, mete
         _assess_target(designed, target, block, w, qbar, theta, stats, box, families[target.mode])
         for target, block in zip(targets, problem.blocks, strict=True)
     ]
-    columns = [list(column) for column in zip(*outcomes, strict=True)]
-    design_modes, modes, design_residuals, residuals = columns[:4]
-    for number, (*_, target_notes, target_problems) in enumerate(outcomes, start=1):
-        notes += [f"target {number}: {text}" for text in target_notes]
-        problems += [f"target {number}: {text}" for text in target_problems]
+    homotopies = follow_design(system, free, free_values, targets, request.starts, meter)
+    for number, (outcome, homotopy) in enumerate(zip(outcomes, homotopies, strict=True), 1):
+        found = homotopy_findings(homotopy, outcome.resolved, request.allow, FAMILY_TOL)
+        notes += [f"target {number}: {text}" for text in outcome.notes + found[0]]
+        problems += [f"target {number}: {text}" for text in outcome.problems + found[1]]
+    residuals = [outcome.residual for outcome in outcomes]
     unmet = _unmet(targets, residuals)
     active = "; ".join(free.on_bounds(free_values))
     problems += [_unmet_text(number, targets, residuals, shortfall, active) for number in unmet]
-    if not feasible and not stats.feasible:
-        problems.append(f"the compromise solve failed as well ({stats.status})")
-    elif not feasible and not unmet:
-        notes.append(
-            "the exact targets could not be imposed as constraints, but the compromise "
-            f"meets each within {RESIDUAL_TOL:g} (the target map may be singular here)"
-        )
-    ratios_before, ratios_after = report.frequency_ratios, _frequency_ratios(designed)
-    notes += _resonance_crossings(ratios_before, ratios_after, {t.mode for t in targets})
+    problems += _feasibility(feasible, stats, unmet, notes)
     return Design(
         system_info=designed.describe(),
         free=list(free.names),
@@ -723,21 +757,37 @@ def _assess(system, report, free, targets, problem, box, solved, shortfall, mete
         nominal={name: system.params[name] for name in free.names},
         bounds=_bounds_by_name(system, free),
         targets=list(targets),
-        modes=modes,
-        design_modes=design_modes,
+        modes=[outcome.resolved for outcome in outcomes],
+        design_modes=[outcome.own for outcome in outcomes],
         residuals=residuals,
-        design_residuals=design_residuals,
+        design_residuals=[outcome.design_residual for outcome in outcomes],
         equilibrium=qbar.copy(),
         nominal_equilibrium=report.equilibrium.copy(),
         hessian_eigenvalues=hessian,
-        frequency_ratios=(ratios_before, ratios_after),
+        frequency_ratios=(report.frequency_ratios, _frequency_ratios(designed)),
         feasible=bool(feasible),
+        on_family=[outcome.on_family for outcome in outcomes],
+        homotopies=homotopies,
+        allow=list(request.allow),
         unmet=unmet,
         problems=problems,
         notes=notes,
         solves=[{"stage": stage, **s.to_dict()} for stage, s in solves],
         system=designed,
     )
+
+
+def _feasibility(feasible, stats, unmet, notes) -> list[str]:
+    """Problems of an infeasible design whose compromise failed too; a note into `notes`
+    where the compromise meets every target nevertheless."""
+    if not feasible and not stats.feasible:
+        return [f"the compromise solve failed as well ({stats.status})"]
+    if not feasible and not unmet:
+        notes.append(
+            "the exact targets could not be imposed as constraints, but the compromise "
+            f"meets each within {RESIDUAL_TOL:g} (the target map may be singular here)"
+        )
+    return []
 
 
 def _checked_families(designed, targets, meter) -> dict:
@@ -775,8 +825,8 @@ def _equilibrium_problems(designed, nominal_qbar, qbar, hessian) -> list[str]:
     problems = []
     if hessian[0] <= 0:
         problems.append(
-            f"the designed equilibrium {_fmt(qbar)} is not a strict minimum (Hessian "
-            f"eigenvalues {_fmt(hessian)})"
+            f"the designed equilibrium {vector_text(qbar)} is not a strict minimum (Hessian "
+            f"eigenvalues {vector_text(hessian)})"
         )
     try:
         descended = analyze(designed, equilibrium=nominal_qbar).equilibrium
@@ -786,12 +836,12 @@ def _equilibrium_problems(designed, nominal_qbar, qbar, hessian) -> list[str]:
     if not _same_configuration(descended, qbar, designed.periodic):
         problems.append(
             f"the equilibrium moved to another minimum: V descends from the nominal "
-            f"{_fmt(nominal_qbar)} to {_fmt(descended)}, not to {_fmt(qbar)}"
+            f"{vector_text(nominal_qbar)} to {vector_text(descended)}, not to {vector_text(qbar)}"
         )
     if not _same_configuration(chosen, qbar, designed.periodic):
         problems.append(
-            f"the designed system's lowest minimum is {_fmt(chosen)}, not the designed "
-            f"equilibrium {_fmt(qbar)}; its modes are solved about the former"
+            f"the designed system's lowest minimum is {vector_text(chosen)}, not the designed "
+            f"equilibrium {vector_text(qbar)}; its modes are solved about the former"
         )
     return problems
 
@@ -819,9 +869,23 @@ def _block_mode(system, target, block, w, qbar, params, stats) -> Mode:
     )
 
 
-def _assess_target(designed, target, block, w, qbar, theta, stats, box, family):
-    """(the design NLP's Mode, the re-solved Mode or None, their residuals, notes, problems)
-    of one target's block in the solution `w`."""
+@dataclass(frozen=True)
+class _Outcome:
+    """One target's block checked: the design NLP's Mode (`own`), the re-solved Mode or
+    None, their residuals (label -> achieved - wanted), whether the re-solved orbit is on
+    the family traced from the linear limit (None: not known), notes and problems."""
+
+    own: Mode
+    resolved: Mode | None
+    design_residual: dict
+    residual: dict
+    on_family: bool | None
+    notes: list
+    problems: list
+
+
+def _assess_target(designed, target, block, w, qbar, theta, stats, box, family) -> _Outcome:
+    """The `_Outcome` of one target's block in the solution `w`."""
     problems = []
     durations, (lbx, ubx) = w[block.durations], box
     edge = np.isclose(durations, lbx[block.durations], rtol=1e-6)
@@ -841,48 +905,56 @@ def _assess_target(designed, target, block, w, qbar, theta, stats, box, family):
             problems.append(f"re-solving with solve_mode failed: {error}")
     notes = [f"solve_mode: {w.message}" for w in caught]
     if resolved is None:
-        return own, None, design_residual, dict.fromkeys(target.labels(), math.nan), notes, problems
+        unknown = dict.fromkeys(target.labels(), math.nan)
+        return _Outcome(own, None, design_residual, unknown, None, notes, problems)
     miss = None
     if target.through_equilibrium:
         closest = closest_approach(resolved.sample, resolved.period, qbar)[0]
         miss = resolved.sample(np.array([closest]))[0][0] - qbar  # the verified orbit's
     residual = target.residuals(resolved.q0, resolved.q1, resolved.period, miss)
     problems += [f"solve_mode: {text}" for text in resolved.problems]
-    problems += _mode_problems(target, resolved, family)
-    return own, resolved, design_residual, residual, notes, problems
+    problems += _verification_problems(resolved)
+    on_family, family_problems = _on_family(target, resolved, family)
+    return _Outcome(
+        own, resolved, design_residual, residual, on_family, notes, problems + family_problems
+    )
 
 
-def _mode_problems(target, resolved, family) -> list[str]:
-    """Independent closure, and whether the mode is the one the family of the targeted
-    mode, traced on the designed system from the linear limit (or why there is none: a
-    text), has at the target energy."""
-    problems = []
-    if not resolved.verified:
-        problems.append(
-            f"the re-solved mode does not verify (closure "
-            f"{resolved.verification.closure_error:.1e} > {resolved.verification.closure_tol:g} or "
-            f"{resolved.verification.rest_points} rest points)"
-        )
+def _verification_problems(resolved) -> list[str]:
+    """The independent closure of the re-solved mode."""
+    if resolved.verified:
+        return []
+    v = resolved.verification
+    return [
+        f"the re-solved mode does not verify (closure {v.closure_error:.1e} > "
+        f"{v.closure_tol:g} or {v.rest_points} rest points)"
+    ]
+
+
+def _on_family(target, resolved, family) -> tuple[bool | None, list[str]]:
+    """(whether `resolved` is the mode the family of the targeted mode, traced on the
+    designed system from the linear limit, has at the target energy (None: no family
+    there), problems). `family` is the Family, or a text saying why there is none."""
     if isinstance(family, str):
-        return [*problems, family]
+        return None, [family]
     reason = _short_of_energy(family)
     if reason:
-        return [*problems, f"on the designed system {reason}"]
+        return False, [f"on the designed system {reason}"]
     try:
         on_family = family.mode_at(target.energy)
     except SolveError as error:
-        return [*problems, f"the designed family could not be re-solved at the target: {error}"]
+        return None, [f"the designed family could not be re-solved at the target: {error}"]
     distance = float(np.linalg.norm(on_family.q0 - resolved.q0))
-    if distance > FAMILY_TOL:
-        problems.append(
-            f"left the family: traced from the linear limit on the designed system, family "
-            f"{target.mode} rests at q0 = {_fmt(on_family.q0)} (T = {on_family.period:.6g} s) at "
-            f"{target.energy:g} J, not at the designed q0 = {_fmt(resolved.q0)} (|dq0| = "
-            f"{distance:.2e} rad): the design reached another branch of orbits at this "
-            "energy (near internal resonances there are several); try other targets, bounds "
-            "or nominal parameters"
-        )
-    return problems
+    if distance <= FAMILY_TOL:
+        return True, []
+    return False, [
+        f"left the family: traced from the linear limit on the designed system, family "
+        f"{target.mode} rests at q0 = {vector_text(on_family.q0)} (T = {on_family.period:.6g} "
+        f"s) at {target.energy:g} J, not at the designed q0 = {vector_text(resolved.q0)} "
+        f"(|dq0| = {distance:.2e} rad): the design reached another branch of orbits at this "
+        "energy (near internal resonances there are several); try other targets, bounds "
+        "or nominal parameters"
+    ]
 
 
 def _frequency_ratios(system) -> np.ndarray:
@@ -890,26 +962,6 @@ def _frequency_ratios(system) -> np.ndarray:
         return analyze(system).frequency_ratios
     except ModelError:
         return np.full((system.n, system.n), np.nan)
-
-
-def _resonance_crossings(before, after, modes) -> list[str]:
-    """Texts for every integer a ratio w_k / w_j (k > j, j a targeted mode) passed or reached
-    between the nominal (`before`) and the designed (`after`) system."""
-    texts = []
-    for j, k in zip(*np.triu_indices(before.shape[0], 1), strict=True):
-        if j + 1 not in modes:
-            continue
-        a, b = sorted((before[j, k], after[j, k]))
-        if not np.isfinite(a + b):
-            continue
-        crossed = [c for c in range(math.ceil(a), math.floor(b) + 1) if a <= c <= b]
-        if crossed:
-            texts.append(
-                f"crossed the internal resonance w{k + 1}/w{j + 1} = "
-                f"{', '.join(map(str, crossed))}: the linear ratio went from {before[j, k]:.4g} "
-                f"to {after[j, k]:.4g}; check that the designed mode is the one wanted"
-            )
-    return texts
 
 
 def _bounds_by_name(system, free) -> dict:
@@ -922,10 +974,6 @@ def _bounds_by_name(system, free) -> dict:
         ]
         start += size
     return out
-
-
-def _fmt(values) -> str:
-    return "(" + ", ".join(f"{v:.6g}" for v in np.ravel(values)) + ")"
 
 
 # -- the result ----------------------------------------------------------------------------
@@ -948,10 +996,18 @@ class Design:
     frequency_ratios : ([j, k] = w_k / w_j of the nominal, of the designed system)
     feasible : the design NLP with the exact targets as constraints converged (False: only
         the all-soft compromise was solved)
+    on_family : per target, True where family `mode` of the designed system, traced from
+        the linear limit, reaches the re-solved orbit at the target energy (|dq0| <= 1e-6
+        rad), False where it does not, None where that is not known (no re-solved mode)
+    homotopies : per target, its `Homotopy`: the nominal mode followed by continuation
+        in t from the nominal (t = 0) to the designed parameters (t = 1), the orbit at
+        t = 1, the resonances, branch points and folds crossed (`Crossing`, with t)
+    allow : the crossing kinds allowed (`design`'s `allow`)
     unmet : numbers (1-based) of exact targets the re-solved modes miss by > 1e-8
-    problems : what makes the design fail (unmet targets, a mode left its family, no
-        minimum, closure); notes : what to know (degenerate, bounds active, resonance
-        crossed, steps taken)
+    problems : what makes the design fail (unmet targets, a mode left its family, a
+        crossing not allowed, a homotopy stopped short or ending elsewhere, no minimum,
+        closure); notes : what to know (degenerate, bounds active, allowed crossings,
+        steps taken)
     solves : each IPOPT solve ({"stage", "status", "iterations", "wall_time", ...});
     timings : seconds per activity
     """
@@ -971,6 +1027,9 @@ class Design:
     hessian_eigenvalues: np.ndarray
     frequency_ratios: tuple
     feasible: bool
+    on_family: list = field(default_factory=list)
+    homotopies: list = field(default_factory=list)
+    allow: list = field(default_factory=list)
     unmet: list = field(default_factory=list)
     problems: list = field(default_factory=list)
     notes: list = field(default_factory=list)
@@ -1022,6 +1081,9 @@ class Design:
             "hessian_eigenvalues": self.hessian_eigenvalues.tolist(),
             "frequency_ratios": [np.asarray(r).tolist() for r in self.frequency_ratios],
             "feasible": self.feasible,
+            "on_family": list(self.on_family),
+            "homotopies": [h.to_dict() for h in self.homotopies],
+            "allow": list(self.allow),
             "verified": self.verified,
             "unmet": list(self.unmet),
             "problems": list(self.problems),
@@ -1052,6 +1114,9 @@ class Design:
             hessian_eigenvalues=np.array(data["hessian_eigenvalues"]),
             frequency_ratios=tuple(np.array(r) for r in data["frequency_ratios"]),
             feasible=bool(data["feasible"]),
+            on_family=list(data["on_family"]),
+            homotopies=[Homotopy.from_dict(h, designed) for h in data["homotopies"]],
+            allow=list(data["allow"]),
             unmet=list(data["unmet"]),
             problems=list(data["problems"]),
             notes=list(data["notes"]),
@@ -1077,6 +1142,22 @@ class Design:
         return parse_record(path, "the design", lambda: cls.from_dict(data, designed))
 
     # -- report -------------------------------------------------------------------------
+
+    def _homotopy_line(self, number: int) -> str:
+        """Target `number`'s homotopy and family membership, in one line."""
+        homotopy, on_family = self.homotopies[number - 1], self.on_family[number - 1]
+        end = homotopy.end
+        reached = (
+            f"reached t = 1 in {homotopy.orbits} orbits, T = {end.period:.10g} s"
+            if end is not None
+            else f"stopped at t = {homotopy.t_reached:.6g}"
+        )
+        crossed = ", ".join(f"{c.kind} at t = {c.t:.6f}" for c in homotopy.crossings)
+        family = {True: "yes", False: "NO", None: "unknown"}[on_family]
+        return (
+            f"     homotopy from the nominal mode: {reached}; crossed: {crossed or 'nothing'}; "
+            f"on family {homotopy.mode} from the linear limit: {family}"
+        )
 
     def summary(self) -> str:
         exact = sum(t.equations(self.equilibrium.size) for t in self.targets if not t.soft)
@@ -1111,13 +1192,15 @@ class Design:
             if mode is not None:
                 v = mode.verification
                 lines.append(
-                    f"     re-solved: T = {mode.period:.10g} s, q0 = {_fmt(mode.q0)}, "
-                    f"q1 = {_fmt(mode.q1)}, closure {v.closure_error:.1e}, "
+                    f"     re-solved: T = {mode.period:.10g} s, q0 = {vector_text(mode.q0)}, "
+                    f"q1 = {vector_text(mode.q1)}, closure {v.closure_error:.1e}, "
                     f"verified {'yes' if mode.verified else 'NO'}"
                 )
+            lines.append(self._homotopy_line(number))
         lines += [
-            f"  equilibrium {_fmt(self.equilibrium)} (nominal {_fmt(self.nominal_equilibrium)}), "
-            f"Hessian eigenvalues {_fmt(self.hessian_eigenvalues)}",
+            f"  equilibrium {vector_text(self.equilibrium)} "
+            f"(nominal {vector_text(self.nominal_equilibrium)}), "
+            f"Hessian eigenvalues {vector_text(self.hessian_eigenvalues)}",
             "  solves: "
             + "; ".join(
                 f"{s['stage']}: {s['status']}, {s['iterations']} it, {s['wall_time']:.2f} s"
