@@ -766,6 +766,7 @@ def _cmd_design(args):
     from .viz.plot import design_figure
 
     arguments, outputs = read_design_spec(args.spec)
+    arguments["allow"] = tuple(dict.fromkeys([*arguments.get("allow", ()), *args.allow]))
     (out_name, out), (figure_name, figure) = _spec_output_paths(args, outputs)
     _check_outputs((out_name, out, "file"), (figure_name, figure, "figure"))
     if out:
@@ -1311,6 +1312,15 @@ def _add_design(commands):
     design.add_argument("--plot", help="figure of the designed families; default [output] figure")
     _add_force(design, "the design file")
     design.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    design.add_argument(
+        "--allow",
+        action="append",
+        default=[],
+        metavar="KIND",
+        help="accept this kind of crossing on the homotopy from the nominal parameters: "
+        '"resonance", "branch point" or "fold" (a note then, not a problem; repeatable; '
+        "added to the spec's allow). A crossing not allowed makes the design fail: exit 1",
+    )
     design.set_defaults(run=_cmd_design)
 
 

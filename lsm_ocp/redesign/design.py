@@ -1230,6 +1230,7 @@ _DESIGN_SCHEMA = {
     "parameters": [str],
     "targets": [dict],
     "regularization": float,
+    "allow": [str],
     "nominal": dict,
     "bounds": dict,
     "mesh": dict,
@@ -1243,12 +1244,13 @@ def read_design_spec(path) -> tuple[dict, dict]:
     """(keyword arguments of `design`, outputs) from a TOML spec.
 
     Keys: ``system`` (built-in name or path/to/file.py:function), ``parameters`` (list of
-    names), optional ``regularization``, tables ``[nominal]`` (parameter values set before
-    designing), ``[bounds]`` (name = [low, high]), ``[mesh]`` (Mesh fields), an array of
-    tables ``[[targets]]`` (ModeTarget fields), and ``[output]`` with ``figure`` and
-    ``file`` (paths relative to the spec's folder). Outputs: {"figure": Path (default the
-    spec's name with .png), "file": Path or None}. Every value is type-checked: FileError
-    naming the file and the key.
+    names), optional ``regularization`` and ``allow`` (crossing kinds, as `design`'s),
+    tables ``[nominal]`` (parameter values set before designing), ``[bounds]`` (name =
+    [low, high]), ``[mesh]`` (Mesh fields), an array of tables ``[[targets]]``
+    (ModeTarget fields), and ``[output]`` with ``figure`` and ``file`` (paths relative to
+    the spec's folder). Outputs: {"figure": Path (default the spec's name with .png),
+    "file": Path or None}. Every value is type-checked: FileError naming the file and
+    the key.
     """
     path = Path(path)
     spec = read_spec(path, _DESIGN_SCHEMA, ("system", "parameters", "targets"))
@@ -1261,8 +1263,9 @@ def read_design_spec(path) -> tuple[dict, dict]:
         "bounds": _spec_bounds(path, spec["bounds"]) if "bounds" in spec else None,
         "mesh": mesh,
     }
-    if "regularization" in spec:
-        arguments["regularization"] = spec["regularization"]
+    for optional in ("regularization", "allow"):
+        if optional in spec:
+            arguments[optional] = spec[optional]
     return arguments, _spec_outputs(path, spec)
 
 
