@@ -774,7 +774,8 @@ def _cmd_design(args):
     result = design(**arguments)
     if args.json:
         data = result.to_dict()
-        for mode in data["modes"] + data["design_modes"]:
+        ends = [homotopy["end"] for homotopy in data["homotopies"]]
+        for mode in data["modes"] + data["design_modes"] + ends:
             if mode is not None:
                 mode.pop("unknowns")
         print(json.dumps(data, indent=2))
