@@ -478,53 +478,38 @@ def design(
     bounds : name -> (low, high), scalars or arrays of the parameter's size; default
         `default_bounds` (stiffness-like in [0, 10 x nominal], angles nominal +- pi)
     regularization : weight of R = sum(((theta - nominal) / max(|nominal|, 1))^2)
-        relative to the soft targets' terms: a tie-breaker that picks the design nearest
-        to the nominal one when the targets leave freedom, small enough by default not
-        to bias a least-squares fit noticeably. With exact targets only, the design
-        minimises R alone subject to them, whatever this weight (used: 1e-2)
+        relative to the soft targets' terms: a tie-breaker towards the nominal design,
+        small enough by default not to bias a least-squares fit noticeably. With exact
+        targets only, R alone is minimised subject to them, whatever this weight
     mesh : collocation mesh of every block (default `Mesh()` per half period)
     progress : True (default, as `trace_family`'s): each stage and IPOPT solve on stderr
-    allow : kinds of crossing accepted on the homotopy, some of "resonance", "branch
-        point", "fold" (`homotopy.CROSSING_KINDS`): reported as notes instead of problems
+    allow : crossing kinds accepted on the homotopy (`redesign.homotopy`, which follows
+        each target's nominal mode to the designed parameters): some of "resonance",
+        "branch point", "fold", reported as notes instead of problems
 
-    The designed parameters are reached by the homotopy theta(t) = nominal + t (designed
-    - nominal): each target's nominal mode is followed along it by continuation in t
-    (`Design.homotopies`). A crossing of a branch point or fold of that continuation, or
-    of an internal resonance of the linear frequencies (w_k / w_mode, k > mode, through
-    an integer), is a problem unless allowed, and so is a continuation that stops short
-    or ends on another orbit than the designed one. `Design.on_family` says per target
-    whether family `mode` of the designed system, traced from the linear limit, reaches
-    the designed orbit at the target energy.
-
-    Exact targets are constraints. When they give more equations than there are free
-    parameter entries the problem is degenerate: this warns and treats every target as
-    soft (least squares). When the exact targets cannot be met within the bounds, the
-    result reports the best compromise (every target soft) and which target it misses
-    by how much (`Design.unmet`, `Design.problems`) instead of raising.
-
-    Raises ValueError for malformed requests, SolveError when the nominal family of a
-    targeted mode does not reach its target energy (nothing to start the design from).
+    Exact targets are constraints; more equations than free entries warn and are solved
+    as least squares. Targets not met within the bounds give the best compromise (every
+    target soft) and `Design.unmet`, `Design.problems` instead of raising. ValueError for
+    malformed requests; SolveError where the nominal family of a targeted mode does not
+    reach its target energy (nothing to start the design from).
     """
     started, meter = time.perf_counter(), Meter(progress)
-    targets, free = _checked_request(system, parameters, targets, bounds, regularization)
-    allow = _checked_allow(allow)
+    request = _request(system, parameters, targets, bounds, regularization, allow, meter)
+    targets, free, starts = request.targets, request.free, request.starts
     mesh = mesh or DEFAULT_MESH
-    report, timings = analyze(system), {}
-    starts = _warm_starts(system, targets, meter)
-    timings["warm start"] = time.perf_counter() - started
+    timings = {"warm start": time.perf_counter() - started}
     posed, notes = _posed_targets(system, targets, free)
     mark = time.perf_counter()
     meter.stage(f"design: building the NLP ({len(targets)} target(s), {free.size} free) ...")
     problem = design_problem(system, mesh, free, posed)
     timings["build"] = time.perf_counter() - mark
-    w0, box = _start_unknowns(problem, free, targets, starts, report.equilibrium)
+    w0, box = _start_unknowns(problem, free, targets, starts, request.report.equilibrium)
     nlp_params = _target_schedule(problem, system, targets, posed, starts, regularization)
     mark = time.perf_counter()
     solved = _solve_targets(system, mesh, free, posed, problem, w0, box, nlp_params, notes, meter)
     timings["solve"] = time.perf_counter() - mark
     mark = time.perf_counter()
     shortfall = "the least-squares solution" if posed is not targets else "the best compromise"
-    request = _Request(system, report, free, targets, starts, allow)
     result = _assess(request, problem, box, solved, shortfall, meter)
     timings["verify"] = time.perf_counter() - mark
     timings["total"] = time.perf_counter() - started
@@ -533,14 +518,16 @@ def design(
     return result
 
 
-def _checked_request(system, parameters, targets, bounds, regularization):
-    """(targets as a list, the free parameters) of a `design` request; ValueError for a
-    malformed one."""
+def _request(system, parameters, targets, bounds, regularization, allow, meter) -> _Request:
+    """The `_Request` of `design`'s arguments, its warm starts traced (said on `meter`);
+    ValueError for a malformed request."""
     targets = _check_targets(system, targets)
     free = _free_parameters(system, parameters, bounds)
     if not (np.isfinite(regularization) and regularization > 0):
         raise ValueError(f"regularization must be positive, got {regularization!r}.")
-    return targets, free
+    allow = _checked_allow(allow)
+    report = analyze(system)
+    return _Request(system, report, free, targets, _warm_starts(system, targets, meter), allow)
 
 
 def _checked_allow(allow) -> tuple[str, ...]:
