@@ -389,6 +389,50 @@ def _vary(args, system, parameter: str) -> int:
     return _interrupted_after("vary", "the continuation", complete) or (0 if reached else 1)
 
 
+def _cmd_curve(args):
+    """`lsm-ocp curve`: outputs checked first, then `trace_special_point` on the stored
+    family, the file, the figure and the summary; exit 0 when the value was reached with
+    every point verified, settled and confirmed."""
+    from . import interrupts
+    from .curves import trace_special_point
+    from .io.files import check_writable, locked
+
+    _check_outputs(("--out", args.out, "file"), ("--plot", args.plot, "figure"))
+    check_writable(Path(args.out), args.force)
+    family = _loaded_family(args.family, None)
+    with locked(args.out), interrupts.deferred():
+        curve = trace_special_point(
+            family,
+            args.point,
+            args.param,
+            args.to,
+            max_step=args.max_step,
+            checkpoint=args.out,  # rewritten after every point, and at the end
+            overwrite=args.force,
+        )
+        return _curve_done(args, curve)
+
+
+def _curve_done(args, curve) -> int:
+    from . import interrupts
+    from .continuation.parameter_family import ParameterStopKind
+
+    if curve.stop.kind is ParameterStopKind.INTERRUPTED:
+        message = f"lsm-ocp curve: {curve.stop.message}: {len(curve)} points in {args.out}"
+        print(message, file=sys.stderr)
+        return interrupts.exit_code(interrupts.received())
+    if args.plot:
+        from .viz.curves import plot_special_curves
+
+        plot_special_curves(curve, _figure_path(args.plot))
+    print(curve.summary())
+    print(f"  saved {args.out}" + (f", figure {args.plot}" if args.plot else ""))
+    complete = f"the file is complete ({len(curve)} points in {args.out})"
+    held = curve.all_verified and curve.all_confirmed
+    reached = curve.stop.kind is ParameterStopKind.REACHED and held
+    return _interrupted_after("curve", "the curve", complete) or (0 if reached else 1)
+
+
 def _check_resume_flags(args) -> None:
     """ValueError for --resume with --force (family, sweep: the same rule)."""
     if args.resume and args.force:
@@ -1118,6 +1162,7 @@ def _parser():
         _add_mode,
         _add_family,
         _add_vary,
+        _add_curve,
         _add_export,
         _add_verify,
         _add_animate,
@@ -1209,6 +1254,27 @@ def _add_vary(commands):
     _add_force(vary, "--out")
     vary.add_argument("--plot", help="also write a figure (PNG or PDF)")
     vary.set_defaults(run=_cmd_vary)
+
+
+def _add_curve(commands):
+    """The `curve` command."""
+    curve = commands.add_parser(
+        "curve", help="a special point of a stored family followed as a parameter varies"
+    )
+    curve.add_argument("family", help="the energy family file (JSON lines) holding the point")
+    curve.add_argument(
+        "--point",
+        type=_positive_int,
+        required=True,
+        help="the special point K of the family, counted from 1 as its summary lists them",
+    )
+    curve.add_argument("--param", required=True, help="the parameter: NAME or 'NAME[i]' (i from 1)")
+    curve.add_argument("--to", type=float, required=True, help="the parameter value to reach")
+    curve.add_argument("--max-step", type=_positive_float, help="largest step in the parameter")
+    curve.add_argument("--out", required=True, help="the curve file (JSON lines)")
+    _add_force(curve, "--out")
+    curve.add_argument("--plot", help="also write a figure (PNG or PDF)")
+    curve.set_defaults(run=_cmd_curve)
 
 
 def _add_export(commands):

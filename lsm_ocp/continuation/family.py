@@ -538,6 +538,14 @@ def _summary(family: Family) -> str:
         f"  folds: {_list(family.folds)}; branch points: {_list(family.branch_points)}; "
         f"modes through qbar: {_list(family.equilibrium_crossings)}",
         f"  stability events: {_stability_events(family)}",
+        "  special points (K of `lsm-ocp curve --point K`): "
+        + (
+            ", ".join(
+                f"{k} {p.kind.value} {p.energy:.6g} J"
+                for k, p in enumerate(family.special_points, start=1)
+            )
+            or "none"
+        ),
         "  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in family.timings.items()),
     ]
     return "\n".join(lines)
