@@ -31,6 +31,10 @@ CASES = [  # (script and arguments, outputs); the 2-DoF families traced first ar
     ),
     (["bifurcations.py"], ["bifurcations.md", "bifurcations_double-pendulum-s1-1.png"]),
     (
+        ["stability_map.py"],
+        ["stability_map.md", "stability_map_double_pendulum.png", "stability_map_pendulum5.png"],
+    ),
+    (
         ["animate_mode.py", "double-pendulum-s1", "--mode", "2", "--energy", "1"],
         ["double-pendulum-s1-mode2-E1.gif"],
     ),

@@ -17,8 +17,9 @@ so that it overshoots the zero) and the bracket is closed by regula falsi (Illin
 `energy_tol` J. The orbit at the located energy is verified by an independent
 integration (`ParameterProblem.accepted`). Two checks follow, recorded with the point:
 the sign change is found again within +-`stability_locate_tol` J on the mesh of twice
-the intervals ("settled"; where it is not, it is located again on that mesh, which the
-curve then keeps), and an integration independent of the collocation (the shooting
+the intervals ("settled"; where it is not, it is located again on that mesh, and so on
+up to locate_max_intervals: the point is the finest location, while the next point is
+sought on the mesh of the first), and an integration independent of the collocation (the shooting
 determinant for a branch point, the CVODES monodromy otherwise) changes sign between
 the orbits `CHECK` J either side ("confirmed").
 
@@ -69,6 +70,7 @@ CHECK = 1e-5  # J either side of a located point where the independent integrati
 OVERSHOOT = 1.5  # the bracket search's steps, in secant steps
 MAX_SEARCH = 12  # solves of the bracket search at one parameter value
 FIRST_STEP = 0.02  # of max_step: the first step, from a zero-order prediction
+LINEAR_LIMIT = 1e-3  # of the first point's energy: below it the point is at E -> 0
 EASY = 10  # solves of a location after which the step in p may double
 
 
@@ -365,11 +367,17 @@ class CurveTrace:
                 f"{last:.6g}: {refusal.message}",
                 last,
             )
+        energy, first = self.points[-1].mode.energy, self.points[0].mode.energy
+        why = (
+            f"the point reaches the linear limit there (E = {energy:.3g} J): a resonance of "
+            "the linear frequencies"
+            if energy < LINEAR_LIMIT * first
+            else f"the curve may turn in {label} there, or the point end"
+        )
         return ParameterStop(
             ParameterStopKind.STEP_TOO_SMALL,
             f"the step in {label} fell below {self.curve.base.options.min_step_ratio:g} of "
-            f"its largest at {label} = {last:.6g} (the curve may turn in {label} there, or "
-            f"the point end): {self.failure}",
+            f"its largest at {label} = {last:.6g} ({why}): {self.failure}",
             last,
         )
 
@@ -389,6 +397,7 @@ class CurveTrace:
         pair = None if isinstance(found, StepFailure) else chord.pair(found[0], CHECK)
         if pair is None:
             return found if isinstance(found, StepFailure) else chord.failure
+        coarse = (chord.problem, _unit(pair[1].z - pair[0].z))  # where the next is sought
         trial, data, pair = self._settled(at, near, found, pair)
         self.timings["locate"] += time.perf_counter() - started
         started = time.perf_counter()
@@ -401,7 +410,7 @@ class CurveTrace:
         data["confirmed"] = bool(independent[0] * independent[1] < 0)
         data["independent"] = {"energies": [t.energy for t in pair], "test": independent}
         self.timings["check"] += time.perf_counter() - started
-        self.problem, self.direction = trial.solved.problem, _unit(pair[1].z - pair[0].z)
+        self.problem, self.direction = coarse
         self.conditions.append(data)
         path = {"method": "special curve", "parameter": self.curve.base.entry.label}
         return replace(point, mode=replace(point.mode, path={**path, "kind": self.curve.kind.name}))
@@ -429,10 +438,10 @@ class CurveTrace:
                 )
                 break
             again = chord.located(trial.energy, 2 * width)
-            pair = None if isinstance(again, StepFailure) else chord.pair(again[0], CHECK)
-            if pair is None:
-                break
-            trial, more = again
+            fine_pair = None if isinstance(again, StepFailure) else chord.pair(again[0], CHECK)
+            if fine_pair is None:
+                break  # the coarser location stands, not settled
+            (trial, more), pair = again, fine_pair
             data = {**data, **more, "solves": data["solves"] + more["solves"]}
             data["locations"].append([more["mesh"], trial.energy])
         return trial, data, pair
