@@ -10,28 +10,36 @@ start's); STABILITY_CHANGE: the signed distance of the lambdas (mu + 1/mu) from 
 multiplier pair at +1; PERIOD_DOUBLING: from -2, a pair at -1; KREIN_COLLISION: the
 signed smallest squared distance of two lambdas (`stability.event_functions`).
 
-The system is solved with w eliminated: at each trial energy Newton on F (from the
-nearest solution found at that p, through the branch guard) gives w(E) and g(E); g is
-bracketed by a secant search from the predicted energy (steps 1.5 times the secant's,
-so that it overshoots the zero) and the bracket is closed by regula falsi (Illinois) to
-`energy_tol` J. The orbit at the located energy is verified by an independent
-integration (`ParameterProblem.accepted`). Two checks follow, recorded with the point:
+The system is solved with w eliminated on planes normal to a chord in (w, E) along the
+family (the bordered corrector, from the nearest solution found at that p, through the
+branch guard; next to a branch point the fixed-energy Newton does not converge, the
+bordered one does): each plane's solution gives (w, E) and g; g is bracketed by a
+secant search from the solutions -+ `half` J about the predicted energy (steps 1.5
+times the secant's, so that it overshoots the zero) and the bracket is closed by
+regula falsi (Illinois) until it is at most `energy_tol` J wide in energy. The orbit at
+the located energy is verified by an independent integration
+(`ParameterProblem.accepted`). Two checks follow, recorded with the point:
 the sign change is found again within +-`stability_locate_tol` J on the mesh of twice
 the intervals ("settled"; where it is not, it is located again on that mesh, and so on
 up to locate_max_intervals: the point is the finest location, while the next point is
-sought on the mesh of the first), and an integration independent of the collocation (the shooting
-determinant for a branch point, the CVODES monodromy otherwise) changes sign between
-the orbits `CHECK` J either side ("confirmed").
+sought on the mesh of the first, where the plane solves converge best), and an
+integration independent of the collocation (the shooting determinant for a branch
+point, the CVODES monodromy otherwise) changes sign between the orbits `CHECK` J either
+side ("confirmed"); a point that is not confirmed is not accepted. The orbits either
+side are solved on chords re-aimed along their own secant until their energies are
+where they were asked; a secant that turns the chord by more than acos(PAIR_COSINE)
+joins two branches, and the point is not accepted either.
 
 Steps in p are natural: the predictor is the secant through the last two points in
 (w, E) (the first step starts from the first point); a step doubles after a location
-of at most 8 solves and halves on failure. The curve stops where the step falls below
+of at most EASY solves and halves on failure. The curve stops where the step falls below
 `min_step_ratio` of the largest (a turn of the curve in p, or two points meeting), where
 the model is refused, at the target, or on an interrupt.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, replace
@@ -71,6 +79,9 @@ OVERSHOOT = 1.5  # the bracket search's steps, in secant steps
 MAX_SEARCH = 12  # solves of the bracket search at one parameter value
 FIRST_STEP = 0.02  # of max_step: the first step, from a zero-order prediction
 LINEAR_LIMIT = 1e-3  # of the first point's energy: below it the point is at E -> 0
+PAIR_TRIES = 4  # chords tried for a pair of solutions either side of a point
+PAIR_TOL = 0.25  # of the width asked: how far a pair's energies may be from it
+PAIR_COSINE = 0.9  # a pair's secant against the chord's direction: below, another branch
 EASY = 10  # solves of a location after which the step in p may double
 
 
@@ -220,6 +231,11 @@ class _Chord:
             if width <= energy_tol:
                 break
             tol *= 0.5 * energy_tol / width
+        else:  # neighbouring planes' solutions apart in energy: two branches
+            return StepFailure(
+                FailureReason.CONDITION,
+                f"the bracket stays {width:.1e} J wide in energy (its ends on two branches)",
+            )
         trial = self.at(found["value"])
         ends = (low, high)
         inside = trial is not None and min(t.energy for t in ends) <= trial.energy <= max(
@@ -234,14 +250,45 @@ class _Chord:
         }
         return trial, {**data, "solves": len(self.trials), "g": trial.g}
 
-    def pair(self, trial: _Trial, width: float) -> tuple[_Trial, _Trial] | None:
-        """The solutions on the chord `width` J below and above `trial`, or None."""
-        ends = [self.at(trial.sigma + side * width / abs(self.direction[-1])) for side in (-1, 1)]
-        return (
-            None
-            if None in ends
-            else (min(ends, key=lambda t: t.energy), max(ends, key=lambda t: t.energy))
-        )
+    def along(self, origin, direction) -> _Chord:
+        """A chord at the same parameter value and mesh through `origin` along the unit
+        `direction` ((w, E) both), with this one's trials as seeds (their sigma the
+        projection of their (w, E) on it)."""
+        chord = copy.copy(self)
+        chord.origin, chord.direction, chord.failure = origin, direction, None
+        chord.trials = [replace(t, sigma=float((t.z - origin) @ direction)) for t in self.trials]
+        return chord
+
+    def pair(self, centre, energy: float, width: float) -> tuple[_Trial, _Trial] | None:
+        """The solutions `width` J below and above `energy` (J; `centre`: (w, E) there),
+        on chords through `centre`: first this one's direction, then the secant of the
+        last pair found (the solutions lie on the curve), until their energies are within
+        PAIR_TOL of those asked (the chord's E component, from another parameter value
+        or mesh, can be far off); None where a solve fails."""
+        chord = self.along(centre, self.direction)
+        for _ in range(PAIR_TRIES):
+            ends = [chord.at(side * width / abs(chord.direction[-1])) for side in (-1, 1)]
+            if None in ends:
+                self.failure = chord.failure
+                return None
+            self.trials += [
+                replace(t, sigma=float((t.z - self.origin) @ self.direction)) for t in ends
+            ]
+            low, high = sorted(ends, key=lambda t: t.energy)
+            misses = (abs(low.energy - energy + width), abs(high.energy - energy - width))
+            aim = _unit(high.z - low.z)
+            if aim @ chord.direction < PAIR_COSINE:
+                self.failure = StepFailure(
+                    FailureReason.CONDITION,
+                    f"the orbits {width:g} J either side of E = {energy:.9g} J turn the chord "
+                    f"by {np.degrees(np.arccos(np.clip(aim @ chord.direction, -1, 1))):.0f} "
+                    "degrees: one of them is on another branch",
+                )
+                return None
+            if max(misses) <= PAIR_TOL * width:
+                break
+            chord = chord.along(centre, aim)
+        return low, high
 
 
 class CurveTrace:
@@ -394,11 +441,20 @@ class CurveTrace:
         at = (value, system, report)
         chord = _Chord(self.curve, at, self.problem, origin, self.direction, near, self.scale)
         found = chord.located(origin[-1], half)
-        pair = None if isinstance(found, StepFailure) else chord.pair(found[0], CHECK)
+        pair = (
+            None
+            if isinstance(found, StepFailure)
+            else chord.pair(found[0].z, found[0].energy, CHECK)
+        )
         if pair is None:
             return found if isinstance(found, StepFailure) else chord.failure
         coarse = (chord.problem, _unit(pair[1].z - pair[0].z))  # where the next is sought
         trial, data, pair = self._settled(at, near, found, pair)
+        if "unchecked" in data:
+            return StepFailure(
+                FailureReason.CONDITION,
+                f"the location is not checked on the finer mesh: {data['unchecked']}",
+            )
         self.timings["locate"] += time.perf_counter() - started
         started = time.perf_counter()
         point = replace(self.curve.base, energy=trial.energy).accepted(trial.solved, self.scale)
@@ -410,6 +466,12 @@ class CurveTrace:
         data["confirmed"] = bool(independent[0] * independent[1] < 0)
         data["independent"] = {"energies": [t.energy for t in pair], "test": independent}
         self.timings["check"] += time.perf_counter() - started
+        if not data["confirmed"]:
+            return StepFailure(
+                FailureReason.CONDITION,
+                "the independent integration sees no sign change between the orbits at "
+                f"{pair[0].energy:.9g} and {pair[1].energy:.9g} J",
+            )
         self.problem, self.direction = coarse
         self.conditions.append(data)
         path = {"method": "special curve", "parameter": self.curve.base.entry.label}
@@ -426,11 +488,11 @@ class CurveTrace:
         trial, data = found
         data = {**data, "settled": False, "locations": [[data["mesh"], trial.energy]]}
         while 2 * trial.solved.problem.mesh.intervals <= options.locate_max_intervals:
-            chord = self._finer(at, near, trial, pair)
-            outer = [chord.at(chord.sigma_of(t.energy)) for t in pair]  # seeds of the inner
-            inner = [chord.sigma_of(trial.energy + side * width) for side in (-1, 1)]
-            ends = None if None in outer else [chord.at(sigma) for sigma in inner]
-            if ends is None or None in ends:
+            chord = _finer(self.curve, self.scale, at, near, trial, pair)
+            outer = chord.pair(chord.origin, trial.energy, CHECK)  # seeds of the inner pair
+            ends = None if outer is None else chord.pair(chord.origin, trial.energy, width)
+            if ends is None:
+                data["unchecked"] = str(chord.failure)
                 break
             if np.sign(ends[0].g) != np.sign(ends[1].g):
                 data.update(
@@ -438,29 +500,17 @@ class CurveTrace:
                 )
                 break
             again = chord.located(trial.energy, 2 * width)
-            fine_pair = None if isinstance(again, StepFailure) else chord.pair(again[0], CHECK)
+            fine_pair = (
+                None
+                if isinstance(again, StepFailure)
+                else chord.pair(again[0].z, again[0].energy, CHECK)
+            )
             if fine_pair is None:
                 break  # the coarser location stands, not settled
             (trial, more), pair = again, fine_pair
             data = {**data, **more, "solves": data["solves"] + more["solves"]}
             data["locations"].append([more["mesh"], trial.energy])
         return trial, data, pair
-
-    def _finer(self, at, near, trial: _Trial, pair) -> _Chord:
-        """The chord through `trial` along `pair` resampled on the mesh of twice the
-        intervals."""
-        coarse = trial.solved.problem
-        fine = mode_problem(
-            self.curve.base.system,
-            coarse.mesh.with_intervals(2 * coarse.mesh.intervals),
-            coarse.kind,
-        )
-        mode = self.curve.base.mode
-        z = [
-            np.r_[unknowns_on(fine, t.solved.report, _mode_of(t, mode)), t.energy]
-            for t in (trial, *pair)
-        ]
-        return _Chord(self.curve, at, fine, z[0], _unit(z[2] - z[1]), near, self.scale)
 
     def result(self, stop: ParameterStop) -> SpecialCurve:
         base = self.curve.base
@@ -482,6 +532,20 @@ class CurveTrace:
             stop=stop,
             timings=dict(self.timings),
         )
+
+
+def _finer(curve: CurveProblem, scale, at, near, trial: _Trial, pair) -> _Chord:
+    """The chord through `trial` along `pair` resampled on the mesh of twice the
+    intervals (`scale`: the determinant's, `at`, `near`: as `_Chord`'s)."""
+    coarse = trial.solved.problem
+    fine = mode_problem(
+        curve.base.system, coarse.mesh.with_intervals(2 * coarse.mesh.intervals), coarse.kind
+    )
+    z = [
+        np.r_[unknowns_on(fine, t.solved.report, _mode_of(t, curve.base.mode)), t.energy]
+        for t in (trial, *pair)
+    ]
+    return _Chord(curve, at, fine, z[0], _unit(z[2] - z[1]), near, scale)
 
 
 def _unit(vector) -> np.ndarray:
