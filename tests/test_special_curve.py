@@ -4,13 +4,14 @@ Truths from outside the code under test: the paper's branch point of double-pend
 family 1 at k = 10 (7.758 J); at parameter values of the curve, the branch point of
 `trace_family` of the system at that value (located by its own event machinery on its
 own family), and the sign change of the shooting determinant of orbits solved by scipy's
-DOP853 either side of the curve's energy (`independent`)."""
+DOP853 either side of the curve's energy; for a period doubling, the energy where the
+CVODES monodromy of that family's orbits has a multiplier at -1 (`independent`)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from independent import dop853_brake_orbit, dop853_shooting_determinant
+from independent import dop853_brake_orbit, dop853_shooting_determinant, minus_one_crossing
 
 import lsm_ocp
 from lsm_ocp import PointKind, SpecialCurve
@@ -115,3 +116,28 @@ def test_a_point_that_is_not_there_is_refused(family):
         lsm_ocp.trace_special_point(family, 1, "stiffness", 10.0)
     with pytest.raises(ValueError, match="damping"):
         lsm_ocp.trace_special_point(family, 1, "damping", 11.0)
+
+
+def test_a_period_doubling_curve_agrees_with_the_monodromy_of_energy_families():
+    """double-pendulum-a family 2's period doubling (4.1665 J at k = 10) followed to
+    k = 11: at three of its values, where the monodromy of family 2 of the system at that
+    value (traced from the linear limit; CVODES variational equations, brentq) has a
+    multiplier at -1, to 1e-8 J."""
+    system = lsm_ocp.library.get("double-pendulum-a")
+    family = lsm_ocp.trace_family(system, 2, 5.0, progress=False)
+    (point,) = [
+        k for k, p in enumerate(family.special_points, 1) if p.kind is PointKind.PERIOD_DOUBLING
+    ]
+    curve = lsm_ocp.trace_special_point(
+        family, point, "stiffness", 11.0, max_step=0.5, progress=False
+    )
+    assert curve.stop.kind is ParameterStopKind.REACHED and curve.all_confirmed
+    assert curve.kind is PointKind.PERIOD_DOUBLING
+    for index in sorted({0, len(curve) // 2, len(curve) - 1}):
+        value, energy = curve.parameter_values[index], curve.energies[index]
+        traced = lsm_ocp.trace_family(
+            system.with_params(stiffness=value), 2, energy + 0.5, progress=False
+        )
+        assert abs(minus_one_crossing(traced, energy) - energy) < 1e-8, value
+        multipliers = curve.modes[index].multipliers
+        assert np.min(np.abs(multipliers + 1)) < 1e-3  # a pair at -1 on the orbit itself
