@@ -141,3 +141,41 @@ def test_a_period_doubling_curve_agrees_with_the_monodromy_of_energy_families():
         assert abs(minus_one_crossing(traced, energy) - energy) < 1e-8, value
         multipliers = curve.modes[index].multipliers
         assert np.min(np.abs(multipliers + 1)) < 1e-3  # a pair at -1 on the orbit itself
+
+
+def test_the_curve_command_writes_the_file_and_the_figure(family, tmp_path, capsys):
+    from lsm_ocp.cli import main
+
+    source, out, figure = tmp_path / "f1.jsonl", tmp_path / "bp.jsonl", tmp_path / "bp.png"
+    family.save(source)
+    argv = ["curve", str(source), "--point", "1", "--param", "stiffness", "--to", "10.5"]
+    code = main([*argv, "--max-step", "0.5", "--out", str(out), "--plot", str(figure)])
+    printed = capsys.readouterr()
+    assert code == 0, printed.err
+    assert "reached stiffness = 10.5" in printed.out and figure.stat().st_size
+    loaded = lsm_ocp.load_special_curve(out)
+    assert loaded.parameter_values[-1] == 10.5 and loaded.all_confirmed
+    again = main([*argv, "--out", str(out)])  # the output is checked before any work
+    assert again == 2 and "holds" in capsys.readouterr().err
+    wrong = main([*argv[:3], "2", *argv[4:], "--out", str(tmp_path / "x.jsonl")])
+    assert wrong == 2 and "1 special points" in capsys.readouterr().err
+
+
+def test_a_curve_is_drawn_over_an_atlas_of_its_parameter(curve, tmp_path):
+    """The atlas's own lowest branch point per cell (families traced on the grid) lies on
+    the curve, and the figure is written."""
+    atlas = lsm_ocp.sweep(
+        "double-pendulum-s1",
+        {"stiffness": [10.0, 10.5, 11.0]},
+        modes=[1],
+        energy_max=8.0,
+        energies=[2.0, 4.0, 6.0, 8.0],
+        progress=False,
+    )
+    cells = atlas.dataset["first_branch_point"].sel(mode=1).values
+    on_curve = np.interp([10.0, 10.5, 11.0], curve.parameter_values, curve.energies)
+    assert np.max(np.abs(cells - on_curve)) < 1e-3
+    figure = lsm_ocp.plot_special_curves(curve, tmp_path / "map.png", atlas=atlas)
+    assert (tmp_path / "map.png").stat().st_size and figure is not None
+    with pytest.raises(ValueError, match="per-energy variable"):
+        lsm_ocp.plot_special_curves(curve, atlas=atlas, quantity="reach")
