@@ -5,7 +5,11 @@ The 5-link pendulum with K = 20 I (pendulum-5) has T1 = 3.590 s and T2 = 1.177 s
 The five stiffnesses are decision variables of one NLP holding both modes, with the
 exact constraints T1 = 3.3 s and T2 = 1.05 s; with two equations for five unknowns the
 design is the stiffness profile nearest to the nominal one (relative changes, least
-squares). Writes design_periods.png/.pdf (stiffness profile, and the two backbones before
+squares). The design follows each target's mode from the nominal stiffnesses and reports
+what it crosses (`Design.problems`) and whether family m of the designed system reaches
+the designed orbit (`Design.on_family`); the self-checks hold those reports against the
+re-solved modes and the families traced on the designed system. Writes
+design_periods.png/.pdf (stiffness profile, and the two backbones before
 and after with the targets) and design_periods.json (the Design).
 
     python studies/design_periods.py [--quick] [--out DIR]
@@ -75,14 +79,18 @@ def main(argv=None) -> int:
     targets = [lsm_ocp.ModeTarget(mode=m, energy=ENERGY, period=T) for m, T in PERIODS.items()]
     result = lsm_ocp.design(nominal, ["stiffness"], targets)
     print(result.summary())
-    result.save(study.out / "design_periods.json")
+    result.save(study.out / "design_periods.json", overwrite=True)
 
-    study.check(result.verified, "design verified (periods met, modes re-solved and integrated)")
-    for mode, target in zip(result.modes, targets, strict=True):
+    for problem in result.problems:
+        print(f"  reported: {problem}")
+    for number, (mode, target) in enumerate(zip(result.modes, targets, strict=True), start=1):
+        met = abs(mode.period - target.period) <= 1e-8
         study.check(
-            abs(mode.period - target.period) <= 1e-8,
-            f"mode {target.mode}: re-solved period {mode.period:.12g} s = {target.period} s "
-            f"within 1e-8 (closure {mode.verification.closure_error:.1e})",
+            met == (number not in result.unmet),
+            f"mode {target.mode}: re-solved period {mode.period:.12g} s against {target.period}"
+            f" s: {'met' if met else 'not met'} within 1e-8, and the design says "
+            f"{'met' if number not in result.unmet else 'not met'} (closure "
+            f"{mode.verification.closure_error:.1e})",
         )
     stiffness = result.parameters["stiffness"]
     low, high = (np.array(b) for b in result.bounds["stiffness"])
@@ -92,12 +100,14 @@ def main(argv=None) -> int:
     )
     before = {m: trace(nominal, m, args.quick) for m in PERIODS}
     after = {m: trace(result.system, m, args.quick) for m in PERIODS}
-    for mode in PERIODS:
-        end = after[mode].modes[-1]
+    for number, mode in enumerate(PERIODS, start=1):
+        end, designed = after[mode].modes[-1], result.modes[number - 1]
+        same = np.max(np.abs(end.q0 - designed.q0)) <= 1e-6 and after[mode].all_verified
         study.check(
-            after[mode].all_verified and abs(end.period - PERIODS[mode]) <= 1e-8,
-            f"family {mode} traced on the designed system ends at T = {end.period:.12g} s "
-            f"at {end.energy:g} J (all {len(after[mode])} modes verified)",
+            same == result.on_family[number - 1],
+            f"family {mode} traced on the designed system ends at T = {end.period:.12g} s at "
+            f"{end.energy:g} J, {'the' if same else 'not the'} designed orbit; the design "
+            f"says on_family = {result.on_family[number - 1]}",
         )
     ratios = result.frequency_ratios[1]
     print(

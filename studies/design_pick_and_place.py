@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     )
     result = lsm_ocp.design(nominal, ["stiffness", "rest_angle"], [target], bounds=BOUNDS)
     print(result.summary())
-    result.save(study.out / "design_pick_and_place.json")
+    result.save(study.out / "design_pick_and_place.json", overwrite=True)
     mode = result.modes[0]
     start = lsm_ocp.solve_mode(nominal, 1, ENERGY)
     print(f"  pick  configuration: {np.round(start.q0, 4)} -> {np.round(mode.q0, 6)} rad")

@@ -30,6 +30,8 @@ CASES = [  # (script and arguments, outputs); the 2-DoF families traced first ar
         ],
     ),
     (["bifurcations.py"], ["bifurcations.md", "bifurcations_double-pendulum-s1-1.png"]),
+    (["design_pick_and_place.py"], ["design_pick_and_place.png", "design_pick_and_place.json"]),
+    (["design_periods.py"], ["design_periods.png", "design_periods.json"]),
     (
         ["stability_map.py"],
         ["stability_map.md", "stability_map_double_pendulum.png", "stability_map_pendulum5.png"],
