@@ -1,8 +1,8 @@
 """Stability map: special points followed in a stiffness, as exact curves over the atlas.
 
 * double-pendulum-s1: family 1's branch point (7.758 J at k = 10, the paper's) followed
-  in the stiffness k by `trace_special_point`, drawn over the atlas heatmap (largest
-  Floquet multiplier of family 1 over (k, E), `sweep`) of the same stiffness range, with
+  in the stiffness k by `trace_special_point`, drawn over the atlas heatmap (the period
+  of family 1 over (k, E), `sweep`) of the same stiffness range, with
   the atlas's own lowest branch point per cell;
 * pendulum-5-paper: family 2's first loss of stability (a Krein collision, 0.0097 J at
   the nominal stiffnesses) against the stiffness of joint 2.
@@ -168,7 +168,7 @@ def main() -> int:
     atlas = atlas_of(study, spec)
     atlas_against_curve(study, atlas, halves)
     against_families(study, halves[1], PointKind.BRANCH_POINT, rows)
-    figure = lsm_ocp.plot_special_curves(halves, atlas=atlas, quantity="max_multiplier")
+    figure = lsm_ocp.plot_special_curves(halves, atlas=atlas, quantity="period")
     study.save_figure(figure, "stability_map_double_pendulum")
     curve = krein_curve(study, spec)
     against_families(study, curve, PointKind.KREIN_COLLISION, rows)

@@ -12,15 +12,13 @@ import numpy as np
 __all__ = ["plot_special_curves"]
 
 
-def plot_special_curves(
-    curves, path=None, atlas=None, quantity="max_multiplier", select=None, title=None
-):
+def plot_special_curves(curves, path=None, atlas=None, quantity="period", select=None, title=None):
     """Special-point curves (a `SpecialCurve` or a list of them, of one parameter) as
     energy (J) against the parameter, one panel per family mode.
 
     atlas : an `Atlas` (or its Dataset) sweeping the curves' parameter: the curves are
-        drawn over the heatmap of its per-energy `quantity` (e.g. "max_multiplier",
-        "stable", "period") of that mode over (parameter, energy), with the atlas's own
+        drawn over the heatmap of its per-energy `quantity` (default "period"; or
+        "stable", "max_multiplier") of that mode over (parameter, energy), with the atlas's own
         lowest branch point per cell marked (white dots) for comparison
     select : {dimension: value} fixing the atlas's other swept parameters
     Returns the figure (written to `path` if given).
@@ -38,15 +36,19 @@ def plot_special_curves(
     for ax, mode in zip(axes[0], modes, strict=True):
         if atlas is not None:
             _heatmap(figure, ax, atlas, curves[0].entry.dim, mode, quantity, select)
-        for number, curve in enumerate(c for c in curves if c.mode == mode):
+        kinds = sorted({c.kind.value for c in curves if c.mode == mode})
+        for curve in (c for c in curves if c.mode == mode):  # one colour per kind
+            number = kinds.index(curve.kind.value) + (1 if atlas is not None else 0)
+            label = f"{curve.kind.value} (curve)"
+            drawn = label in ax.get_legend_handles_labels()[1]
             ax.plot(
                 curve.parameter_values,
                 curve.energies,
                 "-o",
                 ms=2.5,
                 lw=1.4,
-                color=f"C{number + 1}" if atlas is not None else f"C{number}",
-                label=f"{curve.kind.value} (curve)",
+                color=f"C{number}",
+                label=None if drawn else label,
             )
         ax.set_xlabel(curves[0].parameter)
         ax.set_ylabel("energy above the equilibrium (J)")
