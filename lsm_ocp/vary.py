@@ -1,9 +1,9 @@
 """`trace_parameter`: one mode at fixed energy followed as a system parameter varies.
 
-It checks the request, takes its start (by default `solve_mode` on the nominal system:
-the member of the family at that energy) and runs the continuation of
-`continuation.parameter`. It sits beside `solve_mode`, which it uses; the continuation
-itself sits in the continuation layer.
+It checks the request (and, for a resume, that the file holds the same one), takes its
+start (by default `solve_mode` on the nominal system: the member of the family at that
+energy) and runs the continuation of `continuation.parameter`. It sits beside
+`solve_mode`, which it uses; the continuation itself sits in the continuation layer.
 """
 
 from __future__ import annotations
@@ -11,13 +11,25 @@ from __future__ import annotations
 import contextlib
 import math
 import numbers
+import warnings
+from pathlib import Path
+
+import numpy as np
 
 from . import interrupts
 from .checks import check_mode, positive
 from .continuation.options import MAX_STEPS, ContinuationOptions
 from .continuation.parameter import ParameterProblem, trace_from_mode
-from .continuation.parameter_family import ParameterFamily
-from .io.files import check_output, check_writable, locked
+from .continuation.parameter_family import ParameterFamily, load_parameter_family
+from .errors import FileError
+from .io.files import (
+    another_run,
+    check_output,
+    check_writable,
+    locked,
+    nothing_to_resume,
+    same_file,
+)
 from .model.entries import parameter_entry
 from .model.system import MechanicalSystem
 from .numerics.calls import blas_single_threaded
@@ -39,15 +51,15 @@ def trace_parameter(
     locate_tol: float = 1e-6,
     progress=True,
     checkpoint=None,
+    resume=None,
     overwrite: bool = False,
 ) -> ParameterFamily:
     """Follow the brake orbit of linear mode `mode` at `energy` (J above the equilibrium,
     re-evaluated at every parameter value) as `parameter` goes from its value in `system`
     to `stop`, above or below it.
 
-    parameter : a name of `system.params` ("stiffness"; a vector parameter whose entries
-        are equal moves them together) or one entry "stiffness[2]" (from 1), as the
-        atlas's grid keys
+    parameter : a name of `system.params` ("stiffness"; a vector parameter's equal entries
+        move together) or one entry "stiffness[2]" (from 1), as the atlas's grid keys
     stop : the parameter value to reach (not the start value)
     start : a verified Mode of `system` (its parameter values) at `energy`; by default
         `solve_mode(system, mode, energy)`, the member of family `mode`
@@ -57,27 +69,97 @@ def trace_parameter(
     progress : a progress line on stderr (and that of the default start's trace)
     checkpoint : a path the family is rewritten to (atomically) after every orbit and
         at the end, locked against other writers meanwhile; checked before any work, a
-        file there that holds modes replaced only with `overwrite=True` (no resume yet)
+        file there that holds modes replaced only with `overwrite=True` (or if `resume`)
+    resume : a file of this continuation to go on with (an interrupted or killed run's
+        checkpoint; may be `checkpoint` itself): the same model, parameter, mode, energy,
+        stop, max_step and options (None: the file's) and locate_tol, else FileError
+        naming what differs; the result is the uninterrupted run's. A file whose
+        continuation ended is returned as it is (a warning says so); a missing file, or
+        one without the continuation's state (written before it was stored), is refused.
 
     Returns a `ParameterFamily`: `parameter_values` (N,), `modes` (each verified, a mode
-    of `system` with the parameter at that value), `multipliers`, `stable`,
-    `special_points` (`ParameterPoint`: branch points, folds, stability changes, period
-    doublings, Krein collisions, from sign changes between consecutive orbits), `stop`.
-    Folds in the parameter are passed by pseudo-arclength in (w, p).
-    ValueError or TypeError naming the argument for a bad request.
+    of `system` with the parameter at that value), `multipliers`, `stable`, `stop` and
+    `special_points` (`ParameterPoint`: branch points, folds (passed by pseudo-arclength
+    in (w, p)), stability changes, period doublings, Krein collisions). ValueError or
+    TypeError naming the argument for a bad request.
     """
+    asked_step = max_step  # None: the default, or on resume the file's
     mode, energy, entry, stop, max_step = _checked(system, mode, energy, parameter, stop, max_step)
     locate_tol = positive("locate_tol", locate_tol)
-    options = options or ContinuationOptions()
-    if checkpoint is not None:
+    if checkpoint is not None and not same_file(checkpoint, resume):
         check_writable(check_output(checkpoint, "checkpoint"), overwrite)
     with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
-        if start is None:
-            start = solve_mode(system, mode, energy, options=options, progress=progress)
-        _check_start(start, system, mode, energy)
-        problem = ParameterProblem(system, entry, mode, energy, options)
+        saved, request = None, (entry, mode, energy, stop, asked_step, locate_tol, options)
+        if resume is not None:
+            saved = _resumable(resume, system, request, start)
+            if saved.stop.ended:
+                return _ended(saved, resume, checkpoint)
+            max_step = saved.max_step
+        problem, start = _problem(system, entry, mode, energy, options, start, saved, progress)
+        request = (stop, max_step, locate_tol, progress, checkpoint)
         with interrupts.deferred(), blas_single_threaded():
-            return trace_from_mode(problem, start, stop, max_step, locate_tol, progress, checkpoint)
+            return trace_from_mode(problem, start, *request, saved=saved)
+
+
+def _problem(system, entry, mode, energy, options, start, saved, progress):
+    """(the `ParameterProblem`, its checked start): with the `saved` family's options and
+    first mode on resume, else with `options` (None: the defaults) from `start` (None:
+    `solve_mode`, the member of family `mode` at `energy`)."""
+    if saved is not None:
+        options, start = saved.options, saved.modes[0]
+    options = options or ContinuationOptions()
+    if start is None:
+        start = solve_mode(system, mode, energy, options=options, progress=progress)
+    _check_start(start, system, mode, energy)
+    return ParameterProblem(system, entry, mode, energy, options), start
+
+
+def _resumable(path, system, request, start) -> ParameterFamily:
+    """The family in the file `path` to go on with: the `request` (entry, mode, energy,
+    stop, max_step or None, locate_tol, options or None; None for the file's) and the
+    `start` (if given) those it was traced with; FileError naming what differs (the
+    model is checked as the file is read), or where the file is missing or holds no
+    state to go on from (written before the state was stored)."""
+    if not Path(path).exists():  # a folder there is refused by the reader
+        raise nothing_to_resume(path)
+    saved = load_parameter_family(path, system)
+    entry, mode, energy, stop, max_step, locate_tol, options = request
+    asked = [
+        ("parameter", entry.label, saved.parameter),
+        ("mode", mode, saved.mode),
+        ("energy", energy, saved.energy),
+        ("stop", stop, saved.stop_value),
+        ("max_step", saved.max_step if max_step is None else max_step, saved.max_step),
+        ("locate_tol", locate_tol, saved.locate_tol),
+    ]
+    differences = [item for item in asked if item[1] != item[2]]
+    differences += saved.options.differences(options or saved.options)
+    first = saved.modes[0] if saved.modes else None
+    if start is not None and not (first and np.array_equal(start.unknowns, first.unknowns)):
+        differences.append("the start given is not the file's first mode")
+    if differences:
+        remedy = "Resume with the file's request, or start a new file."
+        raise another_run(path, "run", differences, remedy)
+    if not saved.stop.ended and (saved.state is None or first is None):
+        raise FileError(
+            f"cannot resume {path}: it holds no state of the continuation to go on from "
+            "(written by an lsm_ocp before resume of continuations in a parameter); read "
+            "it with load_parameter_family, or start a new file (overwrite=True, CLI --force)."
+        )
+    return saved
+
+
+def _ended(saved: ParameterFamily, path, checkpoint) -> ParameterFamily:
+    """A resumed family whose continuation had ended, as it is (written to another
+    `checkpoint`), with a warning saying so."""
+    warnings.warn(
+        f"{path}: the continuation had ended ({saved.stop.message}); nothing to resume, "
+        "the family is returned as it is",
+        stacklevel=3,
+    )
+    if checkpoint is not None and not same_file(checkpoint, path):
+        saved.save(checkpoint, overwrite=True)
+    return saved
 
 
 def _checked(system, mode, energy, parameter, stop, max_step):

@@ -49,7 +49,13 @@ from .parameter_arclength import (
     unit_tangent,
 )
 from .parameter_events import locate_events, merged, test_values
-from .parameter_family import ParameterFamily, ParameterPoint, ParameterStop, ParameterStopKind
+from .parameter_family import (
+    ParameterFamily,
+    ParameterPoint,
+    ParameterState,
+    ParameterStop,
+    ParameterStopKind,
+)
 from .stepping import FailureReason, StepFailure, branch_guard
 
 __all__ = ["ParameterProblem", "ParameterTrace", "trace_from_mode"]
@@ -231,54 +237,130 @@ def trace_from_mode(
     locate_tol: float = 1e-6,
     progress=True,
     checkpoint=None,
+    saved: ParameterFamily | None = None,
 ) -> ParameterFamily:
     """Follow `start` (a verified Mode of `problem.system` at `problem.energy`) in the
     parameter from its value in the system to `stop`, steps at most `max_step`, special
     points located to `locate_tol` (both in the parameter's units). SIGINT or SIGTERM
     ends it after the current step (stop kind INTERRUPTED), the modes kept. With a
     `checkpoint` path the family is rewritten there (atomically) after every orbit and
-    at the end (the caller checks and locks the path)."""
-    trace = ParameterTrace(problem, start, stop, max_step, locate_tol, Meter(progress is True))
+    at the end (the caller checks and locks the path). With `saved`, a family of this
+    continuation that has not ended and holds its state (the caller checks that it is
+    the same request), it goes on from there instead of `start`: the modes and special
+    points are those of the uninterrupted run."""
+    points, state = (
+        _started(problem, start, max_step) if saved is None else _resumed(problem, saved)
+    )
+    timings = None if saved is None else saved.timings
+    meter = Meter(progress is True)
+    trace = ParameterTrace(problem, points, state, stop, max_step, locate_tol, meter, timings)
     family = trace.run(checkpoint)
     if checkpoint is not None:
         family.save(checkpoint, overwrite=True)
     return family
 
 
+def _started(problem: ParameterProblem, start: Mode, max_step: float):
+    """([the `_Point` of `start`], the `ParameterState` of a continuation from it: the
+    step `max_step`, the test values scaled by its brake determinant)."""
+    report = analyze(problem.system)
+    value = problem.entry.value_in(problem.system)
+    path = {"method": "parameter", "parameter": problem.entry.label, "from": "start"}
+    P = problem.nlp_params(problem.system, report)
+    brake = mode_problem(problem.system, start.mesh, start.kind)
+    scale = brake.jacobian_sign(start.unknowns, P)[1]  # log |det| at the start
+    point = problem.point(value, replace(start, path=path), report, scale)
+    return [point], ParameterState(step=max_step, scale=scale)
+
+
+def _resumed(problem: ParameterProblem, saved: ParameterFamily):
+    """(the `_Point`s of `saved`'s modes, its `ParameterState`): each orbit's analysis
+    with the equilibrium sought from the one before, as the continuation found it, its
+    multipliers and test values recomputed (the same as the saved ones)."""
+    points = []
+    for value, mode in zip(saved.values, saved.modes, strict=True):
+        near = points[-1].report.equilibrium if points else None
+        system, report = problem.at(value, near)
+        points.append(problem.point(value, replace(mode, system=system), report, saved.state.scale))
+    return points, saved.state
+
+
+def _keep_jacobian_at(parameter_problem: ParameterProblem, problem, point: _Point) -> None:
+    """Keep `problem`'s Jacobian at the orbit `point` for the first chord steps of the
+    next corrector (`ModeProblem.newton(reuse=True)`), whatever was solved since (the
+    special points' location, a refused step): each step then depends on the orbits
+    and the state only, and a resumed continuation steps as the uninterrupted one."""
+    P = parameter_problem.nlp_params(point.mode.system, point.report)
+    problem.tangent(unknowns_on(problem, point.report, point.mode), P)
+
+
+def _too_small(problem: ParameterProblem, refusal, failure, arclength: bool, last: float):
+    """The Stop after the steps fell below their smallest at `last` (the `failure` last,
+    natural steps or, with `arclength`, both kinds): MODEL_REFUSED where the model was
+    refused at a value tried since the last orbit (`refusal`: (value, _Refusal); the
+    nearer ones failing, if they did, next to the boundary), else STEP_TOO_SMALL."""
+    label = problem.entry.label
+    if refusal is not None:
+        value, refusal = refusal
+        return ParameterStop(
+            ParameterStopKind.MODEL_REFUSED,
+            f"the model is refused at {label} = {value:.6g}, {abs(value - last):.3g} past "
+            f"the last orbit at {last:.6g}: {refusal.message}",
+            last,
+        )
+    how = "natural and pseudo-arclength steps" if arclength else "the step"
+    return ParameterStop(
+        ParameterStopKind.STEP_TOO_SMALL,
+        f"{how} in {label} fell below {problem.options.min_step_ratio:g} of their "
+        f"largest at {label} = {last:.6g} "
+        f"({failure})",
+        last,
+    )
+
+
 class ParameterTrace:
     """One continuation in a parameter: its accepted `points`, special `events`, the
-    `step` it goes on with and the last failure; `run` steps until a stop."""
+    `step` it goes on with (and the arclength steps `ds`, `ds_min`, `ds_max` once
+    natural steps failed), a refusal since the last orbit and the last failure; `run`
+    steps until a stop. `state()` is what a resume needs besides the points."""
 
-    def __init__(self, problem: ParameterProblem, start: Mode, stop, max_step, locate_tol, meter):
-        self.problem, self.target, self.max_step, self.meter = problem, float(stop), max_step, meter
-        self.min_step, self.locate_tol = problem.options.min_step_ratio * max_step, locate_tol
-        report = analyze(problem.system)
-        value = problem.entry.value_in(problem.system)
-        path = {"method": "parameter", "parameter": problem.entry.label, "from": "start"}
-        P = problem.nlp_params(problem.system, report)
-        brake = mode_problem(problem.system, start.mesh, start.kind)
-        self.scale = brake.jacobian_sign(start.unknowns, P)[1]  # log |det| at the start
-        self.points = [problem.point(value, replace(start, path=path), report, self.scale)]
-        self.events, self.step, self.failure = [], max_step, None
-        self.refusal = None  # (value, _Refusal) of a refusal since the last orbit
-        self.ds = self.ds_min = self.ds_max = None  # arclength steps, once natural ones fail
-        self.timings = {"solve": 0.0, "verify": 0.0, "locate": 0.0}
+    def __init__(self, problem, points, state, stop, max_step, locate_tol, meter, timings=None):
+        """`points`: the `_Point`s so far (the start first), `state` a `ParameterState`;
+        `stop`, `max_step`, `locate_tol` in the parameter's units; `timings` (s) spent
+        before (a resume's)."""
+        self.problem, self.points, self.meter = problem, list(points), meter
+        self.target, self.max_step, self.locate_tol = float(stop), max_step, locate_tol
+        self.min_step = problem.options.min_step_ratio * self.max_step
+        self.step, self.scale, self.events = state.step, state.scale, list(state.events)
+        self.ds, self.ds_min, self.ds_max = state.ds, state.ds_min, state.ds_max
+        refusal = state.refusal  # (value, _Refusal) of a refusal since the last orbit
+        self.refusal = None if refusal is None else (refusal[0], _Refusal(refusal[1]))
+        self.failure = None
+        self.timings = {"solve": 0.0, "verify": 0.0, "locate": 0.0, **(timings or {})}
+
+    def state(self) -> ParameterState:
+        """The continuation's state now (`ParameterState`)."""
+        refusal = None if self.refusal is None else (self.refusal[0], self.refusal[1].message)
+        steps = {"ds": self.ds, "ds_min": self.ds_min, "ds_max": self.ds_max}
+        return ParameterState(
+            self.step, self.scale, **steps, refusal=refusal, events=tuple(self.events)
+        )
 
     def run(self, checkpoint=None) -> ParameterFamily:
         """Step until `stop` is reached, the step is too small, or an interrupt; the
         family so far rewritten to `checkpoint` (if given) after every orbit."""
         started, shown = time.perf_counter(), (0, True)
-        stop = None
+        before, stop = self.timings.get("total", 0.0), None  # seconds of the runs before
         while stop is None:
             count = len(self.points)
             stop = self._interrupted() or self._reached() or self.advance()
+            self.timings["total"] = before + time.perf_counter() - started
             if len(self.points) > count and checkpoint is not None:
                 running = ParameterStop(message="running (the continuation had not ended)")
                 self._family(running).save(checkpoint, overwrite=True)
             if len(self.points) > count or (stop is not None and not shown[1]):
                 shown = self._report(shown[0], stop is not None)
         self.meter.close()
-        self.timings["total"] = time.perf_counter() - started
         return self._family(stop)
 
     def _report(self, tenths: int, final: bool) -> tuple[int, bool]:
@@ -335,7 +417,7 @@ class ParameterTrace:
                 self.ds_max = first[1] * self.max_step / abs(first[2][-1])
                 self.ds_min = self.problem.options.min_step_ratio * self.ds
                 return None
-            return self._too_small(last)
+            return _too_small(self.problem, self.refusal, self.failure, False, last)
         self.points.append(outcome)
         self.refusal = None
         iterations = outcome.mode.solver.iterations
@@ -344,33 +426,12 @@ class ParameterTrace:
         self._locate(*self.points[-2:])
         return None
 
-    def _too_small(self, last: float) -> ParameterStop:
-        """The Stop after the step fell below the smallest step at `last`: MODEL_REFUSED
-        where the model was refused at a value tried since the last orbit (the nearer
-        ones failing, if they did, next to the boundary), else STEP_TOO_SMALL."""
-        label, failure = self.problem.entry.label, self.failure
-        if self.refusal is not None:
-            value, refusal = self.refusal
-            return ParameterStop(
-                ParameterStopKind.MODEL_REFUSED,
-                f"the model is refused at {label} = {value:.6g}, {abs(value - last):.3g} past "
-                f"the last orbit at {last:.6g}: {refusal.message}",
-                last,
-            )
-        how = "natural and pseudo-arclength steps" if self.ds is not None else "the step"
-        return ParameterStop(
-            ParameterStopKind.STEP_TOO_SMALL,
-            f"{how} in {label} fell below {self.problem.options.min_step_ratio:g} of their "
-            f"largest at {label} = {last:.6g} "
-            f"({failure})",
-            last,
-        )
-
     def attempt(self, value: float) -> _Point | StepFailure | _Refusal:
         """The verified orbit at parameter `value`, or why there is none."""
         last = self.points[-1]
         started = time.perf_counter()
         problem = mode_problem(self.problem.system, last.mode.mesh, last.mode.kind)
+        _keep_jacobian_at(self.problem, problem, last)
         predicted = self.predict(problem, value, unknowns_on(problem, last.report, last.mode))
         solved = self.problem.solve(value, last, problem, predicted)
         self.timings["solve"] += time.perf_counter() - started
@@ -407,6 +468,7 @@ class ParameterTrace:
         start (FOLDED_BACK)."""
         before, last = self.points[-2:]
         problem = mode_problem(self.problem.system, last.mode.mesh, last.mode.kind)
+        _keep_jacobian_at(self.problem, problem, last)
         w_last, _, secant = _secant(problem, before, last)
         try:
             tangent = _tangent(self.problem, problem, last, w_last, secant)
@@ -459,7 +521,9 @@ class ParameterTrace:
         self.failure, self.ds = failure, 0.5 * self.ds
         if isinstance(failure, _Refusal):
             self.refusal = (float(value), failure)
-        return self._too_small(last) if self.ds < self.ds_min else None
+        if self.ds >= self.ds_min:
+            return None
+        return _too_small(self.problem, self.refusal, failure, True, last)
 
     def _locate(self, a: _Point, b: _Point) -> None:
         """The special points between the last two orbits into `events`."""
@@ -494,4 +558,5 @@ class ParameterTrace:
             special_points=merged(self.events),
             stop=stop,
             timings=dict(self.timings),
+            state=self.state(),
         )

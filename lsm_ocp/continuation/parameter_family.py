@@ -3,8 +3,18 @@ stop (`ParameterStop`, `ParameterStopKind`) and its file.
 
 The file is JSON lines (`io.write_records`, kind "parameter family"): a header with the
 nominal model (serialized), the parameter's label, the mode, the energy and the
-options, then one record per mode with its parameter value, then the stop. Each mode
-is a mode of the stored model with that parameter value (`ParameterEntry.applied`).
+options, then one record per mode with its parameter value, then the last record: the
+stop, the timings, the special points and the continuation's state
+(`ParameterState`, what a resume needs). Each mode is a mode of the stored model with
+that parameter value (`ParameterEntry.applied`).
+
+State form (`ParameterState.to_dict`, version 1): {"version": 1, "step": the natural
+step (the parameter's units), "ds", "ds_min", "ds_max": the pseudo-arclength step, its
+smallest and largest (in (w, p); null before natural steps failed), "scale": log |det|
+of the start's brake determinant (the test values' scale), "refusal": [value, message]
+of a parameter value where the model was refused since the last orbit, or null,
+"events": the special points found so far, not yet merged (`ParameterPoint.to_dict`)}.
+Files written before the state was stored (no "state") read; they cannot be resumed.
 """
 
 from __future__ import annotations
@@ -24,12 +34,14 @@ from .options import ContinuationOptions
 __all__ = [
     "ParameterFamily",
     "ParameterPoint",
+    "ParameterState",
     "ParameterStop",
     "ParameterStopKind",
     "load_parameter_family",
 ]
 
 KIND = "parameter family"  # the file kind
+STATE_VERSION = 1  # of the form `ParameterState.to_dict` writes
 
 
 class ParameterStopKind(enum.Enum):
@@ -51,6 +63,11 @@ class ParameterStop:
     kind: ParameterStopKind = ParameterStopKind.NOT_STARTED
     message: str = "not started"
     value: float | None = None
+
+    @property
+    def ended(self) -> bool:
+        """The continuation ended by itself (not interrupted, not still running)."""
+        return self.kind not in (ParameterStopKind.NOT_STARTED, ParameterStopKind.INTERRUPTED)
 
     def to_dict(self) -> dict:
         return {"kind": self.kind.name, "message": self.message, "value": self.value}
@@ -82,6 +99,56 @@ class ParameterPoint:
         return cls(kind, float(data["value"]), int(data["index"]), dict(data.get("data", {})))
 
 
+@dataclass(frozen=True)
+class ParameterState:
+    """What a continuation in a parameter goes on from besides its orbits (see the module
+    docstring for each field): `refusal` (value, message) or None, `events` a tuple of
+    `ParameterPoint`s. (The last step's failure is not kept: it is only read after the
+    next failure has replaced it.)"""
+
+    step: float
+    scale: float
+    ds: float | None = None
+    ds_min: float | None = None
+    ds_max: float | None = None
+    refusal: tuple[float, str] | None = None
+    events: tuple = ()
+
+    def to_dict(self) -> dict:
+        refusal = None if self.refusal is None else [self.refusal[0], self.refusal[1]]
+        return {
+            "version": STATE_VERSION,
+            "step": self.step,
+            "ds": self.ds,
+            "ds_min": self.ds_min,
+            "ds_max": self.ds_max,
+            "scale": self.scale,
+            "refusal": refusal,
+            "events": [point.to_dict() for point in self.events],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ParameterState:
+        """From `to_dict`'s form; ValueError for an unknown version."""
+        version = data.get("version")
+        if version != STATE_VERSION:
+            raise ValueError(f"parameter continuation state of version {version!r} is not known")
+        refusal = data["refusal"]
+
+        def optional(name):
+            return None if data[name] is None else float(data[name])
+
+        return cls(
+            step=float(data["step"]),
+            scale=float(data["scale"]),
+            ds=optional("ds"),
+            ds_min=optional("ds_min"),
+            ds_max=optional("ds_max"),
+            refusal=None if refusal is None else (float(refusal[0]), str(refusal[1])),
+            events=tuple(ParameterPoint.from_dict(p) for p in data["events"]),
+        )
+
+
 @dataclass
 class ParameterFamily(ModeSequence):
     """The brake orbits of linear mode `mode` at `energy` (J above V(qbar), re-evaluated
@@ -95,7 +162,8 @@ class ParameterFamily(ModeSequence):
     stability changes, period doublings, Krein collisions), each located to `locate_tol` in the
     parameter (its units). stop : a `ParameterStop`; max_step : the largest parameter
     step (the parameter's units); options : the `ContinuationOptions` of the
-    tolerances and verification.
+    tolerances and verification; state : the `ParameterState` a resume goes on from
+    (None in files written before it was stored).
     """
 
     system: MechanicalSystem
@@ -113,6 +181,7 @@ class ParameterFamily(ModeSequence):
     special_points: list = field(default_factory=list)
     stop: ParameterStop = field(default_factory=ParameterStop)
     timings: dict = field(default_factory=dict)
+    state: ParameterState | None = None
     package_version: str = field(default_factory=package_version)
 
     @property
@@ -201,9 +270,9 @@ class ParameterFamily(ModeSequence):
             for value, mode in zip(self.values, self.modes, strict=True)
         ]
         points = [point.to_dict() for point in self.special_points]
-        records.append(
-            {"stop": self.stop.to_dict(), "timings": self.timings, "special_points": points}
-        )
+        state = None if self.state is None else self.state.to_dict()
+        last = {"stop": self.stop.to_dict(), "timings": self.timings, "special_points": points}
+        records.append({**last, "state": state})
         write_records(path, KIND, self.header(), records, overwrite=overwrite)
 
     @classmethod
@@ -248,6 +317,8 @@ def _read_record(family: ParameterFamily, record: dict) -> None:
     family.stop = ParameterStop.from_dict(record["stop"])
     family.timings = dict(record.get("timings") or {})
     family.special_points = [ParameterPoint.from_dict(p) for p in record["special_points"]]
+    state = record.get("state")  # absent in files written before it was stored
+    family.state = None if state is None else ParameterState.from_dict(state)
 
 
 def load_parameter_family(path, system: MechanicalSystem | None = None) -> ParameterFamily:

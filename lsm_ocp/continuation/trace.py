@@ -33,7 +33,7 @@ import numpy as np
 from .. import interrupts
 from ..checks import check_mesh, check_mode, positive, signal_name
 from ..errors import FileError, ModelError, SolveError
-from ..io.files import another_run, check_writable, locked, nothing_to_resume
+from ..io.files import another_run, check_writable, locked, nothing_to_resume, same_file
 from ..model.analysis import analyze, warn_if_resonant
 from ..model.limits import outside_limits
 from ..model.system import MechanicalSystem
@@ -114,7 +114,7 @@ def trace_family(
             options = _check_same_run(saved, resume, run, options, max_step)
         else:
             options = _requested(options, max_step)
-        if checkpoint is not None and not _same_file(checkpoint, resume):
+        if checkpoint is not None and not same_file(checkpoint, resume):
             check_writable(checkpoint, overwrite)
         with interrupts.deferred():
             recorder = Recorder(checkpoint, progress)
@@ -159,7 +159,7 @@ def trace_from_modes(
         saved, mode, rosenberg, options = _first_modes(
             system, modes, resume, origin, _requested(options, max_step, keep_none=True), energy_max
         )
-        if checkpoint is not None and not _same_file(checkpoint, resume):
+        if checkpoint is not None and not same_file(checkpoint, resume):
             check_writable(checkpoint, overwrite)
         with interrupts.deferred():
             recorder = Recorder(
@@ -213,10 +213,6 @@ def _first_modes(system, modes, resume, origin, options, energy_max):
         if saved.origin != origin:
             raise FileError(f"cannot resume {resume}: it is a branch of another origin.")
     return saved, mode, rosenberg, options
-
-
-def _same_file(a, b) -> bool:
-    return b is not None and Path(a).resolve() == Path(b).resolve()
 
 
 def _check_same_run(saved: Family, path, run, options, max_step=None) -> ContinuationOptions:

@@ -361,6 +361,12 @@ def nothing_to_resume(path) -> FileError:
     )
 
 
+def same_file(path, other) -> bool:
+    """Whether `other` (a path or None) names the file `path` (a resume's file that is
+    also its checkpoint)."""
+    return other is not None and Path(path).resolve() == Path(other).resolve()
+
+
 def another_run(path, what: str, differences: list, remedy: str) -> FileError:
     """The refusal of a resume of `path` that holds another `what` ("run", "sweep"), the
     same words for every command that resumes: each difference (name, asked, in the
