@@ -342,8 +342,10 @@ def _cmd_vary(args):
     from . import interrupts
     from .io.files import check_writable, locked
 
+    _check_resume_flags(args)
     _check_outputs(("--out", args.out, "file"), ("--plot", args.plot, "figure"))
-    check_writable(Path(args.out), args.force)
+    if not args.resume:  # a resume continues the file
+        check_writable(Path(args.out), args.force)
     varied = [p for p in args.param or [] if "=" not in p]
     if len(varied) != 1:
         raise ValueError(
@@ -370,6 +372,7 @@ def _vary(args, system, parameter: str) -> int:
         args.to,
         max_step=args.max_step,
         checkpoint=args.out,  # rewritten after every orbit, and at the end
+        resume=args.out if args.resume else None,
         overwrite=args.force,
     )
     if family.stop.kind is ParameterStopKind.INTERRUPTED:
@@ -434,7 +437,7 @@ def _curve_done(args, curve) -> int:
 
 
 def _check_resume_flags(args) -> None:
-    """ValueError for --resume with --force (family, sweep: the same rule)."""
+    """ValueError for --resume with --force (family, vary, sweep: the same rule)."""
     if args.resume and args.force:
         raise ValueError(
             "--resume and --force exclude each other: --resume keeps the file and continues "
@@ -1250,7 +1253,12 @@ def _add_vary(commands):
     )
     vary.add_argument("--to", type=float, required=True, help="the parameter value to reach")
     vary.add_argument("--max-step", type=_positive_float, help="largest step in the parameter")
-    vary.add_argument("--out", required=True, help="the parameter family file (JSON lines)")
+    vary.add_argument(
+        "--out", required=True, help="the parameter family file (JSON lines), also the checkpoint"
+    )
+    vary.add_argument(
+        "--resume", action="store_true", help="continue the run saved in --out (same request)"
+    )
     _add_force(vary, "--out")
     vary.add_argument("--plot", help="also write a figure (PNG or PDF)")
     vary.set_defaults(run=_cmd_vary)

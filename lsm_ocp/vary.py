@@ -153,8 +153,8 @@ def _ended(saved: ParameterFamily, path, checkpoint) -> ParameterFamily:
     """A resumed family whose continuation had ended, as it is (written to another
     `checkpoint`), with a warning saying so."""
     warnings.warn(
-        f"{path}: the continuation had ended ({saved.stop.message}); nothing to resume, "
-        "the family is returned as it is",
+        f"{path}: its continuation had ended ({saved.stop.message}); nothing to resume, "
+        "the family is the file's",
         stacklevel=3,
     )
     if checkpoint is not None and not same_file(checkpoint, path):

@@ -282,13 +282,17 @@ stiffness = [10.0]
 """
 
 
+VARY = ["--param", "stiffness", "--to", "12"]  # what `vary` needs besides --energy
+
+
 @pytest.mark.parametrize(
     ("command", "out"),
     [
         (["family", "double-pendulum-s1", "--energy-max", "0.3"], "missing.jsonl"),
+        (["vary", "double-pendulum-s1", "--energy", "2", *VARY], "missing.jsonl"),
         (["sweep", "{spec}", "--workers", "1"], "missing.nc"),
     ],
-    ids=["family", "sweep"],
+    ids=["family", "vary", "sweep"],
 )
 def test_resume_of_a_file_that_does_not_exist_is_refused_alike(tmp_path, capsys, command, out):
     """One rule for every command that takes --resume: a missing file is refused with
@@ -309,8 +313,12 @@ def test_resume_of_a_file_that_does_not_exist_is_refused_alike(tmp_path, capsys,
 
 @pytest.mark.parametrize(
     "command",
-    [["family", "double-pendulum-s1", "--out", "{d}/f.jsonl"], ["sweep", "{d}/spec.toml"]],
-    ids=["family", "sweep"],
+    [
+        ["family", "double-pendulum-s1", "--out", "{d}/f.jsonl"],
+        ["vary", "double-pendulum-s1", "--energy", "2", *VARY, "--out", "{d}/f.jsonl"],
+        ["sweep", "{d}/spec.toml"],
+    ],
+    ids=["family", "vary", "sweep"],
 )
 def test_resume_with_force_is_refused_alike(tmp_path, capsys, command):
     from lsm_ocp.cli import main

@@ -7,6 +7,11 @@ and with `trace_family` of the system at that value."""
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import signal
+
 import casadi as cs
 import numpy as np
 import pytest
@@ -14,7 +19,7 @@ from independent import dop853_brake_orbit, dop853_shooting_determinant, dop853_
 from scipy.optimize import fsolve, minimize_scalar, root
 
 import lsm_ocp
-from lsm_ocp import ParameterFamily, PointKind
+from lsm_ocp import ContinuationOptions, ParameterFamily, PointKind, interrupts
 from lsm_ocp.continuation.parameter_family import ParameterStopKind
 
 ENERGY = 2.0  # J above the equilibrium
@@ -214,13 +219,18 @@ def test_the_vary_command_writes_the_file_and_the_figure(tmp_path, capsys):
     assert missing == 2 and "give the parameter to vary as --param NAME" in capsys.readouterr().err
 
 
-def test_a_model_refused_past_a_value_stops_there():
-    """V is NaN for c < 0 (a model analyze refuses): the continuation from c = 1 towards
-    -1 ends at c = 0, MODEL_REFUSED, naming the parameter and analyze's reason."""
+def _duffing():
+    """A Duffing oscillator whose V is NaN for c < 0 (a model analyze refuses there)."""
     q, c = cs.SX.sym("q", 1), cs.SX.sym("c")
     V = 0.5 * q[0] ** 2 + 0.25 * q[0] ** 4 + 0.1 * c * q[0] ** 2
     V += cs.if_else(c < 0, cs.SX(np.nan), cs.SX(0.0))
-    system = lsm_ocp.MechanicalSystem(q, cs.SX.eye(1), V, params={"c": (c, 1.0)}, name="duffing")
+    return lsm_ocp.MechanicalSystem(q, cs.SX.eye(1), V, params={"c": (c, 1.0)}, name="duffing")
+
+
+def test_a_model_refused_past_a_value_stops_there():
+    """V is NaN for c < 0 (a model analyze refuses): the continuation from c = 1 towards
+    -1 ends at c = 0, MODEL_REFUSED, naming the parameter and analyze's reason."""
+    system = _duffing()
     family = lsm_ocp.trace_parameter(system, 1, 0.5, "c", -1.0, max_step=0.5, progress=False)
     assert family.stop.kind is ParameterStopKind.MODEL_REFUSED
     assert family.parameter_values[-1] == 0.0 and family.all_verified
@@ -251,7 +261,40 @@ def _fold_of_shooting(pendulum, guess, first_coordinate, sign):
     return -sign * found.fun
 
 
-def test_the_folds_in_the_stiffness_are_passed_by_arclength(pendulum):
+FOLD_COPIES = (20, 50)  # orbits: natural steps halving before the fold; arclength past it
+
+
+def _orbits_in(path) -> int:
+    """The mode records in the file at `path` (0 where there is none yet)."""
+    if not path.exists():
+        return 0
+    return sum('"mode"' in line for line in path.read_text().splitlines()[1:])
+
+
+@pytest.fixture(scope="module")
+def folding(pendulum, tmp_path_factory):
+    """(family, copies): mode 1 at 2 J from k = 10 to 5 (past two folds), checkpointed,
+    and copies of its checkpoint as a kill would have left it once it held each of
+    FOLD_COPIES orbits (taken when the trace asks whether to stop, after each step)."""
+    folder = tmp_path_factory.mktemp("folding")
+    path, copies = folder / "k.jsonl", {}
+
+    def copy_when_due():
+        held = _orbits_in(path)
+        if held in FOLD_COPIES and held not in copies:
+            copies[held] = folder / f"killed-{held}.jsonl"
+            shutil.copy(path, copies[held])
+        return False  # never asked to stop
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(interrupts, "requested", copy_when_due)
+        family = lsm_ocp.trace_parameter(
+            pendulum, 1, ENERGY, "stiffness", 5.0, max_step=1.0, checkpoint=path, progress=False
+        )
+    return family, copies
+
+
+def test_the_folds_in_the_stiffness_are_passed_by_arclength(pendulum, folding):
     """At 2 J, mode 1 folds back at k = 5.8595 and again at k = 7.4005 (near the 1:3
     resonance): natural steps stop at the first fold, pseudo-arclength in (w, k) passes
     both and reaches k = 5, where the orbit is family 1's of the system at k = 5 (its
@@ -260,9 +303,7 @@ def test_the_folds_in_the_stiffness_are_passed_by_arclength(pendulum):
     1e-6; across the first the DOP853 shooting determinant of the fixed-(E, k) problem
     changes sign, across the second it does not (it vanishes twice: a branch point
     next to the fold, in the same step)."""
-    family = lsm_ocp.trace_parameter(
-        pendulum, 1, ENERGY, "stiffness", 5.0, max_step=1.0, progress=False
-    )
+    family = folding[0]
     assert family.stop.kind is ParameterStopKind.REACHED and family.all_verified
     assert [p.kind for p in family.special_points] == [PointKind.FOLD] * 2
     first, second = family.special_points
@@ -310,3 +351,207 @@ def test_a_checkpoint_is_written_and_not_replaced_without_overwrite(pendulum, tm
         lsm_ocp.trace_parameter(pendulum, 1, ENERGY, "stiffness", 8.0, checkpoint=path)
     with pytest.raises(lsm_ocp.FileError, match=r"checkpoint .* is a folder"):
         lsm_ocp.trace_parameter(pendulum, 1, ENERGY, "stiffness", 8.0, checkpoint=tmp_path)
+
+
+# -- resume -------------------------------------------------------------------------------
+
+
+def _assert_same_continuation(family, reference):
+    """The same orbits and special points to the last digit, and the same stop."""
+    assert family.stop == reference.stop
+    assert np.array_equal(family.parameter_values, reference.parameter_values)
+    assert np.array_equal(family.brake_points, reference.brake_points)
+    assert np.array_equal(family.periods, reference.periods)
+    assert np.array_equal(family.multipliers, reference.multipliers)
+    assert _points(family) == _points(reference)
+
+
+def _points(family):
+    return [
+        (p.kind, p.value, p.index, json.dumps(p.data, sort_keys=True))
+        for p in family.special_points
+    ]
+
+
+@pytest.mark.parametrize("orbits", FOLD_COPIES)
+def test_a_killed_continuation_through_folds_resumes_to_the_uninterrupted_one(
+    pendulum, folding, orbits
+):
+    """The checkpoint a kill leaves (its stop "running"), natural steps halving before
+    the first fold or arclength steps past it: resumed, the same 2 folds and orbits."""
+    family, copies = folding
+    path = copies[orbits]
+    killed = lsm_ocp.load_parameter_family(path)
+    assert len(killed) == orbits and not killed.stop.ended
+    assert (killed.state.ds is None) == (orbits == FOLD_COPIES[0])  # arclength past the fold
+    resumed = lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 5.0, checkpoint=path, resume=path, progress=False
+    )
+    _assert_same_continuation(resumed, family)
+    _assert_same_continuation(lsm_ocp.load_parameter_family(path), family)
+
+
+@pytest.fixture(scope="module")
+def branching(pendulum):
+    """(system, request, start, family): mode 1 at 7.758 J from k = 9.8 to 10.2 in steps
+    of 0.1, across family 1's branch point at k = 10 (located in the second step)."""
+    system = pendulum.with_params(stiffness=9.8)
+    request = (1, 7.758, "stiffness", 10.2)
+    start = lsm_ocp.solve_mode(system, 1, 7.758, progress=False)
+    family = lsm_ocp.trace_parameter(system, *request, start=start, max_step=0.1, progress=False)
+    assert [p.kind for p in family.special_points] == [PointKind.BRANCH_POINT]
+    return system, request, start, family
+
+
+@pytest.mark.parametrize(("case", "checks"), [("branch", 2), ("branch", 3), ("refused", 4)])
+def test_an_interrupted_continuation_resumes_to_the_uninterrupted_one(
+    branching, tmp_path, monkeypatch, case, checks
+):
+    """Interrupted at the trace's `checks`-th look at the stop request (a step each),
+    then resumed from its file: right after the branch point was located (the next
+    step's corrector must start as it did), a step later, or after two refused values
+    of the Duffing oscillator (the file holds the halved step and the refusal)."""
+    if case == "branch":
+        system, request, start, reference = branching
+        arguments = {"start": start, "max_step": 0.1}
+    else:
+        system, request, arguments = _duffing(), (1, 0.5, "c", -1.0), {"max_step": 0.5}
+        reference = lsm_ocp.trace_parameter(system, *request, **arguments, progress=False)
+    path = tmp_path / "p.jsonl"
+    asked = iter([False] * checks)
+    monkeypatch.setattr(interrupts, "requested", lambda: next(asked, True))
+    partial = lsm_ocp.trace_parameter(
+        system, *request, **arguments, checkpoint=path, progress=False
+    )
+    monkeypatch.undo()
+    assert partial.stop.kind is ParameterStopKind.INTERRUPTED
+    assert len(partial) == (checks + 1 if case == "branch" else len(reference))
+    saved = lsm_ocp.load_parameter_family(path)
+    if case == "refused":
+        assert saved.state.refusal[0] == -0.25 and saved.state.step == 0.125
+    resumed = lsm_ocp.trace_parameter(
+        system, *request, **arguments, checkpoint=path, resume=path, progress=False
+    )
+    _assert_same_continuation(resumed, reference)
+    _assert_same_continuation(lsm_ocp.load_parameter_family(path), reference)
+
+
+@pytest.fixture
+def interrupted(pendulum, tmp_path, monkeypatch):
+    """The file of k = 10 .. 12 at 2 J (steps of 1) interrupted after its first step."""
+    path = tmp_path / "k.jsonl"
+    asked = iter([False])
+    monkeypatch.setattr(interrupts, "requested", lambda: next(asked, True))
+    lsm_ocp.trace_parameter(
+        pendulum, 1, ENERGY, "stiffness", 12.0, max_step=1.0, checkpoint=path, progress=False
+    )
+    monkeypatch.undo()
+    assert lsm_ocp.load_parameter_family(path).stop.kind is ParameterStopKind.INTERRUPTED
+    return path
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"stop": 14.0}, "asked for stop 14.0 instead of 12.0 in the file"),
+        ({"mode": 2}, "asked for mode 2 instead of 1 in the file"),
+        ({"energy": 2.5}, "asked for energy 2.5 instead of 2.0 in the file"),
+        ({"max_step": 0.5}, "asked for max_step 0.5 instead of 1.0 in the file"),
+        ({"locate_tol": 1e-8}, "asked for locate_tol 1e-08 instead of 1e-06 in the file"),
+        (
+            {"options": ContinuationOptions(period_tol=0.1)},
+            "asked for period_tol 0.1 instead of 0.05 in the file",
+        ),
+        (
+            {"parameter": "rest_angle", "stop": 0.2, "max_step": 0.1},
+            "asked for parameter rest_angle instead of stiffness in the file; asked for stop "
+            "0.2 instead of 12.0 in the file; asked for max_step 0.1 instead of 1.0 in the file",
+        ),
+    ],
+)
+def test_a_resume_of_another_request_is_refused_naming_it(pendulum, interrupted, change, message):
+    request = {"mode": 1, "energy": ENERGY, "parameter": "stiffness", "stop": 12.0}
+    with pytest.raises(lsm_ocp.FileError) as refused:
+        lsm_ocp.trace_parameter(
+            pendulum, **{**request, **change}, resume=interrupted, progress=False
+        )
+    assert str(refused.value) == (
+        f"cannot resume {interrupted}: it is another run ({message}). Resume with the "
+        "file's request, or start a new file."
+    )
+
+
+def test_a_resume_of_another_model_or_start_or_no_file_is_refused(pendulum, interrupted):
+    def resume(system=pendulum, path=interrupted, **arguments):
+        lsm_ocp.trace_parameter(
+            system, 1, ENERGY, "stiffness", 12.0, resume=path, progress=False, **arguments
+        )
+
+    with pytest.raises(lsm_ocp.FileError, match="the system given is not that model"):
+        resume(pendulum.with_params(stiffness=11.0))
+    other = lsm_ocp.solve_mode(pendulum, 1, ENERGY, mesh=lsm_ocp.Mesh(intervals=30), progress=False)
+    with pytest.raises(lsm_ocp.FileError, match="the start given is not the file's first mode"):
+        resume(start=other)
+    missing = interrupted.parent / "none.jsonl"
+    with pytest.raises(lsm_ocp.FileError, match=f"cannot resume: {missing} does not exist"):
+        resume(path=missing)
+    assert not missing.exists()
+
+
+def test_a_resume_of_a_finished_file_says_so_and_returns_it(pendulum, stiffer, tmp_path):
+    path = tmp_path / "k.jsonl"
+    stiffer.save(path)
+    written = path.read_text()
+    with pytest.warns(UserWarning, match=r"its continuation had ended \(reached stiffness = 12\)"):
+        again = lsm_ocp.trace_parameter(
+            pendulum, 1, ENERGY, "stiffness", 12.0, checkpoint=path, resume=path, progress=False
+        )
+    _assert_same_continuation(again, stiffer)
+    assert path.read_text() == written  # nothing computed, nothing written
+
+
+def test_a_file_without_the_state_loads_and_cannot_be_resumed(pendulum, interrupted):
+    """The form written before the state was stored (no "state" in the last record)."""
+    lines = interrupted.read_text().splitlines()
+    last = json.loads(lines[-1])
+    del last["state"]
+    interrupted.write_text("\n".join([*lines[:-1], json.dumps(last)]) + "\n")
+    old = lsm_ocp.load_parameter_family(interrupted)
+    assert old.state is None and len(old) == 2
+    with pytest.raises(lsm_ocp.FileError, match="holds no state of the continuation"):
+        lsm_ocp.trace_parameter(
+            pendulum, 1, ENERGY, "stiffness", 12.0, resume=interrupted, progress=False
+        )
+    last["state"] = {"version": 2}
+    interrupted.write_text("\n".join([*lines[:-1], json.dumps(last)]) + "\n")
+    with pytest.raises(lsm_ocp.FileError, match="state of version 2 is not known"):
+        lsm_ocp.load_parameter_family(interrupted)
+
+
+def test_the_vary_command_resumes_its_file(stiffer, tmp_path, monkeypatch, capsys):
+    """`vary --resume` after a Ctrl-C (a real SIGINT, sent as the first orbit is saved)
+    ends with the uninterrupted run's file, the file's max_step taken; on the finished
+    file it says so; with another request it names the difference."""
+    from lsm_ocp.cli import main
+
+    out = tmp_path / "k.jsonl"
+    argv = ["vary", "double-pendulum-s1", "--energy", "2", "--param", "stiffness"]
+    argv += ["--out", str(out), "--to"]
+    save = ParameterFamily.save
+
+    def save_then_interrupt(family, path, overwrite=False):
+        save(family, path, overwrite)
+        monkeypatch.setattr(ParameterFamily, "save", save)  # once
+        os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(ParameterFamily, "save", save_then_interrupt)
+    assert main([*argv, "12", "--max-step", "1"]) == 130
+    assert "the modes are kept (resume it)" in capsys.readouterr().err
+    assert len(lsm_ocp.load_parameter_family(out)) == 2
+    assert main([*argv, "12", "--resume"]) == 0
+    _assert_same_continuation(lsm_ocp.load_parameter_family(out), stiffer)
+    assert main([*argv, "12", "--resume"]) == 0
+    said = f"warning: {out}: its continuation had ended (reached stiffness = 12); nothing to "
+    assert said + "resume, the family is the file's\n" in capsys.readouterr().err
+    assert main([*argv, "14", "--resume"]) == 2
+    assert "asked for stop 14.0 instead of 12.0 in the file" in capsys.readouterr().err

@@ -385,8 +385,8 @@ class ParameterTrace:
     def _interrupted(self) -> ParameterStop | None:
         if not interrupts.requested():
             return None
-        value = self.points[-1].value
-        message = f"interrupted at {self.problem.entry.label} = {value:.6g}; the modes are kept"
+        value, label = self.points[-1].value, self.problem.entry.label
+        message = f"interrupted at {label} = {value:.6g}; the modes are kept (resume it)"
         return ParameterStop(ParameterStopKind.INTERRUPTED, message, value)
 
     def advance(self) -> ParameterStop | None:
