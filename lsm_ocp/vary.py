@@ -89,16 +89,16 @@ def trace_parameter(
     if checkpoint is not None and not same_file(checkpoint, resume):
         check_writable(check_output(checkpoint, "checkpoint"), overwrite)
     with locked(checkpoint) if checkpoint is not None else contextlib.nullcontext():
-        saved, request = None, (entry, mode, energy, stop, asked_step, locate_tol, options)
+        saved, asked = None, (entry, mode, energy, stop, asked_step, locate_tol, options)
         if resume is not None:
-            saved = _resumable(resume, system, request, start)
+            saved = _resumable(resume, system, asked, start)
             if saved.stop.ended:
                 return _ended(saved, resume, checkpoint)
             max_step = saved.max_step
         problem, start = _problem(system, entry, mode, energy, options, start, saved, progress)
-        request = (stop, max_step, locate_tol, progress, checkpoint)
+        run = (stop, max_step, locate_tol, progress, checkpoint)
         with interrupts.deferred(), blas_single_threaded():
-            return trace_from_mode(problem, start, *request, saved=saved)
+            return trace_from_mode(problem, start, *run, saved=saved)
 
 
 def _problem(system, entry, mode, energy, options, start, saved, progress):
