@@ -508,6 +508,12 @@ def test_a_resume_of_a_finished_file_says_so_and_returns_it(pendulum, stiffer, t
         )
     _assert_same_continuation(again, stiffer)
     assert path.read_text() == written  # nothing computed, nothing written
+    other = tmp_path / "other.jsonl"  # another checkpoint: written with the file's family
+    with pytest.warns(UserWarning, match="its continuation had ended"):
+        lsm_ocp.trace_parameter(
+            pendulum, 1, ENERGY, "stiffness", 12.0, checkpoint=other, resume=path, progress=False
+        )
+    _assert_same_continuation(lsm_ocp.load_parameter_family(other), stiffer)
 
 
 def test_a_file_without_the_state_loads_and_cannot_be_resumed(pendulum, interrupted):
