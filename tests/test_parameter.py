@@ -118,8 +118,9 @@ def test_stop_below_the_start(pendulum):
 
 def test_the_branch_point_of_family_1_at_k_10_is_found_in_the_stiffness(pendulum, traced):
     """At the energy of family 1's branch point at k = 10 (`trace_family`), the branch
-    point along the stiffness is at k = 10, to 1e-6, from either side; the DOP853
-    shooting determinant has opposite signs 1e-3 on either side of it."""
+    point along the stiffness is at k = 10, to 1e-6, from either side, the same on the
+    finer mesh and confirmed by the CVODES shooting determinant; the DOP853 shooting
+    determinant has opposite signs 1e-3 on either side of it."""
     energy = traced("double-pendulum-s1", 1, 9.0, max_step=0.1).branch_points[0]
     for first, last, step in ((9.8, 10.2, 0.1), (10.3, 9.7, 0.25)):
         nominal = pendulum.with_params(stiffness=first)
@@ -132,6 +133,8 @@ def test_the_branch_point_of_family_1_at_k_10_is_found_in_the_stiffness(pendulum
         assert abs(points[0].value - 10.0) < 1e-6
         low, high = points[0].data["bracket"]
         assert high - low <= 1e-6
+        # settled on the mesh of twice the intervals, seen by the CVODES determinant
+        assert points[0].data["settled"] and points[0].data["confirmed"]
     guess = family.modes[int(np.argmin(np.abs(family.parameter_values - 10.0)))]
     signs = []
     for k in (points[0].value - 1e-3, points[0].value + 1e-3):

@@ -35,10 +35,13 @@ from ..errors import ModelError
 from ..model.analysis import Report, analyze
 from ..model.entries import ParameterEntry
 from ..model.system import MechanicalSystem
+from ..numerics.shooting import brake_jacobian_determinant
 from ..orbit import stability
+from ..orbit.brake import BrakeKind
 from ..orbit.mode import Mode
 from ..orbit.problem import NlpParameters, duration_box, mode_problem
 from ..orbit.refine import MAX_INTERVALS, build_mode, multipliers_of, refine_mesh
+from ..orbit.verify import floquet_multipliers
 from ..progress import Meter
 from .family import PointKind, unknowns_on
 from .options import ContinuationOptions
@@ -59,6 +62,8 @@ from .parameter_family import (
 from .stepping import FailureReason, StepFailure, branch_guard
 
 __all__ = ["ParameterProblem", "ParameterTrace", "trace_from_mode"]
+
+REFINED_TOL = 1e-5  # rad or m: a solution resampled on a finer mesh moves its brake point less
 
 
 @dataclass(frozen=True)
@@ -138,18 +143,72 @@ class ParameterProblem:
         tests = test_values(mode.multipliers, problem.jacobian_sign(mode.unknowns, P), scale)
         return _Point(value, mode, report, tests)
 
-    def tests_at(self, value: float, a: _Point, b: _Point, scale: float):
-        """The test values at `value` between the orbits `a` and `b` (the corrector from
-        their chord, on b's mesh), or None where it fails."""
+    def tests_at(self, value: float, a: _Point, b: _Point, scale: float, mesh=None):
+        """The test values at `value` between the orbits `a` and `b`: the corrector from
+        their chord on b's mesh; on a finer `mesh`, from that solution resampled (next to
+        a branch point a chord's prediction can lead Newton onto the other branch, the
+        coarse solution does not). None where a solve fails."""
         problem = mode_problem(self.system, b.mode.mesh, b.mode.kind)
         w_a, w_b = (unknowns_on(problem, p.report, p.mode) for p in (a, b))
         predicted = w_a + (value - a.value) / (b.value - a.value) * (w_b - w_a)
         solved = self.solve(value, a, problem, predicted)
+        if isinstance(solved, _Solved) and mesh is not None and mesh != b.mode.mesh:
+            solved = _refined(solved, self.mode, mode_problem(self.system, mesh, b.mode.kind))
+            problem = None if solved is None else solved.problem
         if not isinstance(solved, _Solved):
             return None
         w, P = solved.w, solved.P
         multipliers = stability.multipliers_of_transfer(problem.half_period_transfer(w, P))
         return test_values(multipliers, problem.jacobian_sign(w, P), scale)
+
+    def confirmed(self, a: _Point, b: _Point, slot: int) -> bool:
+        """Does an integration independent of the collocation see test value `slot`
+        change sign between the orbits `a` and `b`: the CVODES shooting determinant
+        (slot 3), or the event function of the CVODES monodromy?"""
+        values = []
+        for point in (a, b):
+            mode = point.mode
+            params = mode.system.param_vector()
+            if slot == 3:
+                quarter = mode.kind is BrakeKind.QUARTER
+                half = mode.period / 2
+                values.append(
+                    brake_jacobian_determinant(mode.system, mode.q0, half, params, quarter)
+                )
+            else:
+                multipliers = floquet_multipliers(mode.system, mode.q0, mode.period, params)
+                values.append(stability.event_functions(multipliers)[slot])
+        return bool(values[0] * values[1] < 0)
+
+
+def _refined(solved: _Solved, mode: int, fine) -> _Solved | None:
+    """The solution `solved` (of linear mode `mode`) corrected on the finer mode problem
+    `fine` from its resampling: the same orbit (its brake point within REFINED_TOL), or
+    None. No branch guard: the coarse solution fixed the branch, and next to a branch
+    point the guard's step is the resampling's, too small to measure against."""
+    s = solved
+    coarse = build_mode(s.system, s.report, s.problem, mode, s.w, s.P, s.stats, False)
+    seed = unknowns_on(fine, s.report, coarse)
+    found = fine.newton(seed, s.P, duration_box(fine, seed))
+    if not found.stats.feasible:
+        return None
+    moved = np.max(np.abs(fine.layout.q0(found.unknowns) - coarse.q0))
+    if moved > REFINED_TOL:
+        return None
+    return replace(s, problem=fine, w=found.unknowns, stats=found.stats)
+
+
+def event_checks(problem: ParameterProblem, a: _Point, b: _Point, scale: float):
+    """(fine, confirm) of `parameter_events.locate_events` for the step from `a` to `b`:
+    the test values on b's mesh of twice the intervals (None beyond
+    locate_max_intervals) and the independent confirmation."""
+    mesh = b.mode.mesh.with_intervals(2 * b.mode.mesh.intervals)
+    allowed = mesh.intervals <= problem.options.locate_max_intervals
+
+    def fine(value):
+        return problem.tests_at(value, a, b, scale, mesh) if allowed else None
+
+    return fine, lambda slot: problem.confirmed(a, b, slot)
 
 
 @dataclass(frozen=True)
@@ -535,6 +594,7 @@ class ParameterTrace:
             len(self.points) - 1,
             self.locate_tol,
             self.problem.entry.label,
+            event_checks(self.problem, a, b, self.scale),
         )
         self.events += found
         self.timings["locate"] += time.perf_counter() - started
