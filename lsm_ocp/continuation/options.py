@@ -15,9 +15,15 @@ from ..orbit.verify import VerifyOptions
 
 __all__ = ["MAX_STEPS", "OPTIONS_VERSION", "ContinuationOptions", "too_many_steps"]
 
-OPTIONS_VERSION = 2  # of the form `to_dict` writes
-# fields of version 1 (the sampled watch of stability events) that test functions replaced
-_RETIRED = {1: ("near_critical", "substeps", "refine_levels")}
+OPTIONS_VERSION = 3  # of the form `to_dict` writes
+# fields of older versions that read as the defaults: of version 1 the sampled watch of
+# stability events (test functions replaced it); of versions 1 and 2 locate_budget, then
+# in wall seconds per trace (machine load decided which events were located), now
+# corrector solves per step: no count of solves follows from seconds
+_RETIRED = {
+    1: ("near_critical", "substeps", "refine_levels", "locate_budget"),
+    2: ("locate_budget",),
+}
 MAX_STEPS = 100_000
 """The most steps a trace may need at the least: energy_max / max_step must not exceed
 it. Each step is at least one solve and one verification (milliseconds to seconds), so
@@ -59,8 +65,9 @@ class ContinuationOptions:
     Location: locate_tol (J, bracket width of branch points and crossings),
         locate_max_intervals (finest mesh of a location), stability_locate_tol (J,
         bracket width of a stability event), coincide_tol (J: a stability change this
-        close to a branch point is its pair at +1), locate_budget (s of stability-event
-        location per trace beyond its solve and verify time).
+        close to a branch point is its pair at +1), locate_budget (corrector solves of
+        stability-event location per step: once a step's locations have spent more,
+        its further events are recorded at their bracket, not located).
     Watch: event_tol (|mu| > 1 + event_tol is off the unit circle, for the branch tree's
         switching), marginal_ratio (an event not further off than marginal_ratio x
         event_tol is marginal), watch_checks (corrector solves per step spent checking
@@ -89,7 +96,7 @@ class ContinuationOptions:
     locate_max_intervals: int = 80
     stability_locate_tol: float = 1e-6
     coincide_tol: float = 1e-5
-    locate_budget: float = 10.0
+    locate_budget: int = 200
     event_tol: float = 1e-4
     marginal_ratio: float = 10.0
     watch_checks: int = 6
@@ -142,8 +149,8 @@ class ContinuationOptions:
 
     @classmethod
     def from_dict(cls, data: dict) -> ContinuationOptions:
-        """From `to_dict`'s output (of this version, or of version 1 without its retired
-        watch fields); ValueError for an unknown version or field."""
+        """From `to_dict`'s output (of this version, or of an older one with its retired
+        fields at their defaults, `_RETIRED`); ValueError for an unknown version or field."""
         data = dict(data)
         version = data.pop("version", None)
         if version != OPTIONS_VERSION and version not in _RETIRED:

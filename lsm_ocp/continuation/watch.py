@@ -33,12 +33,13 @@ past folds too.
 from __future__ import annotations
 
 import itertools
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import SolveError
+from ..numerics import roots
+from ..numerics.roots import Point
 from ..numerics.shooting import brake_jacobian_determinant
 from ..orbit.brake import BrakeKind
 from ..orbit.problem import duration_box
@@ -118,7 +119,7 @@ class StabilityEvents(Detector):
     stability change that is a branch point's pair at +1 is dropped (`finish`)."""
 
     def __init__(self):
-        self.spent = 0.0  # s spent locating in this run
+        self.spent = 0  # corrector solves spent locating in the current step
         self.samples: dict = {}  # the Sample of an accepted mode, by `_key`
         self.integrated: dict = {}  # variational multipliers of a solution, by its z
 
@@ -140,8 +141,9 @@ class StabilityEvents(Detector):
         return Detection.of([*found, *doubtful_points(view, doubtful, (left, mode))])
 
     def _events(self, view, chord, samples, between) -> list[Found]:
-        """The located events and folds across consecutive `samples`."""
-        found = []
+        """The located events and folds across consecutive `samples` (one step: its
+        location budget starts here)."""
+        found, self.spent = [], 0
         index = len(view.modes) - 1
         for low, high in itertools.pairwise(samples):
             for slot, kind in _changes(low, high):
@@ -161,27 +163,23 @@ class StabilityEvents(Detector):
     def _locate(self, view, chord, low, high, slot, kind, between):
         """(energy, data, ends) of the event of `kind` (test function `slot`) between two
         samples, `ends` the two samples on the chord that bracket it; at the bracket,
-        marked not located (`ends` None), once the location budget is spent or a solve
-        failed; None if the variational integration does not confirm it."""
+        marked not located (`ends` None), once the step's locations have spent more
+        than locate_budget corrector solves, or where a solve failed; None if the
+        variational integration does not confirm it."""
         bracket = [low.energy, high.energy]
         counts = [event_counts(s.multipliers).get(kind) for s in (low, high)]
-        spendable = view.options.locate_budget + view.timings["solve"] + view.timings["verify"]
-        if self.spent > spendable:
-            method = "not located (the trace's location budget is spent)"
+        if self.spent > view.options.locate_budget:
+            method = "not located (the step's location budget is spent)"
             return (
                 0.5 * sum(bracket),
                 {"method": method, "bracket": bracket, "counts": counts},
                 None,
             )
-        started = time.perf_counter()
         try:
-            ends = (low, high)
-            return _located(view, chord, ends, slot, kind, counts, between, self.integrated)
+            return _located(view, chord, (low, high), slot, kind, counts, between, self)
         except SolveError as error:
             data = {"method": f"not located ({error})", "bracket": bracket, "counts": counts}
             return 0.5 * sum(bracket), data, None
-        finally:
-            self.spent += time.perf_counter() - started
 
     def finish(self, view, stop):
         """Each event's `excursion` and `marginal`; the stability changes at branch
@@ -444,51 +442,49 @@ def _changes(low: Sample, high: Sample) -> list[tuple[int, PointKind]]:
     return found
 
 
-def _regula_falsi(view, chord: Chord, low: Sample, high: Sample, slot: int):
-    """(low, high, solves): a bracket of the sign change of `slot` narrower than
-    stability_locate_tol J, by Illinois regula falsi in sigma (each iterate one
-    corrector solve from the nearer end), a bisection where three iterates did not
-    halve the bracket (a test function with a kink, where its nearest lambdas change). An
-    iterate is kept at least half the tolerance (or 1e-3 of the bracket) from the ends:
-    once the secant lands next to the zero, the next iterate steps over it and closes
-    the bracket, instead of creeping up on it from one side."""
+def _regula_falsi(view, chord: Chord, low: Sample, high: Sample, slot: int, events):
+    """(low, high): the two samples bracketing the sign change of `slot` once their
+    energies are stability_locate_tol J apart (a fold: after one iterate at least), by
+    `roots.regula_falsi` in sigma, each iterate one corrector solve from the nearer end
+    (where it fails, one at the bracket's middle: next to a branch point the family's
+    Jacobian is nearly singular), a bisection where three iterates did not halve the
+    bracket (a test function with a kink, where its nearest lambdas change). An iterate
+    keeps half the tolerance (or 1e-3 of the bracket) from the ends: once the secant
+    lands next to the zero, the next iterate steps over it and closes the bracket,
+    instead of creeping up on it from one side. The solves are added to `events.spent`;
+    SolveError where both solves of an iterate fail."""
     tol = view.options.stability_locate_tol
-    f_low, f_high, kept, solves = low.values[slot], high.values[slot], 0, 0
-    widths = [np.inf, np.inf, np.inf, high.sigma - low.sigma]
-    for _ in range(60):
-        if abs(high.energy - low.energy) <= tol and (slot != FOLD or solves):
-            break
-        width = high.sigma - low.sigma
-        if width > 0.5 * widths[-4]:
-            sigma = low.sigma + 0.5 * width
-        else:
-            sigma = (low.sigma * f_high - high.sigma * f_low) / (f_high - f_low)
-            per_joule = width / max(abs(high.energy - low.energy), tol)
-            gap = min(max(0.5 * tol * per_joule, 1e-3 * width), 0.5 * width)
-            sigma = min(max(sigma, low.sigma + gap), high.sigma - gap)
-        middle, spent = _bracket_solve(view, chord, low, high, sigma, slot)
-        solves += spent
-        f_middle = middle.values[slot]
-        if f_middle * f_high < 0:  # the change lies between middle and high
-            low, f_low = middle, f_middle
-            f_high, kept = (f_high / 2, 0) if kept == 1 else (f_high, 1)
-        else:
-            high, f_high = middle, f_middle
-            f_low, kept = (f_low / 2, 0) if kept == -1 else (f_low, -1)
-        widths.append(high.sigma - low.sigma)
-    return low, high, solves
 
+    def evaluate(sigma, low, high):
+        near = low if sigma - low.x < high.x - sigma else high
+        sample = _solved_at(view, chord, sigma, near.sample, slopes=False, tangent=slot == FOLD)
+        return None if sample is None else Point(sample.sigma, sample.values[slot], sample)
 
-def _bracket_solve(view, chord: Chord, low: Sample, high: Sample, sigma: float, slot: int):
-    """(Sample, solves): the Sample at `sigma` inside the bracket, or at its middle where
-    the corrector fails at `sigma` (near a branch point, where the family's Jacobian is
-    nearly singular); SolveError where both fail."""
-    for solves, at in enumerate((sigma, 0.5 * (low.sigma + high.sigma)), start=1):
-        near = low if at - low.sigma < high.sigma - at else high
-        middle = _solved_at(view, chord, at, near, slopes=False, tangent=slot == FOLD)
-        if middle is not None:
-            return middle, solves
-    raise SolveError(f"corrector solves at sigma = {sigma:.6g} and the bracket's middle failed")
+    def energy_width(low, high):
+        return abs(high.sample.energy - low.sample.energy)
+
+    def gap(low, high):
+        width = high.x - low.x
+        per_joule = width / max(energy_width(low, high), tol)
+        return min(max(0.5 * tol * per_joule, 1e-3 * width), 0.5 * width)
+
+    ends = (Point(s.sigma, s.values[slot], s) for s in (low, high))
+    found = roots.regula_falsi(
+        evaluate,
+        *ends,
+        tol,
+        width=energy_width,
+        gap=gap,
+        bisect_after=3,
+        retry_middle=True,
+        min_evaluations=int(slot == FOLD),
+    )
+    events.spent += found.evaluations
+    if found.failed is not None:
+        raise SolveError(
+            f"corrector solves at sigma = {found.failed:.6g} and the bracket's middle failed"
+        )
+    return found.low.sample, found.high.sample
 
 
 def _estimate(low: Sample, high: Sample, slot: int) -> float:
@@ -502,22 +498,24 @@ def _estimate(low: Sample, high: Sample, slot: int) -> float:
     return float(low.energy + weight * (high.energy - low.energy))
 
 
-def _located(view, chord, ends, slot, kind, counts, between, integrated: dict):
+def _located(view, chord, ends, slot, kind, counts, between, events):
     """(energy, data, bracket) of a sign change between the two samples `ends`, `bracket`
     its final two samples on the chord: located on the chord's mesh, settled on finer
-    meshes (not for folds), confirmed by the variational integration (`integrated`: the
-    orbits integrated so far); None if that does not see it."""
+    meshes (not for folds), confirmed by the variational integration (`events.integrated`:
+    the orbits integrated so far); None if that does not see it. The corrector solves
+    are added to `events.spent` (and data["solves"])."""
     low, high = ends
-    left, right, solves = _regula_falsi(view, chord, low, high, slot)
+    start = events.spent
+    left, right = _regula_falsi(view, chord, low, high, slot, events)
     energy = _estimate(left, right, slot)
     locations = [{"mesh": chord.problem.mesh.intervals, "energy": energy}]
     data = {"method": "regula falsi on the test function", "counts": counts}
     if slot == FOLD:
-        data["method"] = "regula falsi on dE/ds"
-        return energy, {**data, "locations": locations, "solves": solves}, (left, right)
-    if not _confirmed(view, chord, ends, slot, integrated):
+        data.update(method="regula falsi on dE/ds", locations=locations)
+        return energy, {**data, "solves": events.spent - start}, (left, right)
+    if not _confirmed(view, chord, ends, slot, events.integrated):
         return None
-    more = _settled(view, chord, between, slot, locations)
+    _settled(view, chord, between, slot, locations, events)
     largest = [float(np.max(np.abs(s.multipliers))) for s in (left, right)]
     count = max(counts)
     reach = max(excursion(s.multipliers, kind, count) for s in (low, high, left, right))
@@ -528,7 +526,7 @@ def _located(view, chord, ends, slot, kind, counts, between, integrated: dict):
             "locations": locations,
             "bracket": [left.energy, right.energy],
             "largest_multipliers": largest,
-            "solves": solves + more,
+            "solves": events.spent - start,
             "excursion": reach,
             "confirmed_by": "variational integration (CVODES) at "
             f"E = {low.energy:.9g} and {high.energy:.9g} J",
@@ -554,13 +552,13 @@ def _confirmed(view, chord: Chord, ends, slot: int, integrated: dict) -> bool:
     return bool(values[0] * values[1] < 0)
 
 
-def _settled(view, chord: Chord, between, slot: int, locations: list) -> int:
+def _settled(view, chord: Chord, between, slot: int, locations: list, events) -> None:
     """Locate the sign change of `slot` again on meshes of twice the intervals, from
     solutions at +-SETTLE_BRACKET J around the last location (the whole step if the
     change is not inside), until it moves less than stability_locate_tol J; appends
-    to `locations`, returns the corrector solves spent. Where a finer mesh does not
-    solve or shows no change, the last location stands."""
-    mesh, solves = chord.problem.mesh, 0
+    to `locations`, adds the corrector solves to `events.spent`. Where a finer mesh
+    does not solve or shows no change, the last location stands."""
+    mesh = chord.problem.mesh
     low, high = sorted(m.energy for m in between)
     while 2 * mesh.intervals <= view.options.locate_max_intervals:
         mesh = mesh.with_intervals(2 * mesh.intervals)
@@ -574,12 +572,11 @@ def _settled(view, chord: Chord, between, slot: int, locations: list) -> int:
         if ends is None:
             break
         fine, start, end = ends
-        left, right, spent = _regula_falsi(view, fine, start, end, slot)
-        solves += spent + 2
+        events.spent += 2  # the bracket's two solutions
+        left, right = _regula_falsi(view, fine, start, end, slot, events)
         locations.append({"mesh": mesh.intervals, "energy": _estimate(left, right, slot)})
         if abs(locations[-1]["energy"] - energy) <= view.options.stability_locate_tol:
             break
-    return solves
 
 
 def _fine_bracket(view, between, mesh, energies, slot):
