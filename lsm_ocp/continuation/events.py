@@ -19,6 +19,8 @@ import math
 import numpy as np
 
 from ..errors import SolveError
+from ..numerics import roots
+from ..numerics.roots import Point
 from ..numerics.shooting import brake_jacobian_determinant
 from ..orbit.brake import BrakeKind
 from ..orbit.mode import Mode
@@ -275,9 +277,10 @@ def _bisect_segment(view, problem, left: Mode, right: Mode, left_sign):
 
 def _regula_falsi(view, problem, left, right, left_sign):
     """Locate the determinant's zero between two solutions (energy, w) of the branch on
-    `problem`'s mesh: Illinois regula falsi on sign * |det| (scaled by the left one's),
-    each iterate solved by marching from one end of the bracket. Next to the zero Newton
-    fails (the Jacobian is singular there); the last estimate is returned."""
+    `problem`'s mesh: `roots.regula_falsi` in energy to locate_tol J on sign * |det|
+    (scaled by the left one's), each iterate solved by marching from the nearer end of
+    the bracket, else from the other. Next to the zero Newton fails (the Jacobian is
+    singular there): the iterate it failed at is returned."""
     (a, w_a), (b, w_b) = left, right
     reference = problem.jacobian_sign(w_a, view.nlp_params(problem, a))[1]
     solves = [0]  # corrector solves spent
@@ -300,35 +303,28 @@ def _regula_falsi(view, problem, left, right, left_sign):
                 return w
         return None
 
-    def determinant(energy, ends):
-        chord = (ends[1][1] - ends[0][1]) / (ends[1][0] - ends[0][0])
-        for end_energy, end_w in ends:
-            w = march(energy, end_w, end_energy, chord)
+    def determinant(energy, low, high):
+        """The Point at `energy` (its value sign * |det| / |det at a|, its sample w)."""
+        chord = (high.sample - low.sample) / (high.x - low.x)
+        for end in sorted((low, high), key=lambda end: abs(end.x - energy)):
+            w = march(energy, end.sample, end.x, chord)
             if w is not None:
                 sign, logdet = problem.jacobian_sign(w, view.nlp_params(problem, energy))
-                return sign * math.exp(min(logdet - reference, 700.0)), w
-        return None, None
+                return Point(energy, sign * math.exp(min(logdet - reference, 700.0)), w)
+        return None
 
-    f_a = float(left_sign)
-    f_b, _ = determinant(b, [(b, w_b), (a, w_a)])
-    estimate, side = 0.5 * (a + b), 0
-    for _ in range(60):
-        if f_b is None or abs(b - a) <= view.options.locate_tol or f_a == f_b:
-            break
-        estimate = b - f_b * (b - a) / (f_b - f_a)
-        ends = sorted([(a, w_a), (b, w_b)], key=lambda end: abs(end[0] - estimate))
-        f_c, w_c = determinant(estimate, ends)
-        if f_c is None:
-            break
-        if np.sign(f_c) == np.sign(f_b):
-            f_a = f_a / 2 if side == 1 else f_a  # Illinois: halve the kept end
-            side = 1
-        else:
-            a, w_a, f_a = b, w_b, f_b
-            side = -1
-        b, w_b, f_b = estimate, w_c, f_c
+    start, end = Point(a, float(left_sign), w_a), Point(b, float(left_sign), w_b)
+    end = determinant(b, end, start)
+    estimate, width = 0.5 * (a + b), abs(b - a)
+    if end is not None:
+        found = roots.regula_falsi(determinant, start, end, view.options.locate_tol)
+        if found.failed is not None:
+            estimate = found.failed
+        elif found.last is not None:
+            estimate = found.last.x
+        width = found.high.x - found.low.x
     data = dict(method="regula falsi on the condensed determinant", mesh=problem.mesh.to_dict())
-    return float(estimate), {**data, "bracket_width": abs(b - a), "solves": solves[0]}
+    return float(estimate), {**data, "bracket_width": width, "solves": solves[0]}
 
 
 # -- modes through the equilibrium -----------------------------------------------------------

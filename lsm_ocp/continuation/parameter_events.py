@@ -18,6 +18,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..numerics import roots
+from ..numerics.roots import Point
 from ..orbit import stability
 from .family import PointKind
 from .parameter_family import ParameterPoint
@@ -26,7 +28,6 @@ __all__ = ["locate_events", "merged", "regula_falsi", "test_values"]
 
 _KINDS = (PointKind.STABILITY_CHANGE, PointKind.PERIOD_DOUBLING, PointKind.KREIN_COLLISION)
 _DETERMINANT = 3  # the slot of the determinant among the test values
-MAX_ITERATIONS = 60
 
 
 def test_values(multipliers, determinant: tuple[int, float], scale: float) -> np.ndarray:
@@ -65,37 +66,22 @@ def _slot(values, slot: int):
 
 def regula_falsi(function, a, b, fa, fb, tol) -> dict:
     """The zero of `function` (None where it cannot be evaluated) between `a` and `b`
-    (signs of fa, fb differ) by regula falsi with the Illinois rule, iterates kept
-    tol / 2 from the ends so that the bracket closes: {"value", "bracket", "solves"}
-    ("method" "not located" where an iterate's solve fails, the bracket then the last
-    one)."""
-    solves, side = 0, 0
-    while abs(b - a) > tol and solves < MAX_ITERATIONS:
-        x = b - fb * (b - a) / (fb - fa)
-        low, high = min(a, b) + 0.5 * tol, max(a, b) - 0.5 * tol
-        x = min(max(x, low), high)  # the bracket is wider than tol: low < high
-        fx = function(x)
-        solves += 1
-        if fx is None:
-            return {
-                "value": 0.5 * (a + b),
-                "bracket": sorted([a, b]),
-                "solves": solves,
-                "method": "not located (a corrector solve failed)",
-            }
-        if np.sign(fx) == np.sign(fb):
-            b, fb = x, fx
-            fa, side = (0.5 * fa, side) if side == 1 else (fa, 1)
-        else:
-            a, fa = x, fx
-            fb, side = (0.5 * fb, side) if side == -1 else (fb, -1)
-    value = a - fa * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
-    return {
-        "value": float(value),
-        "bracket": sorted([float(a), float(b)]),
-        "solves": solves,
-        "method": "regula falsi",
-    }
+    (signs of fa, fb differ) by `roots.regula_falsi`, iterates kept tol / 2 from the
+    ends so that the bracket closes: {"value" (the last secant), "bracket" (sorted),
+    "solves", "method" "regula falsi"}; "method" "not located" where an iterate's solve
+    fails, "value" then the middle of the bracket before it."""
+
+    def evaluate(x, *_):
+        value = function(x)
+        return None if value is None else Point(x, value)
+
+    found = roots.regula_falsi(evaluate, Point(a, fa), Point(b, fb), tol, gap=lambda *_: tol / 2)
+    bracket = [float(found.low.x), float(found.high.x)]
+    if found.failed is not None:
+        method, value = "not located (a corrector solve failed)", 0.5 * sum(bracket)
+    else:
+        method, value = "regula falsi", found.secant
+    return {"value": value, "bracket": bracket, "solves": found.evaluations, "method": method}
 
 
 def merged(points: list[ParameterPoint]) -> list[ParameterPoint]:

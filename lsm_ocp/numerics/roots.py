@@ -66,15 +66,14 @@ def regula_falsi(
 ) -> Bracket:
     """Narrow the bracket [a, b] (values of opposite signs) around the zero until
     `width(low, high)` (default high.x - low.x) is at most `tol`, by regula falsi with
-    the Illinois rule: an end kept a second time in a row has its value halved for
-    the next secant (then counted afresh: halved at every other keeping).
-    `evaluate(x, low, high)` gives the Point at x (its x may differ by rounding) or
-    None where it cannot; the bracket's ends are given for it to start from. Each
-    secant iterate keeps `gap(low, high)` (in x, at most half the width; default 0)
-    from the ends; with `bisect_after` k, an iterate
+    the Illinois rule: an end kept a second time in a row, and every time after, has
+    its value halved for the next secant. `evaluate(x, low, high)` gives the Point at
+    x (its x may differ by rounding) or None where it cannot; the bracket's ends are
+    given for it to start from. Each secant iterate keeps `gap(low, high)` (in x, at
+    most half the width; default 0) from the ends; with `bisect_after` k, an iterate
     bisects where the last k iterates did not halve the bracket. With `retry_middle`
     a failed evaluation is tried again at the bracket's middle. At least
-    `min_evaluations` are made; at most `max_iterations` iterates. A value exactly 0
+    `min_evaluations` are made, at most `max_iterations` iterates; a value exactly 0
     ends the search. Returns the `Bracket`."""
     low, high = sorted((a, b), key=lambda point: point.x)
     measure = width or (lambda lo, hi: hi.x - lo.x)
@@ -99,10 +98,10 @@ def regula_falsi(
         last = point
         if point.f * f_high < 0:  # the zero lies between point and high: high is kept
             low, f_low = point, point.f
-            f_high, kept = (f_high / 2, 0) if kept == 1 else (f_high, 1)
+            f_high, kept = (f_high / 2 if kept == 1 else f_high), 1
         else:
             high, f_high = point, point.f
-            f_low, kept = (f_low / 2, 0) if kept == -1 else (f_low, -1)
+            f_low, kept = (f_low / 2 if kept == -1 else f_low), -1
         widths.append(high.x - low.x)
     return Bracket(low, high, (f_low, f_high), evaluations, last)
 
