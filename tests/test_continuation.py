@@ -428,6 +428,17 @@ def test_options_round_trip_and_a_resume_with_other_options_is_refused(tmp_path)
     assert family.options == options.resolved(0.05) and family.max_step == 0.05 / 25
 
 
+def test_options_of_version_2_read_with_the_default_location_budget():
+    """Version 2 stored locate_budget in wall seconds per trace: no count of solves
+    follows, so such options read with the default budget (solves per step), and the
+    rest as stored."""
+    stored = {**ContinuationOptions(chunk_max=4).to_dict(), "version": 2, "locate_budget": 30.0}
+    options = ContinuationOptions.from_dict(stored)
+    assert options == ContinuationOptions(chunk_max=4)
+    assert options.locate_budget == ContinuationOptions.locate_budget == 200
+    assert options.to_dict()["version"] == 3
+
+
 def test_a_detector_may_change_only_its_own_fields_of_the_state():
     state = ContinuationState(0.1, lsm_ocp.Mesh())
     assert state.with_detected({"signs": (1, -1)}).signs == (1, -1)

@@ -81,6 +81,18 @@ def test_a_tongue_narrower_than_the_step_is_found_at_its_edges(max_step):
     assert [p.data["counts"] for p in doublings] == [[0, 1], [1, 0]]
 
 
+def test_the_location_budget_counts_solves_per_step():
+    """locate_budget is corrector solves per step, not seconds: in the tongue's step
+    (both edges inside it) a budget below the first edge's solves leaves the second
+    at its bracket, not located, on any machine; the first is where it is without."""
+    options = lsm_ocp.ContinuationOptions(locate_budget=20)
+    family = trace_family(tongue_system(), 1, 1.5, max_step=0.5, options=options, progress=False)
+    first, second = (p for p in family.special_points if p.kind is PointKind.PERIOD_DOUBLING)
+    assert first.data["solves"] > 20 and first.data["step"] == second.data["step"]
+    assert second.data["method"] == "not located (the step's location budget is spent)"
+    assert first.energy == pytest.approx(tongue_edges()[0], abs=1e-8)
+
+
 def _lambdas_of_block(monodromy_matrix) -> np.ndarray:
     """2 x the eigenvalues of the top-left block of a reversible monodromy (Phi^-1 = R Phi
     R gives Phi + Phi^-1 = 2 diag(Phi_11, Phi_22)): each pair's lambda once."""
