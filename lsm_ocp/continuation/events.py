@@ -313,8 +313,8 @@ def _regula_falsi(view, problem, left, right, left_sign):
                 return Point(energy, sign * math.exp(min(logdet - reference, 700.0)), w)
         return None
 
-    start, end = Point(a, float(left_sign), w_a), Point(b, float(left_sign), w_b)
-    end = determinant(b, end, start)
+    start = Point(a, float(left_sign), w_a)
+    end = determinant(b, Point(b, math.nan, w_b), start)  # marched from b itself first
     estimate, width = 0.5 * (a + b), abs(b - a)
     if end is not None:
         found = roots.regula_falsi(determinant, start, end, view.options.locate_tol)
