@@ -312,7 +312,7 @@ class CurveTrace:
         self.start = start
         self.near = base.point(self.first_value, start["mode"], report, self.scale)
         self.points, self.conditions, self.failure = [], [], None
-        self.step, self.refusal = FIRST_STEP * max_step, None
+        self.step, self.refusal, self.shown = FIRST_STEP * max_step, None, -1
         self.timings = {"locate": 0.0, "verify": 0.0, "check": 0.0}
 
     def run(self, checkpoint=None) -> SpecialCurve:
@@ -347,12 +347,16 @@ class CurveTrace:
         )
 
     def _show(self) -> None:
+        """The progress line: rewritten on a terminal, else written each tenth of the way."""
         last = self.points[-1]
+        tenths = int(10 * abs(last.value - self.first_value) / abs(self.target - self.first_value))
         self.meter.running(
             f"{self.curve.base.entry.label} = {last.value:.6g} "
             f"({self.first_value:g} .. {self.target:g}), E = {last.mode.energy:.8g} J, "
-            f"{len(self.points)} points, step {self.step:.3g}"
+            f"{len(self.points)} points, step {self.step:.3g}",
+            due=tenths > self.shown or last.value == self.target,
         )
+        self.shown = max(self.shown, tenths)
 
     def _reached(self) -> ParameterStop | None:
         last = self.points[-1].value
