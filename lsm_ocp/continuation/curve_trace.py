@@ -51,15 +51,19 @@ from ..errors import ModelError
 from ..model.analysis import analyze
 from ..numerics.shooting import brake_jacobian_determinant
 from ..orbit.brake import BrakeKind
-from ..orbit.mode import Mode
 from ..orbit.problem import duration_box, mode_problem
-from ..orbit.refine import build_mode
 from ..orbit.stability import event_functions, multipliers_of_transfer
 from ..orbit.verify import floquet_multipliers
 from .family import PointKind, unknowns_on
-from .parameter import ParameterProblem, _Point, _Refusal, _Solved
+from .parameter import ParameterProblem, _Point, _Refusal, _Solved, resampled
 from .parameter_events import regula_falsi
-from .parameter_family import ParameterStop, ParameterStopKind
+from .parameter_family import (
+    ParameterStop,
+    ParameterStopKind,
+    interrupted_stop,
+    reached_stop,
+    refused_stop,
+)
 from .special_curve import SpecialCurve
 from .stepping import FailureReason, StepFailure, branch_guard
 
@@ -359,19 +363,13 @@ class CurveTrace:
         self.shown = max(self.shown, tenths)
 
     def _reached(self) -> ParameterStop | None:
-        last = self.points[-1].value
-        if last != self.target:
-            return None
-        label = self.curve.base.entry.label
-        return ParameterStop(ParameterStopKind.REACHED, f"reached {label} = {last:.6g}", last)
+        return reached_stop(self.curve.base.entry.label, self.points[-1].value, self.target)
 
     def _interrupted(self) -> ParameterStop | None:
         if not interrupts.requested():
             return None
-        value = self.points[-1].value
-        label = self.curve.base.entry.label
-        message = f"interrupted at {label} = {value:.6g}; the points are kept"
-        return ParameterStop(ParameterStopKind.INTERRUPTED, message, value)
+        label, value = self.curve.base.entry.label, self.points[-1].value
+        return interrupted_stop(label, value, "the points are kept")
 
     def advance(self) -> ParameterStop | None:
         """One natural step towards the target: the point there accepted (the step
@@ -411,13 +409,8 @@ class CurveTrace:
     def _too_small(self, last: float) -> ParameterStop:
         label = self.curve.base.entry.label
         if self.refusal is not None:
-            value, refusal = self.refusal
-            return ParameterStop(
-                ParameterStopKind.MODEL_REFUSED,
-                f"the model is refused at {label} = {value:.6g}, past the last point at "
-                f"{last:.6g}: {refusal.message}",
-                last,
-            )
+            value, refused = self.refusal
+            return refused_stop(label, (value, refused.message), last, "point")
         energy, first = self.points[-1].mode.energy, self.points[0].mode.energy
         why = (
             f"the point reaches the linear limit there (E = {energy:.3g} J): a resonance of "
@@ -545,19 +538,9 @@ def _finer(curve: CurveProblem, scale, at, near, trial: _Trial, pair) -> _Chord:
     fine = mode_problem(
         curve.base.system, coarse.mesh.with_intervals(2 * coarse.mesh.intervals), coarse.kind
     )
-    z = [
-        np.r_[unknowns_on(fine, t.solved.report, _mode_of(t, curve.base.mode)), t.energy]
-        for t in (trial, *pair)
-    ]
+    z = [np.r_[resampled(t.solved, curve.base.mode, fine), t.energy] for t in (trial, *pair)]
     return _Chord(curve, at, fine, z[0], _unit(z[2] - z[1]), near, scale)
 
 
 def _unit(vector) -> np.ndarray:
     return vector / np.linalg.norm(vector)
-
-
-def _mode_of(trial: _Trial, mode: int) -> Mode:
-    """The unverified Mode of a trial's solution (of linear mode `mode`), to resample it
-    onto another mesh (`unknowns_on`)."""
-    s = trial.solved
-    return build_mode(s.system, s.report, s.problem, mode, s.w, s.P, s.stats, verify=False)

@@ -58,10 +58,13 @@ from .parameter_family import (
     ParameterState,
     ParameterStop,
     ParameterStopKind,
+    interrupted_stop,
+    reached_stop,
+    refused_stop,
 )
 from .stepping import FailureReason, StepFailure, branch_guard
 
-__all__ = ["ParameterProblem", "ParameterTrace", "trace_from_mode"]
+__all__ = ["ParameterProblem", "ParameterTrace", "resampled", "trace_from_mode"]
 
 REFINED_TOL = 1e-5  # rad or m: a solution resampled on a finer mesh moves its brake point less
 
@@ -181,18 +184,25 @@ class ParameterProblem:
         return bool(values[0] * values[1] < 0)
 
 
+def resampled(solved: _Solved, mode: int, problem) -> np.ndarray:
+    """The unknowns of `solved` (a solution of linear mode `mode`) on the mesh of the mode
+    problem `problem` (`unknowns_on` of its unverified Mode)."""
+    s = solved
+    mode_value = build_mode(s.system, s.report, s.problem, mode, s.w, s.P, s.stats, False)
+    return unknowns_on(problem, s.report, mode_value)
+
+
 def _refined(solved: _Solved, mode: int, fine) -> _Solved | None:
     """The solution `solved` (of linear mode `mode`) corrected on the finer mode problem
     `fine` from its resampling: the same orbit (its brake point within REFINED_TOL), or
     None. No branch guard: the coarse solution fixed the branch, and next to a branch
     point the guard's step is the resampling's, too small to measure against."""
     s = solved
-    coarse = build_mode(s.system, s.report, s.problem, mode, s.w, s.P, s.stats, False)
-    seed = unknowns_on(fine, s.report, coarse)
+    seed = resampled(s, mode, fine)
     found = fine.newton(seed, s.P, duration_box(fine, seed))
     if not found.stats.feasible:
         return None
-    moved = np.max(np.abs(fine.layout.q0(found.unknowns) - coarse.q0))
+    moved = np.max(np.abs(fine.layout.q0(found.unknowns) - s.problem.layout.q0(s.w)))
     if moved > REFINED_TOL:
         return None
     return replace(s, problem=fine, w=found.unknowns, stats=found.stats)
@@ -360,13 +370,8 @@ def _too_small(problem: ParameterProblem, refusal, failure, arclength: bool, las
     nearer ones failing, if they did, next to the boundary), else STEP_TOO_SMALL."""
     label = problem.entry.label
     if refusal is not None:
-        value, refusal = refusal
-        return ParameterStop(
-            ParameterStopKind.MODEL_REFUSED,
-            f"the model is refused at {label} = {value:.6g}, {abs(value - last):.3g} past "
-            f"the last orbit at {last:.6g}: {refusal.message}",
-            last,
-        )
+        value, refused = refusal
+        return refused_stop(label, (value, refused.message), last, "orbit")
     how = "natural and pseudo-arclength steps" if arclength else "the step"
     return ParameterStop(
         ParameterStopKind.STEP_TOO_SMALL,
@@ -435,18 +440,13 @@ class ParameterTrace:
         return max(reached, tenths), due
 
     def _reached(self) -> ParameterStop | None:
-        last = self.points[-1].value
-        if last != self.target:
-            return None
-        label = self.problem.entry.label
-        return ParameterStop(ParameterStopKind.REACHED, f"reached {label} = {last:.6g}", last)
+        return reached_stop(self.problem.entry.label, self.points[-1].value, self.target)
 
     def _interrupted(self) -> ParameterStop | None:
         if not interrupts.requested():
             return None
-        value, label = self.points[-1].value, self.problem.entry.label
-        message = f"interrupted at {label} = {value:.6g}; the modes are kept (resume it)"
-        return ParameterStop(ParameterStopKind.INTERRUPTED, message, value)
+        label, value = self.problem.entry.label, self.points[-1].value
+        return interrupted_stop(label, value, "the modes are kept (resume it)")
 
     def advance(self) -> ParameterStop | None:
         """One step towards the target: accepted (the step doubles after a correction of

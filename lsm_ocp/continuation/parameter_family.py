@@ -34,10 +34,14 @@ from .options import ContinuationOptions
 __all__ = [
     "ParameterFamily",
     "ParameterPoint",
+    "ParameterSequence",
     "ParameterState",
     "ParameterStop",
     "ParameterStopKind",
+    "interrupted_stop",
     "load_parameter_family",
+    "reached_stop",
+    "refused_stop",
 ]
 
 KIND = "parameter family"  # the file kind
@@ -77,6 +81,31 @@ class ParameterStop:
         value = data.get("value")
         kind = ParameterStopKind[data["kind"]]
         return cls(kind, str(data["message"]), None if value is None else float(value))
+
+
+def reached_stop(label: str, last: float, target: float) -> ParameterStop | None:
+    """REACHED where the last value `last` is the `target`, else None."""
+    if last != target:
+        return None
+    return ParameterStop(ParameterStopKind.REACHED, f"reached {label} = {last:.6g}", last)
+
+
+def interrupted_stop(label: str, value: float, kept: str) -> ParameterStop:
+    """INTERRUPTED at `value`, saying what is `kept`."""
+    message = f"interrupted at {label} = {value:.6g}; {kept}"
+    return ParameterStop(ParameterStopKind.INTERRUPTED, message, value)
+
+
+def refused_stop(label: str, refusal, last: float, what: str) -> ParameterStop:
+    """MODEL_REFUSED: the model refused at a value tried since the last `what` ("orbit",
+    "point") at `last`; `refusal` (value, its message)."""
+    value, message = refusal
+    return ParameterStop(
+        ParameterStopKind.MODEL_REFUSED,
+        f"the model is refused at {label} = {value:.6g}, {abs(value - last):.3g} past "
+        f"the last {what} at {last:.6g}: {message}",
+        last,
+    )
 
 
 @dataclass(frozen=True)
@@ -149,8 +178,42 @@ class ParameterState:
         )
 
 
+class ParameterSequence(ModeSequence):
+    """Verified modes indexed by a system parameter (`entry`, `values`, on the nominal
+    `system`): what a family in a parameter and a special-point curve share, their
+    file's mode records and reading included."""
+
+    @property
+    def parameter(self) -> str:
+        """The parameter's label ("stiffness", "stiffness[2]")."""
+        return self.entry.label
+
+    @property
+    def parameter_values(self) -> np.ndarray:
+        """(N,) the parameter value of each mode."""
+        return np.array(self.values, dtype=float)
+
+    def add_mode(self, record: dict) -> None:
+        """Add a file record's mode, a mode of the nominal model at the record's value."""
+        value = float(record["value"])
+        self.modes.append(Mode.from_dict(record["mode"], self.entry.applied(self.system, value)))
+        self.values.append(value)
+
+    @classmethod
+    def read(cls, path, kind: str, system, of_header, read_record):
+        """The value of a file of `kind` written by a subclass's `save`: `of_header(cls,
+        header, system)` makes it, `read_record(value, record)` adds each record; its
+        modes are of the model stored in the file (`system`, if given, must be it)."""
+        header, records = read_records(path, kind)
+        system = stored_system(path, header.get("model"), system)
+        value = parse_record(path, "the header", lambda: of_header(cls, header, system))
+        for number, record in enumerate(records, start=2):
+            parse_record(path, f"line {number}", lambda r=record: read_record(value, r))
+        return value
+
+
 @dataclass
-class ParameterFamily(ModeSequence):
+class ParameterFamily(ParameterSequence):
     """The brake orbits of linear mode `mode` at `energy` (J above V(qbar), re-evaluated
     at each parameter value) as the parameter `entry` goes from `start_value` towards
     `stop_value` (a value).
@@ -183,16 +246,6 @@ class ParameterFamily(ModeSequence):
     timings: dict = field(default_factory=dict)
     state: ParameterState | None = None
     package_version: str = field(default_factory=package_version)
-
-    @property
-    def parameter(self) -> str:
-        """The parameter's label ("stiffness", "stiffness[2]")."""
-        return self.entry.label
-
-    @property
-    def parameter_values(self) -> np.ndarray:
-        """(N,) the parameter value of each mode."""
-        return np.array(self.values, dtype=float)
 
     def values_of(self, kind: PointKind) -> list[float]:
         """The parameter values of the special points of `kind`, in continuation order."""
@@ -250,7 +303,7 @@ class ParameterFamily(ModeSequence):
         return {
             "system": self.system_info,
             "model": self.system.serialize(),
-            "parameter": {"name": self.entry.name, "entry": self.entry.entry},
+            "parameter": self.entry.to_dict(),
             "mode": self.mode,
             "energy": self.energy,
             "start_value": self.start_value,
@@ -279,22 +332,15 @@ class ParameterFamily(ModeSequence):
     def load(cls, path, system: MechanicalSystem | None = None) -> ParameterFamily:
         """Read a file written by `save`; its modes are of the model stored in it
         (`system`, if given, must be that model)."""
-        header, records = read_records(path, KIND)
-        system = stored_system(path, header.get("model"), system)
-        family = parse_record(path, "the header", lambda: _family_of(cls, header, system))
-        for number, record in enumerate(records, start=2):
-            parse_record(path, f"line {number}", lambda r=record: _read_record(family, r))
-        return family
+        return cls.read(path, KIND, system, _family_of, _read_record)
 
 
 def _family_of(cls, header, system) -> ParameterFamily:
     """The ParameterFamily (no modes yet) of a file's header."""
-    parameter = header["parameter"]
-    entry = parameter["entry"]
     return cls(
         system=system,
         system_info=dict(header["system"]),
-        entry=ParameterEntry(str(parameter["name"]), None if entry is None else int(entry)),
+        entry=ParameterEntry.from_dict(header["parameter"]),
         mode=int(header["mode"]),
         energy=float(header["energy"]),
         start_value=float(header["start_value"]),
@@ -309,10 +355,7 @@ def _family_of(cls, header, system) -> ParameterFamily:
 def _read_record(family: ParameterFamily, record: dict) -> None:
     """Add a file record to `family`: a mode at its parameter value, or the stop."""
     if "mode" in record:
-        value = float(record["value"])
-        system = family.entry.applied(family.system, value)
-        family.modes.append(Mode.from_dict(record["mode"], system))
-        family.values.append(value)
+        family.add_mode(record)
         return
     family.stop = ParameterStop.from_dict(record["stop"])
     family.timings = dict(record.get("timings") or {})

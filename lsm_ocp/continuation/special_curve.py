@@ -15,13 +15,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..io.files import package_version, parse_record, read_records, stored_system, write_records
+from ..io.files import package_version, write_records
 from ..model.entries import ParameterEntry
 from ..model.system import MechanicalSystem
-from ..orbit.mode import Mode
-from .family import ModeSequence, PointKind
+from .family import PointKind
 from .options import ContinuationOptions
-from .parameter_family import ParameterStop
+from .parameter_family import ParameterSequence, ParameterStop
 
 __all__ = ["SpecialCurve", "load_special_curve"]
 
@@ -29,7 +28,7 @@ KIND = "special curve"  # the file kind
 
 
 @dataclass
-class SpecialCurve(ModeSequence):
+class SpecialCurve(ParameterSequence):
     """A special point (`kind`: branch point, stability change, period doubling or Krein
     collision) of family `mode` followed as the parameter `entry` goes from
     `start_value` towards `stop_value`: at each parameter value the energy (J above
@@ -64,16 +63,6 @@ class SpecialCurve(ModeSequence):
     stop: ParameterStop = field(default_factory=ParameterStop)
     timings: dict = field(default_factory=dict)
     package_version: str = field(default_factory=package_version)
-
-    @property
-    def parameter(self) -> str:
-        """The parameter's label ("stiffness", "stiffness[2]")."""
-        return self.entry.label
-
-    @property
-    def parameter_values(self) -> np.ndarray:
-        """(N,) the parameter value of each curve point."""
-        return np.array(self.values, dtype=float)
 
     @property
     def energies(self) -> np.ndarray:
@@ -127,7 +116,7 @@ class SpecialCurve(ModeSequence):
         return {
             "system": self.system_info,
             "model": self.system.serialize(),
-            "parameter": {"name": self.entry.name, "entry": self.entry.entry},
+            "parameter": self.entry.to_dict(),
             "kind": self.kind.name,
             "mode": self.mode,
             "family_point": self.family_point,
@@ -154,22 +143,15 @@ class SpecialCurve(ModeSequence):
     def load(cls, path, system: MechanicalSystem | None = None) -> SpecialCurve:
         """Read a file written by `save`; its orbits are of the model stored in it
         (`system`, if given, must be that model)."""
-        header, records = read_records(path, KIND)
-        system = stored_system(path, header.get("model"), system)
-        curve = parse_record(path, "the header", lambda: _curve_of(cls, header, system))
-        for number, record in enumerate(records, start=2):
-            parse_record(path, f"line {number}", lambda r=record: _read_record(curve, r))
-        return curve
+        return cls.read(path, KIND, system, _curve_of, _read_record)
 
 
 def _curve_of(cls, header, system) -> SpecialCurve:
     """The SpecialCurve (no points yet) of a file's header."""
-    parameter = header["parameter"]
-    entry = parameter["entry"]
     return cls(
         system=system,
         system_info=dict(header["system"]),
-        entry=ParameterEntry(str(parameter["name"]), None if entry is None else int(entry)),
+        entry=ParameterEntry.from_dict(header["parameter"]),
         kind=PointKind[header["kind"]],
         mode=int(header["mode"]),
         family_point=dict(header["family_point"]),
@@ -185,10 +167,7 @@ def _curve_of(cls, header, system) -> SpecialCurve:
 def _read_record(curve: SpecialCurve, record: dict) -> None:
     """Add a file record to `curve`: a point at its parameter value, or the stop."""
     if "mode" in record:
-        value = float(record["value"])
-        system = curve.entry.applied(curve.system, value)
-        curve.modes.append(Mode.from_dict(record["mode"], system))
-        curve.values.append(value)
+        curve.add_mode(record)
         curve.conditions.append(dict(record["condition"]))
         return
     curve.stop = ParameterStop.from_dict(record["stop"])

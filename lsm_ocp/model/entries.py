@@ -65,6 +65,15 @@ class ParameterEntry:
         new = self.set(system.params[self.name], float(value))
         return system.with_params(**{self.name: np.asarray(new, dtype=float)})
 
+    def to_dict(self) -> dict:
+        """The file form: {"name", "entry" (0-based, or null)}."""
+        return {"name": self.name, "entry": self.entry}
+
+    @classmethod
+    def from_dict(cls, data) -> ParameterEntry:
+        entry = data["entry"]
+        return cls(str(data["name"]), None if entry is None else int(entry))
+
 
 @dataclass(frozen=True, eq=False)
 class ParameterPath:
